@@ -1,0 +1,158 @@
+"""Rotations, quaternions and rigid transforms used by every core module.
+
+Conventions (docs/conventions.md): ``R_b = Rz(yaw) Ry(pitch) Rx(roll)``; quaternions are
+scalar-first ``(w, x, y, z)`` inside uamtool and converted at the I/O edge (ROS and Pinocchio
+use ``(x, y, z, w)``, MuJoCo uses ``(w, x, y, z)``). ``T_a_b`` is a 4x4 homogeneous matrix that
+maps coordinates in frame ``b`` to frame ``a``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+Array = NDArray[np.float64]
+
+__all__ = [
+    "angular_rate_map",
+    "invert",
+    "make_transform",
+    "matrix_to_quat",
+    "matrix_to_rpy",
+    "quat_to_matrix",
+    "rotation_angle",
+    "rotx",
+    "roty",
+    "rotz",
+    "rpy_to_matrix",
+    "skew",
+    "xyzw_to_wxyz",
+    "wxyz_to_xyzw",
+]
+
+
+def rotx(a: float) -> Array:
+    """Elementary rotation about x by ``a`` rad."""
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def roty(a: float) -> Array:
+    """Elementary rotation about y by ``a`` rad."""
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rotz(a: float) -> Array:
+    """Elementary rotation about z by ``a`` rad."""
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rpy_to_matrix(rpy: ArrayLike) -> Array:
+    """``R = Rz(psi) Ry(theta) Rx(phi)`` for ``rpy = (phi, theta, psi)`` (MATH.md S.1.2)."""
+    phi, theta, psi = (float(v) for v in np.asarray(rpy, dtype=float))
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    return np.array(
+        [
+            [cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf],
+            [sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf],
+            [-st, ct * sf, ct * cf],
+        ]
+    )
+
+
+def matrix_to_rpy(R: ArrayLike) -> Array:
+    """Inverse of :func:`rpy_to_matrix`; pitch in [-pi/2, pi/2]."""
+    R = np.asarray(R, dtype=float)
+    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
+    roll = math.atan2(R[2, 1], R[2, 2])
+    yaw = math.atan2(R[1, 0], R[0, 0])
+    return np.array([roll, pitch, yaw])
+
+
+def skew(a: ArrayLike) -> Array:
+    """``S(a)`` with ``S(a) b = a x b``."""
+    x, y, z = np.asarray(a, dtype=float)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def angular_rate_map(rpy: ArrayLike) -> Array:
+    """``T_w(phi)`` with ``omega_world = T_w @ [roll_dot, pitch_dot, yaw_dot]`` (MATH.md S.1.2)."""
+    _, theta, psi = np.asarray(rpy, dtype=float)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    return np.array([[cp * ct, -sp, 0.0], [sp * ct, cp, 0.0], [-st, 0.0, 1.0]])
+
+
+def quat_to_matrix(q_wxyz: ArrayLike) -> Array:
+    """Rotation matrix of a (not necessarily unit) scalar-first quaternion."""
+    w, x, y, z = np.asarray(q_wxyz, dtype=float) / np.linalg.norm(q_wxyz)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def matrix_to_quat(R: ArrayLike) -> Array:
+    """Unit scalar-first quaternion of a rotation matrix, with ``w >= 0`` (Shepperd's method)."""
+    R = np.asarray(R, dtype=float)
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = np.array([0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s])
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        q = np.array([(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s])
+    elif R[1, 1] > R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
+        q = np.array([(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s])
+    else:
+        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
+        q = np.array([(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s])
+    q /= np.linalg.norm(q)
+    return -q if q[0] < 0.0 else q
+
+
+def wxyz_to_xyzw(q: ArrayLike) -> Array:
+    """Core order (w, x, y, z) to ROS/Pinocchio order (x, y, z, w)."""
+    q = np.asarray(q, dtype=float)
+    return np.concatenate([q[1:4], q[:1]])
+
+
+def xyzw_to_wxyz(q: ArrayLike) -> Array:
+    """ROS/Pinocchio order (x, y, z, w) to core order (w, x, y, z)."""
+    q = np.asarray(q, dtype=float)
+    return np.concatenate([q[3:4], q[:3]])
+
+
+def make_transform(R: ArrayLike, t: ArrayLike) -> Array:
+    """4x4 homogeneous transform from a rotation and a translation."""
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = t
+    return T
+
+
+def invert(T: ArrayLike) -> Array:
+    """Inverse of a rigid 4x4 transform."""
+    T = np.asarray(T, dtype=float)
+    Ti = np.eye(4)
+    Ti[:3, :3] = T[:3, :3].T
+    Ti[:3, 3] = -T[:3, :3].T @ T[:3, 3]
+    return Ti
+
+
+def rotation_angle(R: ArrayLike) -> float:
+    """Angle in rad of a rotation matrix, in [0, pi], robust near 0 and pi."""
+    R = np.asarray(R, dtype=float)
+    s = 0.5 * np.linalg.norm([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    c = 0.5 * (np.trace(R) - 1.0)
+    return math.atan2(s, c)
