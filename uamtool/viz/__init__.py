@@ -1,0 +1,1 @@
+"""uamtool.viz."""
