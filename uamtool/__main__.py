@@ -1,0 +1,3 @@
+from uamtool.cli import main
+
+main()
