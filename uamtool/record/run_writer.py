@@ -1,0 +1,321 @@
+"""The run directory of DESIGN.md: manifest, time series, timing, poses, recording.
+
+::
+
+    runs/<name>/
+      manifest.json        config, versions, seed, inputs (paths + sha256), start/end, status
+      timeseries.parquet   one row per control step (REQUIRED_COLUMNS and more)
+      poses/estimate.tum   object pose estimates (TUM: t x y z qx qy qz qw)
+      poses/groundtruth.tum
+      timing.parquet       per-step stage durations
+      recording.mcap       (simulate) every stream, see uamtool.record.topics
+
+Example::
+
+    with RunWriter("runs/grasp/stack-4", kind="simulate", config=cfg, seed=7, dof=6) as run:
+        rec = run.recorder()                       # McapRecorder on recording.mcap (optional)
+        for step in steps:
+            run.add_row({"t": t, "stack": "4", ...})          # REQUIRED_COLUMNS + any extra
+            run.add_timing({"t": t, "detect_s": 1e-3, ...})
+            run.add_estimate(t, T_world_obj_est)
+            run.add_groundtruth(t, T_world_obj_true)
+    # on success: status "complete"; on an exception: status "failed" with the reason
+
+The manifest is written at once with ``"status": "running"`` and rewritten at the end with
+``"complete"`` or ``"failed"`` (+ ``"reason"``); ``status`` is always its last key. Every file
+is written to a temporary name and renamed (``uamtool.record.files``), so an interrupted run
+never leaves a file that looks whole. Rows are kept in memory and written at close (a 5-minute
+run at 25 Hz is 7500 rows).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import importlib.metadata
+import platform
+import sys
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+
+from uamtool.geometry import matrix_to_quat
+from uamtool.record.files import atomic_path, atomic_write, write_json
+
+__all__ = ["REQUIRED_COLUMNS", "RunWriter", "file_sha256", "input_record", "write_group_manifest", "write_tum"]
+
+#: Columns every ``timeseries.parquet`` has (DESIGN.md); ``cmd_dq1..N`` and ``q1..N`` come on top.
+REQUIRED_COLUMNS: tuple[str, ...] = (
+    "t", "stack", "phase", "active_tasks", "e_p_norm", "e_o_norm", "e_o_deg", "e_s_norm", "e_g_norm",
+    "joint_limit_distance", "cmd_vx", "cmd_vy", "cmd_vz", "cmd_wz", "vision_ok", "n_markers",
+    "base_x", "base_y", "base_z", "base_roll", "base_pitch", "base_yaw",
+)
+
+_VERSION_PACKAGES = ("numpy", "scipy", "pin", "opencv-python-headless", "mujoco", "rosbags", "mcap",
+                     "mcap-ros2-support", "pandas", "pyarrow", "rerun-sdk")
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+def versions() -> dict[str, str]:
+    """uamtool, Python and the main libraries' versions (read from metadata, nothing imported)."""
+    from uamtool import __version__
+
+    out = {"uamtool": __version__, "python": platform.python_version()}
+    for pkg in _VERSION_PACKAGES:
+        try:
+            out[pkg] = importlib.metadata.version(pkg)
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def file_sha256(path: str | Path, block: int = 1 << 20) -> str:
+    """SHA-256 of a file, read in blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(block):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def input_record(path: str | Path) -> dict[str, Any]:
+    """``{"path", "bytes", "sha256"}`` of an input file; a folder (ROS 2 bag) lists its files."""
+    p = Path(path)
+    if p.is_dir():
+        files = [f for f in sorted(p.rglob("*")) if f.is_file()]
+        return {"path": str(p), "files": [{"path": str(f.relative_to(p)), "bytes": f.stat().st_size,
+                                            "sha256": file_sha256(f)} for f in files]}
+    return {"path": str(p), "bytes": p.stat().st_size, "sha256": file_sha256(p)}
+
+
+def _pose_pq(pose: Any) -> tuple[np.ndarray, np.ndarray]:
+    if isinstance(pose, tuple) and len(pose) == 2:
+        return np.asarray(pose[0], dtype=float).reshape(3), np.asarray(pose[1], dtype=float).reshape(4)
+    Tm = np.asarray(pose, dtype=float)
+    if Tm.shape != (4, 4):
+        raise ValueError(f"pose must be a 4x4 transform or (position, q_wxyz), got shape {Tm.shape}")
+    return Tm[:3, 3].copy(), matrix_to_quat(Tm[:3, :3])
+
+
+def write_tum(path: str | Path, rows: Iterable[tuple[float, Any]]) -> None:
+    """Write a TUM trajectory (``t x y z qx qy qz qw``, ROS quaternion order) atomically.
+
+    Each row is ``(t_s, pose)`` with ``pose`` a 4x4 transform or ``(position, q_wxyz)``.
+    """
+    with atomic_write(path, encoding="utf-8") as f:
+        f.write("# t x y z qx qy qz qw\n")
+        for t, pose in rows:
+            p, q = _pose_pq(pose)
+            f.write(f"{float(t):.9f} {p[0]:.9f} {p[1]:.9f} {p[2]:.9f} {q[1]:.9f} {q[2]:.9f} {q[3]:.9f} {q[0]:.9f}\n")
+
+
+def _write_parquet(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.Table.from_pylist([dict(r) for r in rows]) if rows else pa.table({})
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp)
+
+
+class RunWriter:
+    """Writes one run directory (DESIGN.md "Run directory").
+
+    Args:
+        run_dir: The folder (created; existing files in it are replaced).
+        kind: ``"simulate"`` or ``"replay"`` (or another driver's name).
+        config: The run's configuration (JSON-serialisable; numpy arrays become lists).
+        seed: The random seed, if any.
+        inputs: Input files or bag folders; each is recorded with its sha256.
+        dof: Number of arm joints N: the time series must then have ``cmd_dq1..N`` and ``q1..N``.
+        strict: Check at close that every row has :data:`REQUIRED_COLUMNS` (a failed run is not
+            checked).
+        extra: More top-level manifest entries (e.g. ``{"command": "uamtool simulate ..."}``).
+    """
+
+    def __init__(self, run_dir: str | Path, *, kind: str, config: Mapping[str, Any] | None = None,
+                 seed: int | None = None, inputs: Sequence[str | Path] = (), dof: int | None = None,
+                 strict: bool = True, extra: Mapping[str, Any] | None = None) -> None:
+        self.dir = Path(run_dir)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.dof = dof
+        self.strict = strict
+        self._rows: list[dict[str, Any]] = []
+        self._timing: list[dict[str, Any]] = []
+        self._estimate: list[tuple[float, Any]] = []
+        self._groundtruth: list[tuple[float, Any]] = []
+        self._recorder: Any = None
+        self._closed = False
+        self.manifest: dict[str, Any] = {
+            "name": self.dir.name,
+            "kind": kind,
+            "command": " ".join(sys.argv),
+            "config": dict(config or {}),
+            "seed": seed,
+            "versions": versions(),
+            "inputs": [input_record(p) for p in inputs],
+            "start": _now(),
+            "end": None,
+            "outputs": [],
+        }
+        if extra:
+            self.manifest.update(extra)
+        self._write_manifest("running")
+
+    # -- context manager ----------------------------------------------------------------
+    def __enter__(self) -> RunWriter:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.fail(f"{type(exc).__name__}: {exc}" if exc is not None else str(exc_type))
+
+    @property
+    def manifest_path(self) -> Path:
+        return self.dir / "manifest.json"
+
+    def _write_manifest(self, status: str, reason: str | None = None) -> None:
+        doc = {k: v for k, v in self.manifest.items() if k not in ("status", "reason")}
+        if reason is not None:
+            doc["reason"] = reason
+        doc["status"] = status  # always last
+        write_json(self.manifest_path, doc)
+
+    # -- collecting ---------------------------------------------------------------------
+    def add_row(self, row: Mapping[str, Any]) -> None:
+        """One control step of ``timeseries.parquet`` (a dict column → value)."""
+        self._rows.append(dict(row))
+
+    def add_timing(self, row: Mapping[str, Any]) -> None:
+        """One step of ``timing.parquet`` (e.g. ``{"t", "decode_s", "detect_s", "pnp_s", "control_s"}``)."""
+        self._timing.append(dict(row))
+
+    def add_estimate(self, t: float, pose: Any) -> None:
+        """An object pose estimate (4x4 ``T_world_obj`` or ``(p, q_wxyz)``) for ``poses/estimate.tum``."""
+        self._estimate.append((float(t), _pose_pq(pose)))
+
+    def add_groundtruth(self, t: float, pose: Any) -> None:
+        """A ground-truth object pose for ``poses/groundtruth.tum``."""
+        self._groundtruth.append((float(t), _pose_pq(pose)))
+
+    def recorder(self, name: str = "recording.mcap", **kwargs: Any) -> Any:
+        """An :class:`~uamtool.record.McapRecorder` on ``<run_dir>/<name>``, closed with the run."""
+        from uamtool.record.mcap_recorder import McapRecorder
+
+        if self._recorder is not None:
+            raise RuntimeError("this run already has a recorder")
+        self._recorder = McapRecorder(self.dir / name, **kwargs)
+        return self._recorder
+
+    # -- finishing ----------------------------------------------------------------------
+    def missing_columns(self) -> list[str]:
+        """Required columns absent from at least one row (empty when all are there)."""
+        need = list(REQUIRED_COLUMNS)
+        if self.dof is not None:
+            need += [f"cmd_dq{i + 1}" for i in range(self.dof)] + [f"q{i + 1}" for i in range(self.dof)]
+        missing: list[str] = []
+        for c in need:
+            if any(c not in r for r in self._rows):
+                missing.append(c)
+        return missing
+
+    def _write_outputs(self) -> list[str]:
+        outputs: list[str] = []
+        _write_parquet(self.dir / "timeseries.parquet", self._rows)
+        outputs.append("timeseries.parquet")
+        _write_parquet(self.dir / "timing.parquet", self._timing)
+        outputs.append("timing.parquet")
+        write_tum(self.dir / "poses" / "estimate.tum", self._estimate)
+        write_tum(self.dir / "poses" / "groundtruth.tum", self._groundtruth)
+        outputs += ["poses/estimate.tum", "poses/groundtruth.tum"]
+        if self._recorder is not None:
+            self._recorder.close()
+            outputs.append(str(self._recorder.path.relative_to(self.dir)))
+        return outputs
+
+    def close(self, extra: Mapping[str, Any] | None = None) -> Path:
+        """Write every file, then the manifest with ``"status": "complete"``. Returns the run folder.
+
+        Raises:
+            ValueError: ``strict`` and rows lack required columns (the run is then marked failed).
+        """
+        if self._closed:
+            return self.dir
+        if self.strict and self._rows and (missing := self.missing_columns()):
+            reason = f"timeseries rows lack required columns: {', '.join(missing)}"
+            self.fail(reason)
+            raise ValueError(reason)
+        if extra:
+            self.manifest.update(extra)
+        try:
+            self.manifest["outputs"] = self._write_outputs()
+        except BaseException as exc:
+            self.fail(f"writing outputs failed: {type(exc).__name__}: {exc}")
+            raise
+        self.manifest["end"] = _now()
+        self.manifest["rows"] = len(self._rows)
+        self._write_manifest("complete")
+        self._closed = True
+        return self.dir
+
+    def fail(self, reason: str, *, keep_partial: bool = False) -> None:
+        """Mark the run failed with ``reason`` (one line: what, where, when).
+
+        By default nothing but the manifest is written and the recording is dropped, so a
+        failed run holds no output that looks whole. ``keep_partial=True`` writes the rows
+        collected so far (and closes the recording) for debugging; the manifest still says
+        ``"failed"``.
+        """
+        if self._closed:
+            return
+        self._closed = True
+        if keep_partial:
+            try:
+                self.manifest["outputs"] = self._write_outputs()
+            except Exception as exc:  # noqa: BLE001 - the run is failing anyway; say so in the reason
+                reason = f"{reason}; writing partial outputs failed too: {exc}"
+        elif self._recorder is not None:
+            self._recorder.abort()
+        self.manifest["end"] = _now()
+        self._write_manifest("failed", reason)
+
+
+def write_group_manifest(run_dir: str | Path, runs: Sequence[str | Path], *, kind: str,
+                         config: Mapping[str, Any] | None = None, seed: int | None = None,
+                         status: str = "complete", reason: str | None = None,
+                         extra: Mapping[str, Any] | None = None) -> Path:
+    """The top-level ``manifest.json`` of a multi-run folder (e.g. ``--stack all``): lists the runs.
+
+    Each run is given relative to ``run_dir`` with its own status read from its manifest.
+    """
+    import json
+
+    root = Path(run_dir)
+    listed = []
+    for r in runs:
+        rp = Path(r)
+        rp = rp if rp.is_absolute() else root / rp
+        st = None
+        with_manifest = rp / "manifest.json"
+        if with_manifest.is_file():
+            st = json.loads(with_manifest.read_text(encoding="utf-8")).get("status")
+        listed.append({"path": str(rp.relative_to(root)) if rp.is_relative_to(root) else str(rp), "status": st})
+    doc: dict[str, Any] = {"name": root.name, "kind": kind, "command": " ".join(sys.argv),
+                           "config": dict(config or {}), "seed": seed, "versions": versions(),
+                           "runs": listed, "end": _now()}
+    if extra:
+        doc.update(extra)
+    if reason is not None:
+        doc["reason"] = reason
+    doc["status"] = status
+    write_json(root / "manifest.json", doc)
+    return root / "manifest.json"
