@@ -1,0 +1,80 @@
+"""Simulated sensors: rate, noise, bias and latency, all seeded.
+
+Each sensor samples the physics at its own rate and delivers the sample ``latency`` s later,
+as a real driver would. The numbers come from the scenario's ``[sensors]`` table.
+"""
+
+from __future__ import annotations
+
+import collections
+from dataclasses import dataclass
+from typing import Any, Generic, TypeVar
+
+import numpy as np
+
+__all__ = ["DelayedSensor", "SensorConfig", "SensorSpec"]
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """Rate (Hz), white noise (std, sensor units), constant bias (sensor units, per axis), latency (s)."""
+
+    rate_hz: float
+    noise: float = 0.0
+    bias: float = 0.0
+    latency: float = 0.0
+    angle_noise: float = 0.0  # rad, mocap attitude noise
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """The sensor suite of Sections VI-VII: IMU >= 200 Hz, mocap 100 Hz, joints 50 Hz, camera."""
+
+    imu: SensorSpec = SensorSpec(250.0, noise=0.003, bias=0.002)
+    accel: SensorSpec = SensorSpec(250.0, noise=0.05)
+    mocap: SensorSpec = SensorSpec(100.0, noise=0.0005, angle_noise=0.0005, latency=0.005)
+    joints: SensorSpec = SensorSpec(50.0, noise=0.0005, latency=0.0)
+    camera_latency: float = 0.0
+    pixel_noise: float = 0.3  # px, ideal-vision corner noise
+
+    @classmethod
+    def from_dict(cls, doc: dict[str, Any]) -> SensorConfig:
+        fields = {}
+        for key in ("imu", "accel", "mocap", "joints"):
+            if key in doc:
+                fields[key] = SensorSpec(**{**getattr(cls(), key).__dict__, **doc[key]})
+        for key in ("camera_latency", "pixel_noise"):
+            if key in doc:
+                fields[key] = float(doc[key])
+        return cls(**fields)
+
+
+class DelayedSensor(Generic[T]):
+    """Samples arrive ``latency`` seconds after they were taken; :meth:`latest` gives the newest arrived."""
+
+    def __init__(self, spec: SensorSpec) -> None:
+        self.spec = spec
+        self.period = 1.0 / spec.rate_hz
+        self.next_sample = 0.0
+        self.queue: collections.deque[tuple[float, T]] = collections.deque()
+        self.current: tuple[float, T] | None = None
+
+    def due(self, t: float) -> bool:
+        """True when a sample should be taken at sim time t (call :meth:`push` then)."""
+        return t + 1e-9 >= self.next_sample
+
+    def push(self, t: float, value: T) -> None:
+        self.queue.append((t, value))
+        self.next_sample += self.period
+
+    def latest(self, t: float) -> tuple[float, T] | None:
+        """(stamp, value) of the newest sample that has arrived by time t."""
+        while self.queue and self.queue[0][0] + self.spec.latency <= t + 1e-9:
+            self.current = self.queue.popleft()
+        return self.current
+
+
+def noisy(rng: np.random.Generator, value: np.ndarray, std: float) -> np.ndarray:
+    return value + rng.normal(0.0, std, size=value.shape) if std > 0 else value.copy()
