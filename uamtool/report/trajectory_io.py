@@ -1,0 +1,191 @@
+"""Reading and writing trajectory files: TUM, KITTI, EuRoC CSV, and poses from ROS bags / MCAP.
+
+Formats (as evo reads them):
+
+* TUM: ``t x y z qx qy qz qw`` per line, blank lines and ``#`` comments skipped (quaternion x,y,z,w;
+  converted to the core's w,x,y,z here).
+* KITTI: 12 numbers per line, the first three rows of ``T`` row-major; no stamps.
+* EuRoC ``state_groundtruth_estimate0/data.csv``: ``t_ns, px, py, pz, qw, qx, qy, qz, ...``.
+* bag: ``geometry_msgs/PoseStamped``, ``PoseWithCovarianceStamped``, ``TransformStamped``,
+  ``tf2_msgs/TFMessage`` (one child frame) and ``nav_msgs/Odometry`` on one topic, read with
+  rosbags ``AnyReader`` (ROS 1 ``.bag``, ROS 2 folders, bare ``.mcap``/``.db3``), header stamps.
+
+Every parse error names the file and line and what was expected.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from uamtool.errors import InputError, LogError
+from uamtool.metrics.trajectory import Trajectory, TrajectoryError
+
+__all__ = ["FORMATS", "read_bag", "read_euroc", "read_kitti", "read_trajectory", "read_tum", "write_tum"]
+
+FORMATS = ("tum", "kitti", "euroc", "bag")
+
+
+def _lines(path: Path) -> list[str]:
+    if not path.exists():
+        raise InputError(f"{path}: no such trajectory file")
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder, expected a trajectory file (use --format bag for ROS 2 bag folders)")
+    try:
+        return path.read_text(encoding="utf-8", errors="replace").splitlines()
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+
+
+def _parse_rows(path: Path, ncols: int, what: str, delim: str | None = None, min_cols: int | None = None) -> np.ndarray:
+    rows: list[list[float]] = []
+    for lineno, line in enumerate(_lines(path), start=1):
+        s = line.strip()
+        if not s or s.startswith("#") or s.startswith("%"):
+            continue
+        parts = s.split(delim) if delim else s.split()
+        parts = [p.strip() for p in parts if p.strip() != ""] if delim else parts
+        n_ok = (len(parts) == ncols) if min_cols is None else (len(parts) >= min_cols)
+        if not n_ok:
+            want = f"{ncols}" if min_cols is None else f"at least {min_cols}"
+            raise TrajectoryError(f"{path}:{lineno}: expected {want} numbers ({what}), found {len(parts)}: {s[:80]!r}")
+        try:
+            vals = [float(p) for p in parts[: (ncols if min_cols is None else min_cols)]]
+        except ValueError:
+            bad = next(p for p in parts if not _is_float(p))
+            raise TrajectoryError(f"{path}:{lineno}: {bad!r} is not a number ({what})") from None
+        if not all(np.isfinite(vals)):
+            raise TrajectoryError(f"{path}:{lineno}: NaN or infinite value ({what})")
+        rows.append(vals)
+    if not rows:
+        raise TrajectoryError(f"{path}: no poses found (expected lines of {what})")
+    return np.asarray(rows, dtype=float)
+
+
+def _is_float(s: str) -> bool:
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return True
+
+
+def read_tum(path: str | Path) -> Trajectory:
+    """A TUM trajectory ``t x y z qx qy qz qw``."""
+    path = Path(path)
+    m = _parse_rows(path, 8, "t x y z qx qy qz qw")
+    return Trajectory(m[:, 0], m[:, 1:4], np.roll(m[:, 4:8], 1, axis=1), name=path.name)
+
+
+def read_kitti(path: str | Path) -> Trajectory:
+    """A KITTI pose file (12 numbers a line); stamps are the pose indices (``has_stamps=False``)."""
+    path = Path(path)
+    m = _parse_rows(path, 12, "r11 r12 r13 tx r21 r22 r23 ty r31 r32 r33 tz")
+    T = np.zeros((len(m), 4, 4))
+    T[:, :3, :4] = m.reshape(-1, 3, 4)
+    T[:, 3, 3] = 1.0
+    return Trajectory.from_matrices(np.arange(len(m), dtype=float), T, name=path.name, has_stamps=False)
+
+
+def read_euroc(path: str | Path) -> Trajectory:
+    """EuRoC ``state_groundtruth_estimate0/data.csv`` (stamps in ns → s, quaternion w,x,y,z)."""
+    path = Path(path)
+    m = _parse_rows(path, 8, "t_ns, px, py, pz, qw, qx, qy, qz, ...", delim=",", min_cols=8)
+    return Trajectory(m[:, 0] / 1e9, m[:, 1:4], m[:, 4:8], name=path.name)
+
+
+def read_trajectory(path: str | Path, fmt: str = "tum", topic: str | None = None) -> Trajectory:
+    """Read a trajectory in one of :data:`FORMATS`."""
+    if fmt == "tum":
+        return read_tum(path)
+    if fmt == "kitti":
+        return read_kitti(path)
+    if fmt == "euroc":
+        return read_euroc(path)
+    if fmt == "bag":
+        if not topic:
+            raise InputError("--format bag needs --topic (the PoseStamped/TransformStamped/TF/Odometry topic)")
+        return read_bag(path, topic)
+    raise InputError(f"unknown trajectory format {fmt!r}; choose one of {', '.join(FORMATS)}")
+
+
+def write_tum(path: str | Path, traj: Trajectory) -> None:
+    """Write ``traj`` as a TUM file, atomically."""
+    from uamtool.record.files import atomic_write
+
+    q = traj.quats_wxyz
+    with atomic_write(path) as f:
+        f.write("# timestamp tx ty tz qx qy qz qw\n")
+        for t, p, qq in zip(traj.stamps, traj.positions, q):
+            f.write(f"{t:.9f} {p[0]:.9f} {p[1]:.9f} {p[2]:.9f} {qq[1]:.9f} {qq[2]:.9f} {qq[3]:.9f} {qq[0]:.9f}\n")
+
+
+_POSE_TYPES = {
+    "geometry_msgs/msg/PoseStamped": "pose",
+    "geometry_msgs/msg/PoseWithCovarianceStamped": "pose_cov",
+    "nav_msgs/msg/Odometry": "pose_cov",
+    "geometry_msgs/msg/TransformStamped": "transform",
+    "tf2_msgs/msg/TFMessage": "tf",
+    "tf/msg/tfMessage": "tf",
+}
+
+
+def read_bag(path: str | Path, topic: str, child_frame: str | None = None) -> Trajectory:
+    """Poses on ``topic`` of a ROS 1 bag, ROS 2 bag folder or MCAP file, stamped by their header.
+
+    For TF topics give ``child_frame`` when several transforms are on the topic (``topic`` may be
+    written ``/tf:base_link`` to pick the child frame).
+    """
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    path = Path(path)
+    if ":" in topic and child_frame is None:
+        topic, child_frame = topic.split(":", 1)
+    if not path.exists():
+        raise LogError(f"{path}: no such bag file or folder")
+    rows: list[list[float]] = []
+    try:
+        with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+            conns = [c for c in reader.connections if c.topic == topic]
+            if not conns:
+                have = ", ".join(sorted({f"{c.topic} ({c.msgtype})" for c in reader.connections})) or "none"
+                raise LogError(f"{path}: no topic {topic!r}; topics: {have}")
+            kind = _POSE_TYPES.get(conns[0].msgtype)
+            if kind is None:
+                raise LogError(f"{path}: topic {topic} has type {conns[0].msgtype}, which carries no pose "
+                               f"(supported: {', '.join(sorted(_POSE_TYPES))})")
+            children: set[str] = set()
+            for conn, _t, raw in reader.messages(connections=conns):
+                msg = reader.deserialize(raw, conn.msgtype)
+                if kind == "tf":
+                    for tf in msg.transforms:
+                        children.add(tf.child_frame_id)
+                        if child_frame is None or tf.child_frame_id == child_frame:
+                            rows.append(_row(tf.header.stamp, tf.transform.translation, tf.transform.rotation,
+                                             tf.child_frame_id))
+                elif kind == "transform":
+                    rows.append(_row(msg.header.stamp, msg.transform.translation, msg.transform.rotation))
+                elif kind == "pose":
+                    rows.append(_row(msg.header.stamp, msg.pose.position, msg.pose.orientation))
+                else:
+                    rows.append(_row(msg.header.stamp, msg.pose.pose.position, msg.pose.pose.orientation))
+    except LogError:
+        raise
+    except Exception as exc:  # rosbags raises several unrelated types for unreadable files
+        raise LogError(f"{path}: cannot read as a ROS bag or MCAP file ({type(exc).__name__}: {exc})") from None
+    if kind == "tf" and child_frame is None and len(children) > 1:
+        raise LogError(f"{path}: topic {topic} carries transforms of several frames ({', '.join(sorted(children))}); "
+                       f"pick one with --topic {topic}:FRAME")
+    if not rows:
+        raise LogError(f"{path}: no poses on {topic}" + (f" for child frame {child_frame}" if child_frame else ""))
+    m = np.asarray([r[:8] for r in rows], dtype=float)
+    order = np.argsort(m[:, 0], kind="stable")
+    m = m[order]
+    return Trajectory(m[:, 0], m[:, 1:4], m[:, 4:8], name=f"{path.name}:{topic}")
+
+
+def _row(stamp: object, p: object, q: object, frame: str = "") -> list[float]:
+    t = stamp.sec + stamp.nanosec * 1e-9  # type: ignore[attr-defined]
+    return [t, p.x, p.y, p.z, q.w, q.x, q.y, q.z]  # type: ignore[attr-defined]
