@@ -1,0 +1,73 @@
+"""Shared helpers of the control tests: random states and finite differences along the forward model."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from scipy.linalg import expm
+
+from uamtool.control.tasks import TaskValue
+from uamtool.geometry import Array, skew
+from uamtool.model import UamModel, UamState
+
+
+def random_state(model: UamModel, rng: np.random.Generator, tilt: float = 0.5) -> UamState:
+    """A base pose with |roll|, |pitch| <= tilt, any yaw, and q inside the joint limits (MATH.md S.2.7)."""
+    lo, hi = model.joint_limits
+    rpy = [*rng.uniform(-tilt, tilt, 2), rng.uniform(-np.pi, np.pi)]
+    return UamState(rng.normal(size=3), rpy, rng.uniform(lo, hi))
+
+
+def random_rotation(rng: np.random.Generator, scale: float = 2.0) -> Array:
+    """A random rotation ``exp(S(w))`` with ``w ~ N(0, scale^2)``."""
+    return expm(skew(rng.normal(scale=scale, size=3)))
+
+
+def visible_point(model: UamModel, state: UamState, rng: np.random.Generator) -> Array:
+    """A world point in front of the camera (depth 0.5-2 m, within +-0.5 normalised units)."""
+    T = model.camera_pose(state)
+    z = rng.uniform(0.5, 2.0)
+    p_cam = np.array([rng.uniform(-0.5, 0.5) * z, rng.uniform(-0.5, 0.5) * z, z])
+    return T[0:3, 0:3] @ p_cam + T[0:3, 3]
+
+
+def finite_difference_jacobians(model: UamModel, state: UamState, evaluate: Callable[[UamState], TaskValue],
+                                h: float = 1e-6) -> tuple[Array, Array]:
+    """Central differences of ``evaluate(x).value`` along ``x_dot(x, e_k, 0)`` and ``x_dot(x, 0, e_j)``.
+
+    Returns the numerical ``(J, Jbar)``, the definition of MATH.md S.2.7.
+    """
+    n = model.n_controlled
+    x = state.vector
+    cols = []
+    for k in range(n + 2):
+        v, w = np.zeros(n), np.zeros(2)
+        if k < n:
+            v[k] = 1.0
+        else:
+            w[k - n] = 1.0
+        d = state.derivative(v, w)
+        plus = evaluate(UamState.from_vector(x + h * d)).value
+        minus = evaluate(UamState.from_vector(x - h * d)).value
+        cols.append((plus - minus) / (2.0 * h))
+    D = np.array(cols).T
+    return D[:, :n], D[:, n:]
+
+
+def assert_jacobians_match(model: UamModel, state: UamState, evaluate: Callable[[UamState], TaskValue],
+                           rtol: float = 1e-6) -> None:
+    """``J`` and ``Jbar`` of ``evaluate(state)`` agree with central differences to ``rtol`` relative."""
+    tv = evaluate(state)
+    J_fd, Jb_fd = finite_difference_jacobians(model, state, evaluate)
+    scale = max(float(np.abs(tv.J).max()), float(np.abs(tv.Jbar).max()), 1e-3)
+    err_J = float(np.abs(J_fd - tv.J).max())
+    err_Jb = float(np.abs(Jb_fd - tv.Jbar).max())
+    assert err_J <= rtol * scale, f"{tv.name}: J differs from finite differences by {err_J:.2e} (scale {scale:.2e})"
+    assert err_Jb <= rtol * scale, f"{tv.name}: Jbar differs from finite differences by {err_Jb:.2e}"
+
+
+def states(model: UamModel, count: int, seed: int) -> list[UamState]:
+    """``count`` random states from a fixed seed."""
+    rng = np.random.default_rng(seed)
+    return [random_state(model, rng) for _ in range(count)]

@@ -1,0 +1,185 @@
+"""The hierarchical law, eqs. (13)-(16): the properties of MATH.md S.3.2 with mode="exact" (< 1e-9)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from control_helpers import random_rotation, states, visible_point
+
+from uamtool.control import Level, priority_velocity, solve_priority, tasks
+from uamtool.errors import InputError
+from uamtool.model import UamModel, UamState
+
+
+def five_task_stack(model: UamModel, state: UamState, rng: np.random.Generator) -> list[Level]:
+    """The stack [p; o], c, g, l of MATH.md S.3.2 with random targets and gains."""
+    tp = tasks.GripperPosition(rng.normal(size=3)).evaluate(model, state)
+    to = tasks.GripperOrientation(random_rotation(rng)).evaluate(model, state)
+    tc = tasks.FieldOfView().evaluate(model, state, p_world_centroid=visible_point(model, state, rng))
+    tg = tasks.CenterOfGravity().evaluate(model, state)
+    tl = tasks.JointLimits().evaluate(model, state)
+    main = Level(np.vstack([tp.J, to.J]), np.vstack([tp.Jbar, to.Jbar]), np.r_[tp.sigma_tilde, to.sigma_tilde],
+                 gain=rng.uniform(0.5, 2.0, 2), name="main")
+    return [main] + [Level(t.J, t.Jbar, t.sigma_tilde, gain=rng.uniform(0.5, 2.0), name=t.name) for t in (tc, tg, tl)]
+
+
+def projected_inverses(levels: list[Level]) -> list[np.ndarray]:
+    """``(J_i N_{0..i-1})^+`` with the augmented projectors (15)-(16), by numpy's pinv."""
+    n = np.asarray(levels[0].J).shape[1]
+    out, stacked = [], np.zeros((0, n))
+    for lvl in levels:
+        N = np.eye(n) - np.linalg.pinv(stacked) @ stacked if stacked.size else np.eye(n)
+        out.append(np.linalg.pinv(np.asarray(lvl.J) @ N))
+        stacked = np.vstack([stacked, lvl.J])
+    return out
+
+
+@pytest.fixture(scope="module")
+def cases(model: UamModel) -> list[tuple[list[Level], np.ndarray]]:
+    rng = np.random.default_rng(30)
+    return [(five_task_stack(model, s, rng), rng.normal(scale=0.3, size=2)) for s in states(model, 100, seed=31)]
+
+
+def test_main_task_rate_is_exactly_the_requested_one(cases: list[tuple[list[Level], np.ndarray]]) -> None:
+    """S.3.2(1): J_0 v* + Jbar_0 varpi = Lambda_0 sigma~_0, i.e. eq. (7), for any varpi."""
+    for levels, varpi in cases:
+        v = priority_velocity(levels, varpi, mode="exact")
+        L0 = levels[0]
+        assert np.abs(np.asarray(L0.J) @ v + np.asarray(L0.Jbar) @ varpi - L0.requested_rate()).max() < 1e-9
+
+
+def test_varpi_is_cancelled_on_every_level(cases: list[tuple[list[Level], np.ndarray]]) -> None:
+    """S.3.2(2): J_k Jbar_{0|..|eta} = Jbar_k for every k, so no task rate depends on varpi."""
+    for levels, varpi in cases:
+        dv = priority_velocity(levels, varpi, mode="exact") - priority_velocity(levels, np.zeros(2), mode="exact")
+        for k, lvl in enumerate(levels):
+            for j in range(2):  # the map varpi -> v is linear: test both columns of Jbar_c
+                e = np.zeros(2)
+                e[j] = 1.0
+                col = priority_velocity(levels, e, mode="exact") - priority_velocity(levels, np.zeros(2), mode="exact")
+                assert np.abs(-np.asarray(lvl.J) @ col - np.asarray(lvl.Jbar)[:, j]).max() < 1e-9, (k, j)
+            assert np.abs(np.asarray(lvl.J) @ dv + np.asarray(lvl.Jbar) @ varpi).max() < 1e-9
+
+
+def test_lower_task_rates_follow_the_prediction_of_eqs_11_12(cases: list[tuple[list[Level], np.ndarray]]) -> None:
+    """S.3.2(3): sigma_dot_k = Lambda_k sigma~_k + J_k sum_{i<k} (J_i N_{0..i-1})^+ Lambda_i sigma~_i."""
+    for levels, varpi in cases:
+        res = solve_priority(levels, varpi, mode="exact")
+        pinvs = projected_inverses(levels)
+        for k in range(1, len(levels)):
+            J = np.asarray(levels[k].J)
+            predicted = levels[k].requested_rate() + J @ sum(pinvs[i] @ levels[i].requested_rate() for i in range(k))
+            np.testing.assert_allclose(res.levels[k].achieved, predicted, atol=1e-9)
+
+
+def test_a_lower_task_never_changes_the_higher_task_rates(cases: list[tuple[list[Level], np.ndarray]]) -> None:
+    """Adding or changing level k leaves sigma_dot_i, i < k, unchanged (to < 1e-9)."""
+    rng = np.random.default_rng(32)
+    for levels, varpi in cases:
+        full = priority_velocity(levels, varpi, mode="exact")
+        for k in range(1, len(levels)):
+            part = priority_velocity(levels[:k], varpi, mode="exact")
+            other = [*levels[:k], Level(rng.normal(size=(1, 10)), rng.normal(size=(1, 2)), rng.normal(size=1))]
+            alt = priority_velocity(other, varpi, mode="exact")
+            for i in range(k):
+                J = np.asarray(levels[i].J)
+                assert np.abs(J @ (full - part)).max() < 1e-9
+                assert np.abs(J @ (alt - part)).max() < 1e-9
+
+
+def test_siciliano_slotine_variant_tracks_every_task_exactly(cases: list[tuple[list[Level], np.ndarray]]) -> None:
+    """S.3.2(4): with full-rank J_k N, sigma_dot_k = Lambda_k sigma~_k for every k."""
+    for levels, varpi in cases:
+        res = solve_priority(levels, varpi, mode="exact", variant="siciliano-slotine")
+        for k, d in enumerate(res.levels):
+            assert d.rank == np.asarray(levels[k].J).shape[0]
+            np.testing.assert_allclose(d.achieved, d.requested, atol=1e-9)
+
+
+def test_paper_variant_does_not_decouple_non_orthogonal_tasks(cases: list[tuple[list[Level], np.ndarray]]) -> None:
+    """Erratum S.7 item 9: with (13), lower tasks keep the coupling -J_k (J_i N)^+ Lambda_i sigma~_i."""
+    worst = 0.0
+    for levels, varpi in cases:
+        res = solve_priority(levels, varpi, mode="exact")
+        worst = max(worst, max(float(np.abs(d.achieved - d.requested).max()) for d in res.levels[1:]))
+    assert worst > 1e-3
+
+
+def test_single_task_reduces_to_the_pseudo_inverse_of_eq_6(model: UamModel) -> None:
+    """With only the main task, v* = J_0^+ (Lambda sigma~ - Jbar_0 varpi) (eq. 6 with compensation)."""
+    rng = np.random.default_rng(33)
+    state = states(model, 1, seed=34)[0]
+    lvl = five_task_stack(model, state, rng)[0]
+    varpi = np.array([0.1, -0.2])
+    v = priority_velocity([lvl], varpi, mode="exact")
+    ref = np.linalg.pinv(np.asarray(lvl.J)) @ (lvl.requested_rate() - np.asarray(lvl.Jbar) @ varpi)
+    np.testing.assert_allclose(v, ref, atol=1e-12)
+
+
+def test_robust_mode_keeps_the_main_task_exact_with_weights_and_one_compensated_level(
+        cases: list[tuple[list[Level], np.ndarray]]) -> None:
+    """S.3.4/S.3.6: row normalisation, DLS and clamps below level 0 and W = diag(1,1,1,1,10..) keep (7)."""
+    W = [1, 1, 1, 1] + [10] * 6
+    for levels, varpi in cases:
+        res = solve_priority(levels, varpi, weights=W, clamp=0.05)
+        np.testing.assert_allclose(res.levels[0].achieved, res.levels[0].requested, atol=1e-9)
+        assert all(d.contribution_norm <= 0.05 * np.sqrt(10) + 1e-12 for d in res.levels[1:])
+
+
+def test_robust_lower_level_compensation_is_off_by_default(cases: list[tuple[list[Level], np.ndarray]]) -> None:
+    """comp_levels = 1 (S.3.7): varpi still cancels on level 0 but no longer on the lower levels."""
+    levels, varpi = cases[0]
+    dv = priority_velocity(levels, varpi) - priority_velocity(levels, np.zeros(2))
+    assert np.abs(np.asarray(levels[0].J) @ dv + np.asarray(levels[0].Jbar) @ varpi).max() < 1e-9
+    assert np.abs(np.asarray(levels[1].J) @ dv + np.asarray(levels[1].Jbar) @ varpi).max() > 1e-6
+    dv_all = (priority_velocity(levels, varpi, comp_levels=len(levels), clamp=None, dls_eps=0.0)
+              - priority_velocity(levels, np.zeros(2), comp_levels=len(levels), clamp=None, dls_eps=0.0))
+    for lvl in levels:
+        assert np.abs(np.asarray(lvl.J) @ dv_all + np.asarray(lvl.Jbar) @ varpi).max() < 1e-9
+
+
+def test_dependent_lower_task_gets_no_contribution_and_rank_is_reported() -> None:
+    """A task inside the row space of the higher ones has J N = 0: no blow-up, rank 0 in the diagnostics."""
+    rng = np.random.default_rng(35)
+    J0 = rng.normal(size=(2, 10))
+    dependent = (rng.normal(size=2) @ J0).reshape(1, 10)
+    levels = [Level(J0, np.zeros((2, 2)), [1.0, -1.0]), Level(dependent, np.zeros((1, 2)), [5.0])]
+    for mode in ("exact", "robust"):
+        res = solve_priority(levels, [0.1, 0.1], mode=mode)  # type: ignore[arg-type]
+        assert np.all(np.isfinite(res.v))
+        assert res.levels[1].rank == 0 and res.levels[1].sigma_min < 1e-9
+        np.testing.assert_allclose(res.levels[0].achieved, [1.0, -1.0], atol=1e-9)
+
+
+def test_robust_damping_bounds_a_near_singular_lower_level() -> None:
+    """S.3.4 item 3: as ||J_1 N|| -> 0 the exact inverse scales as 1/s, the damped one stays bounded."""
+    J0 = np.eye(10)[:2]
+    for s in (1e-2, 1e-4, 1e-6):
+        J1 = (np.eye(10)[0] + s * np.eye(10)[5]).reshape(1, 10)
+        levels = [Level(J0, np.zeros((2, 2)), [0.0, 0.0]), Level(J1, np.zeros((1, 2)), [0.1])]
+        exact = solve_priority(levels, [0, 0], mode="exact")
+        robust = solve_priority(levels, [0, 0], clamp=None)
+        assert np.linalg.norm(exact.v) == pytest.approx(0.1 / s, rel=1e-6)
+        assert np.linalg.norm(robust.v) < 2.0 and robust.levels[1].damped
+
+
+def test_dead_zone_rows_are_dropped_in_robust_mode() -> None:
+    """Rows flagged satisfied neither move the robot nor constrain lower levels (S.3.4 item 2)."""
+    J0 = np.eye(10)[:2]
+    lvl = Level(J0, np.zeros((2, 2)), [0.3, 0.2], satisfied=[False, True])
+    res = solve_priority([lvl, Level(np.eye(10)[1:2], np.zeros((1, 2)), [0.05])], [0, 0])
+    np.testing.assert_allclose(res.v[0:2], [0.3, 0.05])
+    assert res.levels[0].rows == 1
+
+
+def test_shape_and_option_errors_are_input_errors() -> None:
+    """Inconsistent rows, an empty stack, an unknown mode or variant are reported as InputError."""
+    good = Level(np.eye(10)[:1], np.zeros((1, 2)), [0.0])
+    with pytest.raises(InputError):
+        priority_velocity([Level(np.eye(10)[:2], np.zeros((1, 2)), [0.0, 0.0])], [0, 0])
+    with pytest.raises(InputError):
+        priority_velocity([], [0, 0])
+    with pytest.raises(InputError):
+        priority_velocity([good], [0, 0], mode="fast")  # type: ignore[arg-type]
+    with pytest.raises(InputError):
+        priority_velocity([good], [0, 0], variant="chiaverini")  # type: ignore[arg-type]

@@ -1,0 +1,280 @@
+"""The hierarchical task-priority law with roll/pitch compensation, eqs. (13)-(16) (MATH.md S.3).
+
+Input: a stack of levels, highest priority first, each with ``J_i`` (mu_i, n), ``Jbar_i``
+(mu_i, 2) and a requested rate ``r_i = Lambda_i sigma~_i (+ feed-forward)``, and the measured
+uncontrolled rates ``varpi`` (2,). The algorithm of MATH.md S.3.1::
+
+    N <- I_n; v_reg <- 0; Jbar_c <- 0 (n x 2)
+    for i = 0..eta:
+        A  <- J_i N                       # N = N_{0|...|i-1}, augmented projector (15)-(16)
+        paper (13):  v_reg <- v_reg + A^+ r_i
+        SS:          v_reg <- v_reg + A^+ (r_i - J_i v_reg)
+        Jbar_c <- A^+ Jbar_i + (I - A^+ J_i) Jbar_c          # (14)
+        N <- I - J_aug^+ J_aug with J_aug = [J_0; ...; J_i]
+    v* = v_reg - Jbar_c varpi
+
+``mode="exact"`` is that, with Moore-Penrose inverses (singular-value truncation, rtol 1e-10)
+and no clamp: the properties of MATH.md S.3.2 hold to rounding. ``mode="robust"`` (default)
+adds the regularisation of MATH.md S.3.4/S.3.6/S.3.7: exact row normalisation, dropping rows
+flagged satisfied (dead-zone), no damping on level 0, variable-damping least squares on the
+projected Jacobians of lower levels, a clamp on each lower-level contribution, varpi
+compensation on the first ``comp_levels`` levels only, and optional joint-rate weighting.
+Every regularisation of level i lives in ``range(N_{0..i-1})``, so higher levels stay exact.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from uamtool.errors import InputError
+from uamtool.geometry import Array
+
+__all__ = ["Level", "LevelDiagnostics", "PriorityResult", "priority_velocity", "solve_priority"]
+
+Mode = Literal["exact", "robust"]
+Variant = Literal["paper", "siciliano-slotine"]
+
+
+@dataclass(frozen=True, slots=True)
+class Level:
+    """One priority level of the stack.
+
+    Attributes:
+        J: (mu, n) task Jacobian w.r.t. ``v = [o_b_dot, omega_z, q_dot]``.
+        Jbar: (mu, 2) Jacobian w.r.t. ``varpi = [omega_x, omega_y]``.
+        error: (mu,) ``sigma~ = sigma* - sigma``.
+        gain: ``lambda`` (scalar) or ``Lambda`` ((mu,) diagonal or (mu, mu)), 1/s.
+        feedforward: (mu,) optional; the requested rate is ``Lambda sigma~ - feedforward``
+            (pass ``dsigma/dt`` of a moving target, MATH.md S.3.8).
+        rate: (mu,) optional; when given it replaces ``Lambda sigma~ - feedforward`` (e.g. the
+            cruise-saturated rate of S.3.8).
+        satisfied: (mu,) optional booleans; in robust mode these rows are dropped (the
+            dead-zone of MATH.md S.3.4 item 2).
+        name: label for the diagnostics.
+    """
+
+    J: ArrayLike
+    Jbar: ArrayLike
+    error: ArrayLike
+    gain: float | ArrayLike = 1.0
+    feedforward: ArrayLike | None = None
+    rate: ArrayLike | None = None
+    satisfied: ArrayLike | None = None
+    name: str = ""
+
+    def requested_rate(self) -> Array:
+        """``r_i`` (mu,): ``rate`` if given, else ``Lambda sigma~ - feedforward``."""
+        if self.rate is not None:
+            return np.asarray(self.rate, dtype=float).reshape(-1)
+        err = np.asarray(self.error, dtype=float).reshape(-1)
+        g = self.gain
+        if isinstance(g, (int, float)):
+            r = g * err
+        else:
+            g = np.asarray(g, dtype=float)
+            r = g @ err if g.ndim == 2 else g * err
+        if self.feedforward is not None:
+            r = r - np.asarray(self.feedforward, dtype=float).reshape(-1)
+        return r
+
+
+@dataclass(frozen=True, slots=True)
+class LevelDiagnostics:
+    """What the law did at one level.
+
+    Attributes:
+        name: the level's name.
+        rows: rows used (after the dead-zone).
+        rank: numerical rank of the projected Jacobian ``J_i N`` (normalised rows in robust mode).
+        sigma_min: smallest singular value of ``J_i N`` (normalised rows in robust mode; for a
+            scalar task, the sine of the angle between J_i and the higher tasks' row space),
+            0 when no row is left.
+        requested: (mu,) requested rate ``r_i`` (task units per s).
+        achieved: (mu,) ``J_i v* + Jbar_i varpi`` of the final command.
+        damped: whether damping acted (a singular value below ``dls_eps``).
+        clamped: whether the contribution clamp acted.
+        contribution_norm: ``||c_i||`` of the level's regulation contribution after the clamp.
+    """
+
+    name: str
+    rows: int
+    rank: int
+    sigma_min: float
+    requested: Array
+    achieved: Array
+    damped: bool
+    clamped: bool
+    contribution_norm: float
+
+
+@dataclass(frozen=True, slots=True)
+class PriorityResult:
+    """Command and per-level diagnostics of :func:`solve_priority`."""
+
+    v: Array
+    levels: tuple[LevelDiagnostics, ...] = field(default_factory=tuple)
+
+
+def priority_velocity(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mode: Mode = "robust",
+                      variant: Variant = "paper", **options: object) -> Array:
+    """The command ``v*`` (n,) of eqs. (13)-(16); see :func:`solve_priority` for the options."""
+    return solve_priority(levels, varpi, mode=mode, variant=variant, **options).v  # type: ignore[arg-type]
+
+
+def solve_priority(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mode: Mode = "robust",
+                   variant: Variant = "paper", *, comp_levels: int | None = None, clamp: float | None = 0.2,
+                   dls_eps: float = 0.05, dls_max: float = 0.05, rank_rtol: float = 1e-10,
+                   weights: ArrayLike | None = None, diagnostics: bool = True) -> PriorityResult:
+    """Hierarchical task-priority velocity with varpi compensation (eqs. 13-16, MATH.md S.3.1).
+
+    Args:
+        levels: the stack, highest priority first. All J have the same n columns.
+        varpi: (2,) measured ``[omega_x, omega_y]`` in the world frame (rad/s).
+        mode: ``"exact"``: Moore-Penrose inverses with singular-value truncation (rtol
+            ``rank_rtol``), compensation on every level, no normalisation, damping, clamp or
+            weighting (the unit tests of MATH.md S.3.2). ``"robust"``: the regularisation of
+            MATH.md S.3.4 (see the module docstring).
+        variant: ``"paper"`` (eq. 13) or ``"siciliano-slotine"`` (MATH.md S.3.3, which also
+            removes the higher->lower coupling of independent tasks).
+        comp_levels: compensate varpi (recursion 14) on the first ``comp_levels`` levels only.
+            None means every level in exact mode and 1 (the main task) in robust mode
+            (MATH.md S.3.7).
+        clamp: robust mode: ``c_i <- c_i min(1, clamp/||c_i||)`` for levels >= 1 (SI units of v);
+            None disables it.
+        dls_eps: robust mode: singular values of the normalised ``J_i N`` (i >= 1) below this
+            get variable damping ``d^2 = (1 - (s/eps)^2) dls_max^2``.
+        dls_max: robust mode: the maximum damping factor.
+        rank_rtol: singular values below ``rank_rtol`` (times the largest row norm) count as 0
+            for the inverses and the augmented projector.
+        weights: robust mode: (n,) positive diagonal W of ``min v^T W v`` (MATH.md S.3.6),
+            e.g. 10 on the joint rates; None means W = I.
+        diagnostics: whether to fill :attr:`PriorityResult.levels`.
+
+    Returns:
+        The :class:`PriorityResult` with ``v`` (n,).
+
+    Raises:
+        InputError: on inconsistent shapes or an unknown mode/variant.
+    """
+    if mode not in ("exact", "robust"):
+        raise InputError(f"priority law: mode must be 'exact' or 'robust', got {mode!r}")
+    if variant not in ("paper", "siciliano-slotine"):
+        raise InputError(f"priority law: variant must be 'paper' or 'siciliano-slotine', got {variant!r}")
+    if not levels:
+        raise InputError("priority law: the stack is empty")
+    exact = mode == "exact"
+    ss = variant == "siciliano-slotine"
+    w = np.asarray(varpi, dtype=float).reshape(2)
+    n = np.asarray(levels[0].J).shape[-1]
+    if comp_levels is None:
+        ncomp = len(levels) if exact else 1
+    else:
+        ncomp = int(comp_levels)
+    scale = None
+    if weights is not None and not exact:
+        scale = 1.0 / np.sqrt(np.asarray(weights, dtype=float).reshape(n))  # v = W^-1/2 v~
+    Q = np.zeros((n, 0))  # orthonormal basis of the row space of J_aug (robust); N = I - Q Q^T
+    N = np.eye(n)
+    J_aug: list[Array] = []
+    v = np.zeros(n)
+    Jbc = np.zeros((n, 2))
+    work: list[tuple[str, Array, Array, Array, int, int, float, bool, bool, float]] = []
+    for i, lvl in enumerate(levels):
+        J = np.asarray(lvl.J, dtype=float).reshape(-1, n)
+        Jb = np.asarray(lvl.Jbar, dtype=float).reshape(-1, 2)
+        r = lvl.requested_rate()
+        if J.shape[0] != Jb.shape[0] or J.shape[0] != r.shape[0]:
+            raise InputError(f"priority law: level {i} ({lvl.name}): J {J.shape}, Jbar {Jb.shape} and rate "
+                             f"{r.shape} disagree on the number of rows")
+        J0, Jb0, r0 = J, Jb, r
+        if scale is not None:
+            J = J * scale
+        if not exact:
+            keep = np.ones(J.shape[0], dtype=bool) if lvl.satisfied is None else ~np.asarray(lvl.satisfied, bool)
+            norms = np.sqrt(np.einsum("ij,ij->i", J, J))
+            keep &= norms > 1e-300
+            if not keep.all():
+                J, Jb, r, norms = J[keep], Jb[keep], r[keep], norms[keep]
+            J = J / norms[:, None]
+            Jb = Jb / norms[:, None]
+            r = r / norms
+        rows = J.shape[0]
+        if rows == 0:
+            work.append((lvl.name, J0, Jb0, r0, 0, 0, 0.0, False, False, 0.0))
+            continue
+        A = J if i == 0 else (J - (J @ Q) @ Q.T if not exact else J @ N)
+        Ainv, svals, Vr, damped = _inverse(A, damp=(not exact and i > 0), eps=dls_eps, dmax=dls_max,
+                                           rtol=rank_rtol * max(1.0, float(np.abs(J).max())))
+        rank = Vr.shape[1]
+        c = Ainv @ (r - J @ v if ss else r)
+        clamped = False
+        if not exact and i > 0 and clamp is not None:
+            cn = math.sqrt(float(c @ c))
+            if cn > clamp:
+                c *= clamp / cn
+                clamped = True
+        v = v + c
+        if i < ncomp:
+            AJ = Ainv @ J
+            Jbc = Ainv @ Jb + Jbc - AJ @ Jbc
+        if exact:
+            J_aug.append(J)
+            Ja = np.vstack(J_aug)
+            _, s, Vt = np.linalg.svd(Ja, full_matrices=False)
+            Vk = Vt[s > rank_rtol * max(float(s[0]) if s.size else 0.0, 1e-300)]
+            N = np.eye(n) - Vk.T @ Vk
+        elif rank:
+            Q = np.hstack((Q, Vr))
+        work.append((lvl.name, J0, Jb0, r0, rows, rank, float(svals.min()) if svals.size else 0.0, damped, clamped,
+                     math.sqrt(float(c @ c))))
+    v = v - Jbc @ w
+    if scale is not None:
+        v = v * scale
+    if not diagnostics:
+        return PriorityResult(v)
+    diags = tuple(LevelDiagnostics(name, rows, rank, smin, r0, J0 @ v + Jb0 @ w, damped, clamped, cn)
+                  for (name, J0, Jb0, r0, rows, rank, smin, damped, clamped, cn) in work)
+    return PriorityResult(v, diags)
+
+
+def _inverse(A: Array, damp: bool, eps: float, dmax: float, rtol: float) -> tuple[Array, Array, Array, bool]:
+    """``(A^+, singular values, V_r, damped)``: truncated or variable-damping inverse of A (mu, n).
+
+    ``V_r`` (n, rank) spans the row space of A above the rank threshold; per singular value s
+    the inverse uses ``1/s`` (s > rtol, else 0), or with ``damp`` ``s/(s^2 + d^2)`` with
+    ``d^2 = (1 - (s/eps)^2) dmax^2`` for s < eps (MATH.md S.3.4 item 3).
+    """
+    if A.shape[0] == 1:
+        a = A[0]
+        s = math.sqrt(float(a @ a))
+        svals = np.array([s])
+        if s <= rtol:
+            return np.zeros((A.shape[1], 1)), svals, np.zeros((A.shape[1], 0)), damp
+        u = a / s
+        inv_s, damped = _inv_sv(s, damp, eps, dmax)
+        return (u * inv_s).reshape(-1, 1), svals, u.reshape(-1, 1), damped
+    U, svals, Vt = np.linalg.svd(A, full_matrices=False)
+    keep = svals > rtol
+    inv = np.zeros_like(svals)
+    damped = False
+    for k, s in enumerate(svals):
+        if keep[k]:
+            inv[k], dk = _inv_sv(float(s), damp, eps, dmax)
+            damped |= dk
+        else:
+            damped |= damp
+    Vr = Vt[keep].T
+    return (Vt.T * inv) @ U.T, svals, Vr, damped
+
+
+def _inv_sv(s: float, damp: bool, eps: float, dmax: float) -> tuple[float, bool]:
+    """``1/s``, or the variable-damping ``s/(s^2 + d^2)`` (and whether it damped)."""
+    if damp and s < eps:
+        d2 = (1.0 - (s / eps) ** 2) * dmax * dmax
+        return s / (s * s + d2), True
+    return 1.0 / s, False

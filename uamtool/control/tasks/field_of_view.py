@@ -1,0 +1,88 @@
+"""Camera field-of-view task on the normalised image plane, eqs. (26)-(31), corrected (MATH.md S.2.3)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from uamtool.control.tasks.base import TaskValue, task_frame
+from uamtool.errors import InputError
+from uamtool.model import UamModel, UamState
+
+__all__ = ["FieldOfView", "MIN_DEPTH"]
+
+#: Depth (m) below which a point is treated as at this depth in the interaction matrix, so
+#: that a point at or behind the image plane never produces inf/NaN.
+MIN_DEPTH = 1e-3
+
+
+class FieldOfView:
+    r"""Keep the marker centroid near ``s_c*`` in the image: ``sigma_c = e_c^T e_c`` (eq. 27).
+
+    ``p^c = R_c^T (p - o_c)`` is the observed point (the 3-D centroid of the markers from the
+    pose estimate) in the camera optical frame, ``s_c = [x^c/z^c, y^c/z^c]`` (eq. 26) and
+    ``e_c = s_c* - s_c`` (dimensionless). With the interaction matrices of eqs. (29)-(30),
+    ``L_p = [[-1/z, 0, X/z], [0, -1/z, Y/z]]`` and
+    ``L_o = [[XY, -(1+X^2), Y], [1+Y^2, -XY, -X]]``, the camera mount ``(t_bc, R_bc)``,
+    ``R_c = R_b R_bc`` and the lever arm ``A_w = L_o R_c^T - L_p R_c^T S(R_b t_bc)``:
+
+    * ``J_c = -2 e_c^T [L_p R_c^T, A_w e_z, O_(2 x nu)]`` (1, n),
+    * ``Jbar_c = -2 e_c^T A_w [e_x e_y]`` (1, 2).
+
+    Errata (MATH.md S.2.3, S.7 items 4 and 13): eqs. (28) and (31) carry the wrong overall
+    sign (ratio -1, divergent if used) and omit the lever-arm term
+    ``-L_p R_c^T S(R_b t_bc)`` that the simulated 0.5 m camera offset needs. The paper's
+    figures call this error e_s.
+
+    Args:
+        desired: ``s_c*`` on the normalised image plane; Section VI uses ``(0, -0.1)``.
+    """
+
+    name = "fov"
+
+    def __init__(self, desired: ArrayLike = (0.0, -0.1)) -> None:
+        self.desired = np.array(desired, dtype=float).reshape(2)
+
+    def evaluate(self, model: UamModel, state: UamState, p_cam_centroid: ArrayLike | None = None,
+                 p_world_centroid: ArrayLike | None = None) -> TaskValue:
+        """Evaluate the task for a static observed point.
+
+        Args:
+            model: the UAM (its camera mount ``T_body_cam``).
+            state: the state.
+            p_cam_centroid: (3,) the point in the optical frame of ``model.camera_pose(state)``
+                (m), as measured.
+            p_world_centroid: (3,) alternatively, the point in the world (m).
+
+        Returns:
+            The :class:`TaskValue` (mu = 1); ``error`` is ``e_c`` (2,).
+
+        Raises:
+            InputError: if neither or both points are given.
+        """
+        if (p_cam_centroid is None) == (p_world_centroid is None):
+            raise InputError("FieldOfView.evaluate needs exactly one of p_cam_centroid or p_world_centroid")
+        frame = task_frame(model, state)
+        T_bc = model.description.camera.T_body_cam
+        R_c = frame.R_world_body @ T_bc[0:3, 0:3]
+        t_w = frame.R_world_body @ T_bc[0:3, 3]  # R_b t_bc
+        if p_cam_centroid is None:
+            p = R_c.T @ (np.asarray(p_world_centroid, dtype=float) - state.position - t_w)
+        else:
+            p = np.asarray(p_cam_centroid, dtype=float).reshape(3)
+        z = max(float(p[2]), MIN_DEPTH)
+        X, Y = p[0] / z, p[1] / z
+        e = self.desired - np.array([X, Y])
+        ex, ey = float(e[0]), float(e[1])
+        iz = 1.0 / z
+        # h_p = -2 e^T L_p, h_o = -2 e^T L_o (rows, camera frame)
+        h_p = np.array([2.0 * ex * iz, 2.0 * ey * iz, -2.0 * iz * (ex * X + ey * Y)])
+        h_o = -2.0 * np.array([ex * X * Y + ey * (1.0 + Y * Y), -ex * (1.0 + X * X) - ey * X * Y, ex * Y - ey * X])
+        g_ob = R_c @ h_p
+        g_w = R_c @ h_o + np.cross(t_w, g_ob)  # -a^T S(t) = (t x a)^T for a row a
+        n = 4 + model.dof
+        J = np.zeros((1, n))
+        J[0, 0:3] = g_ob
+        J[0, 3] = g_w[2]
+        sigma = ex * ex + ey * ey
+        return TaskValue(self.name, sigma, np.array([sigma]), J, g_w[0:2].reshape(1, 2), e, np.zeros(1))

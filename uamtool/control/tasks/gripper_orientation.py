@@ -1,0 +1,99 @@
+"""Gripper orientation task with the quaternion error, eqs. (22)-(25), corrected (MATH.md S.2.2)."""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from uamtool.control.tasks.base import TaskValue, task_frame
+from uamtool.geometry import Array, matrix_to_quat
+from uamtool.model import UamModel, UamState
+
+__all__ = ["GripperOrientation", "OrientationError", "orientation_error"]
+
+
+class OrientationError(NamedTuple):
+    """Quaternion orientation error (eq. 22).
+
+    Attributes:
+        e_o: (3,) vector part of ``Q* (x) Q_e^-1`` (the error expressed in the world frame).
+        delta_eta: scalar part ``eta_e eta* + eps_e . eps*``.
+        J_qO: (3, nu) ``R_b J_O^b``.
+    """
+
+    e_o: Array
+    delta_eta: float
+    J_qO: Array
+
+    @property
+    def angle(self) -> float:
+        """Rotation angle ``theta~ = 2 atan2(||e_o||, |delta_eta|)`` in [0, pi] (rad)."""
+        return 2.0 * math.atan2(math.sqrt(float(self.e_o @ self.e_o)), abs(self.delta_eta))
+
+
+def orientation_error(model: UamModel, state: UamState, q_target: Array,
+                      T_world_ee: ArrayLike | None = None) -> OrientationError:
+    """Eq. (22): ``e_o = eta_e eps* - eta* eps_e - S(eps*) eps_e`` and ``delta_eta``.
+
+    Args:
+        model: the UAM.
+        state: the state.
+        q_target: (4,) unit quaternion (w, x, y, z) of ``R_e*``.
+        T_world_ee: optional measured gripper pose; otherwise ``R_e = R_b R_e^b(q)``.
+    """
+    frame = task_frame(model, state)
+    R = frame.R_world_body
+    R_e = R @ frame.arm.T_body_ee[0:3, 0:3] if T_world_ee is None else np.asarray(T_world_ee, dtype=float)[0:3, 0:3]
+    q_e = matrix_to_quat(R_e)
+    eta_e, eps_e = q_e[0], q_e[1:4]
+    eta_d, eps_d = q_target[0], q_target[1:4]
+    e_o = eta_e * eps_d - eta_d * eps_e - np.cross(eps_d, eps_e)
+    delta_eta = float(eta_e * eta_d + eps_e @ eps_d)
+    return OrientationError(e_o, delta_eta, R @ frame.arm.J_body_ee[3:6])
+
+
+class GripperOrientation:
+    r"""Scalar orientation task ``sigma_o = e_o^T e_o = 1 - delta_eta^2 = sin^2(theta~/2)`` (eq. 23).
+
+    With ``R_e_dot = S(omega_e) R_e`` and ``omega_e = omega + J_qO q_dot`` (world frame),
+    ``e_o_dot = -1/2 (delta_eta I_3 + S(e_o)) omega_e`` and hence, exactly,
+    ``sigma_o_dot = -delta_eta e_o^T omega_e``:
+
+    * ``J_o = -delta_eta e_o^T [O_3, e_z, J_qO]`` (1, n),
+    * ``Jbar_o = -delta_eta e_o^T [e_x e_y]`` (1, 2).
+
+    Erratum (MATH.md S.2.2, S.7 item 3): the paper's eqs. (24)-(25), ``2 e_o^T [...]``, equal the
+    true Jacobian times ``-2/delta_eta`` (wrong sign, factor 2, missing delta_eta); used
+    literally they diverge whenever ``delta_eta > 0``. Double cover: ``sigma_o`` and ``J_o``
+    contain only ``e_o^T e_o`` and ``delta_eta e_o``, both invariant under
+    ``(e_o, delta_eta) -> (-e_o, -delta_eta)``, so no hemisphere handling is needed here;
+    ``error`` is reported hemisphere-fixed (``delta_eta >= 0``, shortest rotation).
+
+    Args:
+        target: (3, 3) desired gripper orientation ``R_e*`` (world).
+    """
+
+    name = "orientation"
+
+    def __init__(self, target: ArrayLike) -> None:
+        self.target = np.array(target, dtype=float).reshape(3, 3)
+        self.q_target = matrix_to_quat(self.target)
+
+    def evaluate(self, model: UamModel, state: UamState, T_world_ee: ArrayLike | None = None) -> TaskValue:
+        """Evaluate; ``T_world_ee`` is an optional measured gripper pose (Section V-A).
+
+        Returns:
+            The :class:`TaskValue` (mu = 1); ``error`` is ``e_o`` with ``delta_eta >= 0``.
+        """
+        err = orientation_error(model, state, self.q_target, T_world_ee)
+        g_w = -err.delta_eta * err.e_o  # d sigma / d omega_e
+        n = 4 + err.J_qO.shape[1]
+        J = np.zeros((1, n))
+        J[0, 3] = g_w[2]
+        J[0, 4:] = g_w @ err.J_qO
+        sigma = float(err.e_o @ err.e_o)
+        e = -err.e_o if err.delta_eta < 0.0 else err.e_o
+        return TaskValue(self.name, sigma, np.array([sigma]), J, g_w[0:2].reshape(1, 2), e, np.zeros(1))

@@ -1,0 +1,73 @@
+"""Gripper position task, eqs. (18)-(21) of the paper, corrected as in MATH.md S.2.1."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from uamtool.control.tasks.base import TaskValue, task_frame
+from uamtool.geometry import Array
+from uamtool.model import UamModel, UamState
+
+__all__ = ["GripperPosition"]
+
+
+class GripperPosition:
+    r"""Scalar gripper-position task ``sigma_p = e_p^T e_p`` (eq. 18), ``e_p = o_e* - o_e``.
+
+    With ``r_e = R_b o_e^b(q)`` (EE position relative to O_b, in the world) and
+    ``J_qP = R_b J_P^b`` (eq. 20), the gripper moves as
+    ``o_e_dot = o_b_dot - S(r_e) omega + J_qP q_dot`` (omega in the world frame), so
+
+    * ``J_p = -2 e_p^T [I_3, -S(r_e) e_z, J_qP]`` (1, n),
+    * ``Jbar_p = 2 e_p^T S(r_e) [e_x e_y]`` (1, 2),
+    * ``dsigma_dt = 2 e_p . o_e*_dot`` for a moving target (MATH.md S.3.8).
+
+    Erratum (MATH.md S.2.1, S.7 item 2): the paper's eq. (19) prints the ``o_b_dot`` and
+    ``q_dot`` blocks with the wrong sign (ratio -1 to the truth); its omega_z column and
+    eq. (21) are right. Used literally, (19) makes the position error diverge.
+
+    Args:
+        target: (3,) desired gripper position ``o_e*`` in the world (m).
+        target_velocity: (3,) ``o_e*_dot`` (m/s) of a moving target, for the feed-forward.
+    """
+
+    name = "position"
+
+    def __init__(self, target: ArrayLike, target_velocity: ArrayLike | None = None) -> None:
+        self.target = np.array(target, dtype=float).reshape(3)
+        self.target_velocity = None if target_velocity is None else np.array(target_velocity, dtype=float).reshape(3)
+
+    def evaluate(self, model: UamModel, state: UamState, T_world_ee: ArrayLike | None = None) -> TaskValue:
+        """Evaluate the task.
+
+        Args:
+            model: the UAM.
+            state: the state x.
+            T_world_ee: (4, 4) measured gripper pose (the hybrid scheme of Section V-A). When
+                given, ``e_p`` uses the measured position; the Jacobian always uses the arm
+                kinematics. When None, ``o_e = o_b + R_b o_e^b(q)``.
+
+        Returns:
+            The :class:`TaskValue` (mu = 1); ``error`` is ``e_p`` (m).
+        """
+        e, r_e, J_qP = position_error(model, state, self.target, T_world_ee)
+        g_w = 2.0 * np.cross(e, r_e)  # d sigma / d omega: 2 e^T S(r_e) = 2 (e x r_e)^T
+        n = 4 + J_qP.shape[1]
+        J = np.empty((1, n))
+        J[0, 0:3] = -2.0 * e
+        J[0, 3] = g_w[2]
+        J[0, 4:] = -2.0 * (e @ J_qP)
+        ff = 0.0 if self.target_velocity is None else 2.0 * float(e @ self.target_velocity)
+        sigma = float(e @ e)
+        return TaskValue(self.name, sigma, np.array([sigma]), J, g_w[0:2].reshape(1, 2), e, np.array([ff]))
+
+
+def position_error(model: UamModel, state: UamState, target: Array,
+                   T_world_ee: ArrayLike | None) -> tuple[Array, Array, Array]:
+    """``(e_p, r_e, J_qP)``: the error (3,), ``R_b o_e^b`` (3,) and ``R_b J_P^b`` (3, nu)."""
+    frame = task_frame(model, state)
+    R = frame.R_world_body
+    r_e = R @ frame.arm.T_body_ee[0:3, 3]
+    o_e = state.position + r_e if T_world_ee is None else np.asarray(T_world_ee, dtype=float)[0:3, 3]
+    return target - o_e, r_e, R @ frame.arm.J_body_ee[0:3]

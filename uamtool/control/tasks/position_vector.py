@@ -1,0 +1,47 @@
+"""3-D (vector) gripper position task, MATH.md S.2.6 (not in the paper)."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from uamtool.control.tasks.base import TaskValue
+from uamtool.control.tasks.gripper_position import position_error
+from uamtool.geometry import skew
+from uamtool.model import UamModel, UamState
+
+__all__ = ["GripperPositionVector"]
+
+
+class GripperPositionVector:
+    r"""Vector position task ``sigma = e_p`` (3 rows), recommended near convergence.
+
+    ``e_p_dot = -o_b_dot + S(r_e) omega - J_qP q_dot + o_e*_dot``, so
+    ``J = [-I_3, S(r_e) e_z, -J_qP]`` (3, n), ``Jbar = S(r_e) [e_x e_y]`` (3, 2) and
+    ``dsigma_dt = o_e*_dot``. Drive it with the rate ``-(lambda/2) e_p`` so that ``||e_p||``
+    has the time constant of the scalar task ``sigma_dot = -lambda sigma`` of eq. (7). It has no
+    direction singularity at ``e_p = 0`` and fixes the tangential freedom of the scalar task
+    (MATH.md S.3.4-S.3.5). Verified in MATH.md S.2.7 to 2e-10.
+
+    Args:
+        target: (3,) ``o_e*`` in the world (m).
+        target_velocity: (3,) ``o_e*_dot`` (m/s).
+    """
+
+    name = "position_vector"
+
+    def __init__(self, target: ArrayLike, target_velocity: ArrayLike | None = None) -> None:
+        self.target = np.array(target, dtype=float).reshape(3)
+        self.target_velocity = None if target_velocity is None else np.array(target_velocity, dtype=float).reshape(3)
+
+    def evaluate(self, model: UamModel, state: UamState, T_world_ee: ArrayLike | None = None) -> TaskValue:
+        """Evaluate; ``T_world_ee`` is an optional measured gripper pose (see GripperPosition)."""
+        e, r_e, J_qP = position_error(model, state, self.target, T_world_ee)
+        S = skew(r_e)
+        n = 4 + J_qP.shape[1]
+        J = np.empty((3, n))
+        J[:, 0:3] = -np.eye(3)
+        J[:, 3] = S[:, 2]
+        J[:, 4:] = -J_qP
+        ff = np.zeros(3) if self.target_velocity is None else self.target_velocity.copy()
+        return TaskValue(self.name, float(e @ e), e.copy(), J, S[:, 0:2].copy(), e, ff)
