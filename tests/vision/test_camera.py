@@ -1,0 +1,112 @@
+"""Pinhole + plumb_bob camera (eq. 1) and ROS camera_info YAML / CameraInfo messages."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from uamtool.errors import InputError
+from uamtool.vision import PinholeCamera
+
+K = np.array([[525.0, 0.0, 319.5], [0.0, 520.0, 239.5], [0.0, 0.0, 1.0]])
+D = np.array([-0.28, 0.07, 0.0002, 1.7e-5, 0.01])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-0.6, 0.6), st.floats(-0.45, 0.45), st.floats(0.2, 5.0))
+def test_project_then_back_project_returns_the_point(x, y, z):
+    """Back-projection at the true depth inverts projection, with and without distortion."""
+    for cam in (PinholeCamera(K, np.zeros(5)), PinholeCamera(K, D)):
+        p = np.array([[x * z, y * z, z]])
+        uv = cam.project(p)
+        np.testing.assert_allclose(cam.back_project(uv, z), p, atol=1e-7 * z)
+
+
+def test_projection_matches_eq1_and_opencv():
+    """Eq. (1): s = [x/z, y/z]; pixels = K [distort(s), 1], as cv2.projectPoints."""
+    import cv2
+
+    rng = np.random.default_rng(0)
+    p = np.column_stack([rng.uniform(-0.5, 0.5, (50, 2)), rng.uniform(0.5, 3, 50)])
+    cam = PinholeCamera(K, D)
+    ref = cv2.projectPoints(p, np.zeros(3), np.zeros(3), K, D)[0].reshape(-1, 2)
+    np.testing.assert_allclose(cam.project(p), ref, atol=1e-9)
+    np.testing.assert_allclose(PinholeCamera(K).project(p), (p[:, :2] / p[:, 2:]) @ K[:2, :2].T + K[:2, 2])
+
+
+def test_camera_info_yaml_round_trip():
+    cam = PinholeCamera(K, D, 640, 480, "front")
+    back = PinholeCamera.from_yaml(cam.to_yaml(), "x.yaml")
+    np.testing.assert_array_equal(back.K, cam.K)
+    np.testing.assert_array_equal(back.distortion, cam.distortion)
+    assert (back.width, back.height, back.name) == (640, 480, "front")
+
+
+ROS_YAML = """image_width: 1280
+image_height: 720
+camera_name: raspicam
+camera_matrix:
+  rows: 3
+  cols: 3
+  data: [1276.7, 0, 634.9, 0, 1274.3, 379.8, 0, 0, 1]
+distortion_model: plumb_bob
+distortion_coefficients:
+  rows: 1
+  cols: 5
+  data: [0.1465, -0.2847, 0.0013, -0.0043, 0]
+rectification_matrix:
+  rows: 3
+  cols: 3
+  data: [1, 0, 0, 0, 1, 0, 0, 0, 1]
+projection_matrix:
+  rows: 3
+  cols: 4
+  data: [1276.7, 0, 634.9, 0, 0, 1274.3, 379.8, 0, 0, 0, 1, 0]
+"""
+
+
+def test_camera_calibration_parsers_yaml_is_read():
+    cam = PinholeCamera.from_yaml(ROS_YAML, "raspicam.yaml")
+    assert cam.fx == 1276.7 and cam.cy == 379.8 and cam.width == 1280 and cam.distortion[0] == 0.1465
+
+
+@pytest.mark.parametrize("bad, message", [
+    (ROS_YAML.replace("rows: 3\n  cols: 3\n  data: [1276.7, 0, 634.9, 0, 1274.3, 379.8, 0, 0, 1]",
+                      "rows: 2\n  cols: 3\n  data: [1276.7, 0, 634.9, 0, 1274.3, 379.8]"), "camera_matrix is 2x3, expected 3x3"),
+    (ROS_YAML.replace("data: [0.1465, -0.2847, 0.0013, -0.0043, 0]", "data: [0.1465, -0.2847, 0.0013]")
+     .replace("cols: 5", "cols: 3"), "distortion_coefficients has 3 values"),
+    (ROS_YAML.replace("cols: 5", "cols: 4"), "says 1x4 but has 5 values"),
+    ("camera_matrix: [1, 2", "not valid YAML"),
+    ("image_width: 3\n", "missing camera_matrix"),
+    ("!!python/object/apply:os.system ['echo pwned']", "not valid YAML"),
+])
+def test_bad_camera_yaml_names_the_file_and_the_field(bad, message):
+    with pytest.raises(InputError) as exc:
+        PinholeCamera.from_yaml(bad, "calib/cam.yaml")
+    assert str(exc.value).startswith("calib/cam.yaml: ") and message in str(exc.value)
+
+
+def test_opencv_filestorage_yaml_is_read(external):
+    text = (external / "opencv_contrib_aruco" / "tutorial_camera_params.yml").read_text()
+    cam = PinholeCamera.from_yaml(text, "tutorial_camera_params.yml")
+    assert cam.fx == pytest.approx(628.158) and cam.cy == pytest.approx(260.908)
+    assert cam.distortion[2] == pytest.approx(0.00754589)
+
+
+def test_from_camera_info_accepts_ros1_and_ros2_field_names():
+    ros1 = SimpleNamespace(K=K.reshape(-1).tolist(), D=D.tolist(), width=640, height=480, distortion_model="plumb_bob",
+                           header=SimpleNamespace(frame_id="cam_optical"))
+    ros2 = {"k": K.reshape(-1), "d": D, "width": 640, "height": 480, "distortion_model": "plumb_bob"}
+    for msg in (ros1, ros2):
+        cam = PinholeCamera.from_camera_info(msg)
+        np.testing.assert_array_equal(cam.K, K)
+        np.testing.assert_array_equal(cam.distortion, D)
+    assert PinholeCamera.from_camera_info(ros1).name == "cam_optical"
+    with pytest.raises(InputError, match="equidistant"):
+        PinholeCamera.from_camera_info({"k": K.reshape(-1), "d": D, "distortion_model": "equidistant"})
+    with pytest.raises(InputError, match="9 values"):
+        PinholeCamera.from_camera_info({"k": [1, 2, 3]})
