@@ -83,6 +83,8 @@ def build_world(
     desc: VehicleDescription,
     T_world_objects: dict[str, Array] | None = None,
     timestep: float = 0.001,
+    floor_height: float = 0.0,
+    carried: dict[str, Array] | None = None,
 ) -> World:
     """Generate the MJCF of the vehicle, its arm, camera and the placed objects.
 
@@ -91,6 +93,9 @@ def build_world(
         T_world_objects: pose of each object of ``desc.objects`` in the world; objects not
             given are left out.
         timestep: physics step in s (the attitude loop runs at this rate).
+        floor_height: z of the floor plane (m).
+        carried: objects held in the gripper, each with its pose ``T_ee_obj`` in the EE frame
+            (the plugging bar of Section VII); they move with the gripper and have no mass.
     """
     T_world_objects = T_world_objects or {}
     arm, cam = desc.arm, desc.camera
@@ -137,7 +142,10 @@ def build_world(
         )
         palm = ('<geom type="box" pos="0 0 0.015" size="0.012 0.04 0.006" rgba="0.9 0.6 0.1 1" '
                 'contype="0" conaffinity="0" group="1" mass="0"/>')
-        return f'<site name="ee" {_pose_attrs(T)} size="0.005"/><body name="gripper" {_pose_attrs(T)}>{palm}{fingers}</body>'
+        held = "".join(_object_xml(name, desc.objects[name], T_ee_obj, assets, tex_xml, massless=True)
+                       for name, T_ee_obj in (carried or {}).items())
+        return (f'<site name="ee" {_pose_attrs(T)} size="0.005"/>'
+                f'<body name="gripper" {_pose_attrs(T)}>{palm}{fingers}{held}</body>')
 
     # --- camera: MuJoCo cameras look along -z with y up; the optical frame has z forward, y down
     R_body_mjcam = cam.T_body_cam[:3, :3] @ rotx(math.pi)
@@ -197,7 +205,7 @@ def build_world(
   </asset>
   <worldbody>
     <light directional="true" pos="0 0 5" dir="0 0 -1" diffuse="0.6 0.6 0.6" castshadow="false"/>
-    <geom name="floor" type="plane" size="20 20 0.1" material="floor"/>
+    <geom name="floor" type="plane" pos="0 0 {floor_height:.17g}" size="20 20 0.1" material="floor"/>
     {base_xml}
     {objects_xml}
   </worldbody>
@@ -211,8 +219,9 @@ def build_world(
     return World(xml=xml, assets=assets, rotor_positions=rotor_pos, rotor_spin=spin)
 
 
-def _object_xml(name: str, obj: ObjectDescription, T_world_obj: Array, assets: dict[str, bytes], tex_xml: list[str]) -> str:
-    """A static object: its box and one textured quad per marker, slightly above the marker plane."""
+def _object_xml(name: str, obj: ObjectDescription, T_parent_obj: Array, assets: dict[str, bytes], tex_xml: list[str],
+                massless: bool = False) -> str:
+    """An object: its box and one textured quad per marker, slightly above the marker plane."""
     quads = []
     for m in obj.markers:
         tex = f"{name}_marker{m.id}"
@@ -222,7 +231,8 @@ def _object_xml(name: str, obj: ObjectDescription, T_world_obj: Array, assets: d
         half = 0.5 * m.size * (1.0 + 2.0 * MARKER_BORDER)
         T = m.T_obj_marker @ make_transform(np.eye(3), [0.0, 0.0, 0.0005])
         quads.append(f'<geom name="{tex}" type="plane" {_pose_attrs(T)} size="{half:.17g} {half:.17g} 0.001" '
-                     f'material="{tex}" contype="0" conaffinity="0"/>')
-    return (f'<body name="{name}" {_pose_attrs(T_world_obj)}>'
-            f'<geom name="{name}" type="box" size="{_vec(0.5 * obj.size)}" rgba="0.7 0.7 0.72 1"/>'
+                     f'material="{tex}" contype="0" conaffinity="0" mass="0"/>')
+    box_extra = ' mass="0" contype="0" conaffinity="0"' if massless else ""
+    return (f'<body name="{name}" {_pose_attrs(T_parent_obj)}>'
+            f'<geom name="{name}" type="box" size="{_vec(0.5 * obj.size)}" rgba="0.7 0.7 0.72 1"{box_extra}/>'
             f'{"".join(quads)}</body>')

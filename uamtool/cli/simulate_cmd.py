@@ -1,0 +1,72 @@
+"""``uamtool simulate``: the full controller in closed loop in MuJoCo."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from uamtool.cli._common import progress_enabled, reports_errors
+
+
+def register(app: typer.Typer) -> None:
+    app.command("simulate")(simulate)
+
+
+@reports_errors
+def simulate(
+    scenario: Annotated[str, typer.Option("--scenario", "-s", help="grasp, plug, or a scenario TOML file.")] = "grasp",
+    stack: Annotated[str, typer.Option("--stack", help="Task stack 1..4 of Section VI, or 'all'.")] = "all",
+    vision: Annotated[str, typer.Option("--vision", help="rendered (MuJoCo image + ArUco) or ideal (projected corners).")] = "rendered",
+    seed: Annotated[int, typer.Option("--seed", help="Seed of every noise source.")] = 0,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="Run folder (default runs/<scenario>-<time>).")] = None,
+    rerun: Annotated[bool, typer.Option("--rerun", help="Also write scene.rrd (Rerun) per run.")] = False,
+    no_record: Annotated[bool, typer.Option("--no-record", help="Do not write recording.mcap.")] = False,
+    duration: Annotated[float | None, typer.Option("--duration", help="Override the scenario's duration (s).")] = None,
+) -> None:
+    """Fly a scenario (Section VI grasp / Section VII plug) with each task stack and record everything."""
+    from uamtool.errors import InputError
+    from uamtool.sim.run import simulate as run_simulation
+    from uamtool.sim.scenario import load_scenario
+
+    if vision not in ("rendered", "ideal"):
+        raise InputError(f"--vision must be 'rendered' or 'ideal', got {vision!r}")
+    sc = load_scenario(scenario)
+    if duration is not None:
+        sc = sc.with_overrides({"duration": duration})
+    stacks = list(sc.stacks) if stack == "all" else [stack]
+    for s in stacks:
+        if s not in sc.stacks:
+            raise InputError(f"--stack {s!r}: scenario {sc.name!r} defines stacks {', '.join(sc.stacks)} (or 'all')")
+    out = out or Path("runs") / f"{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    results = _run_with_progress(run_simulation, sc, stacks, out, vision, seed, not no_record, rerun)
+    for run_dir, summary in results:
+        status = "done" if summary.done else "NOT done"
+        print(f"{run_dir}: {status} at t={summary.t_end:.2f} s, {summary.frames} frames, "
+              f"{summary.real_time_factor:.1f}x real time")
+
+
+def _run_with_progress(fn, sc, stacks, out, vision, seed, record, rerun):  # noqa: ANN001, ANN202
+    if not progress_enabled():
+        return fn(sc, stacks, out, vision=vision, seed=seed, record=record, rerun=rerun)
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(TextColumn("[bold]stack {task.fields[stack]}"), BarColumn(),
+                  TextColumn("t = {task.completed:5.1f} / {task.total:.0f} s"),
+                  TextColumn("{task.fields[rtf]:5.1f}x real time"), TimeElapsedColumn()) as bar:
+        tasks: dict[str, int] = {}
+        starts: dict[str, float] = {}
+
+        def progress(label: str, t: float, total: float) -> None:
+            if label not in tasks:
+                tasks[label] = bar.add_task("", total=total, stack=label, rtf=0.0)
+                starts[label] = time.perf_counter()
+            wall = time.perf_counter() - starts[label]
+            bar.update(tasks[label], completed=t, rtf=t / wall if wall > 0 else 0.0)
+
+        results = fn(sc, stacks, out, vision=vision, seed=seed, record=record, rerun=rerun, progress=progress)
+        for label, task in tasks.items():
+            bar.update(task, completed=bar.tasks[task].total)
+        return results

@@ -1,0 +1,143 @@
+"""The per-frame pipeline shared by ``simulate`` and ``replay`` (DESIGN.md "The pipeline").
+
+For each camera frame: detect markers → multi-marker PnP (``T_cam_obj``) → compose with the
+camera extrinsics and the measured base pose (``T_world_obj``, the markers' 3-D centroid) →
+ϖ from the gyro (``ω_world = R_world_body ω_body``, ``ϖ = ω_world[0:2]``, the one place this
+conversion happens) → the task-priority controller → a :class:`StepResult`. Pure: no I/O, no
+clock other than ``time.perf_counter`` for the stage durations.
+
+Simulate and replay feed the same :class:`Pipeline` object type with the same
+:class:`FrameInputs`; given the same inputs they produce the same numbers.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from uamtool.geometry import Array, matrix_to_rpy
+from uamtool.model import UamModel, UamState
+
+__all__ = ["FrameInputs", "Pipeline", "StepResult"]
+
+
+@dataclass
+class FrameInputs:
+    """What the pipeline needs for one camera frame.
+
+    Attributes:
+        t: frame time (s).
+        T_world_body: measured base pose (mocap/odometry), 4x4.
+        q: measured arm joint positions (rad).
+        omega_body: body angular rate from the IMU gyro, averaged over the frame interval (rad/s, in B).
+        image: the camera image (gray or BGR), or None when ``detections`` are given (ideal vision)
+            or no image is available (marker lost).
+        detections: already-detected markers (``uamtool.vision.MarkerDetections``), instead of an image.
+    """
+
+    t: float
+    T_world_body: Array
+    q: Array
+    omega_body: Array
+    image: NDArray[Any] | None = None
+    detections: Any = None
+
+
+@dataclass
+class StepResult:
+    """What one pipeline step produced; drivers record it, metrics and reports read it."""
+
+    t: float
+    state: UamState
+    varpi: Array
+    pose: Any  # uamtool.vision.PoseEstimate or None
+    detections: Any
+    T_world_obj: Array | None
+    output: Any  # uamtool.control.ControlOutput
+    durations: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def command(self) -> Array:
+        return self.output.command
+
+    @property
+    def vision_ok(self) -> bool:
+        return self.T_world_obj is not None
+
+    def row(self, stack: str) -> dict[str, Any]:
+        """One ``timeseries.parquet`` row with DESIGN.md's column names."""
+        out = self.output
+        v = out.command
+        nu = self.state.q.size
+        row: dict[str, Any] = {
+            "t": self.t,
+            "stack": stack,
+            "phase": out.phase,
+            "active_tasks": ",".join(out.active_tasks),
+            "e_p_norm": out.e_p_norm,
+            "e_o_norm": out.e_o_norm,
+            "e_o_deg": out.e_o_deg,
+            "e_s_norm": out.e_s_norm,
+            "e_g_norm": out.e_g_norm,
+            "joint_limit_distance": out.joint_limit_distance,
+            "cmd_vx": v[0], "cmd_vy": v[1], "cmd_vz": v[2], "cmd_wz": v[3],
+            **{f"cmd_dq{i + 1}": v[4 + i] for i in range(nu)},
+            "vision_ok": self.vision_ok,
+            "n_markers": 0 if self.pose is None else int(self.pose.n_markers),
+            "vision_reason": "" if self.pose is None else self.pose.reason,
+            "varpi_x": self.varpi[0], "varpi_y": self.varpi[1],
+            "base_x": self.state.position[0], "base_y": self.state.position[1], "base_z": self.state.position[2],
+            "base_roll": self.state.rpy[0], "base_pitch": self.state.rpy[1], "base_yaw": self.state.rpy[2],
+            **{f"q{i + 1}": self.state.q[i] for i in range(nu)},
+            "gripper_close": bool(out.gripper_close),
+            "done": bool(out.done),
+            "holding": bool(getattr(out, "holding", False)),
+        }
+        return row
+
+
+class Pipeline:
+    """Estimator + controller, called once per camera frame by every driver.
+
+    Args:
+        model: the UAM model (camera extrinsics ``T_body_cam`` come from its description unless given).
+        estimator: a ``uamtool.vision.ObjectPoseEstimator`` for the observed object.
+        controller: a ``uamtool.control.Controller``.
+        T_body_cam: camera-to-body extrinsics overriding the description's (e.g. from ``calib``).
+    """
+
+    def __init__(self, model: UamModel, estimator: Any, controller: Any, T_body_cam: Array | None = None) -> None:
+        self.model = model
+        self.estimator = estimator
+        self.controller = controller
+        self.T_body_cam = model.T_body_cam if T_body_cam is None else np.asarray(T_body_cam, dtype=float)
+        self.centroid_obj = np.asarray(estimator.model.centroid(), dtype=float)
+
+    def step(self, inputs: FrameInputs) -> StepResult:
+        """Run detection → pose → control on one frame."""
+        t0 = time.perf_counter()
+        detections, pose = None, None
+        if inputs.image is not None:
+            detections, pose = self.estimator.estimate(inputs.image)
+        elif inputs.detections is not None:
+            detections = inputs.detections
+            pose = self.estimator.estimate_from_detections(detections)
+        t1 = time.perf_counter()
+        T_world_body = np.asarray(inputs.T_world_body, dtype=float)
+        R = T_world_body[:3, :3]
+        state = UamState(T_world_body[:3, 3], matrix_to_rpy(R), inputs.q)
+        varpi = (R @ np.asarray(inputs.omega_body, dtype=float))[:2]
+        T_world_obj = None
+        p_centroid = None
+        if pose is not None and pose.ok:
+            T_world_obj = T_world_body @ self.T_body_cam @ pose.T_cam_obj
+            p_centroid = T_world_obj[:3, :3] @ self.centroid_obj + T_world_obj[:3, 3]
+        output = self.controller.step(inputs.t, state, varpi, T_world_obj, p_centroid)
+        t2 = time.perf_counter()
+        detect = 0.0 if pose is None else float(pose.t_detect_s)
+        durations = {"detect": detect, "pose": max(0.0, (t1 - t0) - detect), "control": t2 - t1}
+        return StepResult(inputs.t, state, varpi, pose, detections, T_world_obj, output, durations)

@@ -1,0 +1,70 @@
+"""``uamtool simulate`` as a library call: run stacks of a scenario and write their run directories."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from uamtool.record.run_writer import RunWriter, write_group_manifest
+from uamtool.sim.recording import RunSink
+from uamtool.sim.scenario import Scenario
+from uamtool.sim.simulation import Simulation, SimulationSummary, Vision
+
+__all__ = ["simulate"]
+
+Progress = Callable[[str, float, float], None]  # stack label, sim time, scenario duration
+
+
+def simulate(scenario: Scenario, stacks: Sequence[str], out: str | Path, *, vision: Vision = "rendered", seed: int = 0,
+             record: bool = True, rerun: bool = False, progress: Progress | None = None) -> list[tuple[Path, SimulationSummary]]:
+    """Run each stack of ``scenario`` and write ``out`` (one run directory, or ``stack-N/`` each).
+
+    With more than one stack, ``out/stack-<label>/`` holds each run and ``out/manifest.json``
+    lists them (DESIGN.md). Returns each run folder with its summary.
+    """
+    out = Path(out)
+    results: list[tuple[Path, SimulationSummary]] = []
+    config = {"scenario": scenario.raw, "scenario_source": scenario.source, "vision": vision, "stacks": list(stacks)}
+    for label in stacks:
+        run_dir = out / f"stack-{label}" if len(stacks) > 1 else out
+        sim = Simulation(scenario, stack=label, vision=vision, seed=seed)
+        with RunWriter(run_dir, kind="simulate", config={**config, "stack": label, "tasks": list(scenario.stacks[label])},
+                       seed=seed, inputs=[] if scenario.source.startswith("<") else [scenario.source],
+                       dof=sim.model.dof) as run:
+            rec = run.recorder(metadata={"scenario": scenario.name, "stack": label, "seed": str(seed), "vision": vision}) \
+                if record else None
+            scene = None
+            if rerun:
+                from uamtool.viz import SceneLogger
+
+                scene = SceneLogger(run_dir / "scene.rrd", sim.model)
+            sink = RunSink(sim, run, rec, scene)
+
+            def tick(t: float, _frame_wall_s: float, label: str = label) -> None:
+                if progress is not None:
+                    progress(label, t, scenario.duration)
+
+            summary = sim.run(sink, tick)
+            if scene is not None:
+                scene.close()
+            run.close(extra={"summary": _summary_doc(summary, sink)})
+        results.append((run_dir, summary))
+    if len(stacks) > 1:
+        write_group_manifest(out, [p for p, _ in results], kind="simulate", config=config, seed=seed)
+    return results
+
+
+def _summary_doc(s: SimulationSummary, sink: RunSink) -> dict[str, Any]:
+    return {
+        "t_end": s.t_end,
+        "done": s.done,
+        "done_at": s.outcome.get("done_at"),
+        "frames": s.frames,
+        "physics_steps": s.physics_steps,
+        "wall_s": s.wall_s,
+        "real_time_factor": s.real_time_factor,
+        "frames_without_pose": sink.lost_frames,
+        "frames_thrust_saturated": sink.saturated_frames,
+        "min_joint_limit_distance": sink.min_jl,
+    }

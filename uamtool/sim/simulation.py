@@ -1,0 +1,253 @@
+"""The closed loop: MuJoCo physics → simulated sensors → the shared Pipeline → flight and arm control.
+
+:class:`Simulation` owns the clock. Physics and the attitude loop run at ``physics_dt`` (1 kHz);
+the IMU, motion capture and joint encoders sample at their rates with their noise and latency;
+at each camera frame the camera is rendered offscreen (``vision="rendered"``) or the ground-truth
+marker corners are projected with pixel noise (``vision="ideal"``), and the frame goes through
+:class:`uamtool.pipeline.Pipeline` exactly as ``uamtool replay`` runs it. The law's command goes
+to the flight controller (``[ȯ_b, ω_z]``) and the arm servos (``q̇``); roll and pitch come out of
+the dynamics and the gyro feeds them back as ϖ.
+
+Every step is reported to an optional ``sink`` (the recorder, the run writer, the Rerun logger).
+Same scenario, stack and seed → the same numbers.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal, Protocol
+
+import numpy as np
+
+from uamtool.geometry import Array, invert, make_transform, quat_to_matrix
+from uamtool.model import UamModel
+from uamtool.pipeline import FrameInputs, Pipeline, StepResult
+from uamtool.sim.plant import GroundTruth, Plant
+from uamtool.sim.scenario import InitialConditions, Scenario
+from uamtool.sim.sensors import DelayedSensor
+from uamtool.sim.world import build_world
+
+__all__ = ["FrameRecord", "SimSink", "Simulation", "SimulationSummary", "Vision"]
+
+Vision = Literal["rendered", "ideal"]
+
+
+@dataclass
+class FrameRecord:
+    """Everything known at one camera frame: the pipeline's result plus the simulator's truth."""
+
+    result: StepResult
+    image: Any
+    truth: GroundTruth
+    T_world_obj_true: Array
+    thrust_saturated: bool
+    occluded: bool
+    wall_s: float
+
+
+class SimSink(Protocol):
+    """Receives the simulator's streams (all optional to implement)."""
+
+    def sensor(self, kind: str, t: float, value: Any) -> None: ...
+    def frame(self, rec: FrameRecord) -> None: ...
+
+
+@dataclass
+class SimulationSummary:
+    """How a run ended."""
+
+    t_end: float
+    done: bool
+    frames: int
+    physics_steps: int
+    wall_s: float
+    render_s: float
+    outcome: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.t_end / self.wall_s if self.wall_s > 0 else math.inf
+
+
+class Simulation:
+    """One scenario, one task stack, one seed.
+
+    Args:
+        scenario: the validated scenario.
+        stack: a key of ``scenario.stacks`` ("1".."4").
+        vision: ``"rendered"`` (MuJoCo offscreen image → ArUco detection) or ``"ideal"``
+            (projected ground-truth corners with ``sensors.pixel_noise`` px noise).
+        seed: seeds every noise source.
+    """
+
+    def __init__(self, scenario: Scenario, stack: str = "1", vision: Vision = "rendered", seed: int = 0) -> None:
+        from uamtool.control import build_controller
+        from uamtool.vision import ObjectPoseEstimator, ObjectModel, PinholeCamera
+
+        if stack not in scenario.stacks:
+            from uamtool.errors import ConfigError
+
+            raise ConfigError(f"{scenario.source}: stack {stack!r} is not defined (stacks: {', '.join(scenario.stacks)})")
+        self.scenario, self.stack, self.vision, self.seed = scenario, stack, vision, seed
+        self.model: UamModel = scenario.model()
+        desc = self.model.description
+        self.ic: InitialConditions = scenario.initial_conditions(self.model)
+        carried = None
+        if scenario.carried:
+            T_grasp_carried = invert(desc.objects[scenario.carried].T_obj_grasp)
+            carried = {scenario.carried: T_grasp_carried}
+        self.world = build_world(desc, {scenario.object: self.ic.T_world_obj}, timestep=scenario.physics_dt,
+                                 floor_height=scenario.floor_height, carried=carried)
+        self.plant = Plant(self.model, self.world)
+        self.plant.reset(self.ic.state)
+        self.camera = PinholeCamera.from_description(desc.camera)
+        self.object_model = ObjectModel.from_description(desc.objects[scenario.object])
+        self.estimator = ObjectPoseEstimator(self.camera, self.object_model)
+        self.controller = build_controller(self.model, scenario, stack, self.ic)
+        self.pipeline = Pipeline(self.model, self.estimator, self.controller)
+        self.rng = np.random.default_rng(seed)
+        s = scenario.sensors
+        self.imu: DelayedSensor[tuple[Array, Array]] = DelayedSensor(s.imu)
+        self.mocap: DelayedSensor[Array] = DelayedSensor(s.mocap)
+        self.joints: DelayedSensor[Array] = DelayedSensor(s.joints)
+        self.gyro_bias = self.rng.normal(0.0, s.imu.bias, 3) if s.imu.bias > 0 else np.zeros(3)
+        self.frame_period = 1.0 / desc.camera.rate_hz
+        self._renderer: Any = None
+        self._gyro_sum = np.zeros(3)
+        self._gyro_n = 0
+        self._occlusions = [tuple(map(float, w)) for w in scenario.faults.get("occlude", [])]
+
+    # -- sensors ---------------------------------------------------------------------------
+    def _sample_sensors(self, t: float, truth: GroundTruth, sink: SimSink | None) -> None:
+        s = self.scenario.sensors
+        d = self.plant.d
+        if self.imu.due(t):
+            gyro = truth.omega_body + self.gyro_bias + self.rng.normal(0.0, s.imu.noise, 3)
+            accel = d.sensordata[3:6] + self.rng.normal(0.0, s.accel.noise, 3)
+            self.imu.push(t, (gyro, accel))
+            self._gyro_sum += gyro
+            self._gyro_n += 1
+            if sink is not None:
+                sink.sensor("imu", t, (gyro, accel))
+        if self.mocap.due(t):
+            p = truth.position + self.rng.normal(0.0, s.mocap.noise, 3)
+            dR = _small_rotation(self.rng.normal(0.0, s.mocap.angle_noise, 3))
+            T = make_transform(dR @ truth.R_world_body, p)
+            self.mocap.push(t, T)
+            if sink is not None:
+                sink.sensor("mocap", t, T)
+                sink.sensor("groundtruth_base", t, make_transform(truth.R_world_body, truth.position))
+        if self.joints.due(t):
+            q = truth.q + self.rng.normal(0.0, s.joints.noise, truth.q.shape)
+            self.joints.push(t, q)
+            if sink is not None:
+                sink.sensor("joints", t, (q, truth.q_dot))
+
+    def _render(self) -> Any:
+        import mujoco
+
+        if self._renderer is None:
+            cam = self.model.description.camera
+            self._renderer = mujoco.Renderer(self.plant.m, cam.height, cam.width)
+        r = self._renderer
+        r.update_scene(self.plant.d, camera="camera")
+        r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        import cv2
+
+        return cv2.cvtColor(r.render(), cv2.COLOR_RGB2GRAY)  # mono8: what is detected is what is recorded
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # -- the loop --------------------------------------------------------------------------
+    def run(self, sink: SimSink | None = None, progress: Callable[[float, float], None] | None = None) -> SimulationSummary:
+        """Run until the mission is done or ``scenario.duration``; returns the summary."""
+        wall0 = time.perf_counter()
+        render_s = 0.0
+        plant = self.plant
+        duration = self.scenario.duration
+        next_frame = 0.0
+        frames = steps = 0
+        done = False
+        last_output: Any = None
+        done_at: float | None = None
+        try:
+            while plant.time < duration - 1e-9:
+                t = plant.time
+                truth = plant.truth()
+                self._sample_sensors(t, truth, sink)
+                if t + 1e-9 >= next_frame:
+                    w0 = time.perf_counter()
+                    rec = self._frame(t, truth)
+                    render_s += rec.wall_s
+                    plant.command(rec.result.command)
+                    if rec.result.output.gripper_close and not plant.gripper_closed:
+                        plant.close_gripper(True)
+                    if sink is not None:
+                        sink.frame(rec)
+                    last_output = rec.result.output
+                    frames += 1
+                    next_frame += self.frame_period
+                    if progress is not None:
+                        progress(t, time.perf_counter() - w0)
+                    if last_output.done and done_at is None:
+                        done_at = t
+                    if done_at is not None and t >= done_at + 0.5:  # let the gripper close, then stop
+                        done = True
+                        break
+                plant.step()
+                steps += 1
+        finally:
+            self.close()
+        wall = time.perf_counter() - wall0
+        return SimulationSummary(t_end=plant.time, done=done, frames=frames, physics_steps=steps, wall_s=wall,
+                                 render_s=render_s, outcome={"done_at": done_at})
+
+    def _frame(self, t: float, truth: GroundTruth) -> FrameRecord:
+        w0 = time.perf_counter()
+        mocap = self.mocap.latest(t)
+        joints = self.joints.latest(t)
+        T_world_body = mocap[1] if mocap is not None else make_transform(truth.R_world_body, truth.position)
+        q = joints[1] if joints is not None else truth.q
+        omega = self._gyro_sum / self._gyro_n if self._gyro_n else truth.omega_body
+        self._gyro_sum[:] = 0.0
+        self._gyro_n = 0
+        occluded = any(a <= t < b for a, b in self._occlusions)
+        image = None
+        detections = None
+        T_world_obj_true = self.ic.T_world_obj
+        if self.vision == "rendered":
+            image = self._render()
+            if occluded:
+                image = np.full_like(image, 128)
+        else:
+            from uamtool.vision import MarkerDetections
+            from uamtool.vision.synthetic import project_marker_corners
+
+            T_world_cam = make_transform(truth.R_world_body, truth.position) @ self.model.T_body_cam
+            if occluded:
+                detections = MarkerDetections.empty()
+            else:
+                detections = project_marker_corners(self.camera, self.object_model, invert(T_world_cam) @ T_world_obj_true,
+                                                    noise_px=self.scenario.sensors.pixel_noise, rng=self.rng)
+        inputs = FrameInputs(t=t, T_world_body=T_world_body, q=q, omega_body=omega, image=image, detections=detections)
+        result = self.pipeline.step(inputs)
+        return FrameRecord(result=result, image=image, truth=truth, T_world_obj_true=T_world_obj_true,
+                           thrust_saturated=self.plant.flight.saturated, occluded=occluded,
+                           wall_s=time.perf_counter() - w0)
+
+
+def _small_rotation(rotvec: Array) -> Array:
+    """Rotation matrix of a small rotation vector (exact Rodrigues)."""
+    angle = float(np.linalg.norm(rotvec))
+    if angle < 1e-15:
+        return np.eye(3)
+    w, x, y, z = math.cos(angle / 2), *(np.sin(angle / 2) * rotvec / angle)
+    return quat_to_matrix([w, x, y, z])
+
