@@ -35,7 +35,7 @@ setup_os
 setup_venv
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 case "$cmd" in
-  run)  exec .venv/bin/uamtool --help "$@" ;;  # becomes `uamtool simulate` with the simulator (issue 5)
+  run)  exec .venv/bin/uamtool simulate "$@" ;;
   test) exec .venv/bin/python -m pytest -n 2 "$@" ;;
   setup) ;;
   *) echo "usage: ./dev.sh run|test|setup [ARGS...]" >&2; exit 2 ;;
