@@ -1,0 +1,290 @@
+"""``uamtool report``: one self-contained ``report.html`` (figures inline) for one or more runs.
+
+:func:`build_report` reads run directories (a ``simulate --stack all`` folder expands to its four
+stacks), computes the task outcomes, the object pose-error statistics (estimate vs ground truth,
+APE without alignment: both are in the world frame) and the timing statistics, draws the
+figures of :mod:`uamtool.report.figures` into ``<out>/figures/`` and writes ``<out>/report.html``
+with every PNG inlined as base64, so the page opens anywhere without its folder.
+"""
+
+from __future__ import annotations
+
+import base64
+import datetime as _dt
+import html
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uamtool.errors import InputError
+from uamtool.metrics import ape, associate, summarize_task_errors, timing_report
+from uamtool.metrics.pose_error import PoseErrorResult
+from uamtool.metrics.timing import normalize_stage_columns
+from uamtool.record.files import atomic_write
+from uamtool.report.run_dir import RunData, expand_runs, load_run
+
+__all__ = ["Report", "build_report", "object_pose_errors"]
+
+
+@dataclass
+class Report:
+    """What :func:`build_report` wrote."""
+
+    html: Path
+    figures: list[Path] = field(default_factory=list)
+    runs: list[RunData] = field(default_factory=list)
+    rerun: list[Path] = field(default_factory=list)
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+def object_pose_errors(run: RunData) -> tuple[PoseErrorResult, PoseErrorResult] | None:
+    """APE (translation, m; rotation angle, deg) of the object estimate vs ground truth, or None.
+
+    Stamps are associated within half a camera period; no alignment.
+    """
+    if run.estimate is None or run.groundtruth is None or len(run.estimate) == 0 or len(run.groundtruth) == 0:
+        return None
+    gt, est = associate(run.groundtruth, run.estimate, max_diff=0.5 * run.camera_period)
+    return ape(gt, est, "trans"), ape(gt, est, "angle_deg")
+
+
+def _is_plugging(run: RunData) -> bool:
+    ts = run.timeseries
+    if "phase" in ts.columns and ts["phase"].astype(str).str.contains("plug").any():
+        return True
+    cfg = run.manifest.get("config") or {}
+    return "plug" in str(cfg.get("scenario", "")).lower() or "plug" in str(cfg.get("mission", "")).lower()
+
+
+def _fmt(v: Any, digits: int = 4) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, (float, np.floating)):
+        if not np.isfinite(v):
+            return "–"
+        return f"{v:.{digits}g}"
+    return html.escape(str(v))
+
+
+def _table(headers: list[str], rows: list[list[Any]], cls: str = "") -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in headers)
+    body = "".join("<tr>" + "".join(f"<td>{_fmt(c)}</td>" for c in r) + "</tr>" for r in rows)
+    return f'<table class="{cls}"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
+
+
+def _img(path: Path, caption: str) -> str:
+    data = base64.b64encode(path.read_bytes()).decode("ascii")
+    name = html.escape(path.stem)
+    return (f'<figure id="fig-{name}"><img class="figure" data-name="{name}" alt="{html.escape(caption)}" '
+            f'src="data:image/png;base64,{data}"><figcaption>{html.escape(caption)}</figcaption></figure>')
+
+
+_CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:1.5em auto;max-width:1100px;color:#222}
+h1{font-size:1.5em}h2{font-size:1.2em;border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:1.6em}
+table{border-collapse:collapse;margin:.6em 0;font-size:.85em}th,td{border:1px solid #ccc;padding:.25em .5em;
+text-align:right}th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}
+figure{margin:1em 0}img.figure{max-width:100%;border:1px solid #eee}figcaption{font-size:.85em;color:#555}
+pre{background:#f7f7f7;padding:.6em;overflow:auto;font-size:.8em;max-height:30em}.warn{color:#a60}
+details{margin:.4em 0}
+"""
+
+
+def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rerun: bool = False) -> Report:
+    """Write ``report.html`` and ``figures/`` for the runs at ``paths``.
+
+    Args:
+        paths: run directories or multi-run folders.
+        out_dir: where to write; default the single path given, else ``./report``.
+        rerun: also write a Rerun recording of each run (``scene.rrd``, see :mod:`uamtool.viz`).
+
+    Raises:
+        InputError: a run directory is missing, incomplete, failed or malformed.
+    """
+    from uamtool.report import figures as F
+
+    if not paths:
+        raise InputError("give at least one run directory")
+    out = Path(out_dir) if out_dir is not None else (Path(paths[0]) if len(paths) == 1 else Path("report"))
+    runs = [load_run(p, label) for p, label in expand_runs([Path(p) for p in paths])]
+    fig_dir = out / "figures"
+    sections: list[str] = []
+    figs: list[Path] = []
+    summary: dict[str, Any] = {"runs": {}}
+
+    # Task outcomes ----------------------------------------------------------------------
+    rows = []
+    for r in runs:
+        s = summarize_task_errors(r.timeseries)
+        summary["runs"][r.label] = {"task": s.as_dict()}
+        rows.append([r.label, r.stack, r.manifest.get("kind", "–"), s.duration, s.final.get("e_p_norm"),
+                     s.final.get("e_o_deg"), s.final.get("e_s_norm"), s.final.get("e_g_norm"),
+                     s.min_joint_limit_distance, s.approach_end, s.time_to_converge.get("e_p_norm"),
+                     100.0 * s.vision_ok_fraction if np.isfinite(s.vision_ok_fraction) else None])
+    task_table = _table(["run", "stack", "kind", "duration [s]", "final ‖e_p‖ [m]", "final e_o [deg]",
+                         "final ‖e_s‖", "final ‖e_g‖ [m]", "min joint-limit dist.", "approach end [s]",
+                         "‖e_p‖<2 cm from [s]", "vision ok [%]"], rows, "tasks")
+    act_rows = []
+    for r in runs:
+        for task, ivs in summary["runs"][r.label]["task"]["activations"].items():
+            act_rows.append([r.label, task, len(ivs), sum(b - a for a, b in ivs),
+                             "; ".join(f"{a:.2f}–{b:.2f}" for a, b in ivs[:6]) + (" …" if len(ivs) > 6 else "")])
+    sections.append("<h2 id='tasks'>Task outcomes</h2>" + task_table
+                    + ("<h3>Task activation intervals</h3>"
+                       + _table(["run", "task", "intervals", "active [s]", "intervals [s]"], act_rows, "activations")
+                       if act_rows else ""))
+
+    # Paper panels ---------------------------------------------------------------------------
+    grasp = [r for r in runs if not _is_plugging(r)]
+    plug = [r for r in runs if _is_plugging(r)]
+    panel_html = []
+    if grasp:
+        p = F.plot_section6_panel(grasp, fig_dir / "section6_task_errors")
+        figs += p
+        panel_html.append(_img(p[0], "Section VI panel (paper Fig. 2 a–e): ‖e_p‖, orientation error, ‖e_s‖ with "
+                                     "its activation band, ‖e_g‖, normalised joint-limit distance; dashed: end of "
+                                     "the approach phase"))
+    if plug:
+        p = F.plot_section7_panel(plug, fig_dir / "section7_task_errors")
+        figs += p
+        panel_html.append(_img(p[0], "Section VII panel (paper Fig. 6 a–e) for the plugging run(s); dotted: end of "
+                                     "the approach phase"))
+    sections.append("<h2 id='panels'>Task errors</h2>" + "".join(panel_html))
+
+    # Object pose estimate vs ground truth ---------------------------------------------------
+    pose_rows, fig5, traj_err, traj_map, dist = [], [], [], [], {}
+    for r in runs:
+        try:
+            res = object_pose_errors(r)
+        except InputError as exc:
+            r.warnings.append(f"pose errors skipped: {exc}")
+            res = None
+        if res is None:
+            continue
+        tr, an = res
+        summary["runs"][r.label]["object_pose_error"] = {"translation_m": tr.as_dict(), "angle_deg": an.as_dict()}
+        pose_rows.append([r.label, tr.info["n_poses"], *(tr.stats[k] for k in ("rmse", "mean", "median", "std", "min",
+                                                                               "max")),
+                          *(an.stats[k] for k in ("rmse", "mean", "median", "max"))])
+        fig5.append((r.label, r.stack, tr.stamps, tr.error, an.error))
+        traj_err.append((r.label, tr.stamps, tr.error, tr.stats))
+        est_pos = r.estimate.positions if r.estimate is not None else np.zeros((0, 3))
+        gt_s, est_s = associate(r.groundtruth, r.estimate, max_diff=0.5 * r.camera_period)  # type: ignore[arg-type]
+        traj_map.append((r.label, est_s.positions if len(est_s) else est_pos, tr.error))
+        dist[r.label] = tr.error
+    pose_html = ""
+    if pose_rows:
+        pose_html += _table(["run", "pairs", "rmse [m]", "mean [m]", "median [m]", "std [m]", "min [m]", "max [m]",
+                             "rmse [deg]", "mean [deg]", "median [deg]", "max [deg]"], pose_rows, "pose")
+        for name, fn, args, cap in (
+            ("object_pose_error", F.plot_object_pose_error, (fig5,),
+             "Object position (a) and orientation (b) error of the vision estimate vs ground truth (paper Fig. 5)"),
+            ("pose_error_over_time", F.plot_error_over_time, (traj_err,), "Object position error over time"),
+            ("trajectory_colored_by_error", F.plot_trajectory_colored_by_error, (traj_map,),
+             "Estimated object positions coloured by their error"),
+            ("pose_error_distributions", F.plot_error_distributions, (dist,),
+             "Distribution of the object position error across runs (box, violin)"),
+        ):
+            p = fn(*args, fig_dir / name)
+            figs += p
+            pose_html += _img(p[0], cap)
+    else:
+        pose_html = "<p>No run has both poses/estimate.tum and poses/groundtruth.tum with matching stamps.</p>"
+    sections.append("<h2 id='pose'>Object pose estimate vs ground truth</h2>" + pose_html)
+
+    # Timing ---------------------------------------------------------------------------------
+    t_rows, s_rows, hist, reg, lat_rows = [], [], [], [], []
+    for r in runs:
+        timing = {c: r.timing[c].to_numpy() for c in r.timing.columns} if r.timing is not None else None
+        ts = {c: r.timeseries[c].to_numpy() for c in ("t", "log_time", "header_time") if c in r.timeseries.columns}
+        rep = timing_report(timing, ts, r.camera_period)
+        summary["runs"][r.label]["timing"] = rep
+        for st in rep.get("stages", []):
+            t_rows.append([r.label, st["stage"], st["n"], st["median_s"] * 1e3, st["p95_s"] * 1e3, st["p99_s"] * 1e3,
+                           st["max_s"] * 1e3, st["budget_s"] * 1e3, st["deadline_misses"]])
+        samp = rep.get("step_sampling") or rep.get("control_sampling")
+        if samp:
+            s_rows.append([r.label, samp["n"], samp["rate_hz"], samp["jitter_std_s"] * 1e3, samp["jitter_p99_s"] * 1e3,
+                           samp["dt_max_s"] * 1e3, samp["dropouts"], samp["missing_samples"]])
+        if "latency" in rep:
+            la = rep["latency"]
+            lat_rows.append([r.label, la["n"], la["median_s"] * 1e3, la["p95_s"] * 1e3, la["p99_s"] * 1e3,
+                             la["max_s"] * 1e3])
+        if timing is not None:
+            norm = normalize_stage_columns(timing)
+            hist.append((r.label, {k: v for k, v in norm.items() if k != "t"}))
+        stamps = timing["t"] if timing is not None and "t" in timing else ts.get("t")
+        if stamps is not None:
+            reg.append((r.label, stamps, r.camera_period))
+    tim_html = ""
+    if t_rows:
+        tim_html += _table(["run", "stage", "n", "median [ms]", "p95 [ms]", "p99 [ms]", "max [ms]", "budget [ms]",
+                            "deadline misses"], t_rows, "timing")
+    if s_rows:
+        tim_html += "<h3>Sampling regularity</h3>" + _table(
+            ["run", "samples", "rate [Hz]", "jitter std [ms]", "jitter p99 [ms]", "max Δt [ms]", "dropouts",
+             "missing samples"], s_rows, "sampling")
+    if lat_rows:
+        tim_html += "<h3>Header-vs-log latency</h3>" + _table(
+            ["run", "n", "median [ms]", "p95 [ms]", "p99 [ms]", "max [ms]"], lat_rows, "latency")
+    if hist:
+        p = F.plot_stage_latency_histogram(hist, runs[0].camera_period, fig_dir / "stage_latency")
+        figs += p
+        tim_html += _img(p[0], "Pipeline stage latency against the camera-period budget")
+    if reg:
+        p = F.plot_sampling_regularity(reg, fig_dir / "sampling_regularity")
+        figs += p
+        tim_html += _img(p[0], "Δt between steps; red crosses: dropouts (Δt > 1.5 periods)")
+    sections.append("<h2 id='timing'>Timing</h2>" + (tim_html or "<p>No timing data.</p>"))
+
+    # Rerun ----------------------------------------------------------------------------------
+    rrds: list[Path] = []
+    if rerun:
+        from uamtool.viz import from_run_dir
+
+        for r in runs:
+            target = out / "scene.rrd" if len(runs) == 1 else out / _safe(r.label) / "scene.rrd"
+            rrds.append(from_run_dir(r.path, target))
+        sections.append("<h2 id='rerun'>Rerun</h2><ul>" + "".join(
+            f"<li><code>{html.escape(str(p.relative_to(out) if p.is_relative_to(out) else p))}</code></li>"
+            for p in rrds) + "</ul><p>Open with <code>rerun FILE</code>.</p>")
+
+    # Manifests ------------------------------------------------------------------------------
+    man = []
+    for r in runs:
+        m = r.manifest
+        inputs = m.get("inputs") or []
+        man.append(f"<h3>{html.escape(r.label)}</h3><p><code>{html.escape(str(r.path))}</code> — kind "
+                   f"{_fmt(m.get('kind'))}, status {_fmt(m.get('status'))}, start {_fmt(m.get('start'))}, end "
+                   f"{_fmt(m.get('end'))}, seed {_fmt(m.get('seed'))}</p>"
+                   + "".join(f"<p class='warn'>{html.escape(w)}</p>" for w in r.warnings)
+                   + _details("config", m.get("config")) + _details("versions", m.get("versions"))
+                   + _details(f"inputs ({len(inputs)})", inputs) + _details("command", m.get("command")))
+    sections.append("<h2 id='manifest'>Manifests</h2>" + "".join(man))
+
+    title = "uamtool report: " + ", ".join(r.label for r in runs)
+    now = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
+    page = (f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+            f"<meta name='viewport' content='width=device-width, initial-scale=1'><style>{_CSS}</style></head><body>"
+            f"<h1>{html.escape(title)}</h1><p>{len(runs)} run(s), generated {now} by uamtool. Figures are made "
+            "from the run files alone.</p>" + "".join(sections) + "</body></html>")
+    out.mkdir(parents=True, exist_ok=True)
+    target = out / "report.html"
+    with atomic_write(target, encoding="utf-8") as f:
+        f.write(page)
+    summary["figures"] = [str(p) for p in figs]
+    return Report(html=target, figures=figs, runs=runs, rerun=rrds, summary=summary)
+
+
+def _details(name: str, value: Any) -> str:
+    if value in (None, {}, []):
+        return ""
+    text = value if isinstance(value, str) else json.dumps(value, indent=2, default=str)
+    return f"<details><summary>{html.escape(name)}</summary><pre>{html.escape(text)}</pre></details>"
+
+
+def _safe(label: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in label)

@@ -1,0 +1,150 @@
+"""Reading run directories (DESIGN.md "Run directory") for reports, metrics and Rerun.
+
+A run directory holds ``manifest.json`` (``"status": "complete"`` once whole),
+``timeseries.parquet``, optionally ``timing.parquet`` and ``poses/{estimate,groundtruth}.tum``.
+A multi-run folder (``simulate --stack all``) has a top ``manifest.json`` whose ``runs`` list
+names the sub-directories (``[{"path": "stack-1", "status": ...}, ...]``).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from uamtool.errors import InputError
+from uamtool.metrics.trajectory import Trajectory
+
+__all__ = ["RunData", "RunDirError", "expand_runs", "load_run", "read_manifest"]
+
+#: The timeseries columns the report needs (the rest of DESIGN.md's list is optional here).
+NEEDED_COLUMNS = ("t",)
+
+
+class RunDirError(InputError):
+    """A run directory is missing, incomplete, failed or malformed."""
+
+
+@dataclass
+class RunData:
+    """One run, read from its directory."""
+
+    path: Path
+    label: str
+    manifest: dict[str, Any]
+    timeseries: Any  # pandas.DataFrame
+    timing: Any | None = None  # pandas.DataFrame
+    estimate: Trajectory | None = None
+    groundtruth: Trajectory | None = None
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def stack(self) -> str:
+        ts = self.timeseries
+        if "stack" in ts.columns and len(ts):
+            return str(ts["stack"].iloc[0])
+        cfg = self.manifest.get("config") or {}
+        return str(cfg.get("stack", self.label))
+
+    @property
+    def camera_period(self) -> float:
+        """1 / camera rate from the manifest config (``camera_rate_hz``), default 25 Hz (the paper's)."""
+        cfg = self.manifest.get("config") or {}
+        cam = cfg.get("camera") if isinstance(cfg.get("camera"), dict) else {}
+        for rate in (cfg.get("camera_rate_hz"), cam.get("rate_hz"), self.manifest.get("camera_rate_hz")):
+            try:
+                if rate and float(rate) > 0:
+                    return 1.0 / float(rate)
+            except (TypeError, ValueError):
+                continue
+        return 1.0 / 25.0
+
+
+def read_manifest(path: Path) -> dict[str, Any]:
+    mp = path / "manifest.json"
+    if not path.exists():
+        raise RunDirError(f"{path}: no such run directory")
+    if not path.is_dir():
+        raise RunDirError(f"{path}: not a folder (give a run directory holding manifest.json)")
+    if not mp.is_file():
+        raise RunDirError(f"{path}: no manifest.json, so this is not a run directory (or the run never started)")
+    try:
+        doc = json.loads(mp.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise RunDirError(f"{mp}:{exc.lineno}: not valid JSON ({exc.msg}); the run may have been interrupted") from None
+    if not isinstance(doc, dict):
+        raise RunDirError(f"{mp}: expected a JSON object")
+    return doc
+
+
+def expand_runs(paths: list[Path] | list[str]) -> list[tuple[Path, str]]:
+    """Run directories to read, with labels: a multi-run folder expands to its listed runs."""
+    out: list[tuple[Path, str]] = []
+    for p in map(Path, paths):
+        doc = read_manifest(p)
+        runs = doc.get("runs")
+        if isinstance(runs, list) and runs:
+            for r in runs:
+                rel = r.get("path") if isinstance(r, dict) else str(r)
+                if not rel:
+                    raise RunDirError(f"{p / 'manifest.json'}: an entry of 'runs' has no path")
+                sub = Path(rel) if Path(rel).is_absolute() else p / rel
+                out.append((sub, f"{p.name}/{Path(rel).name}" if len(paths) > 1 else Path(rel).name))
+        else:
+            out.append((p, p.name))
+    return out
+
+
+def _check_status(path: Path, doc: dict[str, Any]) -> None:
+    status = doc.get("status")
+    if status == "complete":
+        return
+    if status == "failed":
+        reason = doc.get("reason") or doc.get("error") or "no reason recorded"
+        raise RunDirError(f"{path}: the run failed ({reason}); nothing to report")
+    raise RunDirError(f"{path}: the run is incomplete (manifest status {status!r}, expected 'complete'); "
+                      "it may still be running or was interrupted")
+
+
+def load_run(path: str | Path, label: str | None = None) -> RunData:
+    """Read one complete run directory.
+
+    Raises:
+        RunDirError: missing folder or manifest, status not ``complete``, missing or unreadable
+            ``timeseries.parquet``, or no ``t`` column.
+    """
+    import pandas as pd
+
+    from uamtool.report.trajectory_io import read_tum
+
+    path = Path(path)
+    doc = read_manifest(path)
+    _check_status(path, doc)
+    ts_path = path / "timeseries.parquet"
+    if not ts_path.is_file():
+        raise RunDirError(f"{path}: manifest says complete but timeseries.parquet is missing")
+    try:
+        ts = pd.read_parquet(ts_path)
+    except Exception as exc:  # pyarrow raises several types for a damaged file
+        raise RunDirError(f"{ts_path}: cannot read ({type(exc).__name__}: {exc})") from None
+    missing = [c for c in NEEDED_COLUMNS if c not in ts.columns]
+    if missing:
+        raise RunDirError(f"{ts_path}: lacks column(s) {', '.join(missing)} (DESIGN.md run directory contract)")
+    run = RunData(path=path, label=label or path.name, manifest=doc, timeseries=ts)
+    tm_path = path / "timing.parquet"
+    if tm_path.is_file():
+        try:
+            run.timing = pd.read_parquet(tm_path)
+        except Exception as exc:
+            run.warnings.append(f"{tm_path}: cannot read ({exc}); timing skipped")
+    for name in ("estimate", "groundtruth"):
+        f = path / "poses" / f"{name}.tum"
+        if f.is_file():
+            try:
+                setattr(run, name, read_tum(f))
+            except InputError as exc:
+                if "no poses found" in str(exc):
+                    continue
+                raise
+    return run
