@@ -66,12 +66,13 @@ class FlightController:
         A = np.vstack([np.ones(len(p)), p[:, 1], -p[:, 0], np.asarray(rotor_spin) * torque_coefficient])
         self.allocation = A
         self.mixer = np.linalg.pinv(A)
+        self._mixer_rows = self.mixer.tolist()
         self.hover_thrust = mass * GRAVITY / len(p)
         self.p_ref: Array | None = None
         self.yaw_ref = 0.0
         self.v_cmd = np.zeros(3)
         self.wz_cmd = 0.0
-        self.int_att = np.zeros(2)
+        self._int0 = self._int1 = 0.0
         self.R_des = np.eye(3)
         self.collective = mass * GRAVITY
         self.saturated = False
@@ -79,7 +80,7 @@ class FlightController:
     def reset(self, position: Array, yaw: float) -> None:
         self.p_ref = np.array(position, dtype=float)
         self.yaw_ref = yaw
-        self.int_att[:] = 0.0
+        self._int0 = self._int1 = 0.0
 
     def set_command(self, v_world: Array, omega_z: float) -> None:
         """The task layer's output: base velocity in the world (m/s) and yaw rate about world z (rad/s)."""
@@ -112,41 +113,73 @@ class FlightController:
         self.R_des = np.column_stack([np.cross(b2, b3), b2, b3])
         self.collective = float(F @ R[:, 2])
 
-    def attitude_loop(self, R: Array, omega_body: Array, dt: float, torque_ff: Array | None = None) -> Array:
+    def attitude_loop(self, R: Array, omega_body: Array, dt: float, torque_ff: Array | None = None) -> list[float]:
         """Rotor thrusts (N,) for the current attitude and body rates (run every physics step).
 
-        ``torque_ff`` (body frame, N m) is added to the PD torque: the autopilot's compensation of the
-        gravity torque of the arm's CoG offset, computed from the measured joint positions.
-        Written with scalar arithmetic: it runs at 1 kHz and dominates the simulator's cost.
+        ``R`` is the 3x3 attitude (or its 9 entries row-major), ``omega_body`` the body rates,
+        ``torque_ff`` (body frame, N m) is added to the PD torque: the autopilot's compensation
+        of the gravity torque of the arm's CoG offset, computed from the measured joint positions.
+        Scalar arithmetic throughout: this runs at 1 kHz and dominates the simulator's cost.
         """
         g = self.gains
-        Rd = self.R_des
-        # E = Rd^T R - R^T Rd is skew; e_R = vee(E) / 2
-        M = Rd.T @ R
-        e0 = 0.5 * (M[2, 1] - M[1, 2])
-        e1 = 0.5 * (M[0, 2] - M[2, 0])
-        e2 = 0.5 * (M[1, 0] - M[0, 1])
-        # desired body rate: R^T Rd [0, 0, wz] = M^T [0, 0, wz]
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = np.asarray(R, dtype=float).reshape(9).tolist()
+        d00, d01, d02, d10, d11, d12, d20, d21, d22 = self._R_des_list
+        # M = Rd^T R; e_R = vee(M - M^T) / 2
+        m01 = d00 * r01 + d10 * r11 + d20 * r21
+        m02 = d00 * r02 + d10 * r12 + d20 * r22
+        m10 = d01 * r00 + d11 * r10 + d21 * r20
+        m12 = d01 * r02 + d11 * r12 + d21 * r22
+        m20 = d02 * r00 + d12 * r10 + d22 * r20
+        m21 = d02 * r01 + d12 * r11 + d22 * r21
+        m22 = d02 * r02 + d12 * r12 + d22 * r22
+        e0, e1, e2 = 0.5 * (m21 - m12), 0.5 * (m02 - m20), 0.5 * (m10 - m01)
         wz = self.wz_cmd
-        w0, w1, w2 = float(omega_body[0]), float(omega_body[1]), float(omega_body[2])
-        ew0, ew1, ew2 = w0 - M[2, 0] * wz, w1 - M[2, 1] * wz, w2 - M[2, 2] * wz
+        w0, w1, w2 = (float(x) for x in omega_body)
+        ew0, ew1, ew2 = w0 - m20 * wz, w1 - m21 * wz, w2 - m22 * wz  # omega - R^T Rd [0, 0, wz]
         lim = g.max_int
-        i0 = min(lim, max(-lim, self.int_att[0] + e0 * dt))
-        i1 = min(lim, max(-lim, self.int_att[1] + e1 * dt))
-        self.int_att[0], self.int_att[1] = i0, i1
-        acc = np.array([-g.k_att * e0 - g.k_rate * ew0 - g.k_att_int * i0,
-                        -g.k_att * e1 - g.k_rate * ew1 - g.k_att_int * i1,
-                        -g.k_yaw * e2 - g.k_yaw_rate * ew2])
-        J = self.inertia
-        Jw = J @ omega_body
-        tau = J @ acc
-        tau[0] += w1 * Jw[2] - w2 * Jw[1]
-        tau[1] += w2 * Jw[0] - w0 * Jw[2]
-        tau[2] += w0 * Jw[1] - w1 * Jw[0]
+        i0 = min(lim, max(-lim, self._int0 + e0 * dt))
+        i1 = min(lim, max(-lim, self._int1 + e1 * dt))
+        self._int0, self._int1 = i0, i1
+        a0 = -g.k_att * e0 - g.k_rate * ew0 - g.k_att_int * i0
+        a1 = -g.k_att * e1 - g.k_rate * ew1 - g.k_att_int * i1
+        a2 = -g.k_yaw * e2 - g.k_yaw_rate * ew2
+        j00, j01, j02, j10, j11, j12, j20, j21, j22 = self._J_list
+        jw0 = j00 * w0 + j01 * w1 + j02 * w2
+        jw1 = j10 * w0 + j11 * w1 + j12 * w2
+        jw2 = j20 * w0 + j21 * w1 + j22 * w2
+        t0 = j00 * a0 + j01 * a1 + j02 * a2 + w1 * jw2 - w2 * jw1
+        t1 = j10 * a0 + j11 * a1 + j12 * a2 + w2 * jw0 - w0 * jw2
+        t2 = j20 * a0 + j21 * a1 + j22 * a2 + w0 * jw1 - w1 * jw0
         if torque_ff is not None:
-            tau += torque_ff
-        wrench = np.array([self.collective, tau[0], tau[1], tau[2]])
-        f = self.mixer @ wrench
-        lo, hi = f.min(), f.max()
-        self.saturated = bool(lo < 0.0 or hi > self.max_thrust)
-        return np.clip(f, 0.0, self.max_thrust) if self.saturated else f
+            f0, f1, f2 = (float(x) for x in torque_ff)
+            t0, t1, t2 = t0 + f0, t1 + f1, t2 + f2
+        c = self.collective
+        hi = self.max_thrust
+        f = [m0 * c + m1 * t0 + m2 * t1 + m3 * t2 for m0, m1, m2, m3 in self._mixer_rows]
+        self.saturated = min(f) < 0.0 or max(f) > hi
+        if self.saturated:
+            f = [min(hi, max(0.0, x)) for x in f]
+        return f
+
+    @property
+    def int_att(self) -> Array:
+        """The attitude integrator (roll, pitch), rad s."""
+        return np.array([self._int0, self._int1])
+
+    @property
+    def inertia(self) -> Array:
+        return self._J
+
+    @inertia.setter
+    def inertia(self, J: Array) -> None:
+        self._J = np.asarray(J, dtype=float)
+        self._J_list = self._J.reshape(9).tolist()
+
+    @property
+    def R_des(self) -> Array:
+        return self._R_des
+
+    @R_des.setter
+    def R_des(self, R: Array) -> None:
+        self._R_des = np.asarray(R, dtype=float)
+        self._R_des_list = self._R_des.reshape(9).tolist()

@@ -119,10 +119,12 @@ class Plant:
         R = self._R_base.reshape(3, 3)  # MuJoCo's base orientation at the current qpos
         if self._steps % self.velocity_loop_every == 0:
             self.flight.velocity_loop(d.qpos[0:3], d.qvel[0:3], R, self.dt * self.velocity_loop_every)
-        r_com = d.subtree_com[self._base_id] - d.qpos[0:3]
+        cx, cy, _ = (d.subtree_com[self._base_id] - d.qpos[0:3]).tolist()
         w = self._weight
-        torque_ff = R.T @ np.array([r_com[1] * w, -r_com[0] * w, 0.0])  # r x (M g e_z), in B
-        d.ctrl[: self.n_rotors] = self.flight.attitude_loop(R, d.qvel[3:6], self.dt, torque_ff)
+        tx, ty = cy * w, -cx * w  # r x (M g e_z) in the world; R^T of it in B
+        r = R.reshape(9).tolist()
+        torque_ff = (r[0] * tx + r[3] * ty, r[1] * tx + r[4] * ty, r[2] * tx + r[5] * ty)
+        d.ctrl[: self.n_rotors] = self.flight.attitude_loop(r, d.qvel[3:6].tolist(), self.dt, torque_ff)
         if self._arm_moving:
             np.clip(self.q_ref + self.q_dot_cmd * self.dt, self._q_low, self._q_high, out=self.q_ref)
             d.ctrl[self.servo_ctrl] = self.q_ref
