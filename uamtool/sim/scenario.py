@@ -73,11 +73,26 @@ class Scenario:
         R_world_obj = R_world_grasp @ obj.T_obj_grasp[:3, :3].T
         T_world_obj = make_transform(R_world_obj, np.zeros(3))
         T_world_grasp = T_world_obj @ obj.T_obj_grasp
-        p_pre = T_world_grasp[:3, 3] + np.asarray(self.mission.get("pre_offset", [0.0, 0.0, 0.1]), dtype=float)
+        p_pre = T_world_grasp[:3, 3] + np.array([0.0, 0.0, float(self.mission.get("pre_grasp_offset", 0.1))])
         p_ee0 = p_pre + self.gripper_offset
         p_base0 = p_ee0 - R_body0 @ T_body_ee0[:3, 3]
         return InitialConditions(T_world_obj, T_world_grasp, p_pre,
                                  UamState(p_base0, [0.0, 0.0, self.base_yaw], model.q_initial))
+
+    def controller_config(self, stack: str) -> Any:
+        """The ``uamtool.control.ControllerConfig`` of one stack: ``[controller]`` and ``[mission]`` fields."""
+        from uamtool.control.config import STACK_PRESETS, ControllerConfig
+
+        tasks = self.stacks[stack]
+        preset = next((k for k, v in STACK_PRESETS.items() if v == tasks), None)
+        fields = {k: tuple(v) if isinstance(v, list) else v for k, v in {**self.controller, **self.mission}.items()}
+        chosen = {"stack": preset} if preset is not None else {"order": tasks}
+        try:
+            return ControllerConfig(**fields, **chosen, object_name=self.object)
+        except TypeError as exc:
+            raise ConfigError(f"{self.source}: [controller]/[mission]: {exc} (fields of uamtool.control.ControllerConfig)") from exc
+        except ConfigError as exc:
+            raise ConfigError(f"{self.source}: {exc}") from exc
 
     def with_overrides(self, overrides: dict[str, Any]) -> Scenario:
         """A copy with dotted-key overrides applied to the raw document (``controller.gain = 2``)."""
@@ -154,8 +169,6 @@ def parse_scenario(doc: dict[str, Any], source: str = "<memory>") -> Scenario:
     except TypeError as exc:
         raise fail("sensors", f"unknown field ({exc})") from exc
     mission = dict(get(doc, "mission", "", {}))
-    if mission.get("kind", "grasp") not in ("grasp", "plug"):
-        raise fail("mission.kind", f"must be 'grasp' or 'plug', got {mission.get('kind')!r}")
     scenario = Scenario(
         name=str(get(doc, "name", "")),
         description=str(doc.get("description", "")),
@@ -180,6 +193,8 @@ def parse_scenario(doc: dict[str, Any], source: str = "<memory>") -> Scenario:
         model = scenario.model()
     except ConfigError as exc:
         raise fail("vehicle", str(exc)) from exc
+    for label in scenario.stacks:
+        scenario.controller_config(label)  # validates [controller] and [mission]
     if scenario.object not in model.description.objects:
         raise fail("object", f"{scenario.object!r} is not an object of vehicle {model.description.name!r} "
                    f"({', '.join(model.description.objects)})")

@@ -84,7 +84,7 @@ class Simulation:
     """
 
     def __init__(self, scenario: Scenario, stack: str = "1", vision: Vision = "rendered", seed: int = 0) -> None:
-        from uamtool.control import build_controller
+        from uamtool.control import Controller
         from uamtool.vision import ObjectPoseEstimator, ObjectModel, PinholeCamera
 
         if stack not in scenario.stacks:
@@ -106,7 +106,7 @@ class Simulation:
         self.camera = PinholeCamera.from_description(desc.camera)
         self.object_model = ObjectModel.from_description(desc.objects[scenario.object])
         self.estimator = ObjectPoseEstimator(self.camera, self.object_model)
-        self.controller = build_controller(self.model, scenario, stack, self.ic)
+        self.controller = Controller(self.model, scenario.controller_config(stack))
         self.pipeline = Pipeline(self.model, self.estimator, self.controller)
         self.rng = np.random.default_rng(seed)
         s = scenario.sensors
