@@ -428,10 +428,14 @@ def propose_topic_map(topic_types: Mapping[str, str], *, tf_pairs: Mapping[str, 
             cands = [t for t in cands if not _is_groundtruth(t)]
         if not cands:
             continue
-        ranked = sorted(cands, key=lambda t: (-_score(role, t), t))
+        def total(t: str, types: tuple[str, ...] = types) -> int:
+            # name first; then the order of the role's types (Image before CompressedImage, stamped first)
+            return 10 * _score(role, t) + (len(types) - types.index(topic_types[t]))
+
+        ranked = sorted(cands, key=lambda t: (-total(t), t))
         candidates[role] = ranked
         chosen[role] = ranked[0]
-        if len(ranked) > 1 and _score(role, ranked[0]) == _score(role, ranked[1]):
+        if len(ranked) > 1 and total(ranked[0]) == total(ranked[1]):
             ambiguous.append(f"{role}: {', '.join(ranked)} (took {ranked[0]})")
     if "base_pose" not in chosen and tf_pairs:
         dynamic = {t: pairs for t, pairs in tf_pairs.items() if not t.endswith("_static") and pairs}
