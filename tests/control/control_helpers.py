@@ -71,3 +71,36 @@ def states(model: UamModel, count: int, seed: int) -> list[UamState]:
     """``count`` random states from a fixed seed."""
     rng = np.random.default_rng(seed)
     return [random_state(model, rng) for _ in range(count)]
+
+
+def reference_scenario(model: UamModel) -> tuple[UamState, Array]:
+    """MATH.md S.6.2: initial state (gripper 1.263 m from the pre-grasp) and the grasp pose T_world_grasp.
+
+    The bar centre (the markers' centroid) is the world origin; the grasp pose is o_e* = 0 with
+    ``R_e* = exp(S([0.03, -0.04, 0.08])) R_e(0)`` (5.4 deg).
+    """
+    from uamtool.geometry import make_transform
+
+    q0 = model.q_initial
+    state = UamState(np.array([0.70, 0.45, 1.05]) - model.arm(q0).T_body_ee[0:3, 3], [0, 0, 0], q0)
+    R_e0 = model.end_effector_pose(state)[0:3, 0:3]
+    return state, make_transform(expm(skew([0.03, -0.04, 0.08])) @ R_e0, np.zeros(3))
+
+
+def run_kinematic(model: UamModel, controller: object, state: UamState, T_world_obj: Array, duration: float,
+                  rate_hz: float = 25.0, varpi: Callable[[float], Array] | None = None,
+                  vision: Callable[[float], bool] | None = None, substeps: int = 4) -> list[object]:
+    """Closed-loop kinematic run (MATH.md S.6.2): control at ``rate_hz`` with a zero-order hold,
+    the plant ``x_dot(x, v, varpi)`` integrated with RK4; stops at ``done``. Returns the outputs."""
+    dt = 1.0 / rate_hz
+    outs = []
+    for k in range(int(round(duration * rate_hz)) + 1):
+        t = k * dt
+        w = np.zeros(2) if varpi is None else varpi(t)
+        seen = True if vision is None else vision(t)
+        out = controller.step(t, state, w, T_world_obj if seen else None, np.zeros(3) if seen else None)  # type: ignore[attr-defined]
+        outs.append(out)
+        if out.done:
+            break
+        state = state.advanced(out.v, w, dt, substeps=substeps)
+    return outs
