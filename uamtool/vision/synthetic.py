@@ -75,8 +75,7 @@ def marker_texture(dictionary: str | Any, marker_id: int, *, px_per_bit: int = 1
 def chessboard_texture(cols: int, rows: int, *, px_per_square: int = 32, margin_squares: float = 1.0) -> NDArray[np.uint8]:
     """A chessboard of ``(cols + 1) x (rows + 1)`` squares (``cols x rows`` inner corners) with a white margin."""
     sq = np.indices((rows + 1, cols + 1)).sum(axis=0) % 2
-    img = np.where(np.kron(sq, np.ones((px_per_square, px_per_square))) > 0, 255, 0).astype(np.uint8)
-    img = 255 - img  # the top-left square is black
+    img = np.where(np.kron(sq, np.ones((px_per_square, px_per_square))) > 0, 255, 0).astype(np.uint8)  # top-left black
     m = int(round(margin_squares * px_per_square))
     return cv2.copyMakeBorder(img, m, m, m, m, cv2.BORDER_CONSTANT, value=255)
 
@@ -124,13 +123,28 @@ def render_planes(camera: PinholeCamera, planes: list[tuple[NDArray[np.uint8], f
         cv2.warpPerspective(tex, Hm, (W, H), dst=canvas, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_TRANSPARENT)
     img = cv2.resize(canvas, (W // s, H // s), interpolation=cv2.INTER_AREA) if s > 1 else canvas
     if camera.has_distortion:
-        mx, my = cv2.initUndistortRectifyMap(camera.K, camera.distortion, None, camera.K,
-                                             (camera.width, camera.height), cv2.CV_32FC1)
+        mx, my = _distortion_map(camera)
         img = cv2.remap(img, mx + pad, my + pad, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     if noise_sigma > 0:
         rng = rng if rng is not None else np.random.default_rng()
         img = np.clip(img.astype(float) + rng.normal(0, noise_sigma, img.shape), 0, 255).astype(np.uint8)
     return img
+
+
+_MAPS: dict[bytes, tuple[NDArray[np.float32], NDArray[np.float32]]] = {}
+
+
+def _distortion_map(camera: PinholeCamera) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """For every pixel of the distorted image, where it lies in the ideal pinhole image (cached)."""
+    key = camera.K.tobytes() + camera.distortion.tobytes() + np.array([camera.width, camera.height]).tobytes()
+    if key not in _MAPS:
+        u, v = np.meshgrid(np.arange(camera.width, dtype=float), np.arange(camera.height, dtype=float))
+        s = camera.pixels_to_normalized(np.column_stack([u.ravel(), v.ravel()]))
+        ideal = s @ camera.K[:2, :2].T + camera.K[:2, 2]
+        if len(_MAPS) > 8:
+            _MAPS.clear()
+        _MAPS[key] = (ideal[:, 0].reshape(u.shape).astype(np.float32), ideal[:, 1].reshape(u.shape).astype(np.float32))
+    return _MAPS[key]
 
 
 def render_markers(camera: PinholeCamera, model: ObjectModel, T_cam_obj: Array, *, dictionary: str | None = None,

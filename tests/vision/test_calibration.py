@@ -1,0 +1,268 @@
+"""Calibration: intrinsics (published left*.jpg values, synthetic boards), hand-eye (AX = XB), check mode."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from uamtool.errors import CalibrationError, InputError
+from uamtool.geometry import invert, make_transform, rpy_to_matrix
+from uamtool.vision import PinholeCamera
+from uamtool.vision.calibration import (
+    HAND_EYE_METHODS,
+    ROBOT_WORLD_METHODS,
+    CalibrationPattern,
+    CheckReport,
+    PatternView,
+    calibrate_from_views,
+    calibrate_hand_eye,
+    calibrate_intrinsics,
+    check_extrinsics,
+    check_intrinsics,
+    extrinsics_from_yaml,
+    extrinsics_to_yaml,
+    parse_tolerances,
+)
+from uamtool.vision.calibration.handeye import transform_difference
+from uamtool.vision.synthetic import render_planes
+
+TRUE_CAM = PinholeCamera(np.array([[520.0, 0, 322.0], [0, 518.0, 241.0], [0, 0, 1]]),
+                         [-0.21, 0.06, 0.0008, -0.0005, 0.0], 640, 480)
+
+
+def board_views(pattern, n=8, seed=0, camera=TRUE_CAM):
+    """Rendered images of ``pattern`` at varied poses, and the poses T_cam_board."""
+    rng = np.random.default_rng(seed)
+    tex, w, h, T_bt = pattern.texture()
+    imgs, poses = [], []
+    centre = T_bt[:3, 3]
+    for _ in range(n):
+        R = rpy_to_matrix([rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(-0.3, 0.3)])
+        t = np.array([rng.uniform(-0.12, 0.12), rng.uniform(-0.08, 0.08), rng.uniform(0.45, 0.6)]) - R @ centre
+        T = make_transform(R, t)
+        imgs.append(render_planes(camera, [(tex, w, h, T @ T_bt)], background=110, noise_sigma=1.0, rng=rng))
+        poses.append(T)
+    return imgs, poses
+
+
+def test_opencv_left_images_give_the_published_intrinsics(external):
+    """OpenCV python tutorial on left*.jpg, pattern (7,6): fx 534.07 fy 534.12 cx 341.53 cy 232.95
+    (PROVENANCE.md §1; within 1 px in f, 1.5 px in c)."""
+    files = sorted((external / "visp" / "intrinsic" / "data-chessboard").glob("chessboard-*.jpg"))
+    assert len(files) == 13
+    images = [cv2.imread(str(f), cv2.IMREAD_GRAYSCALE) for f in files]
+    res = calibrate_intrinsics(images, [f.name for f in files], CalibrationPattern.parse("chessboard:7x6:1"))
+    cam = res.camera
+    assert abs(cam.fx - 534.07088364) < 1.0 and abs(cam.fy - 534.11914595) < 1.0
+    assert abs(cam.cx - 341.53407554) < 1.5 and abs(cam.cy - 232.94565259) < 1.5
+    assert res.n_used >= 9 and res.rms_px < 0.3
+    assert sum(not v.found for v in res.views) == 13 - res.n_used
+    assert all(v.rms_px < 0.3 for v in res.views if v.used)
+
+
+@pytest.mark.parametrize("spec", ["chessboard:9x6:0.025", "charuco:5x7:0.04:0.03:DICT_6X6_250"])
+def test_rendered_boards_recover_the_true_intrinsics(spec):
+    pattern = CalibrationPattern.parse(spec)
+    imgs, _ = board_views(pattern, 10)
+    res = calibrate_intrinsics(imgs, [f"v{i}" for i in range(10)], pattern, flags=cv2.CALIB_FIX_K3)
+    assert res.n_used >= 7
+    cam = res.camera
+    assert abs(cam.fx - 520) < 2.0 and abs(cam.fy - 518) < 2.0 and abs(cam.cx - 322) < 2.0 and abs(cam.cy - 241) < 2.0
+    # the distortion coefficients trade off against each other; their effect must match where the boards were
+    u, v = np.meshgrid(np.linspace(120, 520, 11), np.linspace(100, 380, 8))
+    rays = TRUE_CAM.back_project(np.column_stack([u.ravel(), v.ravel()]))
+    assert np.abs(cam.project(rays) - TRUE_CAM.project(rays)).max() < 1.5
+    assert res.rms_px < 0.3 and not res.outliers
+
+
+def _views_from_true_camera(n, seed, noise_px=0.1):
+    pattern = CalibrationPattern.parse("chessboard:9x6:0.025")
+    rng = np.random.default_rng(seed)
+    obj = pattern.object_points()
+    views = []
+    for _ in range(n):
+        R = rpy_to_matrix([rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(-0.3, 0.3)])
+        T = make_transform(R, [rng.uniform(-0.2, 0.0), rng.uniform(-0.13, 0.01), rng.uniform(0.4, 0.6)])
+        uv = TRUE_CAM.project(obj @ T[:3, :3].T + T[:3, 3]) + rng.normal(0, noise_px, (len(obj), 2))
+        views.append(PatternView(uv, obj))
+    return pattern, views
+
+
+def test_a_corrupted_view_is_flagged_and_can_be_dropped():
+    pattern, views = _views_from_true_camera(8, 3)
+    views[5] = PatternView(views[5].image_points + np.random.default_rng(0).normal(0, 2.0, (54, 2)),
+                           views[5].object_points)
+    names = [f"img{i}.png" for i in range(8)]
+    res = calibrate_from_views(views, names, (640, 480), pattern, flags=cv2.CALIB_FIX_K3)
+    assert res.outliers == ["img5.png"] and res.n_used == 8
+    res2 = calibrate_from_views(views, names, (640, 480), pattern, flags=cv2.CALIB_FIX_K3, drop_outliers=True)
+    assert res2.n_used == 7 and res2.outliers == ["img5.png"]
+    assert res2.rms_px < 0.5 * res.rms_px and abs(res2.camera.fx - 520) < 3 * res2.std_intrinsics[0]
+
+
+def test_fewer_than_three_views_is_a_clear_error_naming_the_images():
+    pattern, views = _views_from_true_camera(2, 1)
+    with pytest.raises(CalibrationError) as exc:
+        calibrate_from_views([*views, None, None], ["a.png", "b.png", "c.png", "d.png"], (640, 480), pattern)
+    msg = str(exc.value)
+    assert "found in 2 of 4 images" in msg and "no pattern in c.png, d.png" in msg
+    blank = np.full((480, 640), 200, np.uint8)
+    with pytest.raises(CalibrationError, match="found in 0 of 3"):
+        calibrate_intrinsics([blank] * 3, ["x", "y", "z"], pattern)
+
+
+@pytest.mark.parametrize("spec, message", [
+    ("chessboard:9x6", "bad pattern"),
+    ("chessboard:9x6:0.025:0.01:DICT_4X4_50", "only COLSxROWS:SQUARE"),
+    ("charuco:5x7:0.04", "needs :MARKER:DICT"),
+    ("charuco:5x7:0.04:0.05:DICT_4X4_50", "marker side must be > 0 and below"),
+    ("charuco:5x7:0.04:0.02:DICT_NOPE", "unknown marker dictionary"),
+    ("circles:4x11:0.02", "bad pattern"),
+    ("chessboard:1x6:0.02", "at least 2x2"),
+])
+def test_bad_pattern_specs_say_what_the_syntax_is(spec, message):
+    with pytest.raises(InputError, match=message):
+        CalibrationPattern.parse(spec)
+
+
+def test_pattern_specs_follow_opencv_sizes():
+    cb = CalibrationPattern.parse("chessboard:9x6:0.025")
+    assert (cb.cols, cb.rows, cb.square) == (9, 6, 0.025) and cb.object_points().shape == (54, 3)
+    ch = CalibrationPattern.parse("charuco:5x7:0.04:0.02:DICT_6X6_250")
+    assert ch.board().getChessboardSize() == (5, 7) and ch.object_points().shape == (24, 3)
+    assert ch.spec == "charuco:5x7:0.04:0.02:DICT_6X6_250"
+
+
+# ------------------------------------------------------------------------------------------ hand-eye
+X_TRUE = make_transform(rpy_to_matrix(np.radians([150.0, 0.0, -90.0])), [0.5, 0.0, -0.05])
+T_WORLD_TARGET = make_transform(rpy_to_matrix([0.0, 0.0, 0.3]), [1.2, 0.3, 0.0])
+
+
+def _perturb(T, rng, rot_deg, trans_m):
+    R = cv2.Rodrigues(rng.normal(0, np.radians(rot_deg), 3))[0]
+    return make_transform(R @ T[:3, :3], T[:3, 3] + rng.normal(0, trans_m, 3))
+
+
+def hand_eye_data(n, seed, rot_deg=0.0, trans_m=0.0, tracked=False):
+    rng = np.random.default_rng(seed)
+    T_wb, T_ct, T_wt = [], [], []
+    for _ in range(n):
+        T_b = make_transform(rpy_to_matrix([*rng.uniform(-0.4, 0.4, 2), rng.uniform(-np.pi, np.pi)]),
+                             [1.0, 0.3, 1.0] + rng.uniform(-0.3, 0.3, 3))
+        T_t = make_transform(rpy_to_matrix(rng.uniform(-0.2, 0.2, 3)), [1.2, 0.3, 0.0] + rng.uniform(-0.2, 0.2, 3)) \
+            if tracked else T_WORLD_TARGET
+        T_c = invert(X_TRUE) @ invert(T_b) @ T_t
+        T_wb.append(_perturb(T_b, rng, rot_deg, trans_m))
+        T_ct.append(_perturb(T_c, rng, rot_deg, trans_m))
+        T_wt.append(_perturb(T_t, rng, rot_deg, trans_m))
+    return T_wb, T_ct, (T_wt if tracked else None)
+
+
+@settings(max_examples=5, deadline=None)
+@given(st.integers(0, 2**31))
+def test_hand_eye_is_exact_without_noise_for_every_method(seed):
+    """AX = XB on exact pose pairs: all five calibrateHandEye methods, Shah and Li within 1e-8."""
+    T_wb, T_ct, _ = hand_eye_data(12, seed)
+    res = calibrate_hand_eye(T_wb, T_ct)
+    assert set(res.solutions) == set(HAND_EYE_METHODS) | set(ROBOT_WORLD_METHODS)
+    for name, X in res.solutions.items():
+        assert np.abs(X - X_TRUE).max() < 1e-8, name
+    assert res.spread_mm < 1e-8 and res.residuals[res.method]["trans_mm_max"] < 1e-6
+    np.testing.assert_allclose(res.T_world_target, T_WORLD_TARGET, atol=1e-8)
+
+
+def test_hand_eye_with_1mm_01deg_noise_is_within_2mm_02deg():
+    T_wb, T_ct, _ = hand_eye_data(40, 7, rot_deg=0.1, trans_m=0.001)
+    res = calibrate_hand_eye(T_wb, T_ct)
+    rot, trans = transform_difference(res.T_body_cam, X_TRUE)
+    assert rot < 0.2 and trans < 2.0, (res.method, rot, trans)
+    diffs = [transform_difference(res.T_body_cam, S) for S in res.solutions.values()]
+    assert res.spread_deg == max(d[0] for d in diffs) and res.spread_mm == max(d[1] for d in diffs)
+    # every method lands near the truth; the chosen one (lowest AX = XB residual) is within the bound
+    for name in res.solutions:
+        r, t = transform_difference(res.solutions[name], X_TRUE)
+        assert r < 0.3 and t < 12.0, name
+
+
+def test_tracked_target_direct_and_hand_eye_agree():
+    """Target carried and tracked by mocap: the direct two-step estimate and hand-eye both recover X."""
+    T_wb, T_ct, T_wt = hand_eye_data(30, 9, rot_deg=0.1, trans_m=0.001, tracked=True)
+    res = calibrate_hand_eye(T_wb, T_ct, T_world_target=T_wt)
+    assert res.tracked_target and res.method == "direct"
+    rot, trans = transform_difference(res.T_body_cam, X_TRUE)
+    assert rot < 0.2 and trans < 2.0
+    # hand-eye as a cross-check: three noisy poses enter each pair, so it is looser than direct
+    best = min(HAND_EYE_METHODS, key=lambda k: res.residuals[k]["trans_mm_rms"])
+    rot, trans = transform_difference(res.solutions[best], X_TRUE)
+    assert rot < 0.3 and trans < 4.0, best
+    exact = calibrate_hand_eye(*hand_eye_data(10, 1, tracked=True)[:2], T_world_target=hand_eye_data(10, 1, tracked=True)[2],
+                               method="direct")
+    assert np.abs(exact.T_body_cam - X_TRUE).max() < 1e-9
+
+
+def test_low_rotation_views_are_filtered_and_too_few_is_an_error():
+    T_wb, T_ct, _ = hand_eye_data(10, 3)
+    # 20 copies of the first pose with tiny rotations: they add no usable pairs
+    rng = np.random.default_rng(0)
+    extra_b = [_perturb(T_wb[0], rng, 0.5, 0.01) for _ in range(20)]
+    extra_c = [invert(X_TRUE) @ invert(T) @ T_WORLD_TARGET for T in extra_b]
+    res = calibrate_hand_eye(T_wb + extra_b, T_ct + extra_c, min_rotation_deg=5.0)
+    assert res.n_views == 30 and res.n_used <= 10
+    assert np.abs(res.T_body_cam - X_TRUE).max() < 1e-8
+    with pytest.raises(CalibrationError, match="only 1 of 21 views differ by >= 5 deg"):
+        calibrate_hand_eye(T_wb[:1] + extra_b, T_ct[:1] + extra_c)
+
+
+# ------------------------------------------------------------------------------------------ check
+def test_check_mode_passes_within_and_fails_beyond_tolerance_with_junit_xml():
+    tol = parse_tolerances(["rot_deg=0.5,trans_mm=5", "reproj_px=0.5"])
+    T_wb, T_ct, _ = hand_eye_data(12, 2)
+    res = calibrate_hand_eye(T_wb, T_ct)
+    good = check_extrinsics(X_TRUE, res, "flight1.mcap", tol)
+    moved = X_TRUE.copy()
+    moved[:3, 3] += [0.008, 0.0, 0.0]
+    bad = check_extrinsics(moved, res, "flight2.mcap", tol)
+    assert all(i.passed for i in good) and [i.passed for i in bad] == [True, False]
+    report = CheckReport("extrinsics", good + bad, [("flight3.mcap", "no images")])
+    assert not report.passed and report.n_failed == 1
+    root = ET.fromstring(report.to_junit_xml())
+    suite = root.find("testsuite")
+    assert suite.get("tests") == "5" and suite.get("failures") == "1" and suite.get("errors") == "1"
+    failure = [tc for tc in suite.iter("testcase") if tc.find("failure") is not None]
+    assert failure[0].get("classname") == "calib.extrinsics.flight2.mcap"
+    assert "8" in failure[0].find("failure").get("message")
+    assert report.to_dict()["n_failed"] == 1
+
+
+def test_intrinsics_check_detects_a_drifted_focal_length():
+    pattern, views = _views_from_true_camera(6, 5)
+    res = calibrate_from_views(views, [str(i) for i in range(6)], (640, 480), pattern)
+    tol = parse_tolerances(["reproj_px=0.3"])
+    assert all(i.passed for i in check_intrinsics(TRUE_CAM, res, "set1", tol))
+    drifted = PinholeCamera(TRUE_CAM.K * np.array([[1.02, 1, 1], [1, 1.02, 1], [1, 1, 1]]), TRUE_CAM.distortion, 640, 480)
+    items = {i.case: i for i in check_intrinsics(drifted, res, "set1", tol)}
+    assert not items["fx"].passed and not items["fy"].passed and items["cx"].passed
+    # a changed lens distortion shows in the reprojection with the stored camera
+    d = TRUE_CAM.distortion.copy()
+    d[0] = -0.1
+    items = {i.case: i for i in check_intrinsics(PinholeCamera(TRUE_CAM.K, d, 640, 480), res, "set1", tol)}
+    assert not items["reprojection_rms_with_stored"].passed, items["reprojection_rms_with_stored"]
+
+
+def test_extrinsics_yaml_round_trip_and_bad_files():
+    T_wb, T_ct, _ = hand_eye_data(8, 4)
+    res = calibrate_hand_eye(T_wb, T_ct)
+    np.testing.assert_allclose(extrinsics_from_yaml(extrinsics_to_yaml(res), "e.yaml"), res.T_body_cam, atol=1e-15)
+    with pytest.raises(InputError, match=r"e.yaml: T_body_cam is 3x4, expected 4x4"):
+        extrinsics_from_yaml("T_body_cam: [[1,0,0,0],[0,1,0,0],[0,0,1,0]]\n", "e.yaml")
+    with pytest.raises(InputError, match="e.yaml: T_body_cam is not a rigid transform"):
+        extrinsics_from_yaml("T_body_cam: [[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]\n", "e.yaml")
+    with pytest.raises(InputError, match="e.yaml: no T_body_cam"):
+        extrinsics_from_yaml("foo: 1\n", "e.yaml")
+    with pytest.raises(InputError, match="bad --tolerance 'speed=3'"):
+        parse_tolerances(["speed=3"])

@@ -1,0 +1,156 @@
+"""Camera intrinsics from views of a chessboard or ChArUco pattern (``cv2.calibrateCamera``).
+
+Every view gets its own RMS reprojection error; a view whose error exceeds ``outlier_factor``
+times the median is flagged (and left out of a second solve when ``drop_outliers``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from uamtool.errors import CalibrationError
+from uamtool.geometry import Array
+from uamtool.vision.calibration.patterns import CalibrationPattern, PatternView
+from uamtool.vision.camera import PinholeCamera
+
+__all__ = ["IntrinsicsResult", "ViewResult", "calibrate_from_views", "calibrate_intrinsics", "view_reprojection"]
+
+MIN_VIEWS = 3
+
+
+@dataclass(frozen=True)
+class ViewResult:
+    """One input view: whether the pattern was found, its point count, RMS error (px), outlier flag."""
+
+    name: str
+    found: bool
+    n_points: int = 0
+    rms_px: float = math.nan
+    outlier: bool = False
+    used: bool = False
+    T_cam_board: Array | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "found": self.found, "n_points": self.n_points,
+                "rms_px": None if not math.isfinite(self.rms_px) else round(self.rms_px, 4),
+                "outlier": self.outlier, "used": self.used}
+
+
+@dataclass(frozen=True)
+class IntrinsicsResult:
+    """Calibrated camera, overall RMS (px, OpenCV's), per-view results and the pattern used."""
+
+    camera: PinholeCamera
+    rms_px: float
+    views: tuple[ViewResult, ...]
+    pattern: str
+    flags: int = 0
+    std_intrinsics: Array = field(default_factory=lambda: np.full(4, np.nan))
+    pattern_views: tuple[PatternView | None, ...] = field(default=(), repr=False, compare=False)
+
+    @property
+    def n_used(self) -> int:
+        return sum(v.used for v in self.views)
+
+    @property
+    def outliers(self) -> list[str]:
+        return [v.name for v in self.views if v.outlier]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"pattern": self.pattern, "rms_px": round(self.rms_px, 5), "camera": self.camera.to_dict(),
+                "std_fx_fy_cx_cy": [None if not math.isfinite(v) else round(float(v), 5) for v in self.std_intrinsics],
+                "n_views": len(self.views), "n_used": self.n_used, "outliers": self.outliers,
+                "views": [v.to_dict() for v in self.views]}
+
+
+def view_reprojection(camera: PinholeCamera, view: PatternView) -> tuple[float, Array]:
+    """RMS reprojection error (px) of the best board pose for one view with fixed intrinsics, and that pose."""
+    ok, rvec, tvec = cv2.solvePnP(view.object_points, view.image_points, camera.K, camera.distortion,
+                                  flags=cv2.SOLVEPNP_ITERATIVE)
+    if not ok:
+        return math.inf, np.eye(4)
+    rvec, tvec = cv2.solvePnPRefineLM(view.object_points, view.image_points, camera.K, camera.distortion, rvec, tvec)
+    proj = cv2.projectPoints(view.object_points, rvec, tvec, camera.K, camera.distortion)[0].reshape(-1, 2)
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(rvec)[0]
+    T[:3, 3] = tvec.reshape(3)
+    return float(np.sqrt(np.mean(np.sum((proj - view.image_points) ** 2, axis=1)))), T
+
+
+def calibrate_from_views(views: Sequence[PatternView | None], names: Sequence[str], image_size: tuple[int, int],
+                         pattern: CalibrationPattern, *, flags: int = 0, outlier_factor: float = 3.0,
+                         drop_outliers: bool = False, name: str = "camera") -> IntrinsicsResult:
+    """Calibrate from detected views (``None`` for images without the pattern).
+
+    Args:
+        image_size: ``(width, height)`` in px.
+        flags: ``cv2.CALIB_*`` flags (0 = OpenCV's defaults, 5-parameter plumb_bob).
+        outlier_factor: flag views whose RMS exceeds this multiple of the median view RMS.
+        drop_outliers: recalibrate without the flagged views.
+
+    Raises:
+        CalibrationError: fewer than 3 usable views (names the images without the pattern).
+    """
+    usable = [k for k, v in enumerate(views) if v is not None and len(v.image_points) >= pattern.min_points]
+    if len(usable) < MIN_VIEWS:
+        missing = [names[k] for k, v in enumerate(views) if k not in usable]
+        shown = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
+        raise CalibrationError(f"{pattern.spec}: found in {len(usable)} of {len(views)} images, need at least "
+                               f"{MIN_VIEWS} views" + (f"; no pattern in {shown}" if missing else "")
+                               + " (check the pattern size: a chessboard is given by its inner corners)")
+
+    def solve(idx: list[int]) -> tuple[float, Array, Array, Array]:
+        obj = [views[k].object_points.astype(np.float32) for k in idx]  # type: ignore[union-attr]
+        img = [views[k].image_points.astype(np.float32).reshape(-1, 1, 2) for k in idx]  # type: ignore[union-attr]
+        try:
+            rms, K, D, _, _, std_in, _, _ = cv2.calibrateCameraExtended(obj, img, image_size, None, None, flags=flags)
+        except cv2.error as exc:
+            raise CalibrationError(f"{pattern.spec}: OpenCV calibrateCamera failed "
+                                   f"({str(exc).strip().splitlines()[-1]})") from None
+        return float(rms), K, D.reshape(-1), std_in.reshape(-1)[:4]
+
+    rms, K, D, std = solve(usable)
+    cam = PinholeCamera(K, D[:5] if D.size >= 5 else D, image_size[0], image_size[1], name)
+    per_view = {k: view_reprojection(cam, views[k]) for k in usable}  # type: ignore[arg-type]
+    med = float(np.median([e for e, _ in per_view.values()]))
+    flagged = {k for k, (e, _) in per_view.items() if e > outlier_factor * max(med, 1e-3)}
+    used = set(usable)
+    if drop_outliers and flagged and len(usable) - len(flagged) >= MIN_VIEWS:
+        used = set(usable) - flagged
+        rms, K, D, std = solve(sorted(used))
+        cam = PinholeCamera(K, D[:5] if D.size >= 5 else D, image_size[0], image_size[1], name)
+        per_view = {k: view_reprojection(cam, views[k]) for k in usable}  # type: ignore[arg-type]
+    results = []
+    for k, v in enumerate(views):
+        if k in per_view:
+            e, T = per_view[k]
+            results.append(ViewResult(names[k], True, len(v.image_points), e, k in flagged, k in used, T))  # type: ignore[union-attr]
+        else:
+            results.append(ViewResult(names[k], v is not None, 0 if v is None else len(v.image_points)))
+    return IntrinsicsResult(cam, rms, tuple(results), pattern.spec, flags, std, tuple(views))
+
+
+def calibrate_intrinsics(images: Sequence[NDArray[Any]], names: Sequence[str], pattern: CalibrationPattern, *,
+                         flags: int = 0, outlier_factor: float = 3.0, drop_outliers: bool = False) -> IntrinsicsResult:
+    """Detect ``pattern`` in every image and calibrate (see :func:`calibrate_from_views`).
+
+    Raises:
+        CalibrationError: images of different sizes (naming the first that differs), or < 3 views.
+    """
+    if not images:
+        raise CalibrationError("no images given")
+    size = (images[0].shape[1], images[0].shape[0])
+    for img, n in zip(images, names):
+        if (img.shape[1], img.shape[0]) != size:
+            raise CalibrationError(f"{n}: image is {img.shape[1]}x{img.shape[0]}, the first image is "
+                                   f"{size[0]}x{size[1]}; calibrate one camera resolution at a time")
+    views = [pattern.detect(img) for img in images]
+    return calibrate_from_views(views, names, size, pattern, flags=flags, outlier_factor=outlier_factor,
+                                drop_outliers=drop_outliers)
