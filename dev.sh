@@ -10,7 +10,7 @@ PY=${PYTHON:-python3.11}
 command -v "$PY" >/dev/null || PY=python3
 
 setup_os() {
-  local pkgs="libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 libosmesa6"
+  local pkgs="libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 libosmesa6 chromium"
   local missing=""
   for p in $pkgs; do dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"; done
   [ -z "$missing" ] && return 0

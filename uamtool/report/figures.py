@@ -18,6 +18,7 @@ both paths. Nothing here re-simulates: the figures come from the run files alone
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,7 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
+logging.getLogger("matplotlib").setLevel(logging.WARNING)  # no font-cache chatter on the CLI's stderr
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402

@@ -104,12 +104,12 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
     Raises:
         InputError: a run directory is missing, incomplete, failed or malformed.
     """
-    from uamtool.report import figures as F
-
     if not paths:
         raise InputError("give at least one run directory")
     out = Path(out_dir) if out_dir is not None else (Path(paths[0]) if len(paths) == 1 else Path("report"))
     runs = [load_run(p, label) for p, label in expand_runs([Path(p) for p in paths])]
+
+    from uamtool.report import figures as F  # matplotlib only once the inputs are known to be good
     fig_dir = out / "figures"
     sections: list[str] = []
     figs: list[Path] = []

@@ -1,0 +1,96 @@
+"""Rerun recordings: ``rerun rrd verify`` passes and the documented entity paths and timelines are there."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uamtool.model import UamModel, UamState
+from uamtool.report.html import build_report
+from uamtool.viz import ENTITY_PATHS, TIMELINES, SceneLogger, from_run_dir
+
+RERUN = Path(sys.executable).with_name("rerun")
+DOC = Path(__file__).resolve().parents[2] / "docs" / "rerun.md"
+#: Only a driver with camera images logs these; a finished run directory holds no images.
+IMAGE_ONLY = {"world/vehicle/camera/image/corners"}
+
+
+def _verify(path: Path) -> None:
+    out = subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "verified without error" in out.stdout + out.stderr
+
+
+def _entities(path: Path, verbose: bool = False) -> tuple[set[str], str]:
+    args = [str(RERUN), "rrd", "print", *(["-vv"] if verbose else []), str(path)]
+    out = subprocess.run(args, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr[-2000:]
+    return set(re.findall(r"^Chunk\(\S+\) with \d+ rows \([^)]*\) - /(\S+)", out.stdout, flags=re.M)), out.stdout
+
+
+def _documented() -> set[str]:
+    section = DOC.read_text(encoding="utf-8").split("## Entity paths", 1)[1].split("\n## ", 1)[0]
+    return set(re.findall(r"^\| `([a-z_/<>]+)`", section, flags=re.M))
+
+
+@pytest.fixture(scope="module")
+def run_rrd(stack_all, tmp_path_factory):
+    return from_run_dir(stack_all / "stack-4", tmp_path_factory.mktemp("rrd") / "scene.rrd")
+
+
+def test_docs_list_exactly_the_entity_paths_of_the_code():
+    assert _documented() == set(ENTITY_PATHS)
+    text = DOC.read_text(encoding="utf-8")
+    for timeline in TIMELINES:
+        assert f"`{timeline}`" in text
+
+
+def test_recording_of_a_run_directory_verifies_and_has_the_documented_paths(run_rrd):
+    _verify(run_rrd)
+    found, verbose = _entities(run_rrd, verbose=True)
+    expected = {p for p in ENTITY_PATHS if "<" not in p} - IMAGE_ONLY
+    assert expected <= found, expected - found
+    for err in ("e_p_norm", "e_o_deg", "e_s_norm", "e_g_norm", "joint_limit_distance"):
+        assert f"plots/errors/{err}" in found
+    for stage in ("decode", "detect", "pose", "control", "write", "total"):
+        assert f"plots/timing/{stage}" in found
+    for timeline in TIMELINES:
+        assert f"index_name: {timeline}" in verbose
+
+
+def test_scene_logger_per_step_logs_image_corners_and_poses(tmp_path):
+    """The simulator/replay API: one call per step, the file appears whole only on close."""
+    model = UamModel.default()
+    path = tmp_path / "scene.rrd"
+    cam = model.description.camera
+    with SceneLogger(path, model, recording_id="test") as scene:
+        for k in range(5):
+            state = UamState(position=[0.1 * k, 0, 1.2], rpy=[0, 0, 0.1 * k], q=model.q_initial)
+            img = np.full((cam.height, cam.width), 40 * k, dtype=np.uint8)
+            corners = np.array([[[100, 100], [140, 100], [140, 140], [100, 140]]], dtype=float) + k
+            T = np.eye(4)
+            T[:3, 3] = [1.0, 0, 0]
+            scene.log_step(0.04 * k, state, image=img, corners=corners, T_world_obj_est=T, T_world_obj_gt=T,
+                           errors={"e_p_norm": 0.3 / (k + 1), "e_o_deg": 2.0}, timing={"detect": 0.004},
+                           stack="4", phase="approach", active_tasks="position,orientation,fov",
+                           log_time=1.7e9 + 0.04 * k)
+            assert not path.exists()  # written under a temporary name until closed
+    _verify(path)
+    found, verbose = _entities(path, verbose=True)
+    expected = {p for p in ENTITY_PATHS if "<" not in p}
+    assert expected <= found, expected - found
+    assert "Image:buffer" in verbose and "Points2D:positions" in verbose
+    assert "index_name: log_time" in verbose and "index_name: sim_time" in verbose
+
+
+def test_report_rerun_writes_one_recording_per_stack(stack_all, tmp_path):
+    rep = build_report([stack_all], tmp_path / "out", rerun=True)
+    assert [p.relative_to(tmp_path / "out").as_posix() for p in rep.rerun] == [
+        f"stack-{k}/scene.rrd" for k in range(1, 5)]
+    _verify(rep.rerun[0])
+    assert "scene.rrd" in rep.html.read_text(encoding="utf-8")
