@@ -14,11 +14,11 @@ from scipy.spatial.transform import Rotation, Slerp
 from synth import T0_NS, Written, joints, omega_body, T_world_body, write_synthetic
 
 from uamtool.record import convert_log, topics
-from uamtool.replay import FrameInputs, open_log, propose_topic_map
+from uamtool.replay import LogFrame, open_log, propose_topic_map
 from uamtool.replay.sources import open_reader
 
 
-def _frames(path: Path, **kw) -> tuple[list[FrameInputs], object]:
+def _frames(path: Path, **kw) -> tuple[list[LogFrame], object]:
     with open_log(path, **kw) as src:
         frames = list(src.frames())
     return frames, src.summary
@@ -256,3 +256,17 @@ def test_rosbags_rs_bag_values_decode_as_published(external: Path) -> None:
         np.testing.assert_allclose(f.omega_body, [0.01, 0.02, 0.03])
         np.testing.assert_allclose(f.q, [0.1, 0.2, 0.3])
         np.testing.assert_allclose(f.dq, [0.01, 0.02, 0.03])
+
+
+def test_frames_convert_to_the_shared_pipeline_inputs(recording: tuple[Path, Written]) -> None:
+    from uamtool.pipeline import FrameInputs
+
+    path, _ = recording
+    with open_log(path) as src:
+        f = next(iter(src.frames()))
+    inp = f.inputs()
+    assert isinstance(inp, FrameInputs)
+    assert inp.t == f.t and inp.image is f.image
+    np.testing.assert_array_equal(inp.T_world_body, f.T_world_body)
+    np.testing.assert_array_equal(inp.q, f.q)
+    np.testing.assert_array_equal(inp.omega_body, f.omega_body)

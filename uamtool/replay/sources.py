@@ -2,7 +2,7 @@
 
 ``open_log(path, topic_map)`` opens a ROS 1 ``.bag`` (compressed chunks too), a ROS 2 bag folder
 (sqlite3 or mcap storage) or a bare ``.mcap``/``.db3`` file with ``rosbags.highlevel.AnyReader``
-and returns a :class:`LogSource`. :meth:`LogSource.frames` yields one :class:`FrameInputs` per
+and returns a :class:`LogSource`. :meth:`LogSource.frames` yields one :class:`LogFrame` per
 camera frame, in log order, with the base pose, IMU rate ϖ, joint state, recorded command and
 ground truth already associated to the frame time. The log is read once, front to back, with
 bounded buffers (never the whole log in memory).
@@ -13,9 +13,12 @@ Example (what ``uamtool replay`` does)::
 
     with open_log("flight.bag", load_topic_map("flight.toml"), t_max_diff=0.02) as src:
         for f in src.frames():
-            step = pipeline.step(f.t, f.image, f.camera, f.T_world_body, f.varpi, f.q)
+            step = pipeline.step(f.inputs())      # uamtool.pipeline.Pipeline
             ...
         print(src.summary.text())          # "N of M frames used, Δt statistics, drops and why"
+
+Each :class:`LogFrame` converts to the shared pipeline's input with :meth:`LogFrame.inputs`
+(``uamtool.pipeline.FrameInputs``: t, T_world_body, q, omega_body, image).
 
 Time: each message has a header stamp and a log (receive) time; both are kept. The time base
 (``time_source``) is ``"header"`` (default; messages without a header use log time) or ``"log"``.
@@ -57,7 +60,7 @@ from uamtool.replay import messages as M
 from uamtool.replay.associate import interpolate_pose, interpolate_vector, varpi_from_gyro
 from uamtool.replay.topicmap import PoseStream, TopicMap, load_topic_map, propose_topic_map
 
-__all__ = ["FrameInputs", "LogSource", "ReplaySummary", "RunningStats", "open_log", "open_reader"]
+__all__ = ["LogFrame", "LogSource", "ReplaySummary", "RunningStats", "open_log", "open_reader"]
 
 ASSOCIATIONS = ("interpolate", "latest")
 
@@ -118,7 +121,7 @@ class RunningStats:
 
 
 @dataclass
-class FrameInputs:
+class LogFrame:
     """Everything the pipeline needs for one camera frame, associated to the frame time.
 
     Attributes:
@@ -166,6 +169,21 @@ class FrameInputs:
     recorded_state: dict[str, Any] | None = None
     groundtruth: dict[str, np.ndarray] = field(default_factory=dict)
     dt: dict[str, float] = field(default_factory=dict)
+
+    def inputs(self) -> Any:
+        """The shared pipeline's :class:`uamtool.pipeline.FrameInputs` for this frame.
+
+        Raises:
+            LogError: the topic map gave no base pose, joint or IMU stream (the pipeline needs all three).
+        """
+        from uamtool.pipeline import FrameInputs
+
+        missing = [n for n, v in (("base pose", self.T_world_body), ("joint state", self.q),
+                                  ("IMU", self.omega_body)) if v is None]
+        if missing:
+            raise LogError(f"frame at {self.t:.6f} s has no {', '.join(missing)}: the topic map must name those streams")
+        return FrameInputs(t=self.t, T_world_body=self.T_world_body, q=self.q, omega_body=self.omega_body,
+                           image=self.image)
 
 
 @dataclass
@@ -360,8 +378,8 @@ class LogSource:
                 return st
         return log_ns
 
-    def frames(self, *, decode: bool = True) -> Iterator[FrameInputs]:
-        """Yield one :class:`FrameInputs` per used camera frame, in log order (one pass only).
+    def frames(self, *, decode: bool = True) -> Iterator[LogFrame]:
+        """Yield one :class:`LogFrame` per used camera frame, in log order (one pass only).
 
         Args:
             decode: Decode images (False leaves ``image`` None: for timing the rest).
@@ -569,7 +587,7 @@ class LogSource:
         pos, q = interpolate_pose(p.t, t0, s0.position, s0.q_wxyz, t1, s1.position, s1.q_wxyz)
         return make_transform(quat_to_matrix(q), pos), d
 
-    def _emit(self, p: _Pending, decode: bool) -> FrameInputs | None:
+    def _emit(self, p: _Pending, decode: bool) -> LogFrame | None:
         tm = self.topic_map
         summ = self.summary
         dts: dict[str, float] = {}
@@ -655,7 +673,7 @@ class LogSource:
         for k, v in dts.items():
             summ.dt.setdefault(k, RunningStats()).add(v)
         summ.frames_used += 1
-        return FrameInputs(index=p.index, t=p.t / 1e9, t_ns=p.t, t_rel=(p.t - self._first_t) / 1e9,
+        return LogFrame(index=p.index, t=p.t / 1e9, t_ns=p.t, t_rel=(p.t - self._first_t) / 1e9,
                            stamp_ns=p.stamp_ns, log_ns=p.log_ns, image=image, encoding=enc, camera=cam,
                            T_body_cam=tm.camera.T_body_cam, T_world_body=T_world_body, omega_body=omega_body,
                            varpi=varpi, n_imu=n_imu, q=q, dq=dq, joint_names=names, recorded_command=cmd,
@@ -721,7 +739,7 @@ class LogSource:
 
 
 def open_log(path: str | Path, topic_map: TopicMap | str | Path | None = None, **options: Any) -> LogSource:
-    """Open a log for replay: a :class:`LogSource` whose :meth:`~LogSource.frames` yields :class:`FrameInputs`.
+    """Open a log for replay: a :class:`LogSource` whose :meth:`~LogSource.frames` yields :class:`LogFrame`.
 
     Args:
         path: ``.bag``, ``.mcap``, ``.db3`` or a ROS 2 bag folder.

@@ -1,0 +1,136 @@
+"""Topic map TOML: validation with one-line errors naming the file and key, round trip, proposals."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uamtool.errors import ConfigError
+from uamtool.geometry import rpy_to_matrix
+from uamtool.replay import load_topic_map, propose_topic_map, topic_map_from_dict
+
+FULL = """
+[camera]
+image = "/cam/image_raw"
+info = "/cam/camera_info"
+position = [0.1, 0.0, -0.05]
+rpy_deg = [180, 0, 90]
+
+[imu]
+topic = "/imu"
+rpy_deg_body_imu = [0, 0, 180]
+
+[base_pose]
+topic = "/tf"
+parent = "world"
+child = "uam"
+
+[joints]
+topic = "/arm/joint_states"
+names = ["j1", "j2"]
+
+[command]
+twist = "/cmd_vel"
+
+[groundtruth]
+target = { topic = "/tf", parent = "world", child = "bar" }
+
+[time]
+source = "log"
+t_max_diff = 0.01
+t_offset = -0.002
+
+[control]
+stack = "4"
+"""
+
+
+def test_full_topic_map_loads_with_frames_and_extrinsics(tmp_path: Path) -> None:
+    p = tmp_path / "map.toml"
+    p.write_text(FULL)
+    tm = load_topic_map(p)
+    assert tm.base_pose.topic == "/tf" and (tm.base_pose.parent, tm.base_pose.child) == ("world", "uam")
+    assert tm.groundtruth["target"].child == "bar" and tm.joint_names == ("j1", "j2")
+    np.testing.assert_allclose(tm.camera.T_body_cam[:3, :3], rpy_to_matrix(np.radians([180, 0, 90])))
+    np.testing.assert_allclose(tm.camera.T_body_cam[:3, 3], [0.1, 0.0, -0.05])
+    np.testing.assert_allclose(tm.R_body_imu, rpy_to_matrix([0, 0, np.pi]), atol=1e-15)
+    assert (tm.time_source, tm.t_max_diff, tm.t_offset, tm.control) == ("log", 0.01, -0.002, {"stack": "4"})
+    again = topic_map_from_dict(__import__("tomllib").loads(tm.to_toml()))
+    assert again.topics() == tm.topics() and again.time_source == "log"
+    np.testing.assert_allclose(again.camera.T_body_cam, tm.camera.T_body_cam)
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("[camera]\nimage = 3\n", "image must be a str"),
+    ("[camera]\ninfo = '/x'\n", "[camera] image = \"<topic>\" is required"),
+    ("[camera]\nimage = '/x'\n[cameras]\n", "unknown section(s) cameras"),
+    ("[camera]\nimage = '/x'\nfocal = 3\n", "[camera] unknown key(s) focal"),
+    ("[camera]\nimage = '/x'\nK = [1, 2]\nwidth = 2\nheight = 2\n", "K: expected 9 finite numbers"),
+    ("[camera]\nimage = '/x'\n[time]\nsource = 'wall'\n", "source must be one of"),
+    ("[camera]\nimage = '/x'\n[time]\nt_max_diff = -1\n", "t_max_diff must be > 0"),
+    ("[camera]\nimage = '/x'\n[base_pose]\nparent = 'w'\n", "[base_pose]: topic is required"),
+    ("[camera\nimage = '/x'\n", "invalid TOML"),
+])
+def test_invalid_topic_maps_are_config_errors_naming_file_and_key(tmp_path: Path, text: str, message: str) -> None:
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError) as err:
+        load_topic_map(p)
+    assert message in str(err.value) and "bad.toml" in str(err.value) and "\n" not in str(err.value)
+
+
+def test_missing_topic_map_file(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="topic map not found"):
+        load_topic_map(tmp_path / "none.toml")
+
+
+def test_tf_topic_without_frames_is_rejected_when_opening(tmp_path: Path) -> None:
+    from uamtool.errors import LogError
+    from uamtool.record import McapRecorder
+    from uamtool.replay import open_log
+
+    p = tmp_path / "tf.mcap"
+    with McapRecorder(p) as rec:
+        rec.camera_info(1, np.eye(3), width=2, height=2)
+        rec.image(1, np.zeros((2, 2), np.uint8))
+        rec.transform(1, np.eye(4), "world", "uam")
+    tm = topic_map_from_dict({"camera": {"image": "/uam/camera/image_raw", "info": "/uam/camera/camera_info"},
+                              "base_pose": {"topic": "/tf"}})
+    with pytest.raises(LogError, match="TF topic; the topic map must name its parent and child"):
+        open_log(p, tm)
+    tm = topic_map_from_dict({"camera": {"image": "/uam/camera/image_raw", "info": "/uam/camera/camera_info"},
+                              "base_pose": {"topic": "/tf", "parent": "world", "child": "uam"}})
+    with open_log(p, tm, t_max_diff=1.0) as src:
+        (f,) = list(src.frames())
+    np.testing.assert_array_equal(f.T_world_body, np.eye(4))
+
+
+def test_proposal_prefers_names_and_types_and_reports_ties() -> None:
+    types = {"/drone/camera/image_raw": "sensor_msgs/msg/Image",
+             "/drone/camera/image_raw/compressed": "sensor_msgs/msg/CompressedImage",
+             "/drone/camera/camera_info": "sensor_msgs/msg/CameraInfo",
+             "/other/camera_info": "sensor_msgs/msg/CameraInfo",
+             "/vicon/drone/pose": "geometry_msgs/msg/PoseStamped",
+             "/odom": "nav_msgs/msg/Odometry",
+             "/groundtruth/bar/pose": "geometry_msgs/msg/PoseStamped",
+             "/imu/data": "sensor_msgs/msg/Imu"}
+    prop = propose_topic_map(types)
+    tm = prop.topic_map
+    assert tm.camera.image == "/drone/camera/image_raw"
+    assert tm.camera.info == "/drone/camera/camera_info"  # same namespace as the image
+    assert tm.base_pose.topic == "/vicon/drone/pose" and tm.imu == "/imu/data"
+    assert set(tm.groundtruth) == {"bar"}
+    assert prop.unambiguous, prop.ambiguous
+    prop2 = propose_topic_map({"/a/pose": "geometry_msgs/msg/PoseStamped", "/b/pose": "geometry_msgs/msg/PoseStamped",
+                               "/cam": "sensor_msgs/msg/Image"})
+    assert not prop2.unambiguous and prop2.ambiguous[0].startswith("base_pose: /a/pose, /b/pose")
+    assert propose_topic_map({"/odom": "nav_msgs/msg/Odometry"}).topic_map is None
+
+
+def test_proposal_uses_tf_pairs_for_the_base_pose() -> None:
+    prop = propose_topic_map({"/cam/image": "sensor_msgs/msg/Image", "/tf": "tf2_msgs/msg/TFMessage"},
+                             tf_pairs={"/tf": [("odom", "base_link")]})
+    assert prop.topic_map.base_pose == type(prop.topic_map.base_pose)("/tf", "odom", "base_link")
+    assert prop.unambiguous
