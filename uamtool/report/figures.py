@@ -236,6 +236,7 @@ def plot_trajectory_colored_by_error(series: Sequence[tuple[str, Any, Any]], ste
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
         ax.set_aspect("equal", adjustable="datalim")
+        ax.tick_params(axis="x", labelrotation=30)
     for k in range(len(series), rows * cols):
         axes[k // cols][k % cols].axis("off")
     fig.suptitle("Trajectory coloured by pose error")
@@ -315,6 +316,9 @@ def plot_sampling_regularity(series: Sequence[tuple[str, Any, float]], stem: str
             bad = dt > factor * period * 1e3
             ax.plot(t[1:][bad], dt[bad], "x", color="red", ms=6, label=f"dropouts ({int(bad.sum())})")
         ax.axhline(period * 1e3, color="0.3", ls="--", lw=0.8, label=f"period {period * 1e3:.1f} ms")
+        top = max(2.0 * period, float(np.max(np.diff(t))) * 1.1 if t.size >= 2 else 0.0) * 1e3
+        ax.set_ylim(0.0, top)
+        ax.ticklabel_format(axis="y", useOffset=False)
         ax.set_ylabel("Δt [ms]")
         ax.set_title(label, fontsize=9)
         ax.grid(True, alpha=0.3)
