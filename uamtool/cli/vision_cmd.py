@@ -1,0 +1,79 @@
+"""``uamtool detect``: find ArUco/AprilTag markers in images and print their ids and corners."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from uamtool.cli._common import reports_errors
+
+IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".webp"}
+
+
+def register(app: typer.Typer) -> None:
+    app.command("detect")(detect)
+
+
+def read_image(path: Path) -> Any:
+    """Read an image file as uint8 gray, or raise an InputError naming the file."""
+    import cv2
+
+    from uamtool.errors import InputError
+
+    if not path.is_file():
+        raise InputError(f"{path}: no such image file")
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise InputError(f"{path}: cannot read the image (not an image file, or a format OpenCV cannot decode)")
+    return img
+
+
+def read_text(path: Path, what: str) -> str:
+    from uamtool.errors import InputError
+
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{path}: {what} not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot read {what} ({exc})") from None
+
+
+@reports_errors
+def detect(
+    images: Annotated[list[Path], typer.Argument(help="Image files.")],
+    dictionary: Annotated[str, typer.Option("--dict", help="Predefined dictionary, e.g. DICT_4X4_50, "
+                                            "DICT_6X6_250, DICT_APRILTAG_36h11.")] = "DICT_4X4_50",
+    dict_file: Annotated[Path | None, typer.Option("--dict-file", help="Custom dictionary in OpenCV YAML "
+                                                   "(nmarkers, markersize, marker_i).")] = None,
+    refinement: Annotated[str, typer.Option("--refine", help="Corner refinement: subpix, none, contour, "
+                                            "apriltag.")] = "subpix",
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON document.")] = False,
+) -> None:
+    """Detect markers in IMAGE... and print, per image, each marker's id and its four corners (px)."""
+    from uamtool.vision.markers import MarkerDetector, dictionary_from_yaml
+
+    if dict_file is not None:
+        d: Any = dictionary_from_yaml(read_text(dict_file, "dictionary file"), str(dict_file))
+        dict_name = str(dict_file)
+    else:
+        d = dictionary
+        dict_name = dictionary
+    detector = MarkerDetector(d, refinement)
+    loaded = [(p, read_image(p)) for p in images]  # every file is checked before any output
+    results = []
+    for path, img in loaded:
+        dets = detector.detect(img)
+        results.append({"image": str(path), "width": int(img.shape[1]), "height": int(img.shape[0]),
+                        "n_markers": len(dets), "markers": dets.to_dict()})
+    if as_json:
+        print(json.dumps({"dictionary": dict_name, "refinement": refinement, "images": results}, indent=2))
+        return
+    for r in results:
+        print(f"{r['image']}: {r['n_markers']} marker(s)")
+        for m in r["markers"]:
+            corners = " ".join(f"({u:.2f},{v:.2f})" for u, v in m["corners"])
+            print(f"  id {m['id']:>4}  {corners}")
