@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from uamtool.geometry import Array, matrix_to_rpy
+from uamtool.geometry import Array, matrix_to_rpy, rotation_angle
 from uamtool.model import UamModel, UamState
 
 __all__ = ["FrameInputs", "Pipeline", "StepResult"]
@@ -62,7 +62,7 @@ class StepResult:
 
     @property
     def command(self) -> Array:
-        return self.output.command
+        return self.output.v
 
     @property
     def vision_ok(self) -> bool:
@@ -71,7 +71,7 @@ class StepResult:
     def row(self, stack: str) -> dict[str, Any]:
         """One ``timeseries.parquet`` row with DESIGN.md's column names."""
         out = self.output
-        v = out.command
+        v = out.v
         nu = self.state.q.size
         row: dict[str, Any] = {
             "t": self.t,
@@ -89,13 +89,19 @@ class StepResult:
             "vision_ok": self.vision_ok,
             "n_markers": 0 if self.pose is None else int(self.pose.n_markers),
             "vision_reason": "" if self.pose is None else self.pose.reason,
+            "vision_prior": bool(self.vision_ok and self.pose is not None and not self.pose.ok),
             "varpi_x": self.varpi[0], "varpi_y": self.varpi[1],
             "base_x": self.state.position[0], "base_y": self.state.position[1], "base_z": self.state.position[2],
             "base_roll": self.state.rpy[0], "base_pitch": self.state.rpy[1], "base_yaw": self.state.rpy[2],
             **{f"q{i + 1}": self.state.q[i] for i in range(nu)},
             "gripper_close": bool(out.gripper_close),
             "done": bool(out.done),
-            "holding": bool(getattr(out, "holding", False)),
+            "holding": bool(out.hold),
+            "main_task": out.main_task,
+            "saturated": bool(out.saturated),
+            "transition_weight": out.transition_weight,
+            "critical_joints": ",".join(str(j + 1) for j in out.critical_joints),
+            "target_x": out.target_position[0], "target_y": out.target_position[1], "target_z": out.target_position[2],
         }
         return row
 
@@ -110,12 +116,41 @@ class Pipeline:
         T_body_cam: camera-to-body extrinsics overriding the description's (e.g. from ``calib``).
     """
 
-    def __init__(self, model: UamModel, estimator: Any, controller: Any, T_body_cam: Array | None = None) -> None:
+    def __init__(self, model: UamModel, estimator: Any, controller: Any, T_body_cam: Array | None = None,
+                 prior_gate: tuple[float, float] = (0.05, 5.0), prior_max_age: float = 1.0) -> None:
         self.model = model
         self.estimator = estimator
         self.controller = controller
         self.T_body_cam = model.T_body_cam if T_body_cam is None else np.asarray(T_body_cam, dtype=float)
         self.centroid_obj = np.asarray(estimator.model.centroid(), dtype=float)
+        self.prior_gate = prior_gate
+        self.prior_max_age = prior_max_age
+        self._last: tuple[float, Array] | None = None  # (t, T_world_obj) of the last accepted pose
+
+    def _accept(self, t: float, pose: Any, T_world_cam: Array) -> Array | None:
+        """``T_world_obj`` of a trusted pose, or of an untrusted best guess that agrees with the last
+        accepted pose (within ``prior_gate`` m / deg, at most ``prior_max_age`` s old).
+
+        The estimator refuses a pose it cannot disambiguate from one frame: a single small marker
+        (``ambiguous``, the planar IPPE ambiguity) or two markers that disagree
+        (``inconsistent_markers``, typically one partly occluded by the arm). Tracking resolves
+        both: the guess consistent with the recent past is taken, anything else is dropped.
+        """
+        if pose is None:
+            return None
+        T_world_obj = T_world_cam @ pose.T_cam_obj
+        if pose.ok:
+            self._last = (t, T_world_obj)
+            return T_world_obj
+        if pose.reason not in ("ambiguous", "inconsistent_markers") or self._last is None or t - self._last[0] > self.prior_max_age:
+            return None
+        T_prev = self._last[1]
+        dp = float(np.linalg.norm(T_world_obj[:3, 3] - T_prev[:3, 3]))
+        da = float(np.degrees(rotation_angle(T_prev[:3, :3].T @ T_world_obj[:3, :3])))
+        if dp < self.prior_gate[0] and da < self.prior_gate[1]:
+            self._last = (t, T_world_obj)
+            return T_world_obj
+        return None
 
     def step(self, inputs: FrameInputs) -> StepResult:
         """Run detection → pose → control on one frame."""
@@ -131,11 +166,8 @@ class Pipeline:
         R = T_world_body[:3, :3]
         state = UamState(T_world_body[:3, 3], matrix_to_rpy(R), inputs.q)
         varpi = (R @ np.asarray(inputs.omega_body, dtype=float))[:2]
-        T_world_obj = None
-        p_centroid = None
-        if pose is not None and pose.ok:
-            T_world_obj = T_world_body @ self.T_body_cam @ pose.T_cam_obj
-            p_centroid = T_world_obj[:3, :3] @ self.centroid_obj + T_world_obj[:3, 3]
+        T_world_obj = self._accept(inputs.t, pose, T_world_body @ self.T_body_cam)
+        p_centroid = None if T_world_obj is None else T_world_obj[:3, :3] @ self.centroid_obj + T_world_obj[:3, 3]
         output = self.controller.step(inputs.t, state, varpi, T_world_obj, p_centroid)
         t2 = time.perf_counter()
         detect = 0.0 if pose is None else float(pose.t_detect_s)

@@ -1,0 +1,79 @@
+"""The paper's scenarios in closed loop, dynamic simulation (issue 5; MATH.md S.6.6).
+
+Numbers come from the run's own files: each module-scoped fixture runs ``uamtool.sim.run.simulate``
+once into a temporary folder and the tests read ``timeseries.parquet`` and ``manifest.json``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from uamtool.sim.run import simulate
+from uamtool.sim.scenario import load_scenario
+
+
+@pytest.fixture(scope="module")
+def grasp_runs(tmp_path_factory) -> dict[str, pd.DataFrame]:
+    out = tmp_path_factory.mktemp("grasp")
+    simulate(load_scenario("grasp"), ["1", "2", "3", "4"], out, vision="rendered", seed=1, record=False)
+    return {s: pd.read_parquet(out / f"stack-{s}" / "timeseries.parquet") for s in "1234"} | {"_dir": out}
+
+
+def phase_end(ts: pd.DataFrame, phase: str) -> float:
+    return float(ts.loc[ts.phase == phase, "t"].max())
+
+
+def test_grasp_each_stack_reaches_the_final_pose_and_closes_the_gripper(grasp_runs):
+    for s in "1234":
+        ts = grasp_runs[s]
+        last = ts.iloc[-1]
+        assert last.done and last.gripper_close, f"stack {s} did not finish"
+        done_rows = ts[ts.done]
+        first = done_rows.iloc[0]
+        assert first.e_p_norm < 0.01 and first.e_o_deg < 1.0
+        manifest = json.loads((grasp_runs["_dir"] / f"stack-{s}" / "manifest.json").read_text())
+        assert manifest["status"] == "complete"
+        assert list(manifest)[-1] == "status"
+
+
+def test_grasp_approach_takes_distance_over_cruise_speed_and_stacks_agree(grasp_runs):
+    """S.6.6 items 1-2, 7: ||e_p||(0) ~ 1.26 m, about 15 s of approach, timings within 1 s across stacks."""
+    approach, grasp = [], []
+    for s in "1234":
+        ts = grasp_runs[s]
+        assert ts.e_p_norm.iloc[0] == pytest.approx(1.263, abs=0.05)
+        approach.append(phase_end(ts, "approach"))
+        grasp.append(float(ts.loc[ts.done, "t"].min()))
+        cruise = ts[(ts.e_p_norm > 0.3) & (ts.phase == "approach") & (ts.t > 2.0)]
+        slope = np.polyfit(cruise.t, cruise.e_p_norm, 1)[0]
+        assert slope == pytest.approx(-0.10, abs=0.01)
+    assert 13.0 < min(approach) and max(approach) < 19.0
+    assert max(approach) - min(approach) < 1.0
+    assert max(grasp) - min(grasp) < 1.0
+
+
+def test_grasp_fov_task_keeps_the_image_error_lower_than_stack_1(grasp_runs):
+    """S.6.6 item 8: with the FoV task (stacks 2-4) ||e_s|| is smaller than without it (stack 1)."""
+    one = grasp_runs["1"]
+    for s in "234":
+        ts = grasp_runs[s]
+        on = ts[ts.active_tasks.str.contains("fov")]
+        assert len(on), f"FoV never activated in stack {s}"
+        t_on = float(on.t.min())
+        window = (one.t > t_on) & (one.t < phase_end(one, "approach"))
+        mine = (ts.t > t_on) & (ts.t < phase_end(ts, "approach"))
+        assert ts.loc[mine, "e_s_norm"].max() < one.loc[window, "e_s_norm"].max()
+        assert ts.loc[mine, "e_s_norm"].mean() < one.loc[window, "e_s_norm"].mean()
+
+
+def test_grasp_cog_task_reduces_the_cog_offset_and_joint_limits_task_keeps_more_margin(grasp_runs):
+    """S.6.6 items 9-10: initial CoG offset 7.6 cm; stacks 3-4 clearly lower mean; stack 4 more joint margin than 3."""
+    means = {s: float(grasp_runs[s].e_g_norm.mean()) for s in "1234"}
+    assert grasp_runs["1"].e_g_norm.iloc[0] == pytest.approx(0.076, abs=0.004)
+    assert max(means["3"], means["4"]) < 0.8 * min(means["1"], means["2"])
+    assert grasp_runs["4"].joint_limit_distance.min() > grasp_runs["3"].joint_limit_distance.min()
