@@ -77,3 +77,13 @@ def test_bag_topic_errors_name_the_topics(external):
         read_bag(bag, "/nope")
     with pytest.raises(Exception, match="several frames"):
         read_bag(bag, "/tf")
+
+
+def test_time_source_log_uses_receive_times_and_mixing_sources_is_caught(external):
+    """Nav2 sim: header stamps are sim time (~928 s), log times wall clock; mixing them matches nothing."""
+    bag = external / "evo" / "nav2_turtlebot.mcap"
+    header = read_bag(bag, "/odom")
+    log = read_bag(bag, "/odom", time_source="log")
+    assert header.stamps[0] == pytest.approx(928.8) and log.stamps[0] > 1.7e9
+    with pytest.raises(Exception, match="found no matching timestamps.*time source"):
+        evaluate(header, log)

@@ -8,7 +8,8 @@ Formats (as evo reads them):
 * EuRoC ``state_groundtruth_estimate0/data.csv``: ``t_ns, px, py, pz, qw, qx, qy, qz, ...``.
 * bag: ``geometry_msgs/PoseStamped``, ``PoseWithCovarianceStamped``, ``TransformStamped``,
   ``tf2_msgs/TFMessage`` (one child frame) and ``nav_msgs/Odometry`` on one topic, read with
-  rosbags ``AnyReader`` (ROS 1 ``.bag``, ROS 2 folders, bare ``.mcap``/``.db3``), header stamps.
+  rosbags ``AnyReader`` through the replay's reader (ROS 1 ``.bag``, ROS 2 folders, bare
+  ``.mcap``/``.db3``); header stamps or log times.
 
 Every parse error names the file and line and what was expected.
 """
@@ -95,7 +96,8 @@ def read_euroc(path: str | Path) -> Trajectory:
     return Trajectory(m[:, 0] / 1e9, m[:, 1:4], m[:, 4:8], name=path.name)
 
 
-def read_trajectory(path: str | Path, fmt: str = "tum", topic: str | None = None) -> Trajectory:
+def read_trajectory(path: str | Path, fmt: str = "tum", topic: str | None = None,
+                    time_source: str = "header") -> Trajectory:
     """Read a trajectory in one of :data:`FORMATS`."""
     if fmt == "tum":
         return read_tum(path)
@@ -106,7 +108,7 @@ def read_trajectory(path: str | Path, fmt: str = "tum", topic: str | None = None
     if fmt == "bag":
         if not topic:
             raise InputError("--format bag needs --topic (the PoseStamped/TransformStamped/TF/Odometry topic)")
-        return read_bag(path, topic)
+        return read_bag(path, topic, time_source=time_source)
     raise InputError(f"unknown trajectory format {fmt!r}; choose one of {', '.join(FORMATS)}")
 
 
@@ -121,71 +123,59 @@ def write_tum(path: str | Path, traj: Trajectory) -> None:
             f.write(f"{t:.9f} {p[0]:.9f} {p[1]:.9f} {p[2]:.9f} {qq[1]:.9f} {qq[2]:.9f} {qq[3]:.9f} {qq[0]:.9f}\n")
 
 
-_POSE_TYPES = {
-    "geometry_msgs/msg/PoseStamped": "pose",
-    "geometry_msgs/msg/PoseWithCovarianceStamped": "pose_cov",
-    "nav_msgs/msg/Odometry": "pose_cov",
-    "geometry_msgs/msg/TransformStamped": "transform",
-    "tf2_msgs/msg/TFMessage": "tf",
-    "tf/msg/tfMessage": "tf",
-}
+def read_bag(path: str | Path, topic: str, child_frame: str | None = None, time_source: str = "header") -> Trajectory:
+    """Poses on ``topic`` of a ROS 1 bag, ROS 2 bag folder or MCAP file.
 
+    Opening and decoding are the replay's (``uamtool.replay.sources.open_reader``,
+    ``uamtool.replay.messages.poses_from_msg``), so both read logs the same way.
 
-def read_bag(path: str | Path, topic: str, child_frame: str | None = None) -> Trajectory:
-    """Poses on ``topic`` of a ROS 1 bag, ROS 2 bag folder or MCAP file, stamped by their header.
-
-    For TF topics give ``child_frame`` when several transforms are on the topic (``topic`` may be
-    written ``/tf:base_link`` to pick the child frame).
+    Args:
+        topic: a PoseStamped, PoseWithCovarianceStamped, TransformStamped, TFMessage or Odometry
+            topic; ``/tf:base_link`` picks the child frame of a TF topic.
+        child_frame: the TF child frame (needed when the topic carries several).
+        time_source: ``"header"`` (header stamps, the default) or ``"log"`` (receive times).
     """
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
+    from uamtool.replay import messages as M
+    from uamtool.replay.sources import open_reader
 
     path = Path(path)
+    if time_source not in ("header", "log"):
+        raise InputError(f"unknown time source {time_source!r}; use 'header' or 'log'")
     if ":" in topic and child_frame is None:
         topic, child_frame = topic.split(":", 1)
-    if not path.exists():
-        raise LogError(f"{path}: no such bag file or folder")
+    child_frame = child_frame.lstrip("/") if child_frame else None
+    pose_types = set(M.POSE_TYPES) | set(M.TF_TYPES)
     rows: list[list[float]] = []
+    children: set[str] = set()
+    reader = open_reader(path)
     try:
-        with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
-            conns = [c for c in reader.connections if c.topic == topic]
-            if not conns:
-                have = ", ".join(sorted({f"{c.topic} ({c.msgtype})" for c in reader.connections})) or "none"
-                raise LogError(f"{path}: no topic {topic!r}; topics: {have}")
-            kind = _POSE_TYPES.get(conns[0].msgtype)
-            if kind is None:
-                raise LogError(f"{path}: topic {topic} has type {conns[0].msgtype}, which carries no pose "
-                               f"(supported: {', '.join(sorted(_POSE_TYPES))})")
-            children: set[str] = set()
-            for conn, _t, raw in reader.messages(connections=conns):
-                msg = reader.deserialize(raw, conn.msgtype)
-                if kind == "tf":
-                    for tf in msg.transforms:
-                        children.add(tf.child_frame_id)
-                        if child_frame is None or tf.child_frame_id == child_frame:
-                            rows.append(_row(tf.header.stamp, tf.transform.translation, tf.transform.rotation,
-                                             tf.child_frame_id))
-                elif kind == "transform":
-                    rows.append(_row(msg.header.stamp, msg.transform.translation, msg.transform.rotation))
-                elif kind == "pose":
-                    rows.append(_row(msg.header.stamp, msg.pose.position, msg.pose.orientation))
-                else:
-                    rows.append(_row(msg.header.stamp, msg.pose.pose.position, msg.pose.pose.orientation))
-    except LogError:
-        raise
-    except Exception as exc:  # rosbags raises several unrelated types for unreadable files
-        raise LogError(f"{path}: cannot read as a ROS bag or MCAP file ({type(exc).__name__}: {exc})") from None
-    if kind == "tf" and child_frame is None and len(children) > 1:
+        conns = [c for c in reader.connections if c.topic == topic]
+        if not conns:
+            have = ", ".join(sorted({f"{c.topic} ({c.msgtype})" for c in reader.connections})) or "none"
+            raise LogError(f"{path}: no topic {topic!r}; topics: {have}")
+        msgtype = conns[0].msgtype
+        if msgtype not in pose_types:
+            raise LogError(f"{path}: topic {topic} has type {msgtype}, which carries no pose "
+                           f"(supported: {', '.join(sorted(pose_types))})")
+        for conn, log_ns, raw in reader.messages(connections=conns):
+            try:
+                samples = M.poses_from_msg(reader.deserialize(raw, conn.msgtype), conn.msgtype, log_ns)
+            except Exception as exc:  # a damaged message: say where
+                raise LogError(f"{path}: {topic} at log time {log_ns / 1e9:.6f} s: cannot decode ({exc})") from None
+            for smp in samples:
+                if smp.child:
+                    children.add(smp.child)
+                if msgtype in M.TF_TYPES and child_frame is not None and smp.child != child_frame:
+                    continue
+                t_ns = smp.stamp_ns if time_source == "header" and smp.stamp_ns else smp.log_ns
+                rows.append([t_ns / 1e9, *smp.position, *smp.q_wxyz])
+    finally:
+        reader.close()
+    if msgtype in M.TF_TYPES and child_frame is None and len(children) > 1:
         raise LogError(f"{path}: topic {topic} carries transforms of several frames ({', '.join(sorted(children))}); "
                        f"pick one with --topic {topic}:FRAME")
     if not rows:
         raise LogError(f"{path}: no poses on {topic}" + (f" for child frame {child_frame}" if child_frame else ""))
-    m = np.asarray([r[:8] for r in rows], dtype=float)
-    order = np.argsort(m[:, 0], kind="stable")
-    m = m[order]
+    m = np.asarray(rows, dtype=float)
+    m = m[np.argsort(m[:, 0], kind="stable")]
     return Trajectory(m[:, 0], m[:, 1:4], m[:, 4:8], name=f"{path.name}:{topic}")
-
-
-def _row(stamp: object, p: object, q: object, frame: str = "") -> list[float]:
-    t = stamp.sec + stamp.nanosec * 1e-9  # type: ignore[attr-defined]
-    return [t, p.x, p.y, p.z, q.w, q.x, q.y, q.z]  # type: ignore[attr-defined]
