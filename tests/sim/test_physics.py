@@ -48,9 +48,10 @@ def test_joint_rate_command_moves_the_servos_and_thrust_saturation_is_reported()
     for _ in range(2000):
         plant.step()
     assert plant.truth().q[0] == pytest.approx(model.q_initial[0] + 0.4, abs=0.02)
-    plant.command(np.r_[0.0, 0.0, 30.0, 0.0, np.zeros(model.dof)])  # an impossible climb
+    plant.flight.max_thrust = 1.05 * plant.flight.hover_thrust  # weak motors: a 1 m/s climb saturates them
+    plant.command(np.r_[0.0, 0.0, 1.0, 0.0, np.zeros(model.dof)])
     saturated = False
-    for _ in range(500):
+    for _ in range(3000):
         plant.step()
         saturated |= plant.flight.saturated
     assert saturated

@@ -58,15 +58,21 @@ def test_grasp_approach_takes_distance_over_cruise_speed_and_stacks_agree(grasp_
 
 
 def test_grasp_fov_task_keeps_the_image_error_lower_than_stack_1(grasp_runs):
-    """S.6.6 item 8: with the FoV task (stacks 2-4) ||e_s|| is smaller than without it (stack 1)."""
+    """S.6.6 item 8: with the FoV task (stacks 2-4) ||e_s|| is smaller than without it (stack 1).
+
+    Stack 1 exceeds the 0.22 activation threshold; after the first activation (and the first
+    2 s, where the vehicle's initial tilt moves the image in every stack, as MATH.md S.6.3 takes
+    the maximum) stacks 2-4 keep the error lower, in the mean and in the maximum of the approach.
+    """
     one = grasp_runs["1"]
+    assert one.e_s_norm.max() > 0.22 and not one.active_tasks.str.contains("fov").any()
     for s in "234":
         ts = grasp_runs[s]
         on = ts[ts.active_tasks.str.contains("fov")]
         assert len(on), f"FoV never activated in stack {s}"
-        t_on = float(on.t.min())
-        window = (one.t > t_on) & (one.t < phase_end(one, "approach"))
-        mine = (ts.t > t_on) & (ts.t < phase_end(ts, "approach"))
+        t0 = max(float(on.t.min()), 2.0)
+        window = (one.t > t0) & (one.t < phase_end(one, "approach"))
+        mine = (ts.t > t0) & (ts.t < phase_end(ts, "approach"))
         assert ts.loc[mine, "e_s_norm"].max() < one.loc[window, "e_s_norm"].max()
         assert ts.loc[mine, "e_s_norm"].mean() < one.loc[window, "e_s_norm"].mean()
 

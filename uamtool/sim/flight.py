@@ -4,8 +4,9 @@ The task-priority law commands only ``[o_b_dot, omega_z]`` (world frame). Roll a
 commanded by it: they come out of this controller and the vehicle dynamics, and the measured
 rates are fed back to the law as ϖ (Section III of the paper; MATH.md S.1.3).
 
-* Velocity loop: a position reference integrates the commanded velocity (so a zero command
-  holds position), ``a = k_p (p_ref - p) + k_v (v* - v)``, tilt-limited; thrust vector
+* Velocity loop: the velocity reference follows the command with a slew (acceleration) limit, a
+  position reference integrates it (so a zero command holds position),
+  ``a = k_p (p_ref - p) + k_v (v_ref - v)``, tilt-limited; thrust vector
   ``F = m (a + g e_z)``; desired attitude from ``F`` and the integrated yaw reference.
 * Attitude loop (every physics step, 1 kHz): geometric SO(3) PD with an integral term
   (Lee, Leok, McClamroch 2010), plus the feed-forward of the gravity torque of the arm's CoG
@@ -36,6 +37,7 @@ class FlightGains:
     k_vel: float = 2.5  # 1/s
     max_tilt_deg: float = 25.0
     max_pos_error: float = 0.25  # m, the position reference is kept this close to the vehicle
+    max_accel: float = 0.3  # m/s^2, slew limit of the velocity reference (bounds the tilt a command step causes)
     k_att: float = 150.0  # 1/s^2
     k_rate: float = 22.0  # 1/s
     k_att_int: float = 150.0  # 1/s^3
@@ -71,6 +73,7 @@ class FlightController:
         self.p_ref: Array | None = None
         self.yaw_ref = 0.0
         self.v_cmd = np.zeros(3)
+        self.v_ref = np.zeros(3)
         self.wz_cmd = 0.0
         self._int0 = self._int1 = 0.0
         self.R_des = np.eye(3)
@@ -79,6 +82,7 @@ class FlightController:
 
     def reset(self, position: Array, yaw: float) -> None:
         self.p_ref = np.array(position, dtype=float)
+        self.v_ref = np.zeros(3)
         self.yaw_ref = yaw
         self._int0 = self._int1 = 0.0
 
@@ -92,14 +96,18 @@ class FlightController:
         g = self.gains
         if self.p_ref is None:
             self.reset(position, math.atan2(R[1, 0], R[0, 0]))
-        self.p_ref = self.p_ref + self.v_cmd * dt
+        dv = self.v_cmd - self.v_ref
+        n = float(np.linalg.norm(dv))
+        step = g.max_accel * dt
+        self.v_ref = self.v_cmd.copy() if n <= step else self.v_ref + dv * (step / n)
+        self.p_ref = self.p_ref + self.v_ref * dt
         err = self.p_ref - position
         n = np.linalg.norm(err)
         if n > g.max_pos_error:  # never let the reference run away from the vehicle
             err *= g.max_pos_error / n
             self.p_ref = position + err
         self.yaw_ref += self.wz_cmd * dt
-        a = g.k_pos * err + g.k_vel * (self.v_cmd - velocity)
+        a = g.k_pos * err + g.k_vel * (self.v_ref - velocity)
         # tilt limit: horizontal acceleration at most g tan(max_tilt)
         a_h_max = GRAVITY * math.tan(math.radians(g.max_tilt_deg))
         ah = np.hypot(a[0], a[1])
