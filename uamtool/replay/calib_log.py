@@ -141,7 +141,8 @@ def collect_views(path: str | Path, topic_map: Any = None, *, target: Calibratio
                     continue
                 T, err = _pattern_pose(target, cam, view)
             else:
-                if estimator is None or estimator.camera != cam:
+                if estimator is None or not (np.array_equal(estimator.camera.K, cam.K)
+                                             and np.array_equal(estimator.camera.distortion, cam.distortion)):
                     estimator = ObjectPoseEstimator(cam, target)
                 _, pose = estimator.estimate(gray)
                 if not pose.ok:
