@@ -289,10 +289,17 @@ def command_from_msg(msg: Any, msgtype: str, log_ns: int) -> CommandSample:
 
 def is_finite_sample(*arrays: np.ndarray) -> bool:
     """True when every value is finite (NaN/inf samples are skipped and counted by the sources)."""
-    return all(bool(np.all(np.isfinite(a))) for a in arrays)
+    for a in arrays:
+        if a.size <= 4:
+            if not all(math.isfinite(x) for x in a.tolist()):
+                return False
+        elif not np.isfinite(a).all():
+            return False
+    return True
 
 
 def quat_is_valid(q: np.ndarray) -> bool:
     """A finite quaternion of norm near 1 (0.5 < |q| < 1.5)."""
-    n = float(np.linalg.norm(q))
+    w, x, y, z = (float(v) for v in q)
+    n = math.sqrt(w * w + x * x + y * y + z * z)
     return math.isfinite(n) and 0.5 < n < 1.5

@@ -424,6 +424,7 @@ class LogSource:
         read_stop = None if self.frame_end_ns is None else self.frame_end_ns + pad
         pending: deque[_Pending] = deque()
         index = 0
+        nmsg = 0
         last_cam_t: int | None = None
         last_log: int | None = None
         last_topic = ""
@@ -464,11 +465,15 @@ class LogSource:
                     self._camera_info = M.camera_info_from_msg(msg)
                 else:
                     self._add_sample(key, ps, conn.topic, conn.msgtype, msg, log_ns)
+            emitted = False
             while pending and self._ready(pending[0], log_ns):
+                emitted = True
                 f = self._emit(pending.popleft(), decode)
                 if f is not None:
                     yield f
-            self._prune(pending)
+            nmsg += 1
+            if emitted or not nmsg & 255:
+                self._prune(pending)
         while pending:
             f = self._emit(pending.popleft(), decode)
             if f is not None:
