@@ -4,8 +4,8 @@ The multirotor is a free body with one thrust actuator per rotor (site actuators
 the rotor axis plus the drag torque about it); the arm is the description's modified-DH chain of
 hinge joints with the description's masses, CoGs and limits, driven by position servos; a
 two-finger gripper sits on the end-effector frame; the camera is mounted at ``T_body_cam`` with
-the description's intrinsics; every object of the description is a static body with its ArUco
-markers as textured quads (images generated with OpenCV from the layout).
+the description's intrinsics; every object of the description is a static body ``object_<name>`` with
+its ArUco markers as textured quads (images generated with OpenCV from the layout).
 """
 
 from __future__ import annotations
@@ -224,15 +224,17 @@ def _object_xml(name: str, obj: ObjectDescription, T_parent_obj: Array, assets: 
     """An object: its box and one textured quad per marker, slightly above the marker plane."""
     quads = []
     for m in obj.markers:
-        tex = f"{name}_marker{m.id}"
+        tex = f"object_{name}_marker{m.id}"
         assets[f"{tex}.png"] = marker_texture(obj.dictionary, m.id)
         tex_xml.append(f'<texture name="{tex}" type="2d" file="{tex}.png"/>'
                        f'<material name="{tex}" texture="{tex}" texrepeat="1 1" specular="0" shininess="0"/>')
         half = 0.5 * m.size * (1.0 + 2.0 * MARKER_BORDER)
         T = m.T_obj_marker @ make_transform(np.eye(3), [0.0, 0.0, 0.0005])
-        quads.append(f'<geom name="{tex}" type="plane" {_pose_attrs(T)} size="{half:.17g} {half:.17g} 0.001" '
+        # planes only exist in static bodies; a carried object shows its markers on thin boxes (visual only)
+        kind, thick = ("box", 0.0005) if massless else ("plane", 0.001)
+        quads.append(f'<geom name="{tex}" type="{kind}" {_pose_attrs(T)} size="{half:.17g} {half:.17g} {thick}" '
                      f'material="{tex}" contype="0" conaffinity="0" mass="0"/>')
     box_extra = ' mass="0" contype="0" conaffinity="0"' if massless else ""
-    return (f'<body name="{name}" {_pose_attrs(T_parent_obj)}>'
-            f'<geom name="{name}" type="box" size="{_vec(0.5 * obj.size)}" rgba="0.7 0.7 0.72 1"{box_extra}/>'
+    return (f'<body name="object_{name}" {_pose_attrs(T_parent_obj)}>'
+            f'<geom name="object_{name}" type="box" size="{_vec(0.5 * obj.size)}" rgba="0.7 0.7 0.72 1"{box_extra}/>'
             f'{"".join(quads)}</body>')
