@@ -237,7 +237,22 @@ def estimate_object_pose(model: ObjectModel, camera: PinholeCamera, detections: 
         n = int(inl.sum())
         return n, float(r[inl] @ r[inl]) + (n_points - n) * th * th, inl
 
-    scored = [(score(T), T, name) for T, name in hyps]
+    def score_all(Ts: list[Array]) -> list[tuple[int, float, Array]]:
+        """:func:`score` of several hypotheses at once (one batched projection)."""
+        Tn = np.stack(Ts)
+        p = np.einsum("hij,nj->hni", Tn[:, :3, :3], obj) + Tn[:, None, :3, 3]
+        z = p[..., 2]
+        front = z > 1e-9
+        zs = np.where(front, z, 1.0)
+        r = np.where(front, np.hypot(p[..., 0] / zs - img[:, 0], p[..., 1] / zs - img[:, 1]), np.inf)
+        good = np.all((r < th).reshape(len(Ts), n_markers, npm), axis=2)
+        inl = np.repeat(good, npm, axis=1)
+        n = inl.sum(axis=1)
+        cost = np.where(inl, r, 0.0)
+        cost = np.einsum("hn,hn->h", cost, cost) + (n_points - n) * th * th
+        return [(int(n[h]), float(cost[h]), inl[h]) for h in range(len(Ts))]
+
+    scored = [(sc, T, name) for sc, (T, name) in zip(score_all([T for T, _ in hyps]), hyps)]
     best = max(scored, key=lambda s: (s[0][0], -s[0][1]))
     if len(ids) > 1 and best[0][0] < n_points:
         # Marker pairs: refine each marker's best solution on its own and one other marker's points.
