@@ -82,7 +82,11 @@ def test_jitter_and_header_vs_log_latency():
 
 def test_timing_columns_of_either_naming_are_understood():
     """``detect_s``/``pnp_s`` (the run writer's names) map to the stage names."""
-    cols = normalize_stage_columns({"t": [0, 1], "detect_s": [1, 2], "pnp_s": [3, 4], "other": [0, 0]})
-    assert set(cols) == {"t", "detect", "pose"}
-    rep = timing_report({"t": np.arange(3) * 0.04, "decode_s": [0.001] * 3}, None, 0.04)
-    assert [s["stage"] for s in rep["stages"]] == ["decode", "total"]
+    cols = normalize_stage_columns({"render": [5.0, 5.0], "t": [0, 1], "pnp_s": [3, 4], "detect_s": [1, 2],
+                                    "note": ["a", "b"]})
+    assert list(cols) == ["t", "detect", "pose", "render"]  # pipeline order, extras after, text dropped
+    rep = timing_report({"t": np.arange(3) * 0.04, "decode_s": [0.001] * 3, "render": [0.5] * 3}, None, 0.04)
+    stages = {s["stage"]: s for s in rep["stages"]}
+    assert list(stages) == ["decode", "render", "total"]
+    assert stages["total"]["max_s"] == pytest.approx(0.001)  # a simulator's render is not pipeline time
+    assert stages["render"]["deadline_misses"] == 3

@@ -74,24 +74,35 @@ _ALIASES = {"pnp": "pose", "estimate": "pose", "decode_image": "decode", "record
 
 
 def normalize_stage_columns(columns: Mapping[str, ArrayLike]) -> dict[str, ArrayLike]:
-    """Map timing columns to :data:`STAGES` names: ``detect_s`` → ``detect``, ``pnp_s`` → ``pose``."""
-    out: dict[str, ArrayLike] = {}
+    """Timing columns under stage names: ``detect_s`` → ``detect``, ``pnp_s`` → ``pose``.
+
+    The :data:`STAGES` come first, in pipeline order; other numeric columns (a simulator's
+    ``render``) follow under their own names. ``t`` is kept.
+    """
+    known: dict[str, ArrayLike] = {}
+    extra: dict[str, ArrayLike] = {}
     for name in columns:
         key = name[:-2] if name.endswith("_s") else name
         key = _ALIASES.get(key, key)
-        if key in STAGES or key == "t":
-            out.setdefault(key, columns[name])
+        values = columns[name]
+        if key != "t" and np.asarray(values).dtype.kind not in "fiu":
+            continue
+        (known if key in STAGES or key == "t" else extra).setdefault(key, values)
+    out = {k: known[k] for k in ("t", *STAGES) if k in known}
+    out.update(extra)
     return out
 
 
 def stage_stats(durations: Mapping[str, ArrayLike], budget: float,
                 stages: tuple[str, ...] = STAGES) -> list[StageStats]:
-    """Per-stage statistics and the ``total`` (sum of the stages present, per step) against ``budget`` s.
+    """Per-stage statistics and the ``total`` (sum of the pipeline stages present, per step) against ``budget`` s.
 
-    Stages absent from ``durations`` are skipped; a deadline miss is a duration above ``budget``.
+    Stages absent from ``durations`` are skipped; other columns (not ``t``) are reported after the
+    pipeline stages but not added to ``total``. A deadline miss is a duration above ``budget``.
     """
     present = [s for s in stages if s in durations]
-    out = [_stage(s, np.asarray(durations[s], dtype=float), budget) for s in present]
+    extras = [s for s in durations if s not in stages and s != "t"]
+    out = [_stage(s, np.asarray(durations[s], dtype=float), budget) for s in present + extras]
     if present:
         total = np.nansum(np.column_stack([np.asarray(durations[s], dtype=float) for s in present]), axis=1)
         out.append(_stage("total", total, budget))

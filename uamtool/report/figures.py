@@ -95,15 +95,22 @@ def approach_end(df: Any) -> float | None:
 
 
 def _task_band(manifest: Mapping[str, Any], task: str, default: tuple[float, float]) -> tuple[float, float]:
-    """Activation/deactivation thresholds of a task from the manifest config, else ``default``."""
-    cfg = manifest.get("config") or {}
-    tasks = cfg.get("tasks") if isinstance(cfg.get("tasks"), dict) else {}
-    node = tasks.get(task) if isinstance(tasks.get(task), dict) else {}
-    thr = node.get("threshold", cfg.get(f"{task}_threshold"))
-    hyst = node.get("hysteresis", cfg.get(f"{task}_hysteresis"))
+    """Deactivation/activation thresholds of a task from the manifest config, else ``default``.
+
+    Understands ``<task>_off``/``<task>_on`` (the scenario's controller section) and
+    ``tasks.<task>.{threshold, hysteresis}``, at any depth of ``config``.
+    """
+    from uamtool.report.run_dir import find_config
+
     try:
-        if thr is not None and hyst is not None:
-            return float(thr) - float(hyst), float(thr) + float(hyst)
+        on, off = find_config(manifest, f"{task}_on"), find_config(manifest, f"{task}_off")
+        if on is not None and off is not None:
+            return min(float(on), float(off)), max(float(on), float(off))
+        tasks = find_config(manifest, "tasks")
+        node = tasks.get(task) if isinstance(tasks, dict) else None
+        if isinstance(node, dict) and "threshold" in node and "hysteresis" in node:
+            thr, hyst = float(node["threshold"]), float(node["hysteresis"])
+            return thr - hyst, thr + hyst
     except (TypeError, ValueError):
         pass
     return default

@@ -16,7 +16,7 @@ from typing import Any
 from uamtool.errors import InputError
 from uamtool.metrics.trajectory import Trajectory
 
-__all__ = ["RunData", "RunDirError", "expand_runs", "load_run", "read_manifest"]
+__all__ = ["RunData", "RunDirError", "expand_runs", "find_config", "load_run", "read_manifest"]
 
 #: The timeseries columns the report needs (the rest of DESIGN.md's list is optional here).
 NEEDED_COLUMNS = ("t",)
@@ -49,16 +49,56 @@ class RunData:
 
     @property
     def camera_period(self) -> float:
-        """1 / camera rate from the manifest config (``camera_rate_hz``), default 25 Hz (the paper's)."""
-        cfg = self.manifest.get("config") or {}
-        cam = cfg.get("camera") if isinstance(cfg.get("camera"), dict) else {}
-        for rate in (cfg.get("camera_rate_hz"), cam.get("rate_hz"), self.manifest.get("camera_rate_hz")):
+        """The camera period (s), the timing budget per frame.
+
+        From the manifest config (``camera_rate_hz``, at any depth), else the vehicle
+        description's camera rate (config ``vehicle``), else the median step of ``t``, else 1/25 s.
+        """
+        rate = find_config(self.manifest, "camera_rate_hz")
+        try:
+            if rate is not None and float(rate) > 0:
+                return 1.0 / float(rate)
+        except (TypeError, ValueError):
+            pass
+        vehicle = self.vehicle
+        if vehicle:
             try:
-                if rate and float(rate) > 0:
-                    return 1.0 / float(rate)
-            except (TypeError, ValueError):
-                continue
+                from uamtool.model.description import load_description
+
+                return 1.0 / float(load_description(vehicle).camera.rate_hz)
+            except Exception:  # noqa: BLE001 - an unknown vehicle only loses this default
+                pass
+        t = self.timeseries["t"].to_numpy(dtype=float) if "t" in self.timeseries.columns else []
+        if len(t) > 2:
+            import numpy as np
+
+            dt = float(np.median(np.diff(t)))
+            if dt > 0:
+                return dt
         return 1.0 / 25.0
+
+    @property
+    def vehicle(self) -> str | None:
+        """The vehicle description name or file of the run (config ``vehicle``), if recorded."""
+        v = find_config(self.manifest, "vehicle")
+        return v if isinstance(v, str) else None
+
+
+def find_config(doc: Any, key: str) -> Any:
+    """The first value of ``key`` in a manifest's ``config`` (searched depth-first), or None."""
+    cfg = doc.get("config") if isinstance(doc, dict) else None
+    return _find(cfg, key) if cfg is not None else None
+
+
+def _find(node: Any, key: str) -> Any:
+    if isinstance(node, dict):
+        if key in node:
+            return node[key]
+        for v in node.values():
+            found = _find(v, key)
+            if found is not None:
+                return found
+    return None
 
 
 def read_manifest(path: Path) -> dict[str, Any]:

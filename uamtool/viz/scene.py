@@ -41,7 +41,7 @@ ENTITY_PATHS = {
     "world/object/groundtruth/box": "Boxes3D of the object, static",
     "status/stack": "TextDocument: active stack, phase, active tasks",
     "plots/errors/<name>": "Scalars: e_p_norm, e_o_deg, e_s_norm, e_g_norm, joint_limit_distance (and any other)",
-    "plots/timing/<stage>": "Scalars: stage latency in ms (decode, detect, pose, control, write, total)",
+    "plots/timing/<stage>": "Scalars: stage latency in ms (decode, detect, pose, control, write, total; extra columns such as render)",
 }
 TIMELINES = ("sim_time", "log_time")
 
@@ -269,14 +269,13 @@ def from_run_dir(run_dir: str | Path, path: str | Path | None = None, model: Any
     ``poses/*.tum`` the object, the error columns and ``timing.parquet`` the plots.
     """
     from uamtool.model import UamModel, UamState
-    from uamtool.metrics.timing import normalize_stage_columns
+    from uamtool.metrics.timing import STAGES, normalize_stage_columns
     from uamtool.report.run_dir import load_run
 
     run = load_run(run_dir)
     target = Path(path) if path is not None else run.path / "scene.rrd"
     if model is None:
-        cfg = run.manifest.get("config") or {}
-        vehicle = cfg.get("vehicle") if isinstance(cfg.get("vehicle"), str) else None
+        vehicle = run.vehicle
         try:
             model = UamModel.from_file(vehicle) if vehicle else UamModel.default()
         except Exception:  # an unknown vehicle name must not stop the recording; draw the default
@@ -326,7 +325,8 @@ def from_run_dir(run_dir: str | Path, path: str | Path | None = None, model: Any
             for stage, v in tm.items():
                 v = np.asarray(v, dtype=float)
                 scene.log_series(f"plots/timing/{stage}", tt, v * 1e3)
-                total += np.nan_to_num(v)
-            if tm:
+                if stage in STAGES:  # the pipeline's own stages; a simulator's render is extra
+                    total += np.nan_to_num(v)
+            if any(s in tm for s in STAGES):
                 scene.log_series("plots/timing/total", tt, total * 1e3)
     return target
