@@ -110,3 +110,15 @@ def test_from_camera_info_accepts_ros1_and_ros2_field_names():
         PinholeCamera.from_camera_info({"k": K.reshape(-1), "d": D, "distortion_model": "equidistant"})
     with pytest.raises(InputError, match="9 values"):
         PinholeCamera.from_camera_info({"k": [1, 2, 3]})
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(100, 3000), st.floats(100, 3000), st.floats(0, 2000), st.floats(0, 2000),
+       st.lists(st.floats(-1, 1), min_size=5, max_size=5), st.integers(1, 5000), st.integers(1, 5000))
+def test_camera_info_yaml_round_trip_is_exact_for_any_values(fx, fy, cx, cy, d, w, h):
+    K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]])
+    cam = PinholeCamera(K, d, w, h)
+    back = PinholeCamera.from_yaml(cam.to_yaml())
+    np.testing.assert_array_equal(back.K, K)
+    np.testing.assert_array_equal(back.distortion, np.asarray(d))
+    assert (back.width, back.height) == (w, h)

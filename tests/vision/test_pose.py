@@ -198,3 +198,51 @@ def test_corners_only_mode_uses_four_points_per_marker():
     pose = ObjectPoseEstimator(CAMERA, BAR, config=PoseConfig(use_midpoints=False, min_inliers=4)) \
         .estimate_from_corners(dets.ids, dets.corners)
     assert pose.ok and pose.n_points == 8 and pose.n_inliers == 8
+
+
+def test_single_marker_path_eq2_eq3_gives_the_object_pose_from_either_marker():
+    """Eqs. (2)-(3) corrected: each of the bar's markers alone gives T_cam_obj (exact corners)."""
+    T = make_transform(rpy_to_matrix([np.pi + 0.5, 0.3, 0.7]), [0.05, -0.02, 0.7])
+    dets = project_marker_corners(CAMERA, BAR, T)
+    est = ObjectPoseEstimator(CAMERA, BAR)
+    for mid in (1, 2):
+        pose = est.estimate_single_marker(dets, mid)
+        assert pose.ok and pose.markers_used == (mid,)
+        dt, dr = pose_error(T, pose.T_cam_obj)
+        assert dt < 1e-6 and dr < 1e-4
+    assert est.estimate_single_marker(dets).n_markers == 2
+    assert est.estimate_single_marker(MarkerDetections.empty()).reason == "no_markers"
+
+
+def test_gray_and_bgr_images_give_the_same_pose():
+    rng = np.random.default_rng(3)
+    T = facing_pose(rng, 0.9)
+    gray = render_markers(CAMERA, BAR, T)
+    est = ObjectPoseEstimator(CAMERA, BAR)
+    d1, p1 = est.estimate(gray)
+    d2, p2 = est.estimate(np.dstack([gray] * 3))
+    assert p1.ok and p2.ok
+    np.testing.assert_allclose(p1.T_cam_obj, p2.T_cam_obj, atol=1e-12)
+    np.testing.assert_array_equal(d1.ids, d2.ids)
+
+
+def test_rendered_corners_sit_where_the_camera_model_projects_them():
+    """The renderer and the detector agree with eq. (1) + K to a fraction of a pixel (pixel-centre convention)."""
+    rng = np.random.default_rng(1)
+    est = ObjectPoseEstimator(CAMERA, PLATE)
+    errs = []
+    for _ in range(6):
+        T = facing_pose(rng, 0.7, 30)
+        dets, _ = est.estimate(render_markers(CAMERA, PLATE, T, supersample=3))
+        truth = project_marker_corners(CAMERA, PLATE, T)
+        for i, c in zip(truth.ids, truth.corners):
+            errs.append(np.linalg.norm(dets.corners[list(dets.ids).index(i)] - c, axis=1))
+    errs = np.concatenate(errs)
+    assert np.median(errs) < 0.3 and errs.max() < 0.6
+
+
+def test_marker_ids_outside_the_dictionary_are_rejected():
+    from uamtool.errors import InputError
+
+    with pytest.raises(InputError, match=r"marker id\(s\) \[60\] do not exist in its dictionary DICT_4X4_50"):
+        ObjectPoseEstimator(CAMERA, ObjectModel.single_marker(60, 0.05))

@@ -30,10 +30,11 @@ from typing import Any
 
 from numpy.typing import ArrayLike, NDArray
 
+from uamtool.errors import InputError
 from uamtool.vision.camera import PinholeCamera
 from uamtool.vision.markers import MarkerDetections, MarkerDetector
 from uamtool.vision.object_model import ObjectModel
-from uamtool.vision.pose import PoseConfig, PoseEstimate, estimate_object_pose
+from uamtool.vision.pose import PoseConfig, PoseEstimate, estimate_object_pose, estimate_object_pose_single_marker
 
 __all__ = ["ObjectPoseEstimator"]
 
@@ -55,6 +56,11 @@ class ObjectPoseEstimator:
         self.model = model if isinstance(model, ObjectModel) else ObjectModel.from_description(model)
         self.detector = detector if detector is not None else MarkerDetector(self.model.dictionary)
         self.config = config
+        n_codes = int(self.detector.dictionary.bytesList.shape[0])
+        too_big = [i for i in self.model.ids if i >= n_codes]
+        if too_big:
+            raise InputError(f"object {self.model.name!r}: marker id(s) {too_big} do not exist in its dictionary "
+                             f"{self.model.dictionary} ({n_codes} markers)")
 
     def estimate(self, image: NDArray[Any]) -> tuple[MarkerDetections, PoseEstimate]:
         """Detect markers in ``image`` (gray or BGR) and estimate the object pose.
@@ -82,3 +88,7 @@ class ObjectPoseEstimator:
     def estimate_from_detections(self, detections: MarkerDetections) -> PoseEstimate:
         """Pose from a :class:`MarkerDetections` (e.g. from another detector)."""
         return estimate_object_pose(self.model, self.camera, detections, self.config)
+
+    def estimate_single_marker(self, detections: MarkerDetections, marker_id: int | None = None) -> PoseEstimate:
+        """Pose from one marker only (eqs. 2-3): ``marker_id`` or the largest one detected."""
+        return estimate_object_pose_single_marker(self.model, self.camera, detections, self.config, marker_id)

@@ -38,6 +38,7 @@ __all__ = [
     "PoseConfig",
     "PoseEstimate",
     "estimate_object_pose",
+    "estimate_object_pose_single_marker",
     "object_pose_from_marker",
     "single_marker_poses",
 ]
@@ -328,3 +329,44 @@ def estimate_object_pose(model: ObjectModel, camera: PinholeCamera, detections: 
     if reason:
         result = replace(result, ok=False, reason=reason)
     return replace(result, t_pose_s=time.perf_counter() - t0)
+
+
+def estimate_object_pose_single_marker(model: ObjectModel, camera: PinholeCamera, detections: MarkerDetections,
+                                       config: PoseConfig = PoseConfig(), marker_id: int | None = None) -> PoseEstimate:
+    """Object pose from one marker only, eqs. (2)-(3) corrected (the paper's single-marker path).
+
+    Uses ``marker_id``, or the largest detected marker of the object (in image area). The
+    IPPE solution with the lower reprojection error is mapped to the object frame with
+    :func:`object_pose_from_marker`; ``ambiguous`` is reported as in :func:`estimate_object_pose`.
+    """
+    t0 = time.perf_counter()
+    cand = [k for k, i in enumerate(detections.ids) if int(i) in model.markers
+            and (marker_id is None or int(i) == marker_id)]
+    if not cand:
+        return PoseEstimate(False, "no_markers", _nan_pose(), t_pose_s=time.perf_counter() - t0)
+
+    def area(c: Array) -> float:
+        x, y = c[:, 0], c[:, 1]
+        return 0.5 * abs(float(x @ np.roll(y, -1) - y @ np.roll(x, -1)))
+
+    k = max(cand, key=lambda j: area(detections.corners[j]))
+    mid = int(detections.ids[k])
+    m = model.markers[mid]
+    c = camera.pixels_to_normalized(detections.corners[k])
+    sols = single_marker_poses(c, m.size)
+    f = 0.5 * (camera.fx + camera.fy)
+    T = object_pose_from_marker(sols[0][0], m.T_obj_marker)
+    r, front = _residuals(sols[0][0], marker_corner_points(m.size), c)
+    rms_px = float(np.sqrt(np.mean(r ** 2)) * f)
+    inl = r * f < config.inlier_threshold_px
+    reason = ""
+    if not np.all(front):
+        reason = "behind_camera"
+    elif not np.all(inl):
+        reason = "high_reprojection_error"
+    elif len(sols) == 2:
+        differ = rotation_angle(sols[0][0][:3, :3].T @ sols[1][0][:3, :3]) > math.radians(2.0)
+        if differ and sols[1][1] * f < config.ambiguity_ratio * max(sols[0][1] * f, config.noise_floor_px):
+            reason = "ambiguous"
+    return PoseEstimate(not reason, reason, T, len(cand), (mid,), int(inl.sum()), 4, rms_px, inl,
+                        np.full(4, mid, dtype=np.int64), f"ippe:{mid}", t_pose_s=time.perf_counter() - t0)
