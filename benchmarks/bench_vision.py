@@ -12,7 +12,9 @@ sensor noise 2 grey levels), then times ``ObjectPoseEstimator.estimate(image)`` 
 contour points) with ``cv2.setNumThreads(1)`` (one core). Also times the pose step alone on
 projected corners (the simulator's ideal-vision mode). Reports median, p99 and max per stage in
 ms, the best of ``--passes`` passes over the same frames (other processes share the machine),
-and the pose error against the rendered ground truth.
+and the pose error against the rendered ground truth. Wall-clock p99 on a shared machine is
+dominated by preemption; the thread CPU time (``time.thread_time``) of the same calls is printed
+as well.
 """
 
 from __future__ import annotations
@@ -67,18 +69,21 @@ def main() -> None:
 
     best: dict[str, np.ndarray] = {}
     for _ in range(args.passes):
-        det_ms, pose_ms, total_ms, ideal_ms = [], [], [], []
+        det_ms, pose_ms, total_ms, ideal_ms, cpu_ms = [], [], [], [], []
         for img in frames:
+            c0 = time.thread_time()
             t0 = time.perf_counter()
             _, pose = est.estimate(img)
             total_ms.append((time.perf_counter() - t0) * 1e3)
+            cpu_ms.append((time.thread_time() - c0) * 1e3)
             det_ms.append(pose.t_detect_s * 1e3)
             pose_ms.append(pose.t_pose_s * 1e3)
         for d in corners:
             t0 = time.perf_counter()
             est.estimate_from_corners(d.ids, d.corners)
             ideal_ms.append((time.perf_counter() - t0) * 1e3)
-        run = {"detect+pose": np.array(total_ms), "detect": np.array(det_ms), "pose": np.array(pose_ms),
+        run = {"detect+pose": np.array(total_ms), "detect+pose, thread CPU time": np.array(cpu_ms),
+               "detect": np.array(det_ms), "pose": np.array(pose_ms),
                "pose from corners (ideal vision)": np.array(ideal_ms)}
         if not best or np.median(run["detect+pose"]) < np.median(best["detect+pose"]):
             best = run
