@@ -83,3 +83,56 @@ def test_grasp_cog_task_reduces_the_cog_offset_and_joint_limits_task_keeps_more_
     assert grasp_runs["1"].e_g_norm.iloc[0] == pytest.approx(0.076, abs=0.004)
     assert max(means["3"], means["4"]) < 0.8 * min(means["1"], means["2"])
     assert grasp_runs["4"].joint_limit_distance.min() > grasp_runs["3"].joint_limit_distance.min()
+
+
+@pytest.fixture(scope="module")
+def plug_runs(tmp_path_factory) -> dict[str, pd.DataFrame]:
+    out = tmp_path_factory.mktemp("plug")
+    simulate(load_scenario("plug"), ["1", "2", "3", "4"], out, vision="ideal", seed=2, record=False)
+    return {s: pd.read_parquet(out / f"stack-{s}" / "timeseries.parquet") for s in "1234"}
+
+
+def test_plug_reaches_1cm_1deg_with_the_joint_margin_above_20_percent(plug_runs):
+    """Section VII / S.6.6 item 12: ~40 cm start, 5 cm pre-plug, FoV off while plugging, margin > 0.2."""
+    for s in "1234":
+        ts = plug_runs[s]
+        assert ts.e_p_norm.iloc[0] == pytest.approx(0.41, abs=0.03)
+        assert ts.iloc[-1].done, f"stack {s} did not plug"
+        first = ts[ts.done].iloc[0]
+        assert first.e_p_norm < 0.01 and first.e_o_deg < 1.0
+        assert ts.joint_limit_distance.min() > 0.2
+        plugging = ts[ts.phase == "plug"]
+        assert len(plugging) and not plugging.active_tasks.str.contains("fov").any()
+
+
+def test_plug_cog_error_is_reported_against_the_papers_4cm(plug_runs):
+    """The paper reports a CoG error below 4 cm; MATH.md S.6.4: with this geometry it is larger
+    (the figure depends on arm and camera geometry), so this is reported, not enforced."""
+    for s in "1234":
+        e_g = plug_runs[s].e_g_norm
+        assert np.isfinite(e_g).all() and e_g.max() < 0.2
+    print({s: round(float(plug_runs[s].e_g_norm.mean()), 4) for s in "1234"})
+
+
+def test_a_lost_marker_for_1s_holds_and_the_mission_resumes(tmp_path):
+    """Physics sanity (issue 5): 1 s without a marker does not crash; the pipeline holds and says so."""
+    sc = load_scenario("grasp").with_overrides({"duration": 9.0, "faults.occlude": [[4.0, 5.0]]})
+    [(run_dir, summary)] = simulate(sc, ["2"], tmp_path / "lost", vision="ideal", seed=3, record=False)
+    ts = pd.read_parquet(run_dir / "timeseries.parquet")
+    lost = ts[(ts.t >= 4.0) & (ts.t < 5.0)]
+    assert len(lost) == 25 and not lost.vision_ok.any() and lost.holding.all() and lost.occluded.all()
+    assert np.all(np.isfinite(ts[["cmd_vx", "cmd_vy", "cmd_vz", "base_x", "base_z"]].to_numpy()))
+    after = ts[ts.t > 5.5]
+    assert after.vision_ok.all() and not after.holding.any()
+    assert after.e_p_norm.iloc[-1] < lost.e_p_norm.iloc[0] - 0.2  # approach resumed at cruise speed
+    assert summary.t_end == pytest.approx(9.0, abs=0.05)
+
+
+def test_same_seed_gives_identical_outputs_and_another_seed_does_not(tmp_path):
+    sc = load_scenario("grasp").with_overrides({"duration": 2.0})
+    runs = []
+    for name, seed in (("a", 5), ("b", 5), ("c", 6)):
+        [(run_dir, _)] = simulate(sc, ["4"], tmp_path / name, vision="ideal", seed=seed, record=False)
+        runs.append(pd.read_parquet(run_dir / "timeseries.parquet"))
+    pd.testing.assert_frame_equal(runs[0], runs[1])
+    assert not runs[0][["base_x", "cmd_vx"]].equals(runs[2][["base_x", "cmd_vx"]])
