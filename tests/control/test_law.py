@@ -183,3 +183,23 @@ def test_shape_and_option_errors_are_input_errors() -> None:
         priority_velocity([good], [0, 0], mode="fast")  # type: ignore[arg-type]
     with pytest.raises(InputError):
         priority_velocity([good], [0, 0], variant="chiaverini")  # type: ignore[arg-type]
+
+
+def test_gram_path_equals_the_per_level_svd_path(cases: list[tuple[list[Level], np.ndarray]]) -> None:
+    """The Cholesky/Gram-Schmidt implementation of the robust law gives the SVD implementation's v*."""
+    from uamtool.control._robust import solve_robust
+
+    scale = 1.0 / np.sqrt(np.r_[np.ones(4), np.full(6, 10.0)])
+    for levels, varpi in cases:
+        J = np.vstack([np.asarray(lv.J) for lv in levels])
+        Jb = np.vstack([np.asarray(lv.Jbar) for lv in levels])
+        r = np.concatenate([lv.requested_rate() for lv in levels])
+        for ss in (False, True):
+            for ncomp in (1, 4):
+                kw = dict(keep=None, scale=scale, ss=ss, ncomp=ncomp, clamp=0.1, eps=0.05, dmax=0.05, rtol=1e-10)
+                a, ia = solve_robust(J, Jb, r, [2, 1, 1, 1], varpi, **kw)  # type: ignore[arg-type]
+                b, ib = solve_robust(J, Jb, r, [2, 1, 1, 1], varpi, use_gram=False, **kw)  # type: ignore[arg-type]
+                np.testing.assert_allclose(a, b, atol=1e-9)
+                for x, y in zip(ia, ib, strict=True):
+                    assert (x.rank, x.damped, x.clamped) == (y.rank, y.damped, y.clamped)
+                    assert abs(x.sigma_min - y.sigma_min) < 1e-8

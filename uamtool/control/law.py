@@ -31,10 +31,11 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
+from uamtool.control._robust import RobustLevelInfo, solve_robust
 from uamtool.errors import InputError
 from uamtool.geometry import Array
 
-__all__ = ["Level", "LevelDiagnostics", "PriorityResult", "priority_velocity", "solve_priority"]
+__all__ = ["Level", "LevelDiagnostics", "PriorityResult", "priority_velocity", "solve_priority", "solve_stacked"]
 
 Mode = Literal["exact", "robust"]
 Variant = Literal["paper", "siciliano-slotine"]
@@ -161,29 +162,10 @@ def solve_priority(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mo
     Raises:
         InputError: on inconsistent shapes or an unknown mode/variant.
     """
-    if mode not in ("exact", "robust"):
-        raise InputError(f"priority law: mode must be 'exact' or 'robust', got {mode!r}")
-    if variant not in ("paper", "siciliano-slotine"):
-        raise InputError(f"priority law: variant must be 'paper' or 'siciliano-slotine', got {variant!r}")
     if not levels:
         raise InputError("priority law: the stack is empty")
-    exact = mode == "exact"
-    ss = variant == "siciliano-slotine"
-    w = np.asarray(varpi, dtype=float).reshape(2)
     n = np.asarray(levels[0].J).shape[-1]
-    if comp_levels is None:
-        ncomp = len(levels) if exact else 1
-    else:
-        ncomp = int(comp_levels)
-    scale = None
-    if weights is not None and not exact:
-        scale = 1.0 / np.sqrt(np.asarray(weights, dtype=float).reshape(n))  # v = W^-1/2 v~
-    Q = np.zeros((n, 0))  # orthonormal basis of the row space of J_aug (robust); N = I - Q Q^T
-    N = np.eye(n)
-    J_aug: list[Array] = []
-    v = np.zeros(n)
-    Jbc = np.zeros((n, 2))
-    work: list[tuple[str, Array, Array, Array, int, int, float, bool, bool, float]] = []
+    Js, Jbs, rs, sizes, keep, names = [], [], [], [], [], []
     for i, lvl in enumerate(levels):
         J = np.asarray(lvl.J, dtype=float).reshape(-1, n)
         Jb = np.asarray(lvl.Jbar, dtype=float).reshape(-1, 2)
@@ -191,55 +173,90 @@ def solve_priority(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mo
         if J.shape[0] != Jb.shape[0] or J.shape[0] != r.shape[0]:
             raise InputError(f"priority law: level {i} ({lvl.name}): J {J.shape}, Jbar {Jb.shape} and rate "
                              f"{r.shape} disagree on the number of rows")
-        J0, Jb0, r0 = J, Jb, r
-        if scale is not None:
-            J = J * scale
-        if not exact:
-            keep = np.ones(J.shape[0], dtype=bool) if lvl.satisfied is None else ~np.asarray(lvl.satisfied, bool)
-            norms = np.sqrt(np.einsum("ij,ij->i", J, J))
-            keep &= norms > 1e-300
-            if not keep.all():
-                J, Jb, r, norms = J[keep], Jb[keep], r[keep], norms[keep]
-            J = J / norms[:, None]
-            Jb = Jb / norms[:, None]
-            r = r / norms
-        rows = J.shape[0]
-        if rows == 0:
-            work.append((lvl.name, J0, Jb0, r0, 0, 0, 0.0, False, False, 0.0))
-            continue
-        A = J if i == 0 else (J - (J @ Q) @ Q.T if not exact else J @ N)
-        Ainv, svals, Vr, damped = _inverse(A, damp=(not exact and i > 0), eps=dls_eps, dmax=dls_max,
-                                           rtol=rank_rtol * max(1.0, float(np.abs(J).max())))
-        rank = Vr.shape[1]
-        c = Ainv @ (r - J @ v if ss else r)
-        clamped = False
-        if not exact and i > 0 and clamp is not None:
-            cn = math.sqrt(float(c @ c))
-            if cn > clamp:
-                c *= clamp / cn
-                clamped = True
-        v = v + c
-        if i < ncomp:
-            AJ = Ainv @ J
-            Jbc = Ainv @ Jb + Jbc - AJ @ Jbc
-        if exact:
-            J_aug.append(J)
-            Ja = np.vstack(J_aug)
-            _, s, Vt = np.linalg.svd(Ja, full_matrices=False)
-            Vk = Vt[s > rank_rtol * max(float(s[0]) if s.size else 0.0, 1e-300)]
-            N = np.eye(n) - Vk.T @ Vk
-        elif rank:
-            Q = np.hstack((Q, Vr))
-        work.append((lvl.name, J0, Jb0, r0, rows, rank, float(svals.min()) if svals.size else 0.0, damped, clamped,
-                     math.sqrt(float(c @ c))))
-    v = v - Jbc @ w
-    if scale is not None:
-        v = v * scale
+        Js.append(J)
+        Jbs.append(Jb)
+        rs.append(r)
+        sizes.append(J.shape[0])
+        names.append(lvl.name)
+        keep += [True] * J.shape[0] if lvl.satisfied is None else [not bool(x) for x in np.ravel(lvl.satisfied)]
+    return solve_stacked(np.vstack(Js), np.vstack(Jbs), np.concatenate(rs), sizes, varpi, mode=mode,
+                         variant=variant, names=names, keep=keep, comp_levels=comp_levels, clamp=clamp,
+                         dls_eps=dls_eps, dls_max=dls_max, rank_rtol=rank_rtol, weights=weights,
+                         diagnostics=diagnostics)
+
+
+def solve_stacked(J: Array, Jbar: Array, rate: Array, sizes: list[int], varpi: ArrayLike, mode: Mode = "robust",
+                  variant: Variant = "paper", *, names: list[str] | None = None, keep: list[bool] | None = None,
+                  comp_levels: int | None = None, clamp: float | None = 0.2, dls_eps: float = 0.05,
+                  dls_max: float = 0.05, rank_rtol: float = 1e-10, weights: ArrayLike | None = None,
+                  diagnostics: bool = True) -> PriorityResult:
+    """:func:`solve_priority` on levels already stacked: ``J`` (m, n), ``Jbar`` (m, 2), ``rate`` (m,).
+
+    Args:
+        sizes: rows per level, highest priority first (``sum(sizes) == m``).
+        names: level names for the diagnostics.
+        keep: (m,) robust mode: False drops the row (the dead-zone).
+        Other arguments: as :func:`solve_priority`.
+    """
+    if mode not in ("exact", "robust"):
+        raise InputError(f"priority law: mode must be 'exact' or 'robust', got {mode!r}")
+    if variant not in ("paper", "siciliano-slotine"):
+        raise InputError(f"priority law: variant must be 'paper' or 'siciliano-slotine', got {variant!r}")
+    if sum(sizes) != J.shape[0] or not sizes:
+        raise InputError(f"priority law: level sizes {sizes} do not add up to the {J.shape[0]} stacked rows")
+    w = np.asarray(varpi, dtype=float).reshape(2)
+    n = J.shape[1]
+    exact = mode == "exact"
+    ss = variant == "siciliano-slotine"
+    if comp_levels is None:
+        ncomp = len(sizes) if exact else 1
+    else:
+        ncomp = int(comp_levels)
+    if exact:
+        v, infos = _solve_exact(J, Jbar, rate, sizes, w, ss, ncomp, rank_rtol)
+    else:
+        scale = None if weights is None else 1.0 / np.sqrt(np.asarray(weights, dtype=float).reshape(n))
+        v, infos = solve_robust(J, Jbar, rate, sizes, w, keep=keep, scale=scale, ss=ss, ncomp=ncomp, clamp=clamp,
+                                eps=dls_eps, dmax=dls_max, rtol=rank_rtol)
     if not diagnostics:
         return PriorityResult(v)
-    diags = tuple(LevelDiagnostics(name, rows, rank, smin, r0, J0 @ v + Jb0 @ w, damped, clamped, cn)
-                  for (name, J0, Jb0, r0, rows, rank, smin, damped, clamped, cn) in work)
-    return PriorityResult(v, diags)
+    achieved = J @ v + Jbar @ w
+    diags = []
+    row = 0
+    for i, (size, info) in enumerate(zip(sizes, infos, strict=True)):
+        diags.append(LevelDiagnostics("" if names is None else names[i], info.rows, info.rank, info.sigma_min,
+                                      rate[row:row + size], achieved[row:row + size], info.damped, info.clamped,
+                                      info.contribution_norm))
+        row += size
+    return PriorityResult(v, tuple(diags))
+
+
+def _solve_exact(J_all: Array, Jb_all: Array, r_all: Array, sizes: list[int], w: Array, ss: bool, ncomp: int,
+                 rank_rtol: float) -> tuple[Array, list[RobustLevelInfo]]:
+    """Eqs. (13)-(16) literally: Moore-Penrose inverses with truncation, N from the SVD of J_aug."""
+    n = J_all.shape[1]
+    N = np.eye(n)
+    v = np.zeros(n)
+    Jbc = np.zeros((n, 2))
+    infos = []
+    row = 0
+    for i, size in enumerate(sizes):
+        J, Jb, r = J_all[row:row + size], Jb_all[row:row + size], r_all[row:row + size]
+        row += size
+        A = J @ N
+        Ainv, svals, Vr, _ = _inverse(A, damp=False, eps=0.0, dmax=0.0,
+                                      rtol=rank_rtol * max(1.0, float(np.abs(J).max())))
+        c = Ainv @ (r - J @ v if ss else r)
+        v = v + c
+        if i < ncomp:
+            Jbc = Ainv @ Jb + Jbc - (Ainv @ J) @ Jbc
+        Ja = J_all[:row]
+        _, s, Vt = np.linalg.svd(Ja, full_matrices=False)
+        Vk = Vt[s > rank_rtol * max(float(s[0]), 1e-300)]
+        N = np.eye(n) - Vk.T @ Vk
+        infos.append(RobustLevelInfo(size, Vr.shape[1], float(svals.min()), False, False,
+                                     math.sqrt(float(c @ c))))
+    return v - Jbc @ w, infos
 
 
 def _inverse(A: Array, damp: bool, eps: float, dmax: float, rtol: float) -> tuple[Array, Array, Array, bool]:

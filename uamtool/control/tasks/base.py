@@ -77,35 +77,63 @@ class Task(Protocol):
 
 
 class TaskFrame(NamedTuple):
-    """Quantities shared by all tasks at one state (computed once, see :func:`task_frame`).
+    """World-frame quantities shared by all tasks at one state (computed once, see :func:`task_frame`).
+
+    All of them come from one product ``R_b @ [J_P^b, J_O^b, J_g^b, o_e^b, p_g^b, t_bc, R_e^b, R_bc]``.
 
     Attributes:
         R_world_body: (3, 3) ``R_b``.
         arm: the arm kinematics in B at q (``model.arm(q)``).
+        J_qP: (3, nu) ``R_b J_P^b`` (eq. 20).
+        J_qO: (3, nu) ``R_b J_O^b``.
+        J_g: (3, nu) ``R_b J_g^b``.
+        r_e: (3,) ``R_b o_e^b``, the gripper relative to O_b in the world (m).
+        r_g: (3,) ``R_b p_g^b``, the arm CoG relative to O_b in the world (m).
+        t_cam: (3,) ``R_b t_bc``, the camera relative to O_b in the world (m).
+        R_world_ee: (3, 3) ``R_b R_e^b`` (kinematic gripper orientation).
+        R_world_cam: (3, 3) ``R_c = R_b R_bc``.
     """
 
     R_world_body: Array
     arm: ArmKinematics
+    J_qP: Array
+    J_qO: Array
+    J_g: Array
+    r_e: Array
+    r_g: Array
+    t_cam: Array
+    R_world_ee: Array
+    R_world_cam: Array
 
 
 _cache: dict[int, tuple[bytes, TaskFrame]] = {}
+_camera_block: dict[int, Array] = {}
 
 
 def task_frame(model: UamModel, state: UamState) -> TaskFrame:
-    """``R_b`` and the arm kinematics at ``state``; the last result per model is cached.
+    """The :class:`TaskFrame` at ``state``; the last result per model is cached.
 
-    The cache key is the bytes of the whole state, so a mutated or different state never
+    The cache key is the bytes of the attitude and joints (the only state entries it depends on)
+    and the identity of the model's arm-kinematics result, so a different or mutated state never
     returns stale values.
     """
     key = state.rpy.tobytes() + state.q.tobytes()
+    arm = model.arm(state.q)
     hit = _cache.get(id(model))
-    if hit is not None and hit[0] == key and hit[1].arm is model.arm(state.q):
+    if hit is not None and hit[0] == key and hit[1].arm is arm:
         return hit[1]
-    frame = TaskFrame(rpy_to_matrix(state.rpy), model.arm(state.q))
+    nu = arm.J_body_ee.shape[1]
+    cam = _camera_block.get(id(model.description))
+    if cam is None:
+        T_bc = model.description.camera.T_body_cam
+        cam = _camera_block[id(model.description)] = np.ascontiguousarray(np.c_[T_bc[0:3, 3:4], T_bc[0:3, 0:3]])
+    R = rpy_to_matrix(state.rpy)
+    J, T_ee = arm.J_body_ee, arm.T_body_ee
+    # columns: J_P (nu) | J_O (nu) | J_g (nu) | o_e^b, R_e^b (4) | p_g^b (1) | t_bc, R_bc (4)
+    B = np.concatenate((J[0:3], J[3:6], arm.J_body_cog, T_ee[0:3], arm.p_body_cog[:, None], cam), axis=1)
+    k = 3 * nu
+    W = R @ B
+    frame = TaskFrame(R, arm, W[:, 0:nu], W[:, nu:2 * nu], W[:, 2 * nu:k], W[:, k + 3], W[:, k + 4], W[:, k + 5],
+                      W[:, k:k + 3], W[:, k + 6:k + 9])
     _cache[id(model)] = (key, frame)
     return frame
-
-
-def zeros_rate(rows: int) -> Array:
-    """A (rows,) zero feed-forward."""
-    return np.zeros(rows)

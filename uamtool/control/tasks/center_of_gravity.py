@@ -34,13 +34,12 @@ class CenterOfGravity:
     def evaluate(self, model: UamModel, state: UamState) -> TaskValue:
         """Evaluate the task; ``error`` is ``e_g`` (3,) in m (z component 0)."""
         frame = task_frame(model, state)
-        R = frame.R_world_body
-        r_g = R @ frame.arm.p_body_cog
-        e = np.array([-r_g[0], -r_g[1], 0.0])
-        g_w = 2.0 * np.cross(e, r_g)
-        n = 4 + model.dof
-        J = np.zeros((1, n))
-        J[0, 3] = g_w[2]
-        J[0, 4:] = -2.0 * (e @ (R @ frame.arm.J_body_cog))
-        sigma = float(e @ e)
-        return TaskValue(self.name, sigma, np.array([sigma]), J, g_w[0:2].reshape(1, 2), e, np.zeros(1))
+        rx, ry, rz = frame.r_g.tolist()
+        ex, ey = -rx, -ry
+        # d sigma / d omega = 2 e_g^T S(r_g) = 2 (e_g x r_g)^T; its z entry ex*ry - ey*rx is identically 0
+        gx, gy = 2.0 * ey * rz, -2.0 * ex * rz
+        J = np.zeros((1, 4 + model.dof))
+        J[0, 4:] = frame.J_g[0] * (-2.0 * ex) - frame.J_g[1] * (2.0 * ey)
+        sigma = ex * ex + ey * ey
+        return TaskValue(self.name, sigma, np.array([sigma]), J, np.array([[gx, gy]]), np.array([ex, ey, 0.0]),
+                         np.zeros(1))

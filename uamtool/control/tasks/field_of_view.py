@@ -42,6 +42,7 @@ class FieldOfView:
 
     def __init__(self, desired: ArrayLike = (0.0, -0.1)) -> None:
         self.desired = np.array(desired, dtype=float).reshape(2)
+        self._dx, self._dy = (float(x) for x in self.desired)
 
     def evaluate(self, model: UamModel, state: UamState, p_cam_centroid: ArrayLike | None = None,
                  p_world_centroid: ArrayLike | None = None) -> TaskValue:
@@ -63,26 +64,27 @@ class FieldOfView:
         if (p_cam_centroid is None) == (p_world_centroid is None):
             raise InputError("FieldOfView.evaluate needs exactly one of p_cam_centroid or p_world_centroid")
         frame = task_frame(model, state)
-        T_bc = model.description.camera.T_body_cam
-        R_c = frame.R_world_body @ T_bc[0:3, 0:3]
-        t_w = frame.R_world_body @ T_bc[0:3, 3]  # R_b t_bc
+        R_c, t_w = frame.R_world_cam, frame.t_cam
         if p_cam_centroid is None:
-            p = R_c.T @ (np.asarray(p_world_centroid, dtype=float) - state.position - t_w)
+            px, py, pz = (R_c.T @ (np.asarray(p_world_centroid, dtype=float) - state.position - t_w)).tolist()
         else:
-            p = np.asarray(p_cam_centroid, dtype=float).reshape(3)
-        z = max(float(p[2]), MIN_DEPTH)
-        X, Y = p[0] / z, p[1] / z
-        e = self.desired - np.array([X, Y])
-        ex, ey = float(e[0]), float(e[1])
+            px, py, pz = np.asarray(p_cam_centroid, dtype=float).reshape(3).tolist()
+        z = max(pz, MIN_DEPTH)
         iz = 1.0 / z
-        # h_p = -2 e^T L_p, h_o = -2 e^T L_o (rows, camera frame)
-        h_p = np.array([2.0 * ex * iz, 2.0 * ey * iz, -2.0 * iz * (ex * X + ey * Y)])
-        h_o = -2.0 * np.array([ex * X * Y + ey * (1.0 + Y * Y), -ex * (1.0 + X * X) - ey * X * Y, ex * Y - ey * X])
-        g_ob = R_c @ h_p
-        g_w = R_c @ h_o + np.cross(t_w, g_ob)  # -a^T S(t) = (t x a)^T for a row a
-        n = 4 + model.dof
-        J = np.zeros((1, n))
-        J[0, 0:3] = g_ob
-        J[0, 3] = g_w[2]
+        X, Y = px * iz, py * iz
+        ex, ey = self._dx - X, self._dy - Y
+        # h_p = -2 e^T L_p and h_o = -2 e^T L_o, rows in the camera frame
+        h_p = [2.0 * ex * iz, 2.0 * ey * iz, -2.0 * iz * (ex * X + ey * Y)]
+        h_o = [-2.0 * (ex * X * Y + ey * (1.0 + Y * Y)), 2.0 * (ex * (1.0 + X * X) + ey * X * Y), -2.0 * (ex * Y - ey * X)]
+        G = R_c @ np.array([h_p, h_o]).T  # columns: g_ob = R_c h_p, R_c h_o
+        ax, ay, az = G[:, 0].tolist()
+        tx, ty, tz = t_w.tolist()
+        # g_w = R_c h_o + t x g_ob  (the lever arm: -a^T S(t) = (t x a)^T)
+        gx = float(G[0, 1]) + ty * az - tz * ay
+        gy = float(G[1, 1]) + tz * ax - tx * az
+        gz = float(G[2, 1]) + tx * ay - ty * ax
+        J = np.zeros((1, 4 + model.dof))
+        J[0, 0:3] = G[:, 0]
+        J[0, 3] = gz
         sigma = ex * ex + ey * ey
-        return TaskValue(self.name, sigma, np.array([sigma]), J, g_w[0:2].reshape(1, 2), e, np.zeros(1))
+        return TaskValue(self.name, sigma, np.array([sigma]), J, np.array([[gx, gy]]), np.array([ex, ey]), np.zeros(1))

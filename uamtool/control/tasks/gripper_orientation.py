@@ -45,14 +45,39 @@ def orientation_error(model: UamModel, state: UamState, q_target: Array,
         T_world_ee: optional measured gripper pose; otherwise ``R_e = R_b R_e^b(q)``.
     """
     frame = task_frame(model, state)
-    R = frame.R_world_body
-    R_e = R @ frame.arm.T_body_ee[0:3, 0:3] if T_world_ee is None else np.asarray(T_world_ee, dtype=float)[0:3, 0:3]
-    q_e = matrix_to_quat(R_e)
-    eta_e, eps_e = q_e[0], q_e[1:4]
-    eta_d, eps_d = q_target[0], q_target[1:4]
-    e_o = eta_e * eps_d - eta_d * eps_e - np.cross(eps_d, eps_e)
-    delta_eta = float(eta_e * eta_d + eps_e @ eps_d)
-    return OrientationError(e_o, delta_eta, R @ frame.arm.J_body_ee[3:6])
+    R_e = frame.R_world_ee if T_world_ee is None else np.asarray(T_world_ee, dtype=float)[0:3, 0:3]
+    we, xe, ye, ze = quat_wxyz(R_e.tolist())
+    wd, xd, yd, zd = q_target.tolist()
+    # e_o = eta_e eps* - eta* eps_e - eps* x eps_e
+    e_o = np.array([we * xd - wd * xe - (yd * ze - zd * ye),
+                    we * yd - wd * ye - (zd * xe - xd * ze),
+                    we * zd - wd * ze - (xd * ye - yd * xe)])
+    return OrientationError(e_o, we * wd + xe * xd + ye * yd + ze * zd, frame.J_qO)
+
+
+def quat_wxyz(R: list[list[float]]) -> tuple[float, float, float, float]:
+    """Unit scalar-first quaternion (w >= 0) of a rotation matrix given as nested lists (Shepperd).
+
+    The same as :func:`uamtool.geometry.matrix_to_quat`, on floats (the control step's hot path).
+    """
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
+    tr = r00 + r11 + r22
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = (0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s)
+    elif r00 > r11 and r00 > r22:
+        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
+        q = ((r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s)
+    elif r11 > r22:
+        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
+        q = ((r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
+        q = ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s)
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if q[0] < 0.0:
+        n = -n
+    return q[0] / n, q[1] / n, q[2] / n, q[3] / n
 
 
 class GripperOrientation:
@@ -89,11 +114,11 @@ class GripperOrientation:
             The :class:`TaskValue` (mu = 1); ``error`` is ``e_o`` with ``delta_eta >= 0``.
         """
         err = orientation_error(model, state, self.q_target, T_world_ee)
-        g_w = -err.delta_eta * err.e_o  # d sigma / d omega_e
-        n = 4 + err.J_qO.shape[1]
-        J = np.zeros((1, n))
-        J[0, 3] = g_w[2]
+        g_w = err.e_o * -err.delta_eta  # d sigma / d omega_e
+        gx, gy, gz = g_w.tolist()
+        J = np.zeros((1, 4 + err.J_qO.shape[1]))
+        J[0, 3] = gz
         J[0, 4:] = g_w @ err.J_qO
         sigma = float(err.e_o @ err.e_o)
         e = -err.e_o if err.delta_eta < 0.0 else err.e_o
-        return TaskValue(self.name, sigma, np.array([sigma]), J, g_w[0:2].reshape(1, 2), e, np.zeros(1))
+        return TaskValue(self.name, sigma, np.array([sigma]), J, np.array([[gx, gy]]), e, np.zeros(1))

@@ -52,22 +52,27 @@ class GripperPosition:
             The :class:`TaskValue` (mu = 1); ``error`` is ``e_p`` (m).
         """
         e, r_e, J_qP = position_error(model, state, self.target, T_world_ee)
-        g_w = 2.0 * np.cross(e, r_e)  # d sigma / d omega: 2 e^T S(r_e) = 2 (e x r_e)^T
-        n = 4 + J_qP.shape[1]
-        J = np.empty((1, n))
-        J[0, 0:3] = -2.0 * e
-        J[0, 3] = g_w[2]
-        J[0, 4:] = -2.0 * (e @ J_qP)
+        ex, ey, ez = e.tolist()
+        rx, ry, rz = r_e.tolist()
+        # d sigma / d omega = 2 e^T S(r_e) = 2 (e x r_e)^T
+        gx, gy, gz = 2.0 * (ey * rz - ez * ry), 2.0 * (ez * rx - ex * rz), 2.0 * (ex * ry - ey * rx)
+        nu = J_qP.shape[1]
+        J = np.empty((1, 4 + nu))
+        J[0, 0:3] = e
+        J[0, 3] = -0.5 * gz
+        J[0, 4:] = e @ J_qP
+        J *= -2.0
         ff = 0.0 if self.target_velocity is None else 2.0 * float(e @ self.target_velocity)
-        sigma = float(e @ e)
-        return TaskValue(self.name, sigma, np.array([sigma]), J, g_w[0:2].reshape(1, 2), e, np.array([ff]))
+        sigma = ex * ex + ey * ey + ez * ez
+        return TaskValue(self.name, sigma, np.array([sigma]), J, np.array([[gx, gy]]), e, np.array([ff]))
 
 
 def position_error(model: UamModel, state: UamState, target: Array,
                    T_world_ee: ArrayLike | None) -> tuple[Array, Array, Array]:
     """``(e_p, r_e, J_qP)``: the error (3,), ``R_b o_e^b`` (3,) and ``R_b J_P^b`` (3, nu)."""
     frame = task_frame(model, state)
-    R = frame.R_world_body
-    r_e = R @ frame.arm.T_body_ee[0:3, 3]
-    o_e = state.position + r_e if T_world_ee is None else np.asarray(T_world_ee, dtype=float)[0:3, 3]
-    return target - o_e, r_e, R @ frame.arm.J_body_ee[0:3]
+    if T_world_ee is None:
+        e = target - state.position - frame.r_e
+    else:
+        e = target - np.asarray(T_world_ee, dtype=float)[0:3, 3]
+    return e, frame.r_e, frame.J_qP

@@ -13,12 +13,32 @@ from uamtool.model import UamModel, UamState
 __all__ = ["JointLimit", "JointLimits", "joint_limit_distances"]
 
 
+_limits: dict[int, tuple[Array, Array, Array, Array]] = {}
+
+
+def _limits_of(model: UamModel) -> tuple[Array, Array, Array, Array]:
+    """``(q_L, q_H, q*, Lambda_L diagonal)`` of a model, cached per description."""
+    key = id(model.description)
+    hit = _limits.get(key)
+    if hit is None:
+        lo, hi = model.joint_limits
+        hit = (lo, hi, 0.5 * (lo + hi), 1.0 / (hi - lo) ** 2)
+        _limits[key] = hit
+    return hit
+
+
+def _weights(model: UamModel) -> tuple[Array, Array]:
+    """``(q*, diag Lambda_L)`` (eqs. 40-41)."""
+    lims = _limits_of(model)
+    return lims[2], lims[3]
+
+
 def joint_limit_distances(model: UamModel, q: ArrayLike) -> Array:
     """``d_k = min(q_k - q_kL, q_kH - q_k) / (q_kH - q_kL)``: 0 at a limit, 0.5 at mid-range (nu,).
 
     The paper's Fig. 2(e)/6(e) plot ``min_k d_k`` (MATH.md S.2.5).
     """
-    lo, hi = model.joint_limits
+    lo, hi, _, _ = _limits_of(model)
     q = np.asarray(q, dtype=float)
     return np.minimum(q - lo, hi - q) / (hi - lo)
 
@@ -47,9 +67,8 @@ class JointLimits:
 
     def evaluate(self, model: UamModel, state: UamState) -> TaskValue:
         """Evaluate; ``error`` is ``e_q`` (nu,) in rad (masked joints included)."""
-        lo, hi = model.joint_limits
-        e = 0.5 * (lo + hi) - state.q
-        w = 1.0 / (hi - lo) ** 2
+        mid, w = _weights(model)
+        e = mid - state.q
         if self.mask is not None:
             w = w * self.mask
         we = w * e

@@ -1,0 +1,292 @@
+"""The robust task-priority law on stacked arrays (the hot path of :func:`~uamtool.control.law.solve_priority`).
+
+The levels arrive as one stacked ``J`` (m, n), ``Jbar`` (m, 2) and rate ``r`` (m,) with the level
+sizes, so that the row normalisation of MATH.md S.3.4 item 1 and the diagnostics are one numpy
+operation each. The augmented projector ``N = I - Q Q^T`` is kept as an orthonormal basis ``Q``
+of the row space of the stacked higher-level Jacobians (built from the right singular vectors of
+each ``J_i N`` above the rank threshold), which is ``I - J_aug^+ J_aug`` of eq. (16) with that
+threshold. One- and two-row levels use closed forms (a row's norm; a 2x2 Gram-Schmidt), larger
+ones an SVD.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from uamtool.geometry import Array
+
+__all__ = ["RobustLevelInfo", "solve_robust"]
+
+
+class RobustLevelInfo(NamedTuple):
+    """Per-level facts gathered by :func:`solve_robust`."""
+
+    rows: int
+    rank: int
+    sigma_min: float
+    damped: bool
+    clamped: bool
+    contribution_norm: float
+
+
+def solve_robust(J: Array, Jb: Array, r: Array, sizes: list[int], w: Array, *, keep: list[bool] | None,
+                 scale: Array | None, ss: bool, ncomp: int, clamp: float | None, eps: float, dmax: float,
+                 rtol: float, use_gram: bool = True) -> tuple[Array, list[RobustLevelInfo]]:
+    """Robust hierarchical velocity for stacked levels; returns ``(v*, per-level info)``.
+
+    Args:
+        J: (m, n) stacked Jacobians, highest level first. Jb: (m, 2). r: (m,) requested rates.
+        sizes: rows per level (sum m). w: (2,) varpi.
+        keep: (m,) False drops a row (dead-zone); None keeps all.
+        scale: (n,) ``W^-1/2`` of the joint-rate weighting, or None.
+        ss: Siciliano-Slotine regulation. ncomp: levels whose varpi is compensated.
+        clamp: lower-level contribution clamp or None. eps, dmax: variable damping.
+        rtol: rank threshold on the normalised rows.
+        use_gram: take the Gram/Cholesky path when every lower level is one row (the same
+            result, fewer operations); False forces the per-level SVD path.
+    """
+    n = J.shape[1]
+    if scale is not None:
+        J = J * scale
+    norms = np.sqrt(np.einsum("ij,ij->i", J, J))
+    nl = norms.tolist()
+    inv = [1.0 / x if x > 1e-300 else 0.0 for x in nl]
+    if keep is not None:
+        inv = [a if k else 0.0 for a, k in zip(inv, keep, strict=True)]
+    inv_a = np.array(inv)
+    Jn = J * inv_a[:, None]
+    Jbn = Jb * inv_a[:, None]
+    rn = (r * inv_a).tolist()
+    if use_gram and all(sz == 1 for sz in sizes[1:]):
+        fast = _solve_gram(Jn, Jbn, rn, inv, sizes, w, ss, ncomp, clamp, eps, dmax, rtol)
+        if fast is not None:
+            v, infos_fast = fast
+            return (v * scale if scale is not None else v), infos_fast
+    Q = np.empty((n, n))
+    k = 0
+    v = np.zeros(n)
+    Jbc: Array | None = None
+    infos: list[RobustLevelInfo] = []
+    row = 0
+    for i, size in enumerate(sizes):
+        rows = [row + j for j in range(size) if inv[row + j] != 0.0]
+        row += size
+        if not rows:
+            infos.append(RobustLevelInfo(0, 0, 0.0, False, False, 0.0))
+            continue
+        lower = i > 0
+        Qk = Q[:k]
+        if len(rows) == 1:
+            j = Jn[rows[0]]
+            a = j - (Qk @ j) @ Qk if k else j
+            s = math.sqrt(float(a @ a))
+            if s <= rtol:
+                infos.append(RobustLevelInfo(1, 0, s, lower, False, 0.0))
+                continue
+            u = a / s
+            if lower and s < eps:
+                gain, damped = s / (s * s + (1.0 - (s / eps) ** 2) * dmax * dmax), True
+            else:
+                gain, damped = 1.0 / s, False
+            ri = rn[rows[0]] - float(j @ v) if ss else rn[rows[0]]
+            c = u * (gain * ri)
+            basis, svals, rank = u[None, :], [s], 1
+            pinv_apply = None
+            Ainv = None
+        elif len(rows) == 2 and not lower:
+            j0, j1 = Jn[rows[0]], Jn[rows[1]]
+            a0 = j0 - (Qk @ j0) @ Qk if k else j0
+            a1 = j1 - (Qk @ j1) @ Qk if k else j1
+            s0 = math.sqrt(float(a0 @ a0))
+            if s0 <= rtol:
+                Ainv, svals, basis, damped = _svd_inverse(np.vstack((a0, a1)), False, eps, dmax, rtol)
+                rank = basis.shape[0]
+            else:
+                q0 = a0 / s0
+                l10 = float(a1 @ q0)
+                b1 = a1 - l10 * q0
+                s1 = math.sqrt(float(b1 @ b1))
+                if s1 <= rtol * max(1.0, s0):
+                    Ainv, svals, basis, damped = _svd_inverse(np.vstack((a0, a1)), False, eps, dmax, rtol)
+                    rank = basis.shape[0]
+                else:  # A = L [q0; q1] with L = [[s0, 0], [l10, s1]], A^+ = [q0 q1] L^-1
+                    q1 = b1 / s1
+                    basis = np.vstack((q0, q1))
+                    Ainv = basis.T @ np.array([[1.0 / s0, 0.0], [-l10 / (s0 * s1), 1.0 / s1]])
+                    Lm = [[s0, 0.0], [l10, s1]]
+                    svals, damped, rank = [_smallest_singular_value(Lm, [0, 1])], False, 2
+            rr = np.array([rn[rows[0]], rn[rows[1]]])
+            c = Ainv @ (rr - np.array([float(j0 @ v), float(j1 @ v)]) if ss else rr)
+            pinv_apply = Ainv
+        else:
+            Ji = Jn[rows]
+            A = Ji - (Ji @ Qk.T) @ Qk if k else Ji
+            Ainv, svals, basis, damped = _svd_inverse(A, lower, eps, dmax, rtol)
+            rank = basis.shape[0]
+            rr = np.array([rn[x] for x in rows])
+            c = Ainv @ (rr - Ji @ v if ss else rr)
+            pinv_apply = Ainv
+        clamped = False
+        cn = math.sqrt(float(c @ c))
+        if lower and clamp is not None and cn > clamp:
+            c = c * (clamp / cn)
+            cn, clamped = clamp, True
+        v = v + c
+        if i < ncomp:
+            Jbi = Jbn[rows]
+            if pinv_apply is None:  # one row: A^+ = u / s (times the damping gain)
+                resid = Jbi[0] - (Jn[rows[0]] @ Jbc if Jbc is not None else 0.0)
+                add = np.outer(u * gain, resid)
+            else:
+                resid = Jbi - (Jn[rows] @ Jbc if Jbc is not None else 0.0)
+                add = pinv_apply @ resid
+            Jbc = add if Jbc is None else Jbc + add
+        if rank:
+            Q[k:k + rank] = basis
+            k += rank
+        infos.append(RobustLevelInfo(len(rows), rank, float(min(svals)), damped, clamped, cn))
+    if Jbc is not None:
+        v = v - Jbc @ w
+    if scale is not None:
+        v = v * scale
+    return v, infos
+
+
+def _solve_gram(Jn: Array, Jbn: Array, rn: list[float], inv: list[float], sizes: list[int], w: Array, ss: bool,
+                ncomp: int, clamp: float | None, eps: float, dmax: float, rtol: float
+                ) -> tuple[Array, list[RobustLevelInfo]] | None:
+    """The same law through the Cholesky factor of the Gram matrix of the normalised rows.
+
+    With the kept rows A (m, n) and ``A A^T = L L^T``, the rows of ``Q = L^-1 A`` are the
+    Gram-Schmidt basis of the stacked row spaces: ``L_aa`` is ``||J_a N_{0..a-1}||`` and ``q_a``
+    its direction, and ``J_a q_c = L_ac``. Every level's contribution is a multiple of its
+    basis vectors, so the whole recursion (13)-(14), the damping and the clamps run on floats and
+    ``v = Q^T (beta - Gamma varpi) = A^T L^-T (beta - Gamma varpi)`` is one product. Used when
+    every lower level is one row; returns None (use the SVD path) if the main level is rank
+    deficient.
+    """
+    idx = [a for a, x in enumerate(inv) if x != 0.0]
+    A = Jn if len(idx) == len(inv) else Jn[idx]
+    G = (A @ A.T).tolist()
+    Jb = (Jbn if len(idx) == len(inv) else Jbn[idx]).tolist()
+    m = len(idx)
+    pos = {a: i for i, a in enumerate(idx)}
+    L = [[0.0] * m for _ in range(m)]
+    piv = [False] * m
+    beta = [0.0] * m
+    gam = [(0.0, 0.0)] * m
+    tol = max(rtol, 1e-7) ** 2  # pivots below this are dependent (the Gram matrix squares s)
+    infos: list[RobustLevelInfo] = []
+    row = 0
+    for lev, size in enumerate(sizes):
+        lrows = [pos[a] for a in range(row, row + size) if a in pos]
+        row += size
+        if not lrows:
+            infos.append(RobustLevelInfo(0, 0, 0.0, False, False, 0.0))
+            continue
+        for a in lrows:
+            La, Ga = L[a], G[a]
+            for b in range(a):
+                if piv[b]:
+                    Lb = L[b]
+                    acc = Ga[b]
+                    for c in range(b):
+                        acc -= La[c] * Lb[c]
+                    La[b] = acc / Lb[b]
+            d = Ga[a]
+            for c in range(a):
+                d -= La[c] * La[c]
+            if d > tol:
+                La[a] = math.sqrt(d)
+                piv[a] = True
+            elif lev == 0:
+                return None
+        if lev == 0:
+            # forward substitution: beta_0 = L0^-1 r0, Gamma_0 = L0^-1 Jbar_0
+            for a in lrows:
+                La = L[a]
+                x, g1, g2 = rn[idx[a]], Jb[a][0], Jb[a][1]
+                for c in range(a):
+                    x -= La[c] * beta[c]
+                    g1 -= La[c] * gam[c][0]
+                    g2 -= La[c] * gam[c][1]
+                beta[a] = x / La[a]
+                gam[a] = (g1 / La[a], g2 / La[a]) if ncomp > 0 else (0.0, 0.0)
+            smin = _smallest_singular_value(L, lrows)
+            cn = math.sqrt(sum(beta[a] * beta[a] for a in lrows))
+            infos.append(RobustLevelInfo(len(lrows), len(lrows), smin, False, False, cn))
+            continue
+        a = lrows[0]
+        if not piv[a]:
+            infos.append(RobustLevelInfo(1, 0, math.sqrt(max(0.0, d)), True, False, 0.0))
+            continue
+        La = L[a]
+        s = La[a]
+        if s < eps:
+            gain, damped = s / (s * s + (1.0 - (s / eps) ** 2) * dmax * dmax), True
+        else:
+            gain, damped = 1.0 / s, False
+        ri = rn[idx[a]]
+        if ss:
+            for c in range(a):
+                ri -= La[c] * beta[c]
+        b_a = gain * ri
+        clamped = False
+        if clamp is not None and abs(b_a) > clamp:
+            b_a, clamped = math.copysign(clamp, b_a), True
+        beta[a] = b_a
+        if lev < ncomp:
+            g1, g2 = Jb[a]
+            for c in range(a):
+                g1 -= La[c] * gam[c][0]
+                g2 -= La[c] * gam[c][1]
+            gam[a] = (gain * g1, gain * g2)
+        infos.append(RobustLevelInfo(1, 1, s, damped, clamped, abs(b_a)))
+    w1, w2 = float(w[0]), float(w[1])
+    coef = [beta[a] - gam[a][0] * w1 - gam[a][1] * w2 if piv[a] else 0.0 for a in range(m)]
+    y = [0.0] * m  # back substitution L^T y = coef over the pivots
+    for a in range(m - 1, -1, -1):
+        if piv[a]:
+            acc = coef[a]
+            for c in range(a + 1, m):
+                if piv[c]:
+                    acc -= L[c][a] * y[c]
+            y[a] = acc / L[a][a]
+    return np.array(y) @ A, infos
+
+
+def _smallest_singular_value(L: list[list[float]], rows: list[int]) -> float:
+    """Smallest singular value of the triangular block ``L[rows, rows]`` (= that of ``J_0``)."""
+    if len(rows) == 1:
+        return L[rows[0]][rows[0]]
+    if len(rows) == 2:
+        a, b = rows
+        g00 = L[a][a] ** 2
+        g01 = L[b][a] * L[a][a]
+        g11 = L[b][a] ** 2 + L[b][b] ** 2
+        tr, det = g00 + g11, g00 * g11 - g01 * g01
+        return math.sqrt(max(0.0, 0.5 * (tr - math.sqrt(max(0.0, tr * tr - 4.0 * det)))))
+    block = np.array([[L[a][c] for c in rows] for a in rows])
+    return float(np.linalg.svd(block, compute_uv=False)[-1])
+
+
+def _svd_inverse(A: Array, damp: bool, eps: float, dmax: float, rtol: float) -> tuple[Array, list[float], Array, bool]:
+    """``(A^+, singular values, basis rows, damped)`` by SVD with truncation or variable damping."""
+    U, s, Vt = np.linalg.svd(A, full_matrices=False)
+    sl = s.tolist()
+    inv = []
+    damped = False
+    for x in sl:
+        if x <= rtol:
+            inv.append(0.0)
+            damped |= damp
+        elif damp and x < eps:
+            inv.append(x / (x * x + (1.0 - (x / eps) ** 2) * dmax * dmax))
+            damped = True
+        else:
+            inv.append(1.0 / x)
+    keep = [x > rtol for x in sl]
+    return (Vt.T * np.array(inv)) @ U.T, sl, Vt[keep], damped
