@@ -87,7 +87,10 @@ def open_reader(path: str | Path) -> Any:
         reader = AnyReader([p], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()
     except Exception as exc:  # rosbags raises several types (AnyReaderError, ReaderError, struct/OS errors)
-        raise LogError(f"{p}: cannot read log: {_why(exc)}") from None
+        why = _why(exc)
+        if "Profile is not ros2" in why:
+            why += " (an MCAP file with ROS 1 messages: rosbags reads ROS 2 MCAP only; record ROS 1 as .bag)"
+        raise LogError(f"{p}: cannot read log: {why}") from None
     return reader
 
 
