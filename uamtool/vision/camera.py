@@ -13,6 +13,7 @@ a path, and uses a safe YAML loader; the caller names the source for error messa
 from __future__ import annotations
 
 import io
+import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -30,7 +31,7 @@ __all__ = ["PinholeCamera"]
 _DIST_MODELS = ("plumb_bob", "rational_polynomial", "none", "")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PinholeCamera:
     """Intrinsics ``K`` (3x3), plumb_bob ``distortion`` (5,), image ``width`` x ``height`` (px).
 
@@ -231,7 +232,7 @@ class PinholeCamera:
             data = ", ".join(_fmt(v) for v in M.reshape(-1))
             return f"{name}:\n  rows: {rows}\n  cols: {cols}\n  data: [{data}]\n"
 
-        return (f"image_width: {self.width}\nimage_height: {self.height}\ncamera_name: {self.name}\n"
+        return (f"image_width: {self.width}\nimage_height: {self.height}\ncamera_name: {json.dumps(self.name)}\n"
                 + mat("camera_matrix", self.K)
                 + f"distortion_model: {'plumb_bob' if self.distortion.size == 5 else 'rational_polynomial'}\n"
                 + mat("distortion_coefficients", self.distortion)

@@ -132,7 +132,7 @@ def to_gray(image: NDArray[Any]) -> NDArray[np.uint8]:
     raise InputError(f"image must be HxW, HxWx1, HxWx3 or HxWx4, got shape {img.shape}")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class MarkerDetections:
     """Markers found in one image.
 

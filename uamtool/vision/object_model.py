@@ -34,7 +34,7 @@ def marker_contour_points(size: float) -> Array:
     return _UNIT_CONTOUR * (0.5 * size)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class MarkerModel:
     """One marker of an object: id, side (m), pose ``T_obj_marker`` and its contour points in the object frame."""
 
@@ -49,7 +49,7 @@ class MarkerModel:
         return self.T_obj_marker[:3, 2].copy()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ObjectModel:
     """A rigid object carrying markers from one dictionary.
 

@@ -81,7 +81,7 @@ class PoseConfig:
     use_midpoints: bool = True
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PoseEstimate:
     """The object pose estimated from one frame.
 

@@ -92,7 +92,7 @@ def ax_xb_residuals(T_base_gripper: Sequence[Array], T_cam_target: Sequence[Arra
     return np.array(rot), np.array(trans)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class HandEyeResult:
     """Camera-to-body extrinsics and how well the data support them.
 

@@ -25,7 +25,7 @@ __all__ = ["IntrinsicsResult", "ViewResult", "calibrate_from_views", "calibrate_
 MIN_VIEWS = 3
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ViewResult:
     """One input view: whether the pattern was found, its point count, RMS error (px), outlier flag."""
 
@@ -43,7 +43,7 @@ class ViewResult:
                 "outlier": self.outlier, "used": self.used}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class IntrinsicsResult:
     """Calibrated camera, overall RMS (px, OpenCV's), per-view results and the pattern used."""
 

@@ -25,7 +25,7 @@ _SPEC = re.compile(r"^(chessboard|charuco):(\d+)x(\d+):([0-9.eE+-]+)(?::([0-9.eE
 _SUBPIX = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.001)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PatternView:
     """A pattern found in one image: ``image_points (N, 2)`` px matched to ``object_points (N, 3)`` m."""
 
