@@ -199,3 +199,22 @@ def test_a_frame_without_a_pose_sample_is_dropped_not_fatal(tmp_path: Path) -> N
     assert (n, src.summary.frames_total) == (21, 25)
     assert src.summary.dropped == {"no base pose (/mocap/uam/pose) within 20 ms": 4}
     assert "21 of 25 frames used" in src.summary.text()
+
+
+def test_ros1_messages_in_mcap_are_rejected_with_a_hint(tmp_path: Path) -> None:
+    from mcap.writer import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts1 = get_typestore(Stores.ROS1_NOETIC)
+    p = tmp_path / "ros1.mcap"
+    with open(p, "wb") as f:
+        w = Writer(f)
+        w.start(profile="ros1", library="test")
+        sid = w.register_schema("std_msgs/String", "ros1msg", ts1.generate_msgdef("std_msgs/msg/String")[0].encode())
+        cid = w.register_channel("/chatter", "ros1", sid)
+        w.add_message(cid, 1, bytes(ts1.serialize_ros1(ts1.types["std_msgs/msg/String"](data="hi"),
+                                                       "std_msgs/msg/String")), 1)
+        w.finish()
+    with pytest.raises(LogError) as err:
+        _replay(p)
+    _one_line(err, "ros1.mcap", "Profile is not ros2", "record ROS 1 as .bag")
