@@ -11,15 +11,20 @@ Usage (one estimator per camera and object; it holds the OpenCV detector, so cre
         T_body_obj = pose.T_body_obj(T_body_cam)
 
     # "ideal vision" (simulator): skip detection, give pixel corners directly
+    from uamtool.vision.synthetic import project_marker_corners
     dets = project_marker_corners(camera, model, T_cam_obj_true, noise_px=0.3, rng=rng)
-    pose = est.estimate_from_corners(dets.ids, dets.corners)
+    pose = est.estimate_from_corners(dets.ids, dets.corners)   # or est.estimate_from_detections(dets)
+    pose = est.estimate_single_marker(dets)                    # one marker only, eqs. (2)-(3)
 
 ``estimate`` returns ``(MarkerDetections, PoseEstimate)``; see :class:`~uamtool.vision.pose.PoseEstimate`
 for the fields (``ok``, ``reason``, ``T_cam_obj``, ``n_markers``, ``markers_used``, ``n_inliers``,
 ``n_points``, ``rms_px``, ``method``, ``t_detect_s``, ``t_pose_s``). It never raises on a bad frame:
 a frame without a usable pose gives ``ok=False`` with a ``reason`` (``no_markers``,
 ``too_few_inliers``, ``ambiguous``, ``inconsistent_markers``, ``high_reprojection_error``,
-``behind_camera``). It is not thread-safe (one per thread).
+``behind_camera``); ``T_cam_obj`` is then the best guess, or all NaN when there was none. Holding
+the last good pose across such frames is the caller's choice (the pipeline does it). Corners are
+pixels as the camera delivers them (distorted); they are undistorted inside. Not thread-safe
+(one estimator per thread).
 """
 
 from __future__ import annotations
