@@ -246,3 +246,28 @@ def test_marker_ids_outside_the_dictionary_are_rejected():
 
     with pytest.raises(InputError, match=r"marker id\(s\) \[60\] do not exist in its dictionary DICT_4X4_50"):
         ObjectPoseEstimator(CAMERA, ObjectModel.single_marker(60, 0.05))
+
+
+def test_rendered_plate_with_one_misplaced_marker_keeps_the_other_three():
+    """Image level: marker 3 of the 2x2 plate is drawn 4 cm off and turned 10 deg; RANSAC drops it."""
+    from uamtool.vision.markers import get_dictionary
+    from uamtool.vision.synthetic import marker_texture, render_planes
+
+    rng = np.random.default_rng(12)
+    est = ObjectPoseEstimator(CAMERA, PLATE)
+    d = get_dictionary("DICT_4X4_50")
+    for _ in range(5):
+        T = facing_pose(rng, 0.8, 25, 0.05)
+        planes = []
+        for mid in PLATE.ids:
+            m = PLATE.markers[mid]
+            T_om = m.T_obj_marker
+            if mid == 3:
+                T_om = T_om @ make_transform(rpy_to_matrix([0, 0, np.radians(10)]), [0.04, 0.0, 0.0])
+            tex, ratio = marker_texture(d, mid)
+            planes.append((tex, m.size * ratio, m.size * ratio, T @ T_om))
+        dets, pose = est.estimate(render_planes(CAMERA, planes, noise_sigma=2.0, rng=rng))
+        assert len(dets) == 4
+        assert pose.ok and pose.markers_used == (0, 1, 2), pose.markers_used
+        dt, dr = pose_error(T, pose.T_cam_obj)
+        assert dt < 0.01 and dr < 1.0
