@@ -223,3 +223,22 @@ def test_calib_intrinsics_from_the_image_topic_of_a_log(calib_logs):
     assert res.exit_code == 0, res.output
     cam = json.loads(res.stdout)["camera"]
     assert abs(cam["fx"] - 525) < 3 and abs(cam["cx"] - 319.5) < 3 and abs(cam["cy"] - 239.5) < 3
+
+
+def test_calib_intrinsics_unreadable_image_names_it_and_writes_nothing(external, tmp_path):
+    files = sorted((external / "visp" / "intrinsic" / "data-chessboard").glob("*.jpg"))[:4]
+    broken = tmp_path / "chessboard-99.jpg"
+    broken.write_bytes(b"\xff\xd8\xff\xe0 truncated")
+    out = tmp_path / "out" / "camera.yaml"
+    res = run("calib", "intrinsics", *files, broken, "--pattern", "chessboard:7x6:1", "--out", out, "--json")
+    assert res.exit_code == 2 and res.stdout == "" and str(broken) in res.stderr
+    assert not out.exists()
+
+
+def test_calib_extrinsics_with_a_bad_camera_yaml_fails_before_reading_the_log(calib_logs):
+    root, logs = calib_logs
+    cam = root / "cam_bad.yaml"
+    cam.write_text("camera_matrix:\n  rows: 3\n  cols: 3\n  data: [525, 0, 319.5, 0, 525, 239.5]\n")
+    res = run("calib", "extrinsics", logs["board"], "--topics", root / "topics.toml", "--pattern",
+              "chessboard:9x6:0.025", "--camera", cam)
+    assert res.exit_code == 2 and f"{cam}: camera_matrix says 3x3 but has 6 values" in res.stderr
