@@ -6,12 +6,14 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from uamtool.record import topics as T
+from uamtool.record.files import atomic_write
 from uamtool.record.run_writer import RunWriter, write_group_manifest
 from uamtool.sim.recording import RunSink
 from uamtool.sim.scenario import Scenario
 from uamtool.sim.simulation import Simulation, SimulationSummary, Vision
 
-__all__ = ["simulate"]
+__all__ = ["replay_topic_map", "simulate"]
 
 Progress = Callable[[str, float, float], None]  # stack label, sim time, scenario duration
 
@@ -48,6 +50,9 @@ def simulate(scenario: Scenario, stacks: Sequence[str], out: str | Path, *, visi
             summary = sim.run(sink, tick)
             if scene is not None:
                 scene.close()
+            if record:
+                with atomic_write(run_dir / "topics.toml", encoding="utf-8") as f:
+                    f.write(replay_topic_map(scenario, label))
             run.close(extra={"summary": _summary_doc(summary, sink)})
         results.append((run_dir, summary))
     if len(stacks) > 1:
@@ -68,3 +73,33 @@ def _summary_doc(s: SimulationSummary, sink: RunSink) -> dict[str, Any]:
         "frames_thrust_saturated": sink.saturated_frames,
         "min_joint_limit_distance": sink.min_jl,
     }
+
+
+def replay_topic_map(scenario: Scenario, stack: str) -> str:
+    """The topic map (TOML) that replays a run's ``recording.mcap`` through the same pipeline.
+
+    Log time and the "latest sample received" association rebuild exactly what the simulator's
+    pipeline saw; ``[control]`` names the vehicle, the object and the controller configuration.
+    """
+    import dataclasses
+
+    from uamtool.replay.topicmap import _toml, topic_map_from_dict
+
+    tm = topic_map_from_dict({
+        "camera": {"image": T.IMAGE, "info": T.CAMERA_INFO},
+        "imu": {"topic": T.IMU},
+        "base_pose": {"topic": T.MOCAP_BASE},
+        "joints": {"topic": T.JOINT_STATES},
+        "command": {"twist": T.CMD_VEL, "array": T.CMD},
+        "control_state": {"topic": T.CONTROL_STATE},
+        "groundtruth": {"base": T.GROUNDTRUTH_BASE, scenario.object: T.groundtruth_object(scenario.object)},
+        "time": {"source": "log", "t_max_diff": 0.05},
+    })
+    config = dataclasses.asdict(scenario.controller_config(stack))
+    lines = [tm.to_toml().rstrip("\n"), "", "[control]",
+             f"vehicle = {_toml(scenario.vehicle)}", f"object = {_toml(scenario.object)}", f"stack = {_toml(stack)}",
+             "# what the simulator's pipeline used: the last mocap and joint samples received, the mean gyro",
+             'association = { base_pose = "latest", joints = "latest", imu = "interpolate" }',
+             "", "[control.config]  # uamtool.control.ControllerConfig"]
+    lines += [f"{k} = {_toml(v)}" for k, v in config.items() if v is not None]
+    return "\n".join(lines) + "\n"

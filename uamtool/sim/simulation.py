@@ -172,7 +172,7 @@ class Simulation:
         render_s = 0.0
         plant = self.plant
         duration = self.scenario.duration
-        next_frame = 0.0
+        next_frame = self.frame_period  # the first frame once every sensor has delivered a sample
         frames = steps = 0
         done = False
         last_output: Any = None

@@ -1,0 +1,61 @@
+"""``uamtool replay LOG``: a recorded flight through the same pose estimation and control law."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from uamtool.cli._common import progress_enabled, reports_errors
+
+
+def register(app: typer.Typer) -> None:
+    app.command("replay")(replay)
+
+
+@reports_errors
+def replay(
+    log: Annotated[Path, typer.Argument(help="MCAP file, ROS 1 .bag, ROS 2 bag folder or .db3, or a simulate run folder.")],
+    topics: Annotated[Path | None, typer.Option("--topics", "-t", help="Topic map TOML (default: topics.toml next to the log, else proposed).")] = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="Run folder (default runs/replay-<log>-<time>).")] = None,
+    time_source: Annotated[str | None, typer.Option("--time-source", help="header or log (default from the topic map).")] = None,
+    association: Annotated[str | None, typer.Option("--association", help="interpolate or latest.")] = None,
+    t_offset: Annotated[float | None, typer.Option("--t-offset", help="Added to camera times (s).")] = None,
+    t_max_diff: Annotated[float | None, typer.Option("--t-max-diff", help="Largest gap to an associated sample (s).")] = None,
+    start: Annotated[float | None, typer.Option("--start", help="Seconds from the log start.")] = None,
+    end: Annotated[float | None, typer.Option("--end", help="Seconds from the log start.")] = None,
+    rerun: Annotated[bool, typer.Option("--rerun", help="Also write scene.rrd (Rerun).")] = False,
+) -> None:
+    """Replay camera, IMU, mocap and joint streams through detection, PnP and the task-priority law."""
+    from uamtool.errors import InputError
+    from uamtool.replay.run import replay as run_replay
+
+    if time_source not in (None, "header", "log"):
+        raise InputError(f"--time-source must be 'header' or 'log', got {time_source!r}")
+    if association not in (None, "interpolate", "latest"):
+        raise InputError(f"--association must be 'interpolate' or 'latest', got {association!r}")
+    if log.is_dir() and (log / "recording.mcap").is_file():
+        log = log / "recording.mcap"
+    out = out or Path("runs") / f"replay-{log.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+    kwargs = dict(topic_map=topics, time_source=time_source, association=association, t_offset=t_offset,
+                  t_max_diff=t_max_diff, start=start, end=end, rerun=rerun)
+    if progress_enabled():
+        from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
+        with Progress(SpinnerColumn(), TextColumn("replay {task.fields[name]}: {task.completed} frames"),
+                      TextColumn("{task.fields[rate]:.0f} frames/s"), TimeElapsedColumn()) as bar:
+            task = bar.add_task("", total=None, name=log.name, rate=0.0)
+            t0 = time.perf_counter()
+
+            def progress(n: int, _total: int | None) -> None:
+                if n % 10 == 0:
+                    bar.update(task, completed=n, rate=n / max(time.perf_counter() - t0, 1e-9))
+
+            result = run_replay(log, out, progress=progress, **kwargs)
+    else:
+        result = run_replay(log, out, **kwargs)
+    print(result.summary.text())
+    print(f"{result.run_dir}: {result.frames} frames replayed, {result.with_pose} with an object pose, "
+          f"{result.frames_per_s:.0f} frames/s")
