@@ -91,17 +91,22 @@ class SceneLogger:
         connect: a gRPC URL of a running viewer (``rerun+http://127.0.0.1:9876/proxy``) instead of a file.
         object_size: the object's box (x, y, z) in m (default: the model's first object).
         recording_id: fixes the recording id (reproducible files); default a random one.
+        stack: the stack label shown in ``status/stack`` when a step does not give one.
+
+    Drivers holding a pipeline ``StepResult`` call :meth:`log_result` (replay) or
+    :meth:`log_frame` (the simulator's ``FrameRecord``) instead of :meth:`log_step`.
     """
 
     def __init__(self, path: str | Path | None, model: Any = None, *, connect: str | None = None,
                  object_size: ArrayLike | None = None, recording_id: str | None = None,
-                 application_id: str = "uamtool", blueprint: bool = True) -> None:
+                 application_id: str = "uamtool", blueprint: bool = True, stack: str | None = None) -> None:
         import rerun as rr
 
         if path is None and connect is None:
             raise ValueError("SceneLogger needs a path or connect=URL")
         self.path = Path(path) if path is not None else None
         self.model = model
+        self.stack = stack
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
         self._tmp: Path | None = None
         if connect is not None:
@@ -117,6 +122,7 @@ class SceneLogger:
             object_size = next(iter(model.description.objects.values())).size
         self._object_size = np.asarray(object_size if object_size is not None else [0.5, 0.03, 0.03], dtype=float)
         self._closed = False
+        self._status: str | None = None
         self._static()
 
     # -- static part ----------------------------------------------------------------------------
@@ -206,13 +212,41 @@ class SceneLogger:
             text = f"stack: {stack if stack is not None else '-'}\nphase: {phase if phase is not None else '-'}"
             if active_tasks is not None:
                 text += f"\nactive tasks: {active_tasks}"
-            rec.log("status/stack", rr.TextDocument(text))
+            if text != self._status:  # only changes: the text stays shown until the next one
+                rec.log("status/stack", rr.TextDocument(text))
+                self._status = text
         for name, value in (errors or {}).items():
             if value is not None and np.isfinite(value):
                 rec.log(f"plots/errors/{name}", rr.Scalars(float(value)))
         for name, value in (timing or {}).items():
             if value is not None and np.isfinite(value):
                 rec.log(f"plots/timing/{name}", rr.Scalars(float(value) * 1e3))
+
+    def log_result(self, result: Any, *, image: ArrayLike | None = None, T_world_obj_gt: ArrayLike | None = None,
+                   stack: str | None = None, log_time: float | None = None) -> None:
+        """Log a pipeline ``StepResult`` (``uamtool.pipeline``): state, detections, estimate, errors, timing.
+
+        Duck-typed on the result's ``t``, ``state``, ``detections.corners``, ``T_world_obj``,
+        ``durations`` and ``output`` (``phase``, ``active_tasks``, ``e_*_norm``, ``e_o_deg``,
+        ``joint_limit_distance``), so replay and simulate log the same way.
+        """
+        out = getattr(result, "output", None)
+        errors = {name: getattr(out, name, None) for name in _ERROR_COLORS} if out is not None else {}
+        errors = {k: float(v) for k, v in errors.items() if isinstance(v, (int, float, np.floating)) and v is not None}
+        det = getattr(result, "detections", None)
+        corners = getattr(det, "corners", None) if det is not None else None
+        tasks = getattr(out, "active_tasks", None)
+        self.log_step(float(result.t), getattr(result, "state", None), image=image,
+                      corners=corners if corners is not None and len(corners) else None,
+                      T_world_obj_est=getattr(result, "T_world_obj", None), T_world_obj_gt=T_world_obj_gt,
+                      errors=errors, timing=dict(getattr(result, "durations", {}) or {}),
+                      stack=stack if stack is not None else self.stack, phase=getattr(out, "phase", None),
+                      active_tasks=",".join(tasks) if isinstance(tasks, (list, tuple)) else tasks, log_time=log_time)
+
+    def log_frame(self, rec: Any) -> None:
+        """Log a simulator ``FrameRecord`` (``uamtool.sim.simulation``): its result, image and true object pose."""
+        self.log_result(rec.result, image=getattr(rec, "image", None),
+                        T_world_obj_gt=getattr(rec, "T_world_obj_true", None))
 
     def log_series(self, entity: str, t: ArrayLike, values: ArrayLike, log_time: ArrayLike | None = None) -> None:
         """Log a whole scalar series at once (``send_columns``) on ``sim_time`` (and ``log_time``)."""
