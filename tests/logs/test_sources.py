@@ -270,3 +270,41 @@ def test_frames_convert_to_the_shared_pipeline_inputs(recording: tuple[Path, Wri
     np.testing.assert_array_equal(inp.T_world_body, f.T_world_body)
     np.testing.assert_array_equal(inp.q, f.q)
     np.testing.assert_array_equal(inp.omega_body, f.omega_body)
+
+
+def test_simulator_association_uses_the_last_pose_received_and_the_gyro_mean_since_the_last_frame(
+        tmp_path: Path) -> None:
+    """Mocap arrives 15 ms after it is sampled: at a frame the simulator's pipeline has the sample taken 20 ms
+    before (the last received), while the gyro mean covers the samples *taken* since the previous frame."""
+    from uamtool.record import McapRecorder
+    from uamtool.replay.sources import SIMULATOR_ASSOCIATION
+
+    p = tmp_path / "sim.mcap"
+    with McapRecorder(p) as rec:
+        for i in range(200):  # 5 ms ticks over 1 s
+            stamp = T0_NS + i * 5_000_000
+            t = stamp / 1e9
+            rec.imu(stamp + 1_000_000, omega_body(t), stamp_ns=stamp)
+            if i % 2 == 0:
+                rec.pose(stamp + 15_000_000, T_world_body(t), stamp_ns=stamp)
+                rec.joint_state(stamp + 15_000_000, joints(t), stamp_ns=stamp)
+            if i % 8 == 0:
+                rec.camera_info(stamp, np.eye(3), width=4, height=2)
+                rec.image(stamp, np.zeros((2, 4), np.uint8))
+    with open_log(p, association=SIMULATOR_ASSOCIATION) as src:
+        frames = list(src.frames())
+    # the first frame (t = 1.000 s) comes before any mocap sample has arrived: dropped, with the reason
+    assert len(frames) == 24 and src.summary.dropped == {"no base pose (/mocap/uam/pose) within 20 ms": 1}
+    for prev, f in zip(frames, frames[1:]):
+        t_pose = (f.stamp_ns - 20_000_000) / 1e9
+        np.testing.assert_array_equal(f.T_world_body[:3, 3], T_world_body(t_pose)[:3, 3])
+        np.testing.assert_array_equal(f.q, joints(t_pose))
+        assert f.dt["base_pose"] == pytest.approx(0.020)
+        stamps = [T0_NS + i * 5_000_000 for i in range(200)]
+        sel = [s for s in stamps if prev.stamp_ns < s <= f.stamp_ns]
+        np.testing.assert_allclose(f.omega_body, np.mean([omega_body(s / 1e9) for s in sel], axis=0), atol=1e-15)
+    with open_log(p) as src:  # interpolation instead: the pose sampled at the frame's own stamp
+        f = list(src.frames())[5]
+    np.testing.assert_allclose(f.T_world_body, T_world_body(f.stamp_ns / 1e9), atol=1e-12)
+    with pytest.raises(ValueError, match="association streams"):
+        open_log(p, association={"camera": "latest"})

@@ -31,8 +31,13 @@ slerp rotation), the joints linearly; ω_body is the mean of the gyro samples in
 interval (t_prev, t] (the nearest sample when there is none), and ϖ = (R_world_body ω_body)[0:2].
 The nearest sample must be within ``t_max_diff`` or the frame is dropped (and counted with the
 reason). ``association="latest"`` takes the last sample *received* (log time) before the frame
-instead; with ``time_source="log"`` this is what a simulator's pipeline saw, so a replay of a
-uamtool recording reproduces it exactly.
+instead (for the IMU: that one sample). ``association`` may also be a mapping per stream
+(``"base_pose"``, ``"joints"``, ``"imu"``, ``"groundtruth"``; missing ones interpolate).
+Recorded commands and control states are always the nearest within ``t_max_diff``. uamtool's simulator feeds its pipeline the last mocap and joint samples received
+and the mean of the gyro samples taken since the previous frame, so its recordings replay
+exactly with ``time_source="header"`` and
+``association={"base_pose": "latest", "joints": "latest", "imu": "interpolate"}``
+(:data:`SIMULATOR_ASSOCIATION`).
 
 Errors: every problem with the input is a :class:`~uamtool.errors.LogError` with one line naming
 the file, the topic and the time (truncated or corrupted files, missing topics, a camera without
@@ -46,7 +51,7 @@ import bisect
 import json
 import math
 from collections import Counter, deque
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -60,9 +65,15 @@ from uamtool.replay import messages as M
 from uamtool.replay.associate import interpolate_pose, interpolate_vector, varpi_from_gyro
 from uamtool.replay.topicmap import PoseStream, TopicMap, load_topic_map, propose_topic_map
 
-__all__ = ["LogFrame", "LogSource", "ReplaySummary", "RunningStats", "open_log", "open_reader"]
+__all__ = ["SIMULATOR_ASSOCIATION", "LogFrame", "LogSource", "ReplaySummary", "RunningStats", "open_log",
+           "open_reader"]
 
 ASSOCIATIONS = ("interpolate", "latest")
+ASSOCIATION_STREAMS = ("base_pose", "joints", "imu", "groundtruth")
+
+#: What uamtool's simulator does (use with ``time_source="header"``): last mocap/joint sample received,
+#: gyro averaged over the frame interval.
+SIMULATOR_ASSOCIATION: dict[str, str] = {"base_pose": "latest", "joints": "latest", "imu": "interpolate"}
 
 
 def _fmt_t(ns: int | None) -> str:
@@ -294,16 +305,20 @@ class LogSource:
 
     def __init__(self, path: str | Path, topic_map: TopicMap, *, time_source: str | None = None,
                  t_offset: float | None = None, t_max_diff: float | None = None, start: float | None = None,
-                 end: float | None = None, association: str = "interpolate",
+                 end: float | None = None, association: str | Mapping[str, str] = "interpolate",
                  camera_info: M.CameraInfo | None = None, max_latency: float = 1.0) -> None:
         self.path = Path(path)
         self.topic_map = topic_map
         self.time_source = time_source or topic_map.time_source
         if self.time_source not in ("header", "log"):
             raise LogError(f"{self.path}: time source must be 'header' or 'log', got {self.time_source!r}")
-        if association not in ASSOCIATIONS:
-            raise ValueError(f"association must be one of {ASSOCIATIONS}, got {association!r}")
-        self.association = association
+        modes = ({k: association for k in ASSOCIATION_STREAMS} if isinstance(association, str)
+                 else {k: association.get(k, "interpolate") for k in ASSOCIATION_STREAMS})
+        if isinstance(association, Mapping) and (bad := set(association) - set(ASSOCIATION_STREAMS)):
+            raise ValueError(f"association streams are {ASSOCIATION_STREAMS}, got {sorted(bad)}")
+        if any(m not in ASSOCIATIONS for m in modes.values()):
+            raise ValueError(f"association must be one of {ASSOCIATIONS} (or a mapping of them), got {association!r}")
+        self.association = {**modes, "command": "interpolate"}
         self.t_offset_ns = int(round((topic_map.t_offset if t_offset is None else t_offset) * 1e9))
         self.t_max_diff = float(topic_map.t_max_diff if t_max_diff is None else t_max_diff)
         if not self.t_max_diff > 0:
@@ -455,8 +470,8 @@ class LogSource:
                     stamp = M.header_stamp_ns(msg)
                     self._check_monotonic(conn.topic, t)
                     self._latency(conn.topic, stamp, log_ns)
-                    latest = ({k: b.items[-1] if b.items else None for k, b in self._buffers.items()}
-                              if self.association == "latest" else {})
+                    latest = {k: b.items[-1] if b.items else None for k, b in self._buffers.items()
+                              if self._mode(k) == "latest"}
                     pending.append(_Pending(index, t, stamp if stamp is not None else log_ns, log_ns, msg,
                                             conn.msgtype, last_cam_t, latest))
                     self.summary.frames_total += 1
@@ -541,14 +556,18 @@ class LogSource:
                 self._latency(topic, stamp, log_ns)
             buf.add(t, s)
 
+    def _mode(self, key: str) -> str:
+        return self.association[key.split(".")[0] if key != "control_state" else "command"]
+
     def _ready(self, p: _Pending, log_now: int) -> bool:
         if self._camera_info is None and self.calibration is None:
             return False  # wait for the first CameraInfo (the log was checked to have one)
-        if self.association == "latest":
-            return log_now > p.log_ns
+        if log_now <= p.log_ns:
+            return False  # messages logged at the frame's own log time may still come
         if log_now > p.log_ns + self.wait_ns:
             return True
-        return all(b.latest_t is not None and b.latest_t >= p.t for b in self._buffers.values())
+        return all(b.latest_t is not None and b.latest_t >= p.t for k, b in self._buffers.items()
+                   if self._mode(k) == "interpolate")
 
     def _prune(self, pending: deque[_Pending]) -> None:
         marks = [m for m in (pending[0].t_prev if pending else self._emitted_prev,
@@ -585,7 +604,7 @@ class LogSource:
         return s, abs(p.t - t)
 
     def _pose_at(self, p: _Pending, key: str) -> tuple[np.ndarray, int] | None:
-        if self.association == "latest":
+        if self._mode(key) == "latest":
             got = self._latest(p, key)
             return None if got is None else (got[0].T, got[1])
         got = self._nearest(key, p.t)
@@ -707,7 +726,7 @@ class LogSource:
 
     def _joints_at(self, p: _Pending) -> tuple[np.ndarray | None, np.ndarray | None, tuple[str, ...], int] | None:
         names_out = self.topic_map.joint_names
-        if self.association == "latest":
+        if self._mode("joints") == "latest":
             got = self._latest(p, "joints")
             if got is None:
                 return None
@@ -727,7 +746,7 @@ class LogSource:
         return q, dq, names_out or s0.names, d
 
     def _imu_at(self, p: _Pending, t_prev: int | None) -> tuple[np.ndarray, int, int, np.ndarray | None] | None:
-        if self.association == "latest":
+        if self._mode("imu") == "latest":
             got = self._latest(p, "imu")
             if got is None:
                 return None
@@ -754,7 +773,8 @@ def open_log(path: str | Path, topic_map: TopicMap | str | Path | None = None, *
         topic_map: A :class:`TopicMap`, a TOML path, or None to propose one from the log
             (used only when unambiguous).
         **options: ``time_source`` ("header"|"log"), ``t_offset`` (s), ``t_max_diff`` (s),
-            ``start``/``end`` (s from the log start), ``association`` ("interpolate"|"latest"),
+            ``start``/``end`` (s from the log start), ``association`` ("interpolate"|"latest", or a
+            mapping per stream, e.g. :data:`SIMULATOR_ASSOCIATION`),
             ``camera_info`` (a :class:`~uamtool.replay.messages.CameraInfo` calibration),
             ``max_latency`` (s, how long a frame waits for late samples, in log time).
 
