@@ -319,13 +319,18 @@ def estimate_object_pose(model: ObjectModel, camera: PinholeCamera, detections: 
             if differ and e_alt < config.ambiguity_ratio * max(e_best, config.noise_floor_px):
                 reason = "ambiguous"
     if not reason:
-        # Another hypothesis supported by a disjoint set of markers, as strongly: the markers disagree.
+        # Another hypothesis supported as strongly, and as tightly, by a disjoint set of markers:
+        # the markers disagree (e.g. one moved). A marker with a misdetected corner explains its
+        # own points only loosely, and does not count.
         used_set = set(used)
-        for (n_o, _, inl_o), T_o, _ in scored:
+        floor = config.ambiguity_ratio * max(rms_px, config.noise_floor_px)
+        for (n_o, cost_o, inl_o), _, _ in scored:
             other = {int(i) for i in point_ids[inl_o]}
             if other and not other & used_set and n_o >= n_inl:
-                reason = "inconsistent_markers"
-                break
+                rms_o = math.sqrt(max(cost_o - (n_points - n_o) * th * th, 0.0) / n_o) * f
+                if rms_o < floor:
+                    reason = "inconsistent_markers"
+                    break
     if reason:
         result = replace(result, ok=False, reason=reason)
     return replace(result, t_pose_s=time.perf_counter() - t0)
