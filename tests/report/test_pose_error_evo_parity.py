@@ -35,6 +35,9 @@ CASES = {
     "euroc_v101_openvins_rpe_1m": (
         "V101_gt.txt", read_tum, "V101_openvins.txt", "rpe", "none", "trans", 1.0,
         {"rmse": 0.018089, "mean": 0.016023}),
+    "euroc_v101_openvins_rpe_1m_se3": (  # evo_rpe ... -a: a rigid alignment leaves relative errors unchanged
+        "V101_gt.txt", read_tum, "V101_openvins.txt", "rpe", "se3", "trans", 1.0,
+        {"rmse": 0.018089, "mean": 0.016023}),
     "euroc_v101_openvins_rpe_1m_angle_deg": (
         "V101_gt.txt", read_tum, "V101_openvins.txt", "rpe", "none", "angle_deg", 1.0, {"rmse": 0.292628}),
 }

@@ -120,3 +120,26 @@ def test_report_command_writes_into_the_run_folder_by_default(plug_run, tmp_path
     assert (run / "report.html").is_file()
     assert (run / "figures" / "section7_task_errors.svg").is_file()
     assert "wrote" in res.output
+
+
+def test_activation_bands_and_camera_period_come_from_the_manifest(plug_run, tmp_path):
+    """fov_on/fov_off and cog_on/cog_off of the scenario's controller section set the drawn bands;
+    the camera period falls back to the vehicle description (arcas-octorotor: 14 Hz)."""
+    import json
+
+    from uamtool.report.figures import _task_band
+    from uamtool.report.run_dir import load_run
+
+    manifest = {"config": {"scenario": {"vehicle": "arcas-octorotor",
+                                        "controller": {"fov_on": 0.22, "fov_off": 0.18, "cog_on": 0.17,
+                                                       "cog_off": 0.13}}}}
+    assert _task_band(manifest, "cog", (0, 0)) == (0.13, 0.17)
+    assert _task_band(manifest, "fov", (0, 0)) == (0.18, 0.22)
+    assert _task_band({"config": {}}, "cog", (0.1, 0.2)) == (0.1, 0.2)
+    run = tmp_path / "plug"
+    shutil.copytree(plug_run, run)
+    doc = json.loads((run / "manifest.json").read_text())
+    doc["config"] = manifest["config"]  # no camera_rate_hz: the vehicle's camera rate is the budget
+    doc["status"] = doc.pop("status")  # keep "status" last
+    (run / "manifest.json").write_text(json.dumps(doc))
+    assert load_run(run).camera_period == pytest.approx(1 / 14)

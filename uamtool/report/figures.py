@@ -60,7 +60,7 @@ def save_figure(fig: Figure, stem: str | Path, dpi: int = 110) -> list[Path]:
         for ext in ("png", "svg"):
             path = stem.with_name(stem.name + "." + ext)
             with atomic_path(path) as tmp:
-                fig.savefig(tmp, format=ext, dpi=dpi, bbox_inches="tight", metadata=_metadata(ext))
+                fig.savefig(tmp, format=ext, dpi=dpi, metadata=_metadata(ext))
             out.append(path)
     finally:
         plt.close(fig)
