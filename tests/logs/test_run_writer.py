@@ -92,3 +92,15 @@ def test_group_manifest_lists_each_stack_with_its_status(tmp_path: Path) -> None
     m = json.loads((tmp_path / "manifest.json").read_text())
     assert m["runs"] == [{"path": "stack-1", "status": "complete"}, {"path": "stack-2", "status": "complete"}]
     assert list(m)[-1] == "status"
+
+
+def test_outputs_get_the_umask_mode_not_mkstemps_0600(tmp_path: Path) -> None:
+    import os
+    import stat
+
+    with RunWriter(tmp_path / "run", kind="replay") as run:
+        run.recorder().imu(0, [0.0, 0.0, 0.0])
+    mask = os.umask(0)
+    os.umask(mask)
+    for name in ("manifest.json", "timeseries.parquet", "recording.mcap", "poses/estimate.tum"):
+        assert stat.S_IMODE((tmp_path / "run" / name).stat().st_mode) == 0o666 & ~mask, name

@@ -45,6 +45,7 @@ from numpy.typing import ArrayLike
 
 from uamtool.geometry import matrix_to_quat
 from uamtool.record import topics as T
+from uamtool.record.files import default_file_mode
 
 __all__ = ["McapRecorder", "ros_typestore", "seconds_to_ns"]
 
@@ -105,6 +106,7 @@ class McapRecorder:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".part", dir=self.path.parent)
         self._tmp = Path(tmp)
+        os.chmod(self._tmp, default_file_mode())
         self._file = os.fdopen(fd, "wb")
         ctype = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=ctype)
