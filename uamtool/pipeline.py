@@ -57,7 +57,7 @@ class StepResult:
     pose: Any  # uamtool.vision.PoseEstimate or None
     detections: Any
     T_world_obj: Array | None
-    output: Any  # uamtool.control.ControlOutput
+    output: Any  # uamtool.control.ControlOutput, or None for a vision-only step (no vehicle state)
     durations: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -66,43 +66,42 @@ class StepResult:
 
     @property
     def vision_ok(self) -> bool:
-        return self.T_world_obj is not None
+        return self.T_world_obj is not None or (self.output is None and self.pose is not None and self.pose.ok)
 
     def row(self, stack: str) -> dict[str, Any]:
-        """One ``timeseries.parquet`` row with DESIGN.md's column names."""
-        out = self.output
-        v = out.v
+        """One ``timeseries.parquet`` row with DESIGN.md's column names (NaN where not computed)."""
+        out, nan = self.output, float("nan")
         nu = self.state.q.size
+        v = out.v if out is not None else np.full(4 + nu, nan)
         row: dict[str, Any] = {
             "t": self.t,
             "stack": stack,
-            "phase": out.phase,
-            "active_tasks": ",".join(out.active_tasks),
-            "e_p_norm": out.e_p_norm,
-            "e_o_norm": out.e_o_norm,
-            "e_o_deg": out.e_o_deg,
-            "e_s_norm": out.e_s_norm,
-            "e_g_norm": out.e_g_norm,
-            "joint_limit_distance": out.joint_limit_distance,
+            "phase": out.phase if out is not None else "vision-only",
+            "active_tasks": ",".join(out.active_tasks) if out is not None else "",
+            **{k: getattr(out, k) if out is not None else nan
+               for k in ("e_p_norm", "e_o_norm", "e_o_deg", "e_s_norm", "e_g_norm", "joint_limit_distance")},
             "cmd_vx": v[0], "cmd_vy": v[1], "cmd_vz": v[2], "cmd_wz": v[3],
             **{f"cmd_dq{i + 1}": v[4 + i] for i in range(nu)},
             "vision_ok": self.vision_ok,
             "n_markers": 0 if self.pose is None else int(self.pose.n_markers),
+            "marker_ids": "" if self.detections is None else ",".join(str(int(i)) for i in self.detections.ids),
             "vision_reason": "" if self.pose is None else self.pose.reason,
             "vision_prior": bool(self.vision_ok and self.pose is not None and not self.pose.ok),
+            "reprojection_rms_px": nan if self.pose is None else float(self.pose.rms_px),
             "varpi_x": self.varpi[0], "varpi_y": self.varpi[1],
             "base_x": self.state.position[0], "base_y": self.state.position[1], "base_z": self.state.position[2],
             "base_roll": self.state.rpy[0], "base_pitch": self.state.rpy[1], "base_yaw": self.state.rpy[2],
             **{f"q{i + 1}": self.state.q[i] for i in range(nu)},
-            "gripper_close": bool(out.gripper_close),
-            "done": bool(out.done),
-            "holding": bool(out.hold),
-            "main_task": out.main_task,
-            "saturated": bool(out.saturated),
-            "transition_weight": out.transition_weight,
-            "critical_joints": ",".join(str(j + 1) for j in out.critical_joints),
-            "target_x": out.target_position[0], "target_y": out.target_position[1], "target_z": out.target_position[2],
         }
+        if out is not None:
+            row.update({
+                "gripper_close": bool(out.gripper_close), "done": bool(out.done), "holding": bool(out.hold),
+                "main_task": out.main_task, "saturated": bool(out.saturated),
+                "transition_weight": out.transition_weight,
+                "critical_joints": ",".join(str(j + 1) for j in out.critical_joints),
+                "target_x": out.target_position[0], "target_y": out.target_position[1],
+                "target_z": out.target_position[2],
+            })
         return row
 
 
@@ -152,15 +151,26 @@ class Pipeline:
             return T_world_obj
         return None
 
+    def _estimate(self, image: Any, detections: Any) -> tuple[Any, Any]:
+        if image is not None:
+            return self.estimator.estimate(image)
+        if detections is not None:
+            return detections, self.estimator.estimate_from_detections(detections)
+        return None, None
+
+    def observe(self, t: float, image: Any, nu: int) -> StepResult:
+        """Vision only (a log without vehicle state): detection and ``T_cam_obj``, no control."""
+        t0 = time.perf_counter()
+        detections, pose = self._estimate(image, None)
+        detect = 0.0 if pose is None else float(pose.t_detect_s)
+        nan3 = np.full(3, np.nan)
+        return StepResult(t, UamState(nan3, nan3, np.full(nu, np.nan)), np.full(2, np.nan), pose, detections, None,
+                          None, {"detect": detect, "pose": max(0.0, time.perf_counter() - t0 - detect), "control": 0.0})
+
     def step(self, inputs: FrameInputs) -> StepResult:
         """Run detection → pose → control on one frame."""
         t0 = time.perf_counter()
-        detections, pose = None, None
-        if inputs.image is not None:
-            detections, pose = self.estimator.estimate(inputs.image)
-        elif inputs.detections is not None:
-            detections = inputs.detections
-            pose = self.estimator.estimate_from_detections(detections)
+        detections, pose = self._estimate(inputs.image, inputs.detections)
         t1 = time.perf_counter()
         T_world_body = np.asarray(inputs.T_world_body, dtype=float)
         R = T_world_body[:3, :3]

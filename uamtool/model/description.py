@@ -32,6 +32,7 @@ __all__ = [
     "builtin_path",
     "load_description",
     "parse_description",
+    "parse_objects",
 ]
 
 BUILTIN_VEHICLES = {"section6-quadrotor": "section6_quadrotor.toml", "arcas-octorotor": "arcas_octorotor.toml"}
@@ -234,6 +235,12 @@ def parse_description(doc: dict[str, Any], source: str = "<memory>") -> VehicleD
         objects={k: _parse_object(r, k, v) for k, v in r.get(doc, "objects", "", {}).items()},
         source=source,
     )
+
+
+def parse_objects(doc: dict[str, Any], source: str = "<memory>") -> dict[str, ObjectDescription]:
+    """Objects with markers from a ``name = {dictionary, markers, ...}`` table (topic maps use this too)."""
+    r = _Reader(source)
+    return {k: _parse_object(r, k, v) for k, v in doc.items()}
 
 
 def _parse_base(r: _Reader, t: dict[str, Any]) -> BaseDescription:

@@ -15,6 +15,14 @@ What to replay with comes from the topic map's ``[control]`` table::
     association = "interpolate"      # or "latest", or per stream { base_pose = "latest", ... }
     [control.config]                 # uamtool.control.ControllerConfig fields (stack, gains, ...)
 
+    [objects.marker]                 # marker layouts, as in a vehicle description (optional)
+    dictionary = "DICT_5X5_1000"
+    markers = [{ id = 1, size = 0.145 }]
+
+A log without base pose, joints or IMU (a camera-only log) is replayed through detection and
+pose estimation only: the time series has the vision columns, NaN for the control ones, and
+``poses/estimate.tum`` holds ``T_cam_obj``.
+
 ``uamtool simulate`` writes such a map as ``topics.toml`` next to ``recording.mcap``; replay
 finds it there when no map is given.
 """
@@ -86,10 +94,15 @@ def replay(log: str | Path, out: str | Path, *, topic_map: str | Path | None = N
     vehicle = control.get("vehicle", "section6-quadrotor")
     model = UamModel.from_file(vehicle)
     obj_name = control.get("object", "target")
-    if obj_name not in model.description.objects:
+    objects = dict(model.description.objects)
+    if tm is not None and tm.objects:  # marker layouts given in the topic map take precedence
+        from uamtool.model.description import parse_objects
+
+        objects.update(parse_objects(tm.objects, str(tm_path)))
+    if obj_name not in objects:
         raise ConfigError(f"{tm_path or log}: [control] object {obj_name!r} is not an object of vehicle "
-                          f"{model.description.name!r} ({', '.join(model.description.objects)})")
-    obj = ObjectModel.from_description(model.description.objects[obj_name])
+                          f"{model.description.name!r} nor of the topic map's [objects] ({', '.join(objects)})")
+    obj = ObjectModel.from_description(objects[obj_name])
     controller = _controller(model, control, str(tm_path))
     options: dict[str, Any] = {"association": association or control.get("association", "interpolate")}
     for key, value in (("time_source", time_source), ("t_offset", t_offset), ("t_max_diff", t_max_diff),
@@ -125,18 +138,25 @@ def replay(log: str | Path, out: str | Path, *, topic_map: str | Path | None = N
                 pipeline = Pipeline(model, ObjectPoseEstimator(cam, obj), controller, T_body_cam=frame.T_body_cam)
                 camera_key = key
             w0 = time.perf_counter()
-            result = pipeline.step(frame.inputs())
+            if frame.T_world_body is None or frame.q is None or frame.omega_body is None:
+                result = pipeline.observe(frame.t, frame.image, model.dof)  # a camera-only log
+            else:
+                result = pipeline.step(frame.inputs())
             row = result.row(stack)
             row["t_rel"] = frame.t_rel
             row["header_time"] = frame.stamp_ns * 1e-9
             row["log_time"] = frame.log_ns * 1e-9
-            _recorded(row, frame.recorded_command, result.command)
+            if result.output is not None:
+                _recorded(row, frame.recorded_command, result.command)
             run.add_row(row)
             run.add_timing({"t": frame.t, "decode": t_decode, **result.durations,
                             "write": time.perf_counter() - w0 - sum(result.durations.values()),
                             "latency": (frame.log_ns - frame.stamp_ns) * 1e-9})
             if result.T_world_obj is not None:
                 run.add_estimate(frame.t, result.T_world_obj)
+                with_pose += 1
+            elif result.vision_ok:  # camera-only log: the estimate is T_cam_obj
+                run.add_estimate(frame.t, result.pose.T_cam_obj)
                 with_pose += 1
             gt = frame.groundtruth.get(obj_name)
             if gt is not None:
