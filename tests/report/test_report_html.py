@@ -143,3 +143,17 @@ def test_activation_bands_and_camera_period_come_from_the_manifest(plug_run, tmp
     doc["status"] = doc.pop("status")  # keep "status" last
     (run / "manifest.json").write_text(json.dumps(doc))
     assert load_run(run).camera_period == pytest.approx(1 / 14)
+
+
+def test_a_bare_run_without_poses_or_timing_still_reports(tmp_path):
+    """A replay of a log without ground truth: only timeseries.parquet with the contract's columns."""
+    import runs_factory
+
+    run = runs_factory.make_run(tmp_path / "replay", stack="3", duration=4.0)
+    (run / "timing.parquet").unlink()
+    for f in (run / "poses").iterdir():
+        f.unlink()
+    rep = build_report([run], tmp_path / "out")
+    page = rep.html.read_text(encoding="utf-8")
+    assert "No run has both poses/estimate.tum and poses/groundtruth.tum" in page
+    assert {p.stem for p in rep.figures} == {"section6_task_errors", "sampling_regularity"}

@@ -33,6 +33,15 @@ def _entities(path: Path, verbose: bool = False) -> tuple[set[str], str]:
     return set(re.findall(r"^Chunk\(\S+\) with \d+ rows \([^)]*\) - /(\S+)", out.stdout, flags=re.M)), out.stdout
 
 
+def _chunk_indexes(verbose: str, entity: str) -> set[str]:
+    """The timelines of the chunks of ``entity`` in ``rerun rrd print -vv`` output."""
+    out: set[str] = set()
+    for block in re.split(r"(?m)^(?=Chunk\()", verbose):
+        if re.match(rf"Chunk\(\S+\) with \d+ rows \([^)]*\) - /{re.escape(entity)} - ", block):
+            out |= set(re.findall(r"index_name: (\w+)", block))
+    return out
+
+
 def _documented() -> set[str]:
     section = DOC.read_text(encoding="utf-8").split("## Entity paths", 1)[1].split("\n## ", 1)[0]
     return set(re.findall(r"^\| `([a-z_/<>]+)`", section, flags=re.M))
@@ -59,8 +68,10 @@ def test_recording_of_a_run_directory_verifies_and_has_the_documented_paths(run_
         assert f"plots/errors/{err}" in found
     for stage in ("decode", "detect", "pose", "control", "write", "total"):
         assert f"plots/timing/{stage}" in found
-    for timeline in TIMELINES:
-        assert f"index_name: {timeline}" in verbose
+    # the error series carry the run's own log_time column (replay receive time) next to sim_time;
+    # the timing table has no log_time, so its series are on sim_time only
+    assert _chunk_indexes(verbose, "plots/errors/e_p_norm") == set(TIMELINES)
+    assert _chunk_indexes(verbose, "plots/timing/detect") == {"sim_time"}
 
 
 def test_scene_logger_per_step_logs_image_corners_and_poses(tmp_path):
