@@ -4,6 +4,7 @@ Usage::
 
     .venv/bin/python benchmarks/bench_logs.py                       # 60 s log for throughput, 1 & 5 min for memory
     .venv/bin/python benchmarks/bench_logs.py --quick               # 10 s / 0.5 & 2.5 min (smoke run)
+    .venv/bin/python benchmarks/bench_logs.py --all-formats         # memory on .bag and sqlite3 copies too
     .venv/bin/python benchmarks/bench_logs.py --out results.json
 
 What it does:
@@ -25,7 +26,7 @@ import argparse
 import json
 import os
 import platform
-import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -135,6 +136,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="short logs (10 s, 0.5 and 2.5 min)")
     ap.add_argument("--out", type=Path, help="write the results as JSON here")
+    ap.add_argument("--all-formats", action="store_true",
+                    help="measure peak memory on ROS 1 .bag and ROS 2 sqlite3 copies too (converted with rosbags)")
     ap.add_argument("--dir", type=Path, help="folder for the logs (default: a temporary folder, removed)")
     args = ap.parse_args()
     thr_s, mem_min = (10.0, (0.5, 2.5)) if args.quick else (60.0, (1.0, 5.0))
@@ -158,16 +161,31 @@ def main() -> None:
         res["ratio_logsource_over_raw"] = raw / src
         res["ratio_logsource_over_deserialize"] = des / src
         p.unlink()
-        mem = {}
+        mem: dict[str, dict[str, object]] = {}
+        formats = ["mcap", "ros1", "sqlite3"] if args.all_formats else ["mcap"]
         for minutes in mem_min:
             q = folder / f"mem_{minutes}.mcap"
             write_log(q, minutes * 60.0)
-            rss, n, secs = child_peak_rss(q)
-            mem[f"{minutes:g} min"] = {"frames": n, "peak_rss_mib": rss, "seconds": secs, "bytes": q.stat().st_size}
+            for fmt in formats:
+                if fmt == "mcap":
+                    target = q
+                else:
+                    from uamtool.record import convert_log
+
+                    target = convert_log(q, folder / (f"mem_{minutes}.bag" if fmt == "ros1" else f"mem_{minutes}_db"),
+                                         fmt)
+                rss, n, secs = child_peak_rss(target)
+                size = (target.stat().st_size if target.is_file()
+                        else sum(f.stat().st_size for f in target.iterdir()))
+                mem.setdefault(fmt, {})[f"{minutes:g} min"] = {"frames": n, "peak_rss_mib": rss, "seconds": secs,
+                                                               "bytes": size}
+                if target != q:
+                    shutil.rmtree(target) if target.is_dir() else target.unlink()
             q.unlink()
         res["peak_memory"] = mem
-        a, b = (mem[f"{m:g} min"]["peak_rss_mib"] for m in mem_min)
-        res["peak_memory_ratio_long_over_short"] = b / a
+        res["peak_memory_ratio_long_over_short"] = {
+            fmt: m[f"{mem_min[1]:g} min"]["peak_rss_mib"] / m[f"{mem_min[0]:g} min"]["peak_rss_mib"]  # type: ignore[operator]
+            for fmt, m in mem.items()}
     finally:
         if tmp:
             tmp.cleanup()

@@ -41,6 +41,7 @@ target = { topic = "/tf", parent = "world", child = "bar" }
 source = "log"
 t_max_diff = 0.01
 t_offset = -0.002
+association = { base_pose = "latest", imu = "interpolate" }
 
 [control]
 stack = "4"
@@ -57,8 +58,9 @@ def test_full_topic_map_loads_with_frames_and_extrinsics(tmp_path: Path) -> None
     np.testing.assert_allclose(tm.camera.T_body_cam[:3, 3], [0.1, 0.0, -0.05])
     np.testing.assert_allclose(tm.R_body_imu, rpy_to_matrix([0, 0, np.pi]), atol=1e-15)
     assert (tm.time_source, tm.t_max_diff, tm.t_offset, tm.control) == ("log", 0.01, -0.002, {"stack": "4"})
+    assert tm.association == {"base_pose": "latest", "imu": "interpolate"}
     again = topic_map_from_dict(__import__("tomllib").loads(tm.to_toml()))
-    assert again.topics() == tm.topics() and again.time_source == "log"
+    assert again.topics() == tm.topics() and again.time_source == "log" and again.association == tm.association
     np.testing.assert_allclose(again.camera.T_body_cam, tm.camera.T_body_cam)
 
 
@@ -72,6 +74,8 @@ def test_full_topic_map_loads_with_frames_and_extrinsics(tmp_path: Path) -> None
     ("[camera]\nimage = '/x'\n[time]\nt_max_diff = -1\n", "t_max_diff must be > 0"),
     ("[camera]\nimage = '/x'\n[base_pose]\nparent = 'w'\n", "[base_pose]: topic is required"),
     ("[camera\nimage = '/x'\n", "invalid TOML"),
+    ("[camera]\nimage = '/x'\n[time]\nassociation = 'nearest'\n", "association must be one of"),
+    ("[camera]\nimage = '/x'\n[time]\nassociation = { camera = 'latest' }\n", "association camera = 'latest'"),
 ])
 def test_invalid_topic_maps_are_config_errors_naming_file_and_key(tmp_path: Path, text: str, message: str) -> None:
     p = tmp_path / "bad.toml"

@@ -305,13 +305,15 @@ class LogSource:
 
     def __init__(self, path: str | Path, topic_map: TopicMap, *, time_source: str | None = None,
                  t_offset: float | None = None, t_max_diff: float | None = None, start: float | None = None,
-                 end: float | None = None, association: str | Mapping[str, str] = "interpolate",
+                 end: float | None = None, association: str | Mapping[str, str] | None = None,
                  camera_info: M.CameraInfo | None = None, max_latency: float = 1.0) -> None:
         self.path = Path(path)
         self.topic_map = topic_map
         self.time_source = time_source or topic_map.time_source
         if self.time_source not in ("header", "log"):
             raise LogError(f"{self.path}: time source must be 'header' or 'log', got {self.time_source!r}")
+        if association is None:
+            association = topic_map.association
         modes = ({k: association for k in ASSOCIATION_STREAMS} if isinstance(association, str)
                  else {k: association.get(k, "interpolate") for k in ASSOCIATION_STREAMS})
         if isinstance(association, Mapping) and (bad := set(association) - set(ASSOCIATION_STREAMS)):
@@ -774,7 +776,8 @@ def open_log(path: str | Path, topic_map: TopicMap | str | Path | None = None, *
             (used only when unambiguous).
         **options: ``time_source`` ("header"|"log"), ``t_offset`` (s), ``t_max_diff`` (s),
             ``start``/``end`` (s from the log start), ``association`` ("interpolate"|"latest", or a
-            mapping per stream, e.g. :data:`SIMULATOR_ASSOCIATION`),
+            mapping per stream, e.g. :data:`SIMULATOR_ASSOCIATION`; default: the topic map's
+            ``[time] association``),
             ``camera_info`` (a :class:`~uamtool.replay.messages.CameraInfo` calibration),
             ``max_latency`` (s, how long a frame waits for late samples, in log time).
 

@@ -39,6 +39,8 @@ A topic map is a TOML file (read with :mod:`tomllib`, never evaluated)::
     source = "header"                      # or "log"
     t_max_diff = 0.02                      # s
     t_offset = 0.0                         # s, added to camera stamps
+    # association = "interpolate"          # or "latest", or per stream:
+    # association = { base_pose = "latest", joints = "latest", imu = "interpolate" }
 
     [objects]                              # passed to the pipeline as is (marker layout...)
     [control]                              # passed to the pipeline as is (stack, gains...)
@@ -115,6 +117,7 @@ class TopicMap:
     time_source: str = "header"
     t_max_diff: float = 0.02
     t_offset: float = 0.0
+    association: str | dict[str, str] = "interpolate"
     objects: dict[str, Any] = field(default_factory=dict)
     control: dict[str, Any] = field(default_factory=dict)
     source: str = "<dict>"
@@ -169,6 +172,10 @@ class TopicMap:
             lines += ["", "[groundtruth]"] + [f"{_toml_key(k)} = {v.to_toml_value()}" for k, v in self.groundtruth.items()]
         lines += ["", "[time]", f"source = {_toml(self.time_source)}", f"t_max_diff = {_toml(self.t_max_diff)}",
                   f"t_offset = {_toml(self.t_offset)}"]
+        if self.association != "interpolate":
+            a = self.association
+            lines.append("association = " + (_toml(a) if isinstance(a, str) else
+                                              "{ " + ", ".join(f"{k} = {_toml(v)}" for k, v in a.items()) + " }"))
         return "\n".join(lines) + "\n"
 
 
@@ -221,7 +228,7 @@ _SECTIONS: dict[str, set[str]] = {
     "command": {"twist", "array"},
     "control_state": {"topic"},
     "groundtruth": set(),  # free names
-    "time": {"source", "t_max_diff", "t_offset"},
+    "time": {"source", "t_max_diff", "t_offset", "association"},
     "objects": set(),
     "control": set(),
 }
@@ -325,6 +332,20 @@ def topic_map_from_dict(doc: Mapping[str, Any], *, source: str = "<dict>") -> To
     if not t_max_diff > 0:
         raise ConfigError(f"{wt}: t_max_diff must be > 0, got {t_max_diff}")
     gt = {str(k): _pose_stream(v, f"{source}: [groundtruth] {k}") for k, v in doc.get("groundtruth", {}).items()}
+    association = t.get("association", "interpolate")
+    modes = ("interpolate", "latest")
+    streams = ("base_pose", "joints", "imu", "groundtruth")
+    if isinstance(association, str):
+        if association not in modes:
+            raise ConfigError(f"{wt}: association must be one of {modes} or a table per stream, got {association!r}")
+    elif isinstance(association, Mapping):
+        association = dict(association)
+        for k, v in association.items():
+            if k not in streams or v not in modes:
+                raise ConfigError(f"{wt}: association {k} = {v!r}: streams are {', '.join(streams)}, "
+                                  f"modes {', '.join(modes)}")
+    else:
+        raise ConfigError(f"{wt}: association must be a string or a table, got {association!r}")
     return TopicMap(
         camera=camera, imu=imu, R_body_imu=R_body_imu, base_pose=base_pose,
         joints=_get(j, "topic", str, f"{source}: [joints]"), joint_names=tuple(names) if names else None,
@@ -332,7 +353,7 @@ def topic_map_from_dict(doc: Mapping[str, Any], *, source: str = "<dict>") -> To
         command_array=_get(c, "array", str, f"{source}: [command]"),
         control_state=_get(doc.get("control_state", {}), "topic", str, f"{source}: [control_state]"),
         groundtruth=gt, time_source=time_source, t_max_diff=float(t_max_diff),
-        t_offset=float(_get(t, "t_offset", float, wt, 0.0)), objects=dict(doc.get("objects", {})),
+        t_offset=float(_get(t, "t_offset", float, wt, 0.0)), association=association, objects=dict(doc.get("objects", {})),
         control=dict(doc.get("control", {})), source=source)
 
 
