@@ -22,6 +22,7 @@ import numpy as np
 from uamtool.errors import InputError
 from uamtool.metrics import ape, associate, summarize_task_errors, timing_report
 from uamtool.metrics.pose_error import PoseErrorResult
+from uamtool.metrics.trajectory import Trajectory
 from uamtool.metrics.timing import normalize_stage_columns
 from uamtool.record.files import atomic_write
 from uamtool.report.run_dir import RunData, expand_runs, load_run
@@ -40,15 +41,16 @@ class Report:
     summary: dict[str, Any] = field(default_factory=dict)
 
 
-def object_pose_errors(run: RunData) -> tuple[PoseErrorResult, PoseErrorResult] | None:
+def object_pose_errors(run: RunData) -> tuple[PoseErrorResult, PoseErrorResult, Trajectory] | None:
     """APE (translation, m; rotation angle, deg) of the object estimate vs ground truth, or None.
 
-    Stamps are associated within half a camera period; no alignment.
+    Stamps are associated within half a camera period; no alignment (both are world-frame poses).
+    Also returns the associated estimate (for the trajectory plot).
     """
     if run.estimate is None or run.groundtruth is None or len(run.estimate) == 0 or len(run.groundtruth) == 0:
         return None
     gt, est = associate(run.groundtruth, run.estimate, max_diff=0.5 * run.camera_period)
-    return ape(gt, est, "trans"), ape(gt, est, "angle_deg")
+    return ape(gt, est, "trans"), ape(gt, est, "angle_deg"), est
 
 
 def _is_plugging(run: RunData) -> bool:
@@ -164,16 +166,14 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
             res = None
         if res is None:
             continue
-        tr, an = res
+        tr, an, est_s = res
         summary["runs"][r.label]["object_pose_error"] = {"translation_m": tr.as_dict(), "angle_deg": an.as_dict()}
         pose_rows.append([r.label, tr.info["n_poses"], *(tr.stats[k] for k in ("rmse", "mean", "median", "std", "min",
                                                                                "max")),
                           *(an.stats[k] for k in ("rmse", "mean", "median", "max"))])
         fig5.append((r.label, r.stack, tr.stamps, tr.error, an.error))
         traj_err.append((r.label, tr.stamps, tr.error, tr.stats))
-        est_pos = r.estimate.positions if r.estimate is not None else np.zeros((0, 3))
-        gt_s, est_s = associate(r.groundtruth, r.estimate, max_diff=0.5 * r.camera_period)  # type: ignore[arg-type]
-        traj_map.append((r.label, est_s.positions if len(est_s) else est_pos, tr.error))
+        traj_map.append((r.label, est_s.positions, tr.error))
         dist[r.label] = tr.error
     pose_html = ""
     if pose_rows:
