@@ -105,3 +105,30 @@ def test_report_rerun_writes_one_recording_per_stack(stack_all, tmp_path):
         f"stack-{k}/scene.rrd" for k in range(1, 5)]
     _verify(rep.rerun[0])
     assert "scene.rrd" in rep.html.read_text(encoding="utf-8")
+
+
+def test_scene_logger_streams_to_a_grpc_server(tmp_path):
+    """``connect=URL`` (``--rerun-connect``): the steps reach a headless ``rerun --serve-grpc``."""
+    import socket
+    import time
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = subprocess.Popen([str(RERUN), "--serve-grpc", "--port", str(port)], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:  # wait until it listens
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            time.sleep(0.1)
+        scene = SceneLogger(None, UamModel.default(), connect=f"rerun+http://127.0.0.1:{port}/proxy")
+        for k in range(10):
+            scene.log_step(0.04 * k, None, errors={"e_p_norm": 1.0 / (k + 1)}, stack="1")
+        assert scene.close() is None  # flushed to the server without error
+        assert server.poll() is None
+    finally:
+        server.terminate()
+        server.wait(timeout=10)

@@ -109,6 +109,7 @@ class SceneLogger:
         self.stack = stack
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
         self._tmp: Path | None = None
+        self._connect = connect
         if connect is not None:
             self.rec.connect_grpc(connect)
         else:
@@ -269,7 +270,14 @@ class SceneLogger:
         if self._closed:
             return self.path
         self._closed = True
-        self.rec.flush()
+        try:
+            self.rec.flush()
+        except RuntimeError as exc:  # streaming to a viewer that never answered
+            from uamtool.errors import InputError
+
+            self.rec.disconnect()
+            raise InputError(f"cannot stream to the Rerun viewer at {self._connect} ({exc}); start it with "
+                             "`rerun` first, or write a file instead of --rerun-connect") from None
         self.rec.disconnect()
         if self._tmp is not None and self.path is not None:
             self._tmp.replace(self.path)
