@@ -44,10 +44,18 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from uamtool.geometry import matrix_to_quat
+from uamtool.record import cdr
 from uamtool.record import topics as T
 from uamtool.record.files import default_file_mode
 
 __all__ = ["McapRecorder", "ros_typestore", "seconds_to_ns"]
+
+_COV_NONE = np.zeros(9)
+_COV_NONE[0] = -1.0  # ROS: "this field is not provided"
+_COV_ZERO = np.zeros(9)
+_Q_NONE = (0.0, 0.0, 0.0, 1.0)
+_ZERO3 = np.zeros(3)
+_EMPTY = np.zeros(0)
 
 #: Chunk compressions accepted by :class:`McapRecorder`.
 COMPRESSIONS = ("zstd", "lz4", "none")
@@ -173,15 +181,20 @@ class McapRecorder:
 
     def write(self, topic: str, t_ns: int, msg: Any) -> None:
         """Write a rosbags message object (``ros_typestore().types[...]`` instance) at log time ``t_ns``."""
+        msgtype = msg.__msgtype__
+        self.write_cdr(topic, msgtype, t_ns, bytes(self._ts.serialize_cdr(msg, msgtype)))
+
+    def write_cdr(self, topic: str, msgtype: str, t_ns: int, data: bytes) -> None:
+        """Write an already CDR-serialised message of ROS 2 type ``msgtype`` at log time ``t_ns``."""
         if self._closed:
             raise RuntimeError(f"recorder for {self.path} is closed")
         t = _ns(t_ns)
-        msgtype = msg.__msgtype__
         cid = self._channel(topic, msgtype)
-        data = self._ts.serialize_cdr(msg, msgtype)
-        self._seq[topic] += 1
-        self._writer.add_message(channel_id=cid, log_time=t, data=bytes(data), publish_time=t,
-                                 sequence=self._seq[topic])
+        seq = self._seq[topic] = self._seq[topic] + 1
+        self._writer.add_message(channel_id=cid, log_time=t, data=data, publish_time=t, sequence=seq)
+
+    def _stamp(self, t_ns: int, stamp_ns: int | None) -> int:
+        return _ns(t_ns if stamp_ns is None else stamp_ns, "stamp_ns")
 
     def _header(self, stamp_ns: int, frame_id: str) -> Any:
         ty = self._ts.types
@@ -190,9 +203,6 @@ class McapRecorder:
                                                                                    nanosec=s % 1_000_000_000),
                                          frame_id=frame_id)
 
-    def _vec3(self, v: ArrayLike) -> Any:
-        x, y, z = (float(a) for a in np.asarray(v, dtype=float).reshape(3))
-        return self._ts.types["geometry_msgs/msg/Vector3"](x=x, y=y, z=z)
 
     # -- typed helpers -------------------------------------------------------------------------
     def image(self, t_ns: int, image: ArrayLike, *, topic: str = T.IMAGE, frame_id: str = T.FRAME_CAMERA,
@@ -216,12 +226,8 @@ class McapRecorder:
             if not encoding:
                 raise ValueError(f"no ROS encoding for an image of shape {a.shape} and dtype {a.dtype}")
         h, w = a.shape[:2]
-        step = a.strides[0]
-        msg = self._ts.types["sensor_msgs/msg/Image"](
-            header=self._header(t_ns if stamp_ns is None else stamp_ns, frame_id), height=h, width=w,
-            encoding=encoding, is_bigendian=int(a.dtype.byteorder == ">"), step=step,
-            data=a.reshape(-1).view(np.uint8))
-        self.write(topic, t_ns, msg)
+        self.write_cdr(topic, "sensor_msgs/msg/Image", t_ns, cdr.image(
+            self._stamp(t_ns, stamp_ns), frame_id, h, w, encoding, int(a.dtype.byteorder == ">"), a.strides[0], a))
 
     def compressed_image(self, t_ns: int, image: ArrayLike, *, fmt: str = "png", topic: str = T.COMPRESSED_IMAGE,
                          frame_id: str = T.FRAME_CAMERA, stamp_ns: int | None = None, jpeg_quality: int = 95) -> None:
@@ -238,10 +244,8 @@ class McapRecorder:
         ok, buf = cv2.imencode(ext, np.asarray(image), params)
         if not ok:
             raise ValueError(f"OpenCV could not encode an image of shape {np.shape(image)} as {fmt}")
-        msg = self._ts.types["sensor_msgs/msg/CompressedImage"](
-            header=self._header(t_ns if stamp_ns is None else stamp_ns, frame_id),
-            format="png" if ext == ".png" else "jpeg", data=buf.reshape(-1))
-        self.write(topic, t_ns, msg)
+        self.write_cdr(topic, "sensor_msgs/msg/CompressedImage", t_ns, cdr.compressed_image(
+            self._stamp(t_ns, stamp_ns), frame_id, "png" if ext == ".png" else "jpeg", buf))
 
     def camera_info(self, t_ns: int, K: ArrayLike, D: ArrayLike | None = None, *, width: int, height: int,
                     distortion_model: str = "plumb_bob", topic: str = T.CAMERA_INFO,
@@ -250,18 +254,12 @@ class McapRecorder:
 
         ``R`` is identity and ``P = [K | 0]`` (a monocular camera).
         """
-        ty = self._ts.types
         Kf = np.asarray(K, dtype=float).reshape(3, 3)
         Dv = np.zeros(5) if D is None else np.asarray(D, dtype=float).reshape(-1)
         P = np.zeros((3, 4))
         P[:, :3] = Kf
-        msg = ty["sensor_msgs/msg/CameraInfo"](
-            header=self._header(t_ns if stamp_ns is None else stamp_ns, frame_id), height=int(height),
-            width=int(width), distortion_model=distortion_model, d=Dv.copy(), k=Kf.reshape(-1).copy(),
-            r=np.eye(3).reshape(-1), p=P.reshape(-1), binning_x=0, binning_y=0,
-            roi=ty["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0,
-                                                       do_rectify=False))
-        self.write(topic, t_ns, msg)
+        self.write_cdr(topic, "sensor_msgs/msg/CameraInfo", t_ns, cdr.camera_info(
+            self._stamp(t_ns, stamp_ns), frame_id, int(height), int(width), distortion_model, Dv, Kf, np.eye(3), P))
 
     def imu(self, t_ns: int, gyro_body: ArrayLike, accel_body: ArrayLike | None = None, *,
             q_world_body_wxyz: ArrayLike | None = None, topic: str = T.IMU, frame_id: str = T.FRAME_IMU,
@@ -271,34 +269,30 @@ class McapRecorder:
         Without an attitude the orientation is (0, 0, 0, 1) with ``orientation_covariance[0] = -1``
         (the ROS "not provided" convention); without ``accel_body`` the same for acceleration.
         """
-        ty = self._ts.types
-        cov_none = np.zeros(9)
-        cov_none[0] = -1.0
         if q_world_body_wxyz is None:
-            q = ty["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)
-            q_cov = cov_none.copy()
+            q, q_cov = _Q_NONE, _COV_NONE
         else:
-            w, x, y, z = (float(a) for a in np.asarray(q_world_body_wxyz, dtype=float).reshape(4))
-            q = ty["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w)
-            q_cov = np.zeros(9)
-        msg = ty["sensor_msgs/msg/Imu"](
-            header=self._header(t_ns if stamp_ns is None else stamp_ns, frame_id), orientation=q,
-            orientation_covariance=q_cov, angular_velocity=self._vec3(gyro_body),
-            angular_velocity_covariance=np.zeros(9),
-            linear_acceleration=self._vec3(np.zeros(3) if accel_body is None else accel_body),
-            linear_acceleration_covariance=cov_none.copy() if accel_body is None else np.zeros(9))
-        self.write(topic, t_ns, msg)
+            w, x, y, z = np.asarray(q_world_body_wxyz, dtype=float).reshape(4)
+            q, q_cov = (x, y, z, w), _COV_ZERO
+        gyro = np.asarray(gyro_body, dtype=float).reshape(3)
+        accel = _ZERO3 if accel_body is None else np.asarray(accel_body, dtype=float).reshape(3)
+        self.write_cdr(topic, "sensor_msgs/msg/Imu", t_ns, cdr.imu(
+            self._stamp(t_ns, stamp_ns), frame_id, q, q_cov, gyro, _COV_ZERO, accel,
+            _COV_NONE if accel_body is None else _COV_ZERO))
+
+    @staticmethod
+    def _pq(pose: Any) -> tuple[np.ndarray, np.ndarray]:
+        """(position, q_wxyz) of a 4x4 transform or a ``(position, q_wxyz)`` tuple."""
+        if isinstance(pose, tuple) and len(pose) == 2:
+            return np.asarray(pose[0], dtype=float).reshape(3), np.asarray(pose[1], dtype=float).reshape(4)
+        Tm = np.asarray(pose, dtype=float)
+        if Tm.shape != (4, 4):
+            raise ValueError(f"pose must be a 4x4 transform or (position, q_wxyz), got shape {Tm.shape}")
+        return Tm[:3, 3], matrix_to_quat(Tm[:3, :3])
 
     def _pose_msg(self, pose: Any) -> Any:
         ty = self._ts.types
-        if isinstance(pose, tuple) and len(pose) == 2:
-            p = np.asarray(pose[0], dtype=float).reshape(3)
-            q = np.asarray(pose[1], dtype=float).reshape(4)
-        else:
-            Tm = np.asarray(pose, dtype=float)
-            if Tm.shape != (4, 4):
-                raise ValueError(f"pose must be a 4x4 transform or (position, q_wxyz), got shape {Tm.shape}")
-            p, q = Tm[:3, 3], matrix_to_quat(Tm[:3, :3])
+        p, q = self._pq(pose)
         return ty["geometry_msgs/msg/Pose"](
             position=ty["geometry_msgs/msg/Point"](x=float(p[0]), y=float(p[1]), z=float(p[2])),
             orientation=ty["geometry_msgs/msg/Quaternion"](x=float(q[1]), y=float(q[2]), z=float(q[3]), w=float(q[0])))
@@ -311,9 +305,9 @@ class McapRecorder:
             pose: a 4x4 transform, or a tuple ``(position (3,), q_wxyz (4,))`` (scalar first,
                 as in the core; written as ROS x, y, z, w).
         """
-        msg = self._ts.types["geometry_msgs/msg/PoseStamped"](
-            header=self._header(t_ns if stamp_ns is None else stamp_ns, frame_id), pose=self._pose_msg(pose))
-        self.write(topic, t_ns, msg)
+        p, q = self._pq(pose)
+        self.write_cdr(topic, "geometry_msgs/msg/PoseStamped", t_ns, cdr.pose_stamped(
+            self._stamp(t_ns, stamp_ns), frame_id, p, (q[1], q[2], q[3], q[0])))
 
     def transform(self, t_ns: int, T_parent_child: Any, parent: str, child: str, *, static: bool = False,
                   topic: str | None = None, stamp_ns: int | None = None) -> None:
@@ -338,33 +332,25 @@ class McapRecorder:
             raise ValueError(f"{len(names)} joint names for {n} positions")
 
         def arr(v: ArrayLike | None) -> np.ndarray:
-            return np.zeros(0) if v is None else np.asarray(v, dtype=float).reshape(-1).copy()
+            return _EMPTY if v is None else np.asarray(v, dtype=float).reshape(-1)
 
-        msg = self._ts.types["sensor_msgs/msg/JointState"](
-            header=self._header(t_ns if stamp_ns is None else stamp_ns, frame_id), name=names, position=pos,
-            velocity=arr(velocity), effort=arr(effort))
-        self.write(topic, t_ns, msg)
+        self.write_cdr(topic, "sensor_msgs/msg/JointState", t_ns, cdr.joint_state(
+            self._stamp(t_ns, stamp_ns), frame_id, names, pos, arr(velocity), arr(effort)))
 
     def twist(self, t_ns: int, linear: ArrayLike, angular: ArrayLike, *, topic: str = T.CMD_VEL,
               frame_id: str = T.FRAME_WORLD, stamp_ns: int | None = None) -> None:
         """``geometry_msgs/TwistStamped`` (m/s, rad/s) in ``frame_id``."""
-        ty = self._ts.types
-        msg = ty["geometry_msgs/msg/TwistStamped"](
-            header=self._header(t_ns if stamp_ns is None else stamp_ns, frame_id),
-            twist=ty["geometry_msgs/msg/Twist"](linear=self._vec3(linear), angular=self._vec3(angular)))
-        self.write(topic, t_ns, msg)
+        self.write_cdr(topic, "geometry_msgs/msg/TwistStamped", t_ns, cdr.twist_stamped(
+            self._stamp(t_ns, stamp_ns), frame_id, np.asarray(linear, dtype=float).reshape(3),
+            np.asarray(angular, dtype=float).reshape(3)))
 
     def float_array(self, t_ns: int, values: ArrayLike, *, topic: str, labels: Sequence[str] | None = None) -> None:
         """``std_msgs/Float64MultiArray``: one dimension; its label is ``",".join(labels)`` when given."""
-        ty = self._ts.types
-        data = np.asarray(values, dtype=float).reshape(-1).copy()
+        data = np.asarray(values, dtype=float).reshape(-1)
         label = "" if labels is None else ",".join(labels)
         if labels is not None and len(labels) != data.size:
             raise ValueError(f"{len(labels)} labels for {data.size} values on {topic}")
-        dim = ty["std_msgs/msg/MultiArrayDimension"](label=label, size=data.size, stride=data.size)
-        msg = ty["std_msgs/msg/Float64MultiArray"](layout=ty["std_msgs/msg/MultiArrayLayout"](dim=[dim], data_offset=0),
-                                                   data=data)
-        self.write(topic, t_ns, msg)
+        self.write_cdr(topic, "std_msgs/msg/Float64MultiArray", t_ns, cdr.float64_multi_array(label, data))
 
     def command(self, t_ns: int, v: ArrayLike, *, stamp_ns: int | None = None, twist_topic: str = T.CMD_VEL,
                 array_topic: str = T.CMD) -> None:
@@ -384,7 +370,7 @@ class McapRecorder:
     def json(self, t_ns: int, doc: Mapping[str, Any], *, topic: str = T.CONTROL_STATE) -> None:
         """``std_msgs/String`` holding one JSON object (numpy arrays/scalars become lists/numbers)."""
         text = _json.dumps(doc, separators=(",", ":"), default=_jsonable, allow_nan=True)
-        self.write(topic, t_ns, self._ts.types["std_msgs/msg/String"](data=text))
+        self.write_cdr(topic, "std_msgs/msg/String", t_ns, cdr.string(text))
 
 
 def _jsonable(obj: Any) -> Any:
