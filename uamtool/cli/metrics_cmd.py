@@ -51,7 +51,9 @@ def register(app: typer.Typer) -> None:
 
 GtArg = Annotated[Path, typer.Argument(help="Ground-truth (reference) trajectory file or bag.")]
 EstArg = Annotated[Path, typer.Argument(help="Estimated trajectory file or bag.")]
-FmtOpt = Annotated[Fmt, typer.Option("--format", "-f", help="File format of both inputs.")]
+FmtOpt = Annotated[Fmt, typer.Option("--format", "-f", help="tum, kitti (no stamps: compared by index), euroc "
+                                                             "(ground truth as EuRoC CSV, estimate as TUM, as evo) "
+                                                             "or bag (ROS 1/2 bag or MCAP, with --topic).")]
 TopicOpt = Annotated[str | None, typer.Option("--topic", help="Bag topic (both inputs), TOPIC or TOPIC:CHILD_FRAME "
                                                               "for TF.")]
 GtTopicOpt = Annotated[str | None, typer.Option("--gt-topic", help="Bag topic of the ground truth, if different.")]
