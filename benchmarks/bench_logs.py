@@ -120,22 +120,47 @@ def source_pass(path: Path) -> tuple[float, int]:
     return time.perf_counter() - t, n
 
 
-def child_peak_rss(path: Path) -> tuple[float, int, float]:
-    """Replay ``path`` in a child process; its peak RSS (MiB), frames and seconds."""
-    code = ("import sys, time, resource; sys.path.insert(0, %r)\n"
+def child_peak_rss(path: Path, raw: bool = False) -> tuple[float, int, float]:
+    """Replay ``path`` in a child process (``raw``: a plain AnyReader pass); its peak RSS (MiB), frames/messages
+    and seconds."""
+    body = ("from rosbags.highlevel import AnyReader\n"
+            "with AnyReader([Path(%r)]) as r:\n"
+            "    for _ in r.messages(): n += 1\n" if raw else
             "from uamtool.replay import open_log\n"
-            "t = time.perf_counter(); n = 0\n"
             "with open_log(%r) as s:\n"
-            "    for f in s.frames(): n += 1\n"
-            "print(n, time.perf_counter() - t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n") % (str(ROOT), str(path))
+            "    for f in s.frames(): n += 1\n") % str(path)
+    code = ("import sys, time, resource; from pathlib import Path; sys.path.insert(0, %r)\n"
+            "import uamtool.replay, rosbags.highlevel\n"
+            "t = time.perf_counter(); n = 0\n" + body +
+            "print(n, time.perf_counter() - t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n") % str(ROOT)
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout.split()
     return int(out[2]) / 1024.0, int(out[0]), float(out[1])
+
+
+def throughput(folder: Path, thr_s: float, res: dict[str, object]) -> None:
+    """Write a ``thr_s`` log and time the three passes over it (best of 3)."""
+    p = folder / "throughput.mcap"
+    t = time.perf_counter()
+    counts = write_log(p, thr_s)
+    res["write_s"] = time.perf_counter() - t
+    frames = counts["/uam/camera/image_raw"]
+    res["throughput_log"] = {"duration_s": thr_s, "frames": frames, "messages": sum(counts.values()),
+                             "bytes": p.stat().st_size}
+    raw = min(raw_pass(p)[0] for _ in range(3))
+    des = min(deserialize_pass(p)[0] for _ in range(3))
+    src = min(source_pass(p)[0] for _ in range(3))
+    res["throughput_frames_per_s"] = {"anyreader_raw": frames / raw, "anyreader_deserialize": frames / des,
+                                      "logsource_frames": frames / src}
+    res["ratio_logsource_over_raw"] = raw / src
+    res["ratio_logsource_over_deserialize"] = des / src
+    p.unlink()
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="short logs (10 s, 0.5 and 2.5 min)")
     ap.add_argument("--out", type=Path, help="write the results as JSON here")
+    ap.add_argument("--memory-only", action="store_true", help="skip the throughput part")
     ap.add_argument("--all-formats", action="store_true",
                     help="measure peak memory on ROS 1 .bag and ROS 2 sqlite3 copies too (converted with rosbags)")
     ap.add_argument("--dir", type=Path, help="folder for the logs (default: a temporary folder, removed)")
@@ -146,21 +171,8 @@ def main() -> None:
     res: dict[str, object] = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
                               "python": platform.python_version()}
     try:
-        p = folder / "throughput.mcap"
-        t = time.perf_counter()
-        counts = write_log(p, thr_s)
-        res["write_s"] = time.perf_counter() - t
-        frames = counts["/uam/camera/image_raw"]
-        res["throughput_log"] = {"duration_s": thr_s, "frames": frames, "messages": sum(counts.values()),
-                                 "bytes": p.stat().st_size}
-        raw = min(raw_pass(p)[0] for _ in range(3))
-        des = min(deserialize_pass(p)[0] for _ in range(3))
-        src = min(source_pass(p)[0] for _ in range(3))
-        res["throughput_frames_per_s"] = {"anyreader_raw": frames / raw, "anyreader_deserialize": frames / des,
-                                          "logsource_frames": frames / src}
-        res["ratio_logsource_over_raw"] = raw / src
-        res["ratio_logsource_over_deserialize"] = des / src
-        p.unlink()
+        if not args.memory_only:
+            throughput(folder, thr_s, res)
         mem: dict[str, dict[str, object]] = {}
         formats = ["mcap", "ros1", "sqlite3"] if args.all_formats else ["mcap"]
         for minutes in mem_min:
@@ -175,10 +187,11 @@ def main() -> None:
                     target = convert_log(q, folder / (f"mem_{minutes}.bag" if fmt == "ros1" else f"mem_{minutes}_db"),
                                          fmt)
                 rss, n, secs = child_peak_rss(target)
+                raw_rss = child_peak_rss(target, raw=True)[0]
                 size = (target.stat().st_size if target.is_file()
                         else sum(f.stat().st_size for f in target.iterdir()))
                 mem.setdefault(fmt, {})[f"{minutes:g} min"] = {"frames": n, "peak_rss_mib": rss, "seconds": secs,
-                                                               "bytes": size}
+                                                               "anyreader_raw_peak_rss_mib": raw_rss, "bytes": size}
                 if target != q:
                     shutil.rmtree(target) if target.is_dir() else target.unlink()
             q.unlink()
