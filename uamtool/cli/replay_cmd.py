@@ -36,8 +36,11 @@ def replay(
         raise InputError(f"--time-source must be 'header' or 'log', got {time_source!r}")
     if association not in (None, "interpolate", "latest"):
         raise InputError(f"--association must be 'interpolate' or 'latest', got {association!r}")
-    if log.is_dir() and (log / "recording.mcap").is_file():
-        log = log / "recording.mcap"
+    if log.is_dir():  # a run folder or a dataset folder holding one recording
+        for name in ("recording.mcap", "recording.bag"):
+            if (log / name).is_file():
+                log = log / name
+                break
     out = out or Path("runs") / f"replay-{log.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
     kwargs = dict(topic_map=topics, time_source=time_source, association=association, t_offset=t_offset,
                   t_max_diff=t_max_diff, start=start, end=end, rerun=rerun)

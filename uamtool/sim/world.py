@@ -95,7 +95,8 @@ def build_world(
         timestep: physics step in s (the attitude loop runs at this rate).
         floor_height: z of the floor plane (m).
         carried: objects held in the gripper, each with its pose ``T_ee_obj`` in the EE frame
-            (the plugging bar of Section VII); they move with the gripper and have no mass.
+            (the plugging bar of Section VII); they move with the gripper, have no mass and show
+            no markers (close to the camera, they would hide the observed object's).
     """
     T_world_objects = T_world_objects or {}
     arm, cam = desc.arm, desc.camera
@@ -223,16 +224,14 @@ def _object_xml(name: str, obj: ObjectDescription, T_parent_obj: Array, assets: 
                 massless: bool = False) -> str:
     """An object: its box and one textured quad per marker, slightly above the marker plane."""
     quads = []
-    for m in obj.markers:
+    for m in () if massless else obj.markers:  # a carried object shows no markers: they would hide the target's
         tex = f"object_{name}_marker{m.id}"
         assets[f"{tex}.png"] = marker_texture(obj.dictionary, m.id)
         tex_xml.append(f'<texture name="{tex}" type="2d" file="{tex}.png"/>'
                        f'<material name="{tex}" texture="{tex}" texrepeat="1 1" specular="0" shininess="0"/>')
         half = 0.5 * m.size * (1.0 + 2.0 * MARKER_BORDER)
         T = m.T_obj_marker @ make_transform(np.eye(3), [0.0, 0.0, 0.0005])
-        # planes only exist in static bodies; a carried object shows its markers on thin boxes (visual only)
-        kind, thick = ("box", 0.0005) if massless else ("plane", 0.001)
-        quads.append(f'<geom name="{tex}" type="{kind}" {_pose_attrs(T)} size="{half:.17g} {half:.17g} {thick}" '
+        quads.append(f'<geom name="{tex}" type="plane" {_pose_attrs(T)} size="{half:.17g} {half:.17g} 0.001" '
                      f'material="{tex}" contype="0" conaffinity="0" mass="0"/>')
     box_extra = ' mass="0" contype="0" conaffinity="0"' if massless else ""
     return (f'<body name="object_{name}" {_pose_attrs(T_parent_obj)}>'
