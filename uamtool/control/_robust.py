@@ -51,6 +51,11 @@ def solve_robust(J: Array, Jb: Array, r: Array, sizes: list[int], w: Array, *, k
     n = J.shape[1]
     if scale is not None:
         J = J * scale
+    if use_gram and sizes[0] <= 2 and (keep is None or all(keep)) and all(sz == 1 for sz in sizes[1:]):
+        fast = _gram_full_rank(J, Jb, r, sizes[0], w, ss, ncomp, clamp, eps, dmax, rtol)
+        if fast is not None:
+            v, infos_fast = fast
+            return (v * scale if scale is not None else v), infos_fast
     norms = np.sqrt(np.einsum("ij,ij->i", J, J))
     nl = norms.tolist()
     inv = [1.0 / x if x > 1e-300 else 0.0 for x in nl]
@@ -160,8 +165,9 @@ def _solve_gram(Jn: Array, Jbn: Array, rn: list[float], inv: list[float], sizes:
                 ) -> tuple[Array, list[RobustLevelInfo]] | None:
     """The same law through the Cholesky factor of the Gram matrix of the normalised rows.
 
-    With the kept rows A (m, n) and ``A A^T = L L^T``, the rows of ``Q = L^-1 A`` are the
-    Gram-Schmidt basis of the stacked row spaces: ``L_aa`` is ``||J_a N_{0..a-1}||`` and ``q_a``
+    With the kept rows A (m, n) and ``A A^T = L L^T`` (numpy's Cholesky when the Gram matrix is
+    well conditioned, else a pivot-by-pivot factorisation that skips dependent rows), the rows
+    of ``Q = L^-1 A`` are the Gram-Schmidt basis of the stacked row spaces: ``L_aa`` is ``||J_a N_{0..a-1}||`` and ``q_a``
     its direction, and ``J_a q_c = L_ac``. Every level's contribution is a multiple of its
     basis vectors, so the whole recursion (13)-(14), the damping and the clamps run on floats and
     ``v = Q^T (beta - Gamma varpi) = A^T L^-T (beta - Gamma varpi)`` is one product. Used when
@@ -170,15 +176,25 @@ def _solve_gram(Jn: Array, Jbn: Array, rn: list[float], inv: list[float], sizes:
     """
     idx = [a for a, x in enumerate(inv) if x != 0.0]
     A = Jn if len(idx) == len(inv) else Jn[idx]
-    G = (A @ A.T).tolist()
     Jb = (Jbn if len(idx) == len(inv) else Jbn[idx]).tolist()
     m = len(idx)
     pos = {a: i for i, a in enumerate(idx)}
-    L = [[0.0] * m for _ in range(m)]
-    piv = [False] * m
+    tol = max(rtol, 1e-7) ** 2  # pivots below this are dependent (the Gram matrix squares s)
+    L: list[list[float]] | None = None
+    try:
+        Lc = np.linalg.cholesky(A @ A.T)
+        L = Lc.tolist()
+        if min(L[a][a] for a in range(m)) ** 2 <= tol:
+            L = None
+    except np.linalg.LinAlgError:
+        L = None
+    factored = L is not None
+    if L is None:
+        G = (A @ A.T).tolist()
+        L = [[0.0] * m for _ in range(m)]
+    piv = [factored] * m
     beta = [0.0] * m
     gam = [(0.0, 0.0)] * m
-    tol = max(rtol, 1e-7) ** 2  # pivots below this are dependent (the Gram matrix squares s)
     infos: list[RobustLevelInfo] = []
     row = 0
     for lev, size in enumerate(sizes):
@@ -187,7 +203,7 @@ def _solve_gram(Jn: Array, Jbn: Array, rn: list[float], inv: list[float], sizes:
         if not lrows:
             infos.append(RobustLevelInfo(0, 0, 0.0, False, False, 0.0))
             continue
-        for a in lrows:
+        for a in lrows if not factored else ():
             La, Ga = L[a], G[a]
             for b in range(a):
                 if piv[b]:
@@ -221,7 +237,7 @@ def _solve_gram(Jn: Array, Jbn: Array, rn: list[float], inv: list[float], sizes:
             continue
         a = lrows[0]
         if not piv[a]:
-            infos.append(RobustLevelInfo(1, 0, math.sqrt(max(0.0, d)), True, False, 0.0))
+            infos.append(RobustLevelInfo(1, 0, math.sqrt(max(0.0, d)), True, False, 0.0))  # d: its pivot
             continue
         La = L[a]
         s = La[a]
@@ -256,6 +272,83 @@ def _solve_gram(Jn: Array, Jbn: Array, rn: list[float], inv: list[float], sizes:
                     acc -= L[c][a] * y[c]
             y[a] = acc / L[a][a]
     return np.array(y) @ A, infos
+
+
+def _gram_full_rank(J: Array, Jbar: Array, r: Array, mu0: int, w: Array, ss: bool, ncomp: int,
+                    clamp: float | None, eps: float, dmax: float, rtol: float
+                    ) -> tuple[Array, list[RobustLevelInfo]] | None:
+    """:func:`_solve_gram` for the common case: every row kept, a 1- or 2-row main level, scalar
+    lower levels and a positive-definite Gram matrix; None otherwise.
+
+    Works on the unnormalised rows: with ``D = diag(1/||J_a||)``, the Cholesky factor of the
+    normalised Gram matrix is ``D L`` where ``J J^T = L L^T``, so the row normalisation of
+    MATH.md S.3.4 item 1 costs a few float divisions.
+    """
+    m = J.shape[0]
+    try:
+        L = np.linalg.cholesky(J @ J.T).tolist()
+    except np.linalg.LinAlgError:
+        return None
+    tol = max(rtol, 1e-7) ** 2
+    dn = []
+    for a in range(m):
+        La = L[a]
+        nrm = math.sqrt(sum(x * x for x in La[:a + 1]))
+        da = 1.0 / nrm
+        for c in range(a + 1):
+            La[c] *= da
+        if La[a] * La[a] <= tol:
+            return None
+        dn.append(da)
+    rn = [x * da for x, da in zip(r.tolist(), dn, strict=True)]
+    Jb = [[x * da, y * da] for (x, y), da in zip(Jbar.tolist(), dn, strict=True)]
+    A = J
+    comp = ncomp > 0
+    # level 0 (1 or 2 rows): beta_0 = L0^-1 r0, Gamma_0 = L0^-1 Jbar_0
+    l00 = L[0][0]
+    beta = [rn[0] / l00]
+    gam = [(Jb[0][0] / l00, Jb[0][1] / l00) if comp else (0.0, 0.0)]
+    if mu0 == 2:
+        l10, l11 = L[1][0], L[1][1]
+        beta.append((rn[1] - l10 * beta[0]) / l11)
+        gam.append(((Jb[1][0] - l10 * gam[0][0]) / l11, (Jb[1][1] - l10 * gam[0][1]) / l11) if comp else (0.0, 0.0))
+        smin = _smallest_singular_value(L, [0, 1])
+        infos = [RobustLevelInfo(2, 2, smin, False, False, math.sqrt(beta[0] ** 2 + beta[1] ** 2))]
+    else:
+        infos = [RobustLevelInfo(1, 1, l00, False, False, abs(beta[0]))]
+    for a in range(mu0, m):
+        La = L[a]
+        s = La[a]
+        if s < eps:
+            gain, damped = s / (s * s + (1.0 - (s / eps) ** 2) * dmax * dmax), True
+        else:
+            gain, damped = 1.0 / s, False
+        ri = rn[a]
+        if ss:
+            for c in range(a):
+                ri -= La[c] * beta[c]
+        b_a = gain * ri
+        clamped = False
+        if clamp is not None and abs(b_a) > clamp:
+            b_a, clamped = math.copysign(clamp, b_a), True
+        beta.append(b_a)
+        if a - mu0 + 1 < ncomp:
+            g1, g2 = Jb[a]
+            for c in range(a):
+                g1 -= La[c] * gam[c][0]
+                g2 -= La[c] * gam[c][1]
+            gam.append((gain * g1, gain * g2))
+        else:
+            gam.append((0.0, 0.0))
+        infos.append(RobustLevelInfo(1, 1, s, damped, clamped, abs(b_a)))
+    w1, w2 = float(w[0]), float(w[1])
+    y = [0.0] * m  # back substitution L^T y = beta - Gamma varpi
+    for a in range(m - 1, -1, -1):
+        acc = beta[a] - gam[a][0] * w1 - gam[a][1] * w2
+        for c in range(a + 1, m):
+            acc -= L[c][a] * y[c]
+        y[a] = acc / L[a][a]
+    return np.array([ya * da for ya, da in zip(y, dn, strict=True)]) @ A, infos
 
 
 def _smallest_singular_value(L: list[list[float]], rows: list[int]) -> float:

@@ -14,13 +14,12 @@ from numpy.typing import ArrayLike
 
 from uamtool.control.config import ControllerConfig
 from uamtool.control.hysteresis import Hysteresis
-from uamtool.control.law import Level, LevelDiagnostics, solve_priority
+from uamtool.control.kernel import KernelValues, TaskKernel
+from uamtool.control.law import PriorityResult, solve_stacked
 from uamtool.control.output import ControlOutput
 from uamtool.control.phases import DONE, MissionPhases, PhaseTarget
 from uamtool.control.stack import StackLayout, TaskStackManager
-from uamtool.control.tasks import (CenterOfGravity, FieldOfView, GripperOrientation, GripperOrientationVector,
-                                   GripperPosition, GripperPositionVector, JointLimit, JointLimits, TaskValue,
-                                   joint_limit_distances)
+from uamtool.control.tasks.gripper_orientation import quat_wxyz
 from uamtool.control.transition import SmoothTransition
 from uamtool.errors import InputError
 from uamtool.geometry import Array
@@ -29,6 +28,9 @@ from uamtool.model import UamModel, UamState
 __all__ = ["Controller"]
 
 _NAN3 = np.full(3, np.nan)
+_NAN3.flags.writeable = False
+_ZERO3 = np.zeros(3)
+_ZERO3.flags.writeable = False
 
 
 class Controller:
@@ -83,8 +85,11 @@ class Controller:
             self.T_obj_grasp = np.eye(4)
         self._weights = np.r_[np.ones(4), np.full(model.dof, c.joint_weight)]
         self._qdot_max = model.description.arm.max_joint_rate if c.max_joint_rate is None else c.max_joint_rate
-        self._fov = FieldOfView(c.fov_desired)
-        self._cog = CenterOfGravity()
+        self.kernel = TaskKernel(model, c.fov_desired)
+        self._gains = {"fov": c.gain_fov, "cog": c.gain_cog, "joint_limits": c.gain_joint_limits}
+        self._q_key: bytes | None = None
+        self._final: tuple[Array, Array, tuple[float, float, float, float]] = (np.zeros(3), np.eye(3),
+                                                                               (1.0, 0.0, 0.0, 0.0))
         self.reset()
 
     def reset(self) -> None:
@@ -121,149 +126,154 @@ class Controller:
             T_world_obj: (4, 4) measured object pose in the world, or None when not measured.
             p_world_centroid: (3,) world position of the markers' 3-D centroid (from the pose
                 estimate) for the FoV task, or None (FoV left out this step).
-            T_world_ee: (4, 4) optional measured gripper pose (hybrid scheme of Section V-A);
-                None uses the arm kinematics.
+            T_world_ee: (4, 4) optional measured gripper pose (hybrid scheme of Section V-A) for
+                the gripper errors; None uses the arm kinematics. Jacobians always use the model.
 
         Returns:
             The :class:`ControlOutput`; apply ``out.v`` until the next frame.
 
         Raises:
-            InputError: if ``t`` goes backwards or an input has the wrong shape.
+            InputError: if ``t`` goes backwards.
         """
-        c, model = self.config, self.model
+        c = self.config
         if self._t_prev is not None and t < self._t_prev:
             raise InputError(f"controller: time went backwards ({t} s after {self._t_prev} s); call reset() first")
-        w = np.asarray(varpi, dtype=float).reshape(2)
+        w = varpi
         dt = 0.0 if self._t_prev is None else t - self._t_prev
         vision_ok = T_world_obj is not None
         if vision_ok:
             self._T_obj = np.asarray(T_world_obj, dtype=float).reshape(4, 4)
             self.phases.advance(dt)
-        d = joint_limit_distances(model, state.q)
-        tg = self._cog.evaluate(model, state)
-        tc = None if p_world_centroid is None else self._fov.evaluate(model, state, p_world_centroid=p_world_centroid)
-        e_s = math.nan if tc is None else tc.error_norm
         if self._T_obj is None:
-            return self._hold(t, state, d, tg, e_s, None, "hold: no object pose measured yet; hovering")
-        T_final = self._T_obj @ self.T_obj_grasp
-        target = self.phases.target(T_final[0:3, 3], T_final[0:3, 0:3])
-        tp, to = self._main_tasks(state, target, T_world_ee)
-        e_p, e_o_norm = tp.error_norm, to.error_norm
-        e_o_deg = math.degrees(2.0 * math.asin(min(1.0, e_o_norm)))
+            kv = self.kernel.evaluate(state, state.position, (1.0, 0.0, 0.0, 0.0), None, p_world_centroid)
+            return self._hold(t, kv, None, "hold: no object pose measured yet; hovering")
+        p_final, R_final, q_target = self._final_pose()
+        target = self.phases.target(p_final, R_final)
+        kv = self.kernel.evaluate(state, target.position, q_target, target.velocity, p_world_centroid, T_world_ee)
         if not vision_ok:
-            return self._hold(t, state, d, tg, e_s, (target, e_p, e_o_norm, e_o_deg),
-                              "hold: object pose not measured (marker lost); hovering")
-        if self.phases.check(dt, e_p, e_o_deg):
+            return self._hold(t, kv, target, "hold: object pose not measured (marker lost); hovering")
+        if self.phases.check(dt, kv.e_p_norm, kv.e_o_deg):
             if self.phases.phase == c.final_phase and c.fov_off_in_final:
                 self.stack.force_off("fov")
-            target = self.phases.target(T_final[0:3, 3], T_final[0:3, 0:3])
-            tp, to = self._main_tasks(state, target, T_world_ee)
-            e_p = tp.error_norm
-        monitors = {"cog": tg.error_norm} if tc is None else {"fov": e_s, "cog": tg.error_norm}
-        available = ("main", "cog", "joint_limits") if tc is None else ("main", "fov", "cog", "joint_limits")
-        layout = self.stack.update(monitors, d, available)
+            target = self.phases.target(p_final, R_final)
+            kv = self.kernel.evaluate(state, target.position, q_target, target.velocity, p_world_centroid, T_world_ee)
+        e_p = kv.e_p_norm
+        if kv.e_c is None:
+            layout = self.stack.update({"cog": kv.e_g_norm}, kv.d, ("main", "cog", "joint_limits"))
+        else:
+            layout = self.stack.update({"fov": kv.e_s_norm, "cog": kv.e_g_norm}, kv.d)
         if c.main_task == "auto":
             self._vector.update(e_p)
         form = "vector" if self._vector.active else "scalar"
-        levels, names = self._levels(layout, form, state, target, tp, to, tc, tg, T_world_ee)
-        res = solve_priority(levels, w, mode=c.mode, variant=c.variant, comp_levels=c.comp_levels,  # type: ignore[arg-type]
-                             clamp=c.clamp, dls_eps=c.dls_eps, dls_max=c.dls_max, rank_rtol=c.rank_rtol,
-                             weights=None if c.mode == "exact" else self._weights)
-        identity = (*layout.identity, form)
+        rows, sizes, level_names, task_names, keep = self._rows(layout, form, kv)
+        J, Jb, value, ff = self.kernel.assemble(kv, rows, layout.joint_mask)
+        rates = self._rates(rows, value, ff, kv, e_p)
+        res = solve_stacked(J, Jb, rates, sizes, w, mode=c.mode, variant=c.variant,  # type: ignore[arg-type]
+                            names=level_names, keep=keep if form == "scalar" else None, comp_levels=c.comp_levels,
+                            clamp=c.clamp, dls_eps=c.dls_eps, dls_max=c.dls_max, rank_rtol=c.rank_rtol,
+                            weights=None if c.mode == "exact" else self._weights)
         done = self.phases.phase == DONE
-        status = f"{self.phases.phase}: stack {','.join(names)}"
-        return self._finish(t, res.v, identity, layout, form, names, res.levels, d, tg, e_s,
-                            (target, e_p, e_o_norm, e_o_deg), True, False, done, status)
+        status = f"{self.phases.phase}: stack {','.join(task_names)}"
+        return self._finish(t, res.v, (*layout.identity, form), layout, form, task_names, res, kv, target,
+                            True, False, done, status)
 
     # -- internals ---------------------------------------------------------------------------
 
-    def _main_tasks(self, state: UamState, target: PhaseTarget, T_world_ee: ArrayLike | None
-                    ) -> tuple[TaskValue, TaskValue]:
-        tp = GripperPosition(target.position, target.velocity).evaluate(self.model, state, T_world_ee=T_world_ee)
-        to = GripperOrientation(target.rotation).evaluate(self.model, state, T_world_ee=T_world_ee)
-        return tp, to
+    def _final_pose(self) -> tuple[Array, Array, tuple[float, float, float, float]]:
+        """``(p, R, quaternion)`` of ``T_world_obj @ T_obj_grasp``, recomputed only when the object moves."""
+        assert self._T_obj is not None
+        key = self._T_obj.tobytes()
+        if key != self._q_key:
+            T = self._T_obj @ self.T_obj_grasp
+            R = T[0:3, 0:3].copy()
+            self._q_key, self._final = key, (T[0:3, 3].copy(), R, quat_wxyz(R.tolist()))
+        return self._final
 
-    def _levels(self, layout: StackLayout, form: str, state: UamState, target: PhaseTarget, tp: TaskValue,
-                to: TaskValue, tc: TaskValue | None, tg: TaskValue, T_world_ee: ArrayLike | None
-                ) -> tuple[list[Level], list[str]]:
-        c, model = self.config, self.model
-        levels: list[Level] = []
-        names: list[str] = []
+    def _rows(self, layout: StackLayout, form: str, kv: KernelValues
+              ) -> tuple[list[str], list[int], list[str], list[str], list[bool]]:
+        """Task rows, level sizes, level names, task names and the dead-zone keep flags."""
+        c = self.config
+        rows: list[str] = []
+        sizes: list[int] = []
+        task_names: list[str] = []
+        keep: list[bool] = []
         for name in layout.levels:
             if name == "main":
-                levels.append(self._main_level(form, state, target, tp, to, T_world_ee))
-                names += ["position", "orientation"]
-                continue
-            if name == "fov":
-                tv, gain = tc, c.gain_fov
-            elif name == "cog":
-                tv, gain = tg, c.gain_cog
-            elif name == "joint_limits":
-                tv, gain = JointLimits(layout.joint_mask).evaluate(model, state), c.gain_joint_limits
-            else:  # joint_limit_k, promoted
-                tv, gain = JointLimit(int(name.rsplit("_", 1)[1]) - 1).evaluate(model, state), c.gain_joint_extract
-            assert tv is not None
-            levels.append(Level(tv.J, tv.Jbar, tv.sigma_tilde, gain, name=name))
-            names.append(name)
-        return levels, names
+                if form == "scalar":
+                    rows += ["position", "orientation"]
+                    sizes.append(2)
+                    moving = kv.v_target != (0.0, 0.0, 0.0)
+                    keep += [moving or kv.e_p_norm >= c.dead_zone_position, kv.e_o_deg >= c.dead_zone_angle_deg]
+                else:
+                    rows += ["position_vector", "orientation_vector"]
+                    sizes.append(6)
+                    keep += [True] * 6
+                task_names += ["position", "orientation"]
+            else:
+                rows.append(name)
+                sizes.append(1)
+                keep.append(True)
+                task_names.append(name)
+        return rows, sizes, list(layout.levels), task_names, keep
 
-    def _main_level(self, form: str, state: UamState, target: PhaseTarget, tp: TaskValue, to: TaskValue,
-                    T_world_ee: ArrayLike | None) -> Level:
-        """[sigma_p; sigma_o] (scalar) or [e_p; e_o] (vector) with the cruise saturation of S.3.8."""
+    def _rates(self, rows: list[str], value: list[float], ff: list[float], kv: KernelValues, e_p: float) -> Array:
+        """Requested rates: ``-lambda sigma`` (scalar), ``-(lambda/2) e`` (vector), with the cruise
+        saturation and the feed-forward of MATH.md S.3.8."""
         c = self.config
-        if form == "scalar":
-            e_p = tp.error_norm
-            r_p = -min(c.gain_position * tp.sigma, 2.0 * c.v_cruise * e_p) - tp.dsigma_dt[0]
-            r_o = -c.gain_orientation * to.sigma
-            sat = [e_p < c.dead_zone_position and not target.velocity.any(),
-                   math.degrees(2.0 * math.asin(min(1.0, to.error_norm))) < c.dead_zone_angle_deg]
-            return Level(np.vstack((tp.J, to.J)), np.vstack((tp.Jbar, to.Jbar)), -np.r_[tp.sigma, to.sigma],
-                         rate=np.r_[r_p, r_o], satisfied=sat, name="main")
-        pv = GripperPositionVector(target.position, target.velocity).evaluate(self.model, state, T_world_ee=T_world_ee)
-        ov = GripperOrientationVector(target.rotation).evaluate(self.model, state, T_world_ee=T_world_ee)
-        ep = 0.5 * c.gain_position * pv.value
-        nrm = math.sqrt(float(ep @ ep))
-        if nrm > c.v_cruise:
-            ep *= c.v_cruise / nrm
-        rate = np.r_[-ep - pv.dsigma_dt, -0.5 * c.gain_orientation * ov.value]
-        return Level(np.vstack((pv.J, ov.J)), np.vstack((pv.Jbar, ov.Jbar)), -np.r_[pv.value, ov.value],
-                     rate=rate, name="main")
+        out: list[float] = []
+        i = 0  # index into the stacked rows (vector tasks have 3)
+        for name in rows:
+            if name == "position":
+                out.append(-min(c.gain_position * value[i], 2.0 * c.v_cruise * e_p) - ff[i])
+            elif name == "orientation":
+                out.append(-c.gain_orientation * value[i])
+            elif name == "position_vector":
+                k = 0.5 * c.gain_position
+                if k * e_p > c.v_cruise:
+                    k = c.v_cruise / e_p
+                out += [-k * value[i + j] - ff[i + j] for j in range(3)]
+                i += 2
+            elif name == "orientation_vector":
+                out += [-0.5 * c.gain_orientation * value[i + j] for j in range(3)]
+                i += 2
+            else:
+                out.append(-self._gains.get(name, c.gain_joint_extract) * value[i])
+            i += 1
+        return np.array(out)
 
-    def _hold(self, t: float, state: UamState, d: Array, tg: TaskValue, e_s: float,
-              errors: tuple[PhaseTarget, float, float, float] | None, status: str) -> ControlOutput:
-        n = self.model.n_controlled
+    def _hold(self, t: float, kv: KernelValues, target: PhaseTarget | None, status: str) -> ControlOutput:
         layout = StackLayout((), (), np.ones(self.model.dof, bool))
-        return self._finish(t, np.zeros(n), ("hold",), layout, "scalar" if not self._vector.active else "vector",
-                            [], (), d, tg, e_s, errors, False, True, self.phases.phase == DONE, status)
+        return self._finish(t, np.zeros(self.model.n_controlled), ("hold",), layout,
+                            "vector" if self._vector.active else "scalar", [], None, kv, target, False, True,
+                            self.phases.phase == DONE, status)
 
     def _finish(self, t: float, v_new: Array, identity: tuple[str, ...], layout: StackLayout, form: str,
-                names: list[str], diags: tuple[LevelDiagnostics, ...], d: Array, tg: TaskValue, e_s: float,
-                errors: tuple[PhaseTarget, float, float, float] | None, vision_ok: bool, hold: bool, done: bool,
-                status: str) -> ControlOutput:
+                names: list[str], law: PriorityResult | None, kv: KernelValues, target: PhaseTarget | None,
+                vision_ok: bool, hold: bool, done: bool, status: str) -> ControlOutput:
         c = self.config
         if self._identity is not None and identity != self._identity and self._v_applied is not None:
             self.transition.start(t, self._v_applied, v_new)
         self._identity = identity
-        v = self.transition.apply(t, v_new)
+        weight = self.transition.weight(t)
+        v = v_new + weight * self.transition.delta if weight and self.transition.delta is not None else v_new
         scale = 1.0
-        nb = math.sqrt(float(v[0:3] @ v[0:3]))
+        vl = v.tolist()
+        nb = math.sqrt(vl[0] * vl[0] + vl[1] * vl[1] + vl[2] * vl[2])
         if nb > c.max_base_speed:
             scale = c.max_base_speed / nb
-        if abs(v[3]) * scale > c.max_yaw_rate:
-            scale = c.max_yaw_rate / abs(v[3])
-        qm = float(np.abs(v[4:]).max()) if v.shape[0] > 4 else 0.0
+        if abs(vl[3]) * scale > c.max_yaw_rate:
+            scale = c.max_yaw_rate / abs(vl[3])
+        qm = max(max(vl[4:]), -min(vl[4:])) if len(vl) > 4 else 0.0
         if qm * scale > self._qdot_max:
             scale = self._qdot_max / qm
         if scale < 1.0:
             v = v * scale
         self._v_applied, self._t_prev = v, t
-        if errors is None:
-            tpos, tvel, e_p, e_o, e_deg = _NAN3, np.zeros(3), math.nan, math.nan, math.nan
+        if target is None:
+            tpos, tvel, e_p, e_o, e_deg = _NAN3, _ZERO3, math.nan, math.nan, math.nan
         else:
-            tpos, tvel, e_p, e_o, e_deg = errors[0].position, errors[0].velocity, errors[1], errors[2], errors[3]
-        return ControlOutput(
-            t=t, v=v, phase=self.phases.phase, stack=c.stack_label, active_tasks=tuple(names), main_task=form,
-            e_p_norm=e_p, e_o_norm=e_o, e_o_deg=e_deg, e_s_norm=e_s, e_g_norm=tg.error_norm,
-            joint_limit_distance=float(d.min()), joint_distances=d, levels=diags, vision_ok=vision_ok, hold=hold,
-            status=status, gripper_close=done, done=done, transition_weight=self.transition.weight(t),
-            critical_joints=layout.critical_joints, saturated=scale < 1.0, target_position=tpos, target_velocity=tvel)
+            tpos, tvel, e_p, e_o, e_deg = target.position, target.velocity, kv.e_p_norm, kv.e_o_norm, kv.e_o_deg
+        d = kv.d
+        return ControlOutput(t, v, self.phases.phase, c.stack_label, tuple(names), form, e_p, e_o, e_deg, kv.e_s_norm,
+                             kv.e_g_norm, min(d.tolist()), d, law, vision_ok, hold, status, done, done, weight,
+                             layout.critical_joints, scale < 1.0, tpos, tvel)

@@ -25,8 +25,8 @@ Every regularisation of level i lives in ``range(N_{0..i-1})``, so higher levels
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Literal
+from dataclasses import dataclass
+from typing import Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -84,8 +84,7 @@ class Level:
         return r
 
 
-@dataclass(frozen=True, slots=True)
-class LevelDiagnostics:
+class LevelDiagnostics(NamedTuple):
     """What the law did at one level.
 
     Attributes:
@@ -113,12 +112,45 @@ class LevelDiagnostics:
     contribution_norm: float
 
 
-@dataclass(frozen=True, slots=True)
 class PriorityResult:
-    """Command and per-level diagnostics of :func:`solve_priority`."""
+    """Command and per-level diagnostics of :func:`solve_priority`.
 
-    v: Array
-    levels: tuple[LevelDiagnostics, ...] = field(default_factory=tuple)
+    Attributes:
+        v: (n,) the command ``v*``.
+        levels: one :class:`LevelDiagnostics` per level (built on first access; empty when the
+            law ran with ``diagnostics=False``).
+    """
+
+    __slots__ = ("_args", "_levels", "v")
+
+    def __init__(self, v: Array, levels: tuple[LevelDiagnostics, ...] | None = None,
+                 _args: tuple[object, ...] | None = None) -> None:
+        self.v = v
+        self._levels = levels
+        self._args = _args
+
+    @property
+    def levels(self) -> tuple[LevelDiagnostics, ...]:
+        if self._levels is None:
+            self._levels = () if self._args is None else _diagnostics(*self._args)  # type: ignore[arg-type]
+            self._args = None
+        return self._levels
+
+    def __repr__(self) -> str:
+        return f"PriorityResult(v={self.v!r}, levels={self.levels!r})"
+
+
+def _diagnostics(J: Array, Jbar: Array, rate: Array, sizes: list[int], w: Array, v: Array,
+                 infos: list[RobustLevelInfo], names: list[str] | None) -> tuple[LevelDiagnostics, ...]:
+    achieved = J @ v + Jbar @ w
+    diags = []
+    row = 0
+    for i, (size, info) in enumerate(zip(sizes, infos, strict=True)):
+        diags.append(LevelDiagnostics("" if names is None else names[i], info.rows, info.rank, info.sigma_min,
+                                      rate[row:row + size], achieved[row:row + size], info.damped, info.clamped,
+                                      info.contribution_norm))
+        row += size
+    return tuple(diags)
 
 
 def priority_velocity(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mode: Mode = "robust",
@@ -219,16 +251,8 @@ def solve_stacked(J: Array, Jbar: Array, rate: Array, sizes: list[int], varpi: A
         v, infos = solve_robust(J, Jbar, rate, sizes, w, keep=keep, scale=scale, ss=ss, ncomp=ncomp, clamp=clamp,
                                 eps=dls_eps, dmax=dls_max, rtol=rank_rtol)
     if not diagnostics:
-        return PriorityResult(v)
-    achieved = J @ v + Jbar @ w
-    diags = []
-    row = 0
-    for i, (size, info) in enumerate(zip(sizes, infos, strict=True)):
-        diags.append(LevelDiagnostics("" if names is None else names[i], info.rows, info.rank, info.sigma_min,
-                                      rate[row:row + size], achieved[row:row + size], info.damped, info.clamped,
-                                      info.contribution_norm))
-        row += size
-    return PriorityResult(v, tuple(diags))
+        return PriorityResult(v, ())
+    return PriorityResult(v, None, (J, Jbar, rate, sizes, w, v, infos, names))
 
 
 def _solve_exact(J_all: Array, Jb_all: Array, r_all: Array, sizes: list[int], w: Array, ss: bool, ncomp: int,

@@ -2,16 +2,15 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
-from uamtool.control.law import LevelDiagnostics
+from uamtool.control.law import LevelDiagnostics, PriorityResult
 from uamtool.geometry import Array
 
 __all__ = ["ControlOutput"]
 
 
-@dataclass(frozen=True, slots=True)
-class ControlOutput:
+class ControlOutput(NamedTuple):
     """One control step. Error fields are NaN when they cannot be computed (no object yet, no
     marker centroid). Names of the error fields are the ``timeseries.parquet`` columns of DESIGN.md.
 
@@ -33,8 +32,7 @@ class ControlOutput:
         e_g_norm: ``||e_g||`` (m), horizontal CoG offset.
         joint_limit_distance: ``min_k d_k`` (0 at a limit, 0.5 at mid-range).
         joint_distances: (nu,) the ``d_k``.
-        levels: the law's per-level diagnostics (:class:`LevelDiagnostics`), in stack order
-            (the main task is one level named ``"main"``).
+        law: the law's :class:`PriorityResult` (None while holding); see :attr:`levels`.
         vision_ok: whether an object pose was given this step.
         hold: True when the controller is holding (no object pose): the command decays to
             hover (zero velocity) through eq. (17) and the trajectory time is paused.
@@ -62,7 +60,7 @@ class ControlOutput:
     e_g_norm: float
     joint_limit_distance: float
     joint_distances: Array
-    levels: tuple[LevelDiagnostics, ...]
+    law: PriorityResult | None
     vision_ok: bool
     hold: bool
     status: str
@@ -73,6 +71,12 @@ class ControlOutput:
     saturated: bool
     target_position: Array
     target_velocity: Array
+
+    @property
+    def levels(self) -> tuple[LevelDiagnostics, ...]:
+        """The law's per-level diagnostics (:class:`LevelDiagnostics`), in stack order (the main
+        task is one level named ``"main"``); empty while holding. Computed on first access."""
+        return () if self.law is None else self.law.levels
 
     @property
     def active_tasks_label(self) -> str:

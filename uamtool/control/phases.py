@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -13,11 +13,12 @@ from uamtool.geometry import Array
 __all__ = ["APPROACH", "DONE", "MissionPhases", "PhaseTarget"]
 
 APPROACH = "approach"
+_ZERO3 = np.zeros(3)
+_ZERO3.flags.writeable = False
 DONE = "done"
 
 
-@dataclass(frozen=True, slots=True)
-class PhaseTarget:
+class PhaseTarget(NamedTuple):
     """The main-task target of the current phase.
 
     Attributes:
@@ -79,13 +80,13 @@ class MissionPhases:
 
     def target(self, p_final: ArrayLike, R_final: ArrayLike) -> PhaseTarget:
         """The target for the current phase, given the final (grasp or plug) pose in the world."""
-        p = np.asarray(p_final, dtype=float)
-        up = np.array([0.0, 0.0, self.offset])
+        x, y, z = np.asarray(p_final, dtype=float).tolist()
+        R = np.asarray(R_final, dtype=float)
         if self.phase == APPROACH:
-            return PhaseTarget(p + up, np.zeros(3), np.asarray(R_final, dtype=float), 0.0)
+            return PhaseTarget(np.array([x, y, z + self.offset]), _ZERO3, R, 0.0)
         s = min(1.0, self.elapsed / self.duration)
-        vel = -up / self.duration if s < 1.0 and self.phase != DONE else np.zeros(3)
-        return PhaseTarget(p + (1.0 - s) * up, vel, np.asarray(R_final, dtype=float), s)
+        vel = np.array([0.0, 0.0, -self.offset / self.duration]) if s < 1.0 and self.phase != DONE else _ZERO3
+        return PhaseTarget(np.array([x, y, z + (1.0 - s) * self.offset]), vel, R, s)
 
     def advance(self, dt: float) -> None:
         """Advance the trajectory time of the final phase by ``dt`` s (call before :meth:`target`)."""

@@ -8,7 +8,7 @@ identity, which the controller smooths with eq. (17) (:class:`~uamtool.control.t
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -20,8 +20,7 @@ from uamtool.geometry import Array
 __all__ = ["StackLayout", "TaskStackManager"]
 
 
-@dataclass(frozen=True, slots=True)
-class StackLayout:
+class StackLayout(NamedTuple):
     """The stack at one step, highest priority first.
 
     Attributes:
@@ -71,6 +70,8 @@ class TaskStackManager:
         self.dof = dof
         self.joints = [] if joint_on is None else [Hysteresis(joint_on, joint_off, rising=False) for _ in range(dof)]
         self.forced_off: set[str] = set()
+        self._all_joints = np.ones(dof, dtype=bool)
+        self._all_joints.flags.writeable = False
 
     def set_order(self, order: Iterable[str]) -> None:
         """Change the priorities at run time (the next :meth:`update` returns the new order)."""
@@ -99,24 +100,32 @@ class TaskStackManager:
                 marker centroid); None means all. Unavailable tasks are left out and keep their
                 hysteresis state.
         """
-        avail = set(self.order) if available is None else set(available)
         for name, h in self.hysteresis.items():
             if name in monitors and name not in self.forced_off:
                 h.update(float(monitors[name]))
+        critical: tuple[int, ...] = ()
         if d is not None and self.joints:
-            for h, dk in zip(self.joints, np.asarray(d, dtype=float), strict=True):
-                h.update(float(dk))
-        critical = tuple(k for k, h in enumerate(self.joints) if h.active)
-        mask = np.ones(self.dof, dtype=bool)
-        mask[list(critical)] = False
-        levels = [f"joint_limit_{k + 1}" for k in critical]
+            crit = []
+            for k, (h, dk) in enumerate(zip(self.joints, np.asarray(d, dtype=float).tolist(), strict=True)):
+                if h.update(dk):
+                    crit.append(k)
+            critical = tuple(crit)
+        else:
+            critical = tuple(k for k, h in enumerate(self.joints) if h.active)
+        if critical:
+            mask = np.ones(self.dof, dtype=bool)
+            mask[list(critical)] = False
+            levels = [f"joint_limit_{k + 1}" for k in critical]
+        else:
+            mask = self._all_joints
+            levels = []
         for name in self.order:
-            if name in self.forced_off or name not in avail:
+            if name in self.forced_off or (available is not None and name not in available):
                 continue
             h = self.hysteresis.get(name)
             if h is not None and not h.active:
                 continue
-            if name == "joint_limits" and not mask.any():
+            if name == "joint_limits" and len(critical) == self.dof:
                 continue
             levels.append(name)
         return StackLayout(tuple(levels), critical, mask)

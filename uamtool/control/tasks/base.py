@@ -14,19 +14,19 @@ differences of the task function along ``UamState.derivative`` in ``tests/contro
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import NamedTuple, Protocol
+
+import math
 
 import numpy as np
 
-from uamtool.geometry import Array, rpy_to_matrix
+from uamtool.geometry import Array
 from uamtool.model import ArmKinematics, UamModel, UamState
 
 __all__ = ["Task", "TaskFrame", "TaskValue", "task_frame"]
 
 
-@dataclass(frozen=True, slots=True)
-class TaskValue:
+class TaskValue(NamedTuple):
     """One evaluation of a task at a state.
 
     Attributes:
@@ -79,7 +79,8 @@ class Task(Protocol):
 class TaskFrame(NamedTuple):
     """World-frame quantities shared by all tasks at one state (computed once, see :func:`task_frame`).
 
-    All of them come from one product ``R_b @ [J_P^b, J_O^b, J_g^b, o_e^b, p_g^b, t_bc, R_e^b, R_bc]``.
+    They come from two products, ``R_b [J_P^b; J_O^b; J_g^b]`` (batched) and
+    ``R_b [R_e^b, o_e^b, p_g^b, t_bc, R_bc]``.
 
     Attributes:
         R_world_body: (3, 3) ``R_b``.
@@ -92,6 +93,7 @@ class TaskFrame(NamedTuple):
         t_cam: (3,) ``R_b t_bc``, the camera relative to O_b in the world (m).
         R_world_ee: (3, 3) ``R_b R_e^b`` (kinematic gripper orientation).
         R_world_cam: (3, 3) ``R_c = R_b R_bc``.
+        arm_blocks: (9, nu) ``[J_qP; J_qO; J_g]`` stacked (the three above are views of it).
     """
 
     R_world_body: Array
@@ -104,6 +106,7 @@ class TaskFrame(NamedTuple):
     t_cam: Array
     R_world_ee: Array
     R_world_cam: Array
+    arm_blocks: Array
 
 
 _cache: dict[int, tuple[bytes, TaskFrame]] = {}
@@ -127,13 +130,16 @@ def task_frame(model: UamModel, state: UamState) -> TaskFrame:
     if cam is None:
         T_bc = model.description.camera.T_body_cam
         cam = _camera_block[id(model.description)] = np.ascontiguousarray(np.c_[T_bc[0:3, 3:4], T_bc[0:3, 0:3]])
-    R = rpy_to_matrix(state.rpy)
-    J, T_ee = arm.J_body_ee, arm.T_body_ee
-    # columns: J_P (nu) | J_O (nu) | J_g (nu) | o_e^b, R_e^b (4) | p_g^b (1) | t_bc, R_bc (4)
-    B = np.concatenate((J[0:3], J[3:6], arm.J_body_cog, T_ee[0:3], arm.p_body_cog[:, None], cam), axis=1)
-    k = 3 * nu
-    W = R @ B
-    frame = TaskFrame(R, arm, W[:, 0:nu], W[:, nu:2 * nu], W[:, 2 * nu:k], W[:, k + 3], W[:, k + 4], W[:, k + 5],
-                      W[:, k:k + 3], W[:, k + 6:k + 9])
+    phi, theta, psi = state.rpy.tolist()
+    cf, sf, ct, st, cp, sp = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
+    R = np.array([[cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf],
+                  [sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf],
+                  [-st, ct * sf, ct * cf]])  # rpy_to_matrix, inlined
+    # arm blocks: R @ [J_P^b; J_O^b; J_g^b] as one batched product, viewed as (9, nu)
+    arm_blocks = (R @ np.concatenate((arm.J_body_ee, arm.J_body_cog)).reshape(3, 3, nu)).reshape(9, nu)
+    # vectors and rotations: R @ [R_e^b, o_e^b | p_g^b | t_bc, R_bc]
+    V = R @ np.concatenate((arm.T_body_ee[0:3], arm.p_body_cog[:, None], cam), axis=1)
+    frame = TaskFrame(R, arm, arm_blocks[0:3], arm_blocks[3:6], arm_blocks[6:9], V[:, 3], V[:, 4], V[:, 5],
+                      V[:, 0:3], V[:, 6:9], arm_blocks)
     _cache[id(model)] = (key, frame)
     return frame
