@@ -61,6 +61,7 @@ class PinholeCamera:
             raise InputError(f"camera matrix needs finite fx, fy > 0, got fx={K[0, 0]} fy={K[1, 1]}")
         object.__setattr__(self, "K", K)
         object.__setattr__(self, "distortion", D)
+        object.__setattr__(self, "_distorted", bool(np.any(D != 0.0)))
         object.__setattr__(self, "width", int(self.width))
         object.__setattr__(self, "height", int(self.height))
 
@@ -83,7 +84,7 @@ class PinholeCamera:
 
     @property
     def has_distortion(self) -> bool:
-        return bool(np.any(self.distortion != 0.0))
+        return self._distorted  # type: ignore[attr-defined, no-any-return]
 
     # ---------------------------------------------------------------- eq. (1)
     def project(self, p_cam: ArrayLike) -> Array:

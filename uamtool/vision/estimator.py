@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from uamtool.errors import InputError
 from uamtool.vision.camera import PinholeCamera
-from uamtool.vision.markers import MarkerDetections, MarkerDetector
+from uamtool.vision.markers import MarkerDetections, MarkerDetector, to_gray
 from uamtool.vision.object_model import ObjectModel
 from uamtool.vision.pose import PoseConfig, PoseEstimate, estimate_object_pose, estimate_object_pose_single_marker
 
@@ -74,9 +74,10 @@ class ObjectPoseEstimator:
             ``(detections, pose)``: all detected markers (also those not in the model) and the pose.
         """
         t0 = time.perf_counter()
-        detections = self.detector.detect(image)
+        gray = to_gray(image)
+        detections = self.detector.detect(gray)
         t_detect = time.perf_counter() - t0
-        pose = estimate_object_pose(self.model, self.camera, detections, self.config)
+        pose = estimate_object_pose(self.model, self.camera, detections, self.config, gray)
         return detections, replace(pose, t_detect_s=t_detect)
 
     def estimate_from_corners(self, ids: ArrayLike, corners_px: ArrayLike) -> PoseEstimate:

@@ -35,6 +35,7 @@ from uamtool.vision.object_model import ObjectModel, marker_corner_points
 
 __all__ = [
     "FAILURE_REASONS",
+    "refine_corners_on_edges",
     "PoseConfig",
     "PoseEstimate",
     "estimate_object_pose",
@@ -70,6 +71,9 @@ class PoseConfig:
         noise_floor_px: expected corner noise (px), the floor used by the ambiguity test.
         ransac_iterations: AP3P RANSAC iterations (multi-marker only).
         use_midpoints: use the edge mid-points as well as the corners (eq. 4 contour points).
+        refine_edges: when the image is given, re-measure each marker's corners as intersections of
+            lines fitted to its four outer edges (:func:`refine_corners_on_edges`).
+        edge_search_px: half-length of the 1-D edge search (px).
     """
 
     inlier_threshold_px: float = 3.0
@@ -79,6 +83,8 @@ class PoseConfig:
     noise_floor_px: float = 0.25
     ransac_iterations: int = 100
     use_midpoints: bool = True
+    refine_edges: bool = True
+    edge_search_px: float = 4.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -186,6 +192,100 @@ def _image_contour(corners_norm: Array, use_midpoints: bool) -> Array:
     return np.vstack([corners_norm, mids[:, :2] / mids[:, 2:3]])
 
 
+_FRACTIONS = np.array([0.15, 0.3, 0.45, 0.55, 0.7, 0.85])
+_PREV = [3, 0, 1, 2]  # corner i lies on edge i-1 (from corner i-1) and edge i (to corner i+1)
+
+
+def _edge_search(gray: NDArray[np.uint8], start: Array, normal: Array, search_px: float,
+                 min_step: float) -> tuple[Array, NDArray[np.bool_]]:
+    """Sub-pixel offset along ``normal`` (N, 2) of the strongest dark-to-bright step near each ``start`` (N, 2)."""
+    step = 0.25
+    s = np.arange(-search_px - step, search_px + 2 * step, step)
+    pts = (start[:, None, :] + s[None, :, None] * normal[:, None, :]).astype(np.float32)
+    vals = cv2.remap(gray, pts[..., 0].reshape(1, -1), pts[..., 1].reshape(1, -1), cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE).reshape(pts.shape[:2]).astype(float)
+    g = (vals[:, 2:] - vals[:, :-2]) * (0.5 / step)
+    sg = s[1:-1]
+    k = np.argmax(g, axis=1)
+    rows = np.arange(g.shape[0])
+    # centroid of the positive gradient within 1.25 px of the peak: a bilinearly sampled step has
+    # a flat-topped gradient, whose argmax (or a parabola through it) wanders within a pixel
+    near = np.abs(sg[None, :] - sg[k][:, None]) <= 1.25
+    wgt = np.where(near, np.maximum(g, 0.0), 0.0)
+    tot = wgt.sum(axis=1)
+    off = (wgt @ sg) / np.where(tot > 0, tot, 1.0)
+    found = (k > 0) & (k < g.shape[1] - 1) & (g[rows, k] >= min_step)
+    return off, found
+
+
+def refine_corners_on_edges(gray: NDArray[np.uint8], camera: PinholeCamera, corners_px: Array, *,
+                            search_px: float = 4.0, min_step: float = 8.0, iterations: int = 2
+                            ) -> tuple[Array, NDArray[np.bool_]]:
+    """Marker corners as intersections of lines fitted to the four outer edges (normalised plane).
+
+    Along each edge, the dark-to-bright step of the black border against the white quiet zone
+    is located at six points (15-85 % of the edge) by a 1-D sub-pixel search along the outward
+    normal; the points are undistorted, a line is fitted per edge (total least squares, one
+    pass of outlier rejection at 1 px) and adjacent lines are intersected. This removes the
+    inward bias of corner-based sub-pixel refinement and repairs a corner dragged off by an
+    occluder, since only the straight edges are used. A second pass searches along the lines
+    of the first when the corners moved by more than 0.5 px.
+
+    Returns:
+        ``(corners_norm (M, 4, 2), refined (M,))``; markers that could not be refined keep their
+        undistorted input corners.
+    """
+    M = corners_px.shape[0]
+    corners_norm = camera.pixels_to_normalized(corners_px.reshape(-1, 2)).reshape(M, 4, 2)
+    refined = np.zeros(M, dtype=bool)
+    cur_px = np.asarray(corners_px, dtype=float)
+    cur_norm = corners_norm
+    f = 0.5 * (camera.fx + camera.fy)
+    nF = _FRACTIONS.size
+    for it in range(iterations):
+        t = np.roll(cur_px, -1, axis=1) - cur_px  # edge i: corner i -> corner i+1 (top, right, bottom, left)
+        n = np.stack([t[..., 1], -t[..., 0]], axis=-1)
+        n /= np.maximum(np.hypot(n[..., 0], n[..., 1]), 1e-9)[..., None]
+        x, y = cur_px[..., 0], cur_px[..., 1]
+        area = np.sum(x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y, axis=1)
+        n *= np.where(area >= 0, 1.0, -1.0)[:, None, None]  # outward
+        starts = cur_px[:, :, None, :] + _FRACTIONS[None, None, :, None] * t[:, :, None, :]
+        normals = np.broadcast_to(n[:, :, None, :], starts.shape)
+        off, found = _edge_search(gray, starts.reshape(-1, 2), normals.reshape(-1, 2), search_px, min_step)
+        pts_px = starts.reshape(-1, 2) + off[:, None] * normals.reshape(-1, 2)
+        pts = camera.pixels_to_normalized(pts_px).reshape(M, 4, nF, 2)
+        w = found.reshape(M, 4, nF).astype(float)
+        for rejection in range(2):
+            cnt = w.sum(axis=-1)
+            c = np.einsum("mef,mefk->mek", w, pts) / np.maximum(cnt, 1.0)[..., None]
+            d = pts - c[:, :, None, :]
+            dx, dy = d[..., 0], d[..., 1]
+            sxx, syy, sxy = (w * dx * dx).sum(-1), (w * dy * dy).sum(-1), (w * dx * dy).sum(-1)
+            theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+            ux, uy = np.cos(theta), np.sin(theta)
+            if rejection == 0:
+                far = np.abs(dx * -uy[..., None] + dy * ux[..., None]) * f >= 1.0
+                if not np.any(far & (w > 0)):
+                    break
+                w = w * ~far
+        u = np.stack([ux, uy], axis=-1)
+        p1, d1 = c[:, _PREV], u[:, _PREV]
+        den = d1[..., 0] * u[..., 1] - d1[..., 1] * u[..., 0]
+        dp = c - p1
+        tt = (dp[..., 0] * u[..., 1] - dp[..., 1] * u[..., 0]) / np.where(np.abs(den) > 1e-12, den, 1.0)
+        new = p1 + tt[..., None] * d1
+        ok = (cnt >= 3).all(axis=1) & (np.abs(den) > 0.2).all(axis=1)  # edges meet at > ~12 deg
+        ok &= np.hypot(*(new - corners_norm).transpose(2, 0, 1)).max(axis=1) * f < 2 * search_px
+        moved = np.hypot(*(new - cur_norm).transpose(2, 0, 1)).max(axis=1) * f
+        cur_norm = np.where(ok[:, None, None], new, cur_norm)
+        refined |= ok
+        if it + 1 == iterations or not np.any(ok & (moved > 0.5)):
+            break
+        cur_px = np.where(ok[:, None, None], camera.normalized_to_pixels(cur_norm.reshape(-1, 2)).reshape(M, 4, 2),
+                          cur_px)
+    return np.where(refined[:, None, None], cur_norm, corners_norm), refined
+
+
 def _residuals(T: Array, obj: Array, img: Array) -> tuple[Array, Array]:
     """Reprojection error norms (normalised units) and in-front mask of every point for pose T."""
     p = obj @ T[:3, :3].T + T[:3, 3]
@@ -197,17 +297,22 @@ def _residuals(T: Array, obj: Array, img: Array) -> tuple[Array, Array]:
 
 
 def estimate_object_pose(model: ObjectModel, camera: PinholeCamera, detections: MarkerDetections,
-                         config: PoseConfig = PoseConfig()) -> PoseEstimate:
+                         config: PoseConfig = PoseConfig(), image: NDArray[np.uint8] | None = None) -> PoseEstimate:
     """Object pose ``T_cam_obj`` from detected marker corners (pixels, distorted as the camera sees them).
 
-    Markers whose id is not in ``model`` are ignored. See the module docstring for the method.
+    Markers whose id is not in ``model`` are ignored. With the gray ``image`` the corners are
+    re-measured on the marker edges (``config.refine_edges``). See the module docstring.
     """
     t0 = time.perf_counter()
     keep = [k for k, i in enumerate(detections.ids) if int(i) in model.markers]
     if not keep:
         return PoseEstimate(False, "no_markers", _nan_pose(), t_pose_s=time.perf_counter() - t0)
     ids = detections.ids[keep]
-    corners_norm = camera.pixels_to_normalized(detections.corners[keep].reshape(-1, 2)).reshape(-1, 4, 2)
+    if image is not None and config.refine_edges:
+        corners_norm, _ = refine_corners_on_edges(image, camera, detections.corners[keep],
+                                                  search_px=config.edge_search_px)
+    else:
+        corners_norm = camera.pixels_to_normalized(detections.corners[keep].reshape(-1, 2)).reshape(-1, 4, 2)
     npm = 8 if config.use_midpoints else 4
     obj = np.empty((len(ids) * npm, 3))
     img = np.empty((len(ids) * npm, 2))
