@@ -82,7 +82,7 @@ def test_rendered_markers_give_the_pose_within_1cm_1deg_at_1m(model, tilt):
     """Marker images warped to known poses at 1 m, detected with ArucoDetector: within 1 cm / 1 deg.
 
     The bar's two markers lie on one line, so its roll about that line is seen only through each
-    8 cm marker's perspective; for the bar the rotation bound is on the median (max within 1.5 deg).
+    8 cm marker's perspective: it is the weak direction, and the reason for the edge re-measurement.
     """
     rng = np.random.default_rng(5)
     est = ObjectPoseEstimator(CAMERA, model)
@@ -94,11 +94,8 @@ def test_rendered_markers_give_the_pose_within_1cm_1deg_at_1m(model, tilt):
         assert sorted(pose.markers_used) == model.ids
         errs.append(pose_error(T, pose.T_cam_obj))
     errs = np.array(errs)
-    assert errs[:, 0].max() < 0.01
-    if model is PLATE:
-        assert errs[:, 1].max() < 1.0, errs
-    else:
-        assert np.median(errs[:, 1]) < 1.0 and errs[:, 1].max() < 1.5, errs
+    assert errs[:, 0].max() < 0.01 and errs[:, 1].max() < 1.0, errs
+    assert np.median(errs[:, 0]) < 0.002 and np.median(errs[:, 1]) < 0.25, errs
 
 
 def test_one_corrupted_marker_is_rejected_by_ransac():
