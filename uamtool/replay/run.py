@@ -12,7 +12,6 @@ What to replay with comes from the topic map's ``[control]`` table::
     vehicle = "section6-quadrotor"   # a built-in vehicle or a description TOML
     object = "target"                # the object of the description the markers belong to
     stack = "4"                      # label written to the time series
-    association = "interpolate"      # or "latest", or per stream { base_pose = "latest", ... }
     [control.config]                 # uamtool.control.ControllerConfig fields (stack, gains, ...)
 
     [objects.marker]                 # marker layouts, as in a vehicle description (optional)
@@ -104,9 +103,9 @@ def replay(log: str | Path, out: str | Path, *, topic_map: str | Path | None = N
                           f"{model.description.name!r} nor of the topic map's [objects] ({', '.join(objects)})")
     obj = ObjectModel.from_description(objects[obj_name])
     controller = _controller(model, control, str(tm_path))
-    options: dict[str, Any] = {"association": association or control.get("association", "interpolate")}
-    for key, value in (("time_source", time_source), ("t_offset", t_offset), ("t_max_diff", t_max_diff),
-                       ("start", start), ("end", end)):
+    options: dict[str, Any] = {}  # defaults from the topic map's [time]
+    for key, value in (("time_source", time_source), ("association", association), ("t_offset", t_offset),
+                       ("t_max_diff", t_max_diff), ("start", start), ("end", end)):
         if value is not None:
             options[key] = value
     stack = str(control.get("stack", controller.config.stack_label))

@@ -93,13 +93,13 @@ def replay_topic_map(scenario: Scenario, stack: str) -> str:
         "command": {"twist": T.CMD_VEL, "array": T.CMD},
         "control_state": {"topic": T.CONTROL_STATE},
         "groundtruth": {"base": T.GROUNDTRUTH_BASE, scenario.object: T.groundtruth_object(scenario.object)},
-        "time": {"source": "log", "t_max_diff": 0.05},
+        # what the simulator's pipeline used: the last mocap and joint samples received, the mean gyro
+        "time": {"source": "log", "t_max_diff": 0.05,
+                 "association": {"base_pose": "latest", "joints": "latest", "imu": "interpolate"}},
     })
     config = dataclasses.asdict(scenario.controller_config(stack))
     lines = [tm.to_toml().rstrip("\n"), "", "[control]",
              f"vehicle = {_toml(scenario.vehicle)}", f"object = {_toml(scenario.object)}", f"stack = {_toml(stack)}",
-             "# what the simulator's pipeline used: the last mocap and joint samples received, the mean gyro",
-             'association = { base_pose = "latest", joints = "latest", imu = "interpolate" }',
              "", "[control.config]  # uamtool.control.ControllerConfig"]
     lines += [f"{k} = {_toml(v)}" for k, v in config.items() if v is not None]
     return "\n".join(lines) + "\n"
