@@ -16,7 +16,7 @@ app = typer.Typer(
     "simulate, replay logs, report.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
-    rich_markup_mode="rich",
+    rich_markup_mode=None,
 )
 
 #: Command modules under ``uamtool.cli``; each defines ``register(app)``.
