@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import cv2
@@ -182,18 +182,22 @@ def single_marker_poses(corners_norm: Array, size: float) -> list[tuple[Array, f
     return sorted(out, key=lambda x: x[1])
 
 
-def _image_contour(corners_norm: Array, use_midpoints: bool) -> Array:
-    """``(8, 2)`` image contour points: the corners and, through the marker homography, the mid-points."""
-    if not use_midpoints:
-        return corners_norm
-    src = np.float32([[-1, 1], [1, 1], [1, -1], [-1, -1]])
-    H = cv2.getPerspectiveTransform(src, corners_norm.astype(np.float32))
-    mids = np.array([[0.0, 1.0, 1.0], [1.0, 0.0, 1.0], [0.0, -1.0, 1.0], [-1.0, 0.0, 1.0]]) @ H.T
-    return np.vstack([corners_norm, mids[:, :2] / mids[:, 2:3]])
+_SQUARE = np.float32([[-1, 1], [1, 1], [1, -1], [-1, -1]])
+_MIDS_H = np.array([[0.0, 1.0, 1.0], [1.0, 0.0, 1.0], [0.0, -1.0, 1.0], [-1.0, 0.0, 1.0]])
+
+
+def _image_contour(corners_norm: Array, out: Array) -> None:
+    """Image contour points into ``out`` (8, 2): the corners and, through the marker homography, the mid-points."""
+    out[:4] = corners_norm
+    if out.shape[0] > 4:
+        H = cv2.getPerspectiveTransform(_SQUARE, corners_norm.astype(np.float32))
+        mids = _MIDS_H @ H.T
+        out[4:] = mids[:, :2] / mids[:, 2:3]
 
 
 _FRACTIONS = np.array([0.15, 0.3, 0.45, 0.55, 0.7, 0.85])
 _PREV = [3, 0, 1, 2]  # corner i lies on edge i-1 (from corner i-1) and edge i (to corner i+1)
+_NEXT = [1, 2, 3, 0]
 
 
 def _edge_search(gray: NDArray[np.uint8], start: Array, normal: Array, search_px: float,
@@ -243,11 +247,11 @@ def refine_corners_on_edges(gray: NDArray[np.uint8], camera: PinholeCamera, corn
     f = 0.5 * (camera.fx + camera.fy)
     nF = _FRACTIONS.size
     for it in range(iterations):
-        t = np.roll(cur_px, -1, axis=1) - cur_px  # edge i: corner i -> corner i+1 (top, right, bottom, left)
+        t = cur_px[:, _NEXT] - cur_px  # edge i: corner i -> corner i+1 (top, right, bottom, left)
         n = np.stack([t[..., 1], -t[..., 0]], axis=-1)
         n /= np.maximum(np.hypot(n[..., 0], n[..., 1]), 1e-9)[..., None]
         x, y = cur_px[..., 0], cur_px[..., 1]
-        area = np.sum(x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y, axis=1)
+        area = np.sum(x * y[:, _NEXT] - x[:, _NEXT] * y, axis=1)
         n *= np.where(area >= 0, 1.0, -1.0)[:, None, None]  # outward
         starts = cur_px[:, :, None, :] + _FRACTIONS[None, None, :, None] * t[:, :, None, :]
         normals = np.broadcast_to(n[:, :, None, :], starts.shape)
@@ -322,7 +326,7 @@ def estimate_object_pose(model: ObjectModel, camera: PinholeCamera, detections: 
     for k, (mid, c) in enumerate(zip(ids, corners_norm)):
         m = model.markers[int(mid)]
         obj[k * npm:(k + 1) * npm] = m.contour_obj[:npm]
-        img[k * npm:(k + 1) * npm] = _image_contour(c, config.use_midpoints)
+        _image_contour(c, img[k * npm:(k + 1) * npm])
         sols = single_marker_poses(c, m.size)
         alt_by_marker[k] = sols
         first_hyp[k] = len(hyps)
@@ -409,7 +413,6 @@ def estimate_object_pose(model: ObjectModel, camera: PinholeCamera, detections: 
     r, _ = _residuals(T, obj, img)
     rms_px = float(np.sqrt(np.mean(r[inl] ** 2)) * f) if n_inl else math.nan
     used = tuple(sorted({int(i) for i in point_ids[inl]}))
-    result = PoseEstimate(True, "", T, len(ids), used, n_inl, n_points, rms_px, inl, point_ids, method)
     reason = ""
     if n_inl < config.min_inliers:
         reason = "too_few_inliers"
@@ -436,9 +439,8 @@ def estimate_object_pose(model: ObjectModel, camera: PinholeCamera, detections: 
                 if rms_o < floor:
                     reason = "inconsistent_markers"
                     break
-    if reason:
-        result = replace(result, ok=False, reason=reason)
-    return replace(result, t_pose_s=time.perf_counter() - t0)
+    return PoseEstimate(not reason, reason, T, len(ids), used, n_inl, n_points, rms_px, inl, point_ids, method,
+                        t_pose_s=time.perf_counter() - t0)
 
 
 def estimate_object_pose_single_marker(model: ObjectModel, camera: PinholeCamera, detections: MarkerDetections,
