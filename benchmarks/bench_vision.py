@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import time
@@ -38,6 +39,7 @@ def main() -> None:
     ap.add_argument("--passes", type=int, default=3)
     ap.add_argument("--threads", type=int, default=1, help="cv2.setNumThreads (1 = one core)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-edges", action="store_true", help="PoseConfig(refine_edges=False): corners as detected")
     ap.add_argument("--json", type=Path, default=None, help="also write the numbers here")
     args = ap.parse_args()
 
@@ -46,13 +48,13 @@ def main() -> None:
     cv2.setNumThreads(args.threads)
     from uamtool.geometry import invert, make_transform, rotation_angle, rpy_to_matrix
     from uamtool.model.description import load_description
-    from uamtool.vision import ObjectModel, ObjectPoseEstimator, PinholeCamera
+    from uamtool.vision import ObjectModel, ObjectPoseEstimator, PinholeCamera, PoseConfig
     from uamtool.vision.synthetic import project_marker_corners, render_markers
 
     desc = load_description("section6-quadrotor")
     cam = PinholeCamera.from_description(desc.camera)
     model = ObjectModel.from_description(desc.objects["target"])
-    est = ObjectPoseEstimator(cam, model)
+    est = ObjectPoseEstimator(cam, model, config=PoseConfig(refine_edges=not args.no_edges))
     rng = np.random.default_rng(args.seed)
     frames, truths = [], []
     while len(frames) < args.frames:
@@ -96,7 +98,7 @@ def main() -> None:
             errs.append((1e3 * np.linalg.norm(E[:3, 3]), np.degrees(rotation_angle(E[:3, :3]))))
     errs_a = np.array(errs)
     out = {
-        "frames": args.frames, "passes": args.passes, "threads": args.threads, "python": platform.python_version(),
+        "frames": args.frames, "passes": args.passes, "threads": args.threads, "refine_edges": not args.no_edges, "python": platform.python_version(),
         "opencv": cv2.__version__, "machine": platform.machine(), "processor": platform.processor() or "",
         "stages_ms": {k: {"median": float(np.median(v)), "p99": float(np.percentile(v, 99)), "max": float(v.max())}
                       for k, v in best.items()},
@@ -104,7 +106,8 @@ def main() -> None:
         "error_mm_median": float(np.median(errs_a[:, 0])), "error_deg_median": float(np.median(errs_a[:, 1])),
         "error_mm_p95": float(np.percentile(errs_a[:, 0], 95)), "error_deg_p95": float(np.percentile(errs_a[:, 1], 95)),
     }
-    print(f"{args.frames} frames 640x480, OpenCV {cv2.__version__}, {args.threads} thread(s), best of {args.passes} passes")
+    print(f"{args.frames} frames 640x480, OpenCV {cv2.__version__}, {args.threads} thread(s), best of {args.passes} passes, "
+          f"edge refinement {'off' if args.no_edges else 'on'}, load average {os.getloadavg()[0]:.2f}")
     print("| stage | median ms | p99 ms | max ms |")
     print("|---|---|---|---|")
     for k, v in out["stages_ms"].items():
