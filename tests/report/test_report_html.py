@@ -7,6 +7,7 @@ import shutil
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
@@ -21,9 +22,12 @@ STACK_ALL_FIGURES = {"section6_task_errors", "object_pose_error", "pose_error_ov
                      "sampling_regularity"}
 
 
+RERUN = Path(sys.executable).with_name("rerun")
+
+
 @pytest.fixture(scope="module")
 def stack_all_report(stack_all, tmp_path_factory):
-    return build_report([stack_all], tmp_path_factory.mktemp("report"))
+    return build_report([stack_all], tmp_path_factory.mktemp("report"), rerun=True)
 
 
 def test_report_of_stack_all_folder_shows_the_four_stacks_and_every_figure(stack_all_report):
@@ -42,6 +46,16 @@ def test_report_of_stack_all_folder_shows_the_four_stacks_and_every_figure(stack
         assert f'<table class="{table}">' in page, table
     assert page.count("<h3>stack-") == 4  # one manifest block per stack
     assert "fov" in page and "joint_limits" in page  # activation intervals of the subtasks
+
+
+def test_report_rerun_writes_one_verified_recording_per_stack(stack_all_report):
+    out = stack_all_report.html.parent
+    assert [p.relative_to(out).as_posix() for p in stack_all_report.rerun] == [
+        f"stack-{k}/scene.rrd" for k in range(1, 5)]
+    res = subprocess.run([str(RERUN), "rrd", "verify", *map(str, stack_all_report.rerun)], capture_output=True,
+                         text=True, timeout=60)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "stack-1/scene.rrd" in stack_all_report.html.read_text(encoding="utf-8")
 
 
 def test_report_is_self_contained(stack_all_report):
@@ -156,3 +170,12 @@ def test_a_bare_run_without_poses_or_timing_still_reports(tmp_path):
     page = rep.html.read_text(encoding="utf-8")
     assert "No run has both poses/estimate.tum and poses/groundtruth.tum" in page
     assert {p.stem for p in rep.figures} == {"section6_task_errors", "sampling_regularity"}
+
+
+def test_runs_with_the_same_folder_name_keep_separate_columns(tmp_path):
+    import runs_factory
+
+    a = runs_factory.make_run(tmp_path / "day1" / "run", duration=2.0)
+    b = runs_factory.make_run(tmp_path / "day2" / "run", duration=2.0)
+    rep = build_report([a, b], tmp_path / "out")
+    assert sorted(rep.summary["runs"]) == ["day1/run", "day2/run"]

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from uamtool.model import UamModel, UamState
-from uamtool.report.html import build_report
 from uamtool.viz import ENTITY_PATHS, TIMELINES, SceneLogger, from_run_dir
 
 RERUN = Path(sys.executable).with_name("rerun")
@@ -97,14 +96,6 @@ def test_scene_logger_per_step_logs_image_corners_and_poses(tmp_path):
     assert expected <= found, expected - found
     assert "Image:buffer" in verbose and "Points2D:positions" in verbose
     assert "index_name: log_time" in verbose and "index_name: sim_time" in verbose
-
-
-def test_report_rerun_writes_one_recording_per_stack(stack_all, tmp_path):
-    rep = build_report([stack_all], tmp_path / "out", rerun=True)
-    assert [p.relative_to(tmp_path / "out").as_posix() for p in rep.rerun] == [
-        f"stack-{k}/scene.rrd" for k in range(1, 5)]
-    _verify(rep.rerun[0])
-    assert "scene.rrd" in rep.html.read_text(encoding="utf-8")
 
 
 def test_scene_logger_streams_to_a_grpc_server(tmp_path):

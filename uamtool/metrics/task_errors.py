@@ -132,6 +132,7 @@ class TaskSummary:
     phase_changes: list[PhaseChange] = field(default_factory=list)
     activations: dict[str, list[Interval]] = field(default_factory=dict)
     vision_ok_fraction: float = float("nan")
+    done_at: float = float("nan")
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -145,12 +146,14 @@ class TaskSummary:
             "phase_changes": [{"t": c.t, "from": c.before, "to": c.after} for c in self.phase_changes],
             "activations": {k: [[i.start, i.end] for i in v] for k, v in self.activations.items()},
             "vision_ok_fraction": self.vision_ok_fraction,
+            "done_at_s": self.done_at,
         }
 
 
 def summarize_task_errors(columns: Mapping[str, Any], thresholds: Mapping[str, float] | None = None,
                           final_window: float = 0.0) -> TaskSummary:
-    """Final and peak errors, convergence times, phase changes and task activations of one run.
+    """Final and peak errors, convergence times, phase changes, task activations and the time the
+    mission was done (first ``done`` row: the grasping/plugging instant) of one run.
 
     Args:
         columns: the run's time series (``t`` required).
@@ -176,6 +179,11 @@ def summarize_task_errors(columns: Mapping[str, Any], thresholds: Mapping[str, f
     approach_end = next((c.t for c in changes if c.before == "approach"), float("nan"))
     acts = task_activation_intervals(t, list(columns["active_tasks"])) if "active_tasks" in columns else {}
     vis = float(np.mean(np.asarray(columns["vision_ok"], dtype=bool))) if "vision_ok" in columns and len(t) else float("nan")
+    done_at = float("nan")
+    if "done" in columns:
+        done = np.asarray(columns["done"], dtype=bool)
+        if done.any():
+            done_at = float(t[int(np.argmax(done))])
     return TaskSummary(duration=float(t[-1] - t[0]) if len(t) else 0.0, n_steps=len(t), final=final, max=peak,
                        min_joint_limit_distance=min_jl, approach_end=approach_end, time_to_converge=conv,
-                       phase_changes=changes, activations=acts, vision_ok_fraction=vis)
+                       phase_changes=changes, activations=acts, vision_ok_fraction=vis, done_at=done_at)

@@ -109,7 +109,7 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
     if not paths:
         raise InputError("give at least one run directory")
     out = Path(out_dir) if out_dir is not None else (Path(paths[0]) if len(paths) == 1 else Path("report"))
-    runs = [load_run(p, label) for p, label in expand_runs([Path(p) for p in paths])]
+    runs = [load_run(p, label) for p, label in _unique_labels(expand_runs([Path(p) for p in paths]))]
 
     from uamtool.report import figures as F  # matplotlib only once the inputs are known to be good
     fig_dir = out / "figures"
@@ -125,10 +125,10 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
         rows.append([r.label, r.stack, r.manifest.get("kind", "–"), s.duration, s.final.get("e_p_norm"),
                      s.final.get("e_o_deg"), s.final.get("e_s_norm"), s.final.get("e_g_norm"),
                      s.min_joint_limit_distance, s.approach_end, s.time_to_converge.get("e_p_norm"),
-                     100.0 * s.vision_ok_fraction if np.isfinite(s.vision_ok_fraction) else None])
+                     100.0 * s.vision_ok_fraction if np.isfinite(s.vision_ok_fraction) else None, s.done_at])
     task_table = _table(["run", "stack", "kind", "duration [s]", "final ‖e_p‖ [m]", "final e_o [deg]",
                          "final ‖e_s‖", "final ‖e_g‖ [m]", "min joint-limit dist.", "approach end [s]",
-                         "‖e_p‖<2 cm from [s]", "vision ok [%]"], rows, "tasks")
+                         "‖e_p‖<2 cm from [s]", "vision ok [%]", "done at [s]"], rows, "tasks")
     act_rows = []
     for r in runs:
         for task, ivs in summary["runs"][r.label]["task"]["activations"].items():
@@ -284,6 +284,20 @@ def _details(name: str, value: Any) -> str:
         return ""
     text = value if isinstance(value, str) else json.dumps(value, indent=2, default=str)
     return f"<details><summary>{html.escape(name)}</summary><pre>{html.escape(text)}</pre></details>"
+
+
+def _unique_labels(runs: list[tuple[Path, str]]) -> list[tuple[Path, str]]:
+    """Make labels unique (two folders both called ``run``): parent/name, then a counter."""
+    labels = [label for _, label in runs]
+    out = []
+    seen: dict[str, int] = {}
+    for path, label in runs:
+        if labels.count(label) > 1:
+            label = f"{path.parent.name}/{path.name}"
+        n = seen.get(label, 0)
+        seen[label] = n + 1
+        out.append((path, label if n == 0 else f"{label} ({n + 1})"))
+    return out
 
 
 def _safe(label: str) -> str:
