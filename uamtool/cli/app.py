@@ -20,7 +20,7 @@ app = typer.Typer(
 )
 
 #: Command modules under ``uamtool.cli``; each defines ``register(app)``.
-COMMAND_MODULES = ["model_cmd", "simulate_cmd", "report_cmd", "metrics_cmd", "info_cmd", "vision_cmd", "calib_cmd", "replay_cmd"]
+COMMAND_MODULES = ["model_cmd", "simulate_cmd", "report_cmd", "metrics_cmd", "info_cmd", "vision_cmd", "calib_cmd", "replay_cmd", "batch_cmd"]
 
 
 def _version(value: bool) -> None:
