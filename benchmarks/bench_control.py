@@ -38,12 +38,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from uamtool.control import Controller, ControllerConfig, Level, solve_priority, tasks  # noqa: E402
-from uamtool.control.kernel import TaskKernel  # noqa: E402
-from uamtool.control.law import solve_stacked  # noqa: E402
-from uamtool.geometry import make_transform, skew  # noqa: E402
-from uamtool.model import UamModel, UamState  # noqa: E402
-from uamtool.model.kinematics import dh_transform  # noqa: E402
+from uamtool.control import Controller, ControllerConfig, Level, solve_priority, tasks
+from uamtool.control.kernel import TaskKernel
+from uamtool.control.law import solve_stacked
+from uamtool.geometry import make_transform, skew
+from uamtool.model import UamModel, UamState
+from uamtool.model.kinematics import dh_transform
 
 
 def reference_states(model: UamModel, steps: int, seed: int) -> tuple[list[UamState], np.ndarray]:
@@ -179,7 +179,7 @@ def main() -> None:
 
     def core(it: tuple[UamState, np.ndarray]) -> np.ndarray:
         kv = kernel.evaluate(it[0], p_t, q_t, v_t, centroid)
-        J, Jb, val, ff = kernel.assemble(kv, rows)
+        J, Jb, val, _ = kernel.assemble(kv, rows)
         rate = -np.array(val)
         return solve_stacked(J, Jb, rate, [2, 1, 1, 1], it[1], weights=W, names=["main", "fov", "cog", "joint_limits"]).v
 

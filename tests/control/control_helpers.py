@@ -94,7 +94,7 @@ def run_kinematic(model: UamModel, controller: object, state: UamState, T_world_
     the plant ``x_dot(x, v, varpi)`` integrated with RK4; stops at ``done``. Returns the outputs."""
     dt = 1.0 / rate_hz
     outs = []
-    for k in range(int(round(duration * rate_hz)) + 1):
+    for k in range(round(duration * rate_hz) + 1):
         t = k * dt
         w = np.zeros(2) if varpi is None else varpi(t)
         seen = True if vision is None else vision(t)

@@ -84,7 +84,7 @@ def test_command_is_continuous_across_stack_changes(model: UamModel) -> None:
     for i in switches:
         assert jumps[i - 1] <= max(typical, 0.02), (i, outs[i].active_tasks)
         assert outs[i].transition_weight == pytest.approx(1.0)
-        k = i + int(round(ctl.config.tau * 25))
+        k = i + round(ctl.config.tau * 25)
         if k < len(outs) and all(ident[j] == ident[i] for j in range(i, k + 1)):
             expected = math.exp(-(outs[k].t - outs[i].t) / ctl.config.tau)
             assert outs[k].transition_weight == pytest.approx(expected, rel=1e-9)

@@ -3,6 +3,7 @@ lost marker, configuration errors) and the Section VII-like plugging run (MATH.m
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -47,7 +48,7 @@ def test_marker_loss_holds_the_vehicle_and_resumes_smoothly(model: UamModel) -> 
     first_hold = outs.index(during[0])
     np.testing.assert_allclose(outs[first_hold].v, outs[first_hold - 1].v, atol=1e-15)  # continuous at the loss
     np.testing.assert_allclose(outs[first_hold + len(during)].v, during[-1].v, atol=1e-15)  # and at the recovery
-    jumps = [np.abs(b.v - a.v).max() for a, b in zip(outs, outs[1:], strict=False)]
+    jumps = [np.abs(b.v - a.v).max() for a, b in itertools.pairwise(outs)]
     assert max(jumps) < 0.05  # (1 - exp(-dt/tau)) of a command change of ~0.2
     assert all(np.isfinite(o.e_p_norm) for o in during)
     after = [o for o in outs if o.t >= lost[1]]
@@ -85,9 +86,9 @@ def test_time_must_not_go_backwards(model: UamModel) -> None:
     ctl.step(0.5, state, [0, 0], T)
 
 
-@pytest.mark.parametrize("bad", [dict(stack=5), dict(tau=1.5), dict(gain_fov=0.0), dict(fov_on=0.1),
-                                 dict(mode="fast"), dict(main_task="quaternion"), dict(order=("fov",)),
-                                 dict(joint_on=0.2), dict(final_phase="done")])
+@pytest.mark.parametrize("bad", [{"stack": 5}, {"tau": 1.5}, {"gain_fov": 0.0}, {"fov_on": 0.1}, {"mode": "fast"},
+                                 {"main_task": "quaternion"}, {"order": ("fov",)}, {"joint_on": 0.2},
+                                 {"final_phase": "done"}])
 def test_configuration_errors_name_the_field(bad: dict[str, object]) -> None:
     """Invalid settings raise ConfigError naming the field."""
     with pytest.raises(ConfigError, match=next(iter(bad))):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from control_helpers import reference_scenario, run_kinematic
 
-from uamtool.control import ControlOutput, Controller, ControllerConfig
+from uamtool.control import Controller, ControllerConfig, ControlOutput
 from uamtool.model import UamModel
 
 
@@ -117,3 +117,17 @@ def test_commands_stay_bounded(runs: dict[int, Run]) -> None:
     for r in runs.values():
         assert max(np.linalg.norm(o.v) for o in r.outs) < 0.4
         assert not any(o.saturated for o in r.outs)
+
+
+def test_recommended_preset_matches_the_reference_table_of_s63(model: UamModel) -> None:
+    """S.6.3 "recommended" (3-D main task throughout, clamp 0.2, W_q = 10, comp_levels = 1): the approach
+    ends at 15.20 s and the grasp at 25.20 s in all four stacks (identical to 0.1 s, S.6.6(7)), with the
+    CoG time-means of the table (cases 2 and 4: 9.5 and 3.3 cm)."""
+    state, T_grasp = reference_scenario(model)
+    cog_mean = {}
+    for stack in (1, 2, 3, 4):
+        ctl = Controller(model, ControllerConfig.section6(stack=stack, T_obj_grasp=np.eye(4), main_task="vector"))
+        r = Run(run_kinematic(model, ctl, state, T_grasp, duration=30.0))  # type: ignore[arg-type]
+        assert abs(r.t_app - 15.20) < 0.05 and r.t_grasp is not None and abs(r.t_grasp - 25.20) < 0.05
+        cog_mean[stack] = r.e_g.mean()
+    assert abs(cog_mean[2] - 0.095) < 0.005 and abs(cog_mean[4] - 0.033) < 0.005

@@ -196,10 +196,21 @@ def test_gram_path_equals_the_per_level_svd_path(cases: list[tuple[list[Level], 
         r = np.concatenate([lv.requested_rate() for lv in levels])
         for ss in (False, True):
             for ncomp in (1, 4):
-                kw = dict(keep=None, scale=scale, ss=ss, ncomp=ncomp, clamp=0.1, eps=0.05, dmax=0.05, rtol=1e-10)
+                kw = {"keep": None, "scale": scale, "ss": ss, "ncomp": ncomp, "clamp": 0.1, "eps": 0.05,
+                      "dmax": 0.05, "rtol": 1e-10}
                 a, ia = solve_robust(J, Jb, r, [2, 1, 1, 1], varpi, **kw)  # type: ignore[arg-type]
                 b, ib = solve_robust(J, Jb, r, [2, 1, 1, 1], varpi, use_gram=False, **kw)  # type: ignore[arg-type]
                 np.testing.assert_allclose(a, b, atol=1e-9)
                 for x, y in zip(ia, ib, strict=True):
                     assert (x.rank, x.damped, x.clamped) == (y.rank, y.damped, y.clamped)
                     assert abs(x.sigma_min - y.sigma_min) < 1e-8
+
+
+def test_a_stack_whose_rows_are_all_satisfied_commands_nothing() -> None:
+    """Every row inside its dead-zone (or with a zero Jacobian): v* = 0, no error, in both paths."""
+    J = np.zeros((3, 10))
+    J[0, 0] = 1.0
+    levels = [Level(J[0:2], np.zeros((2, 2)), [0.1, 0.0], satisfied=[True, True]), Level(J[2:3], np.zeros((1, 2)), [1.0])]
+    res = solve_priority(levels, [0.1, 0.2])
+    np.testing.assert_array_equal(res.v, np.zeros(10))
+    assert [d.rows for d in res.levels] == [0, 0]

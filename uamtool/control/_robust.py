@@ -175,6 +175,8 @@ def _solve_gram(Jn: Array, Jbn: Array, rn: list[float], inv: list[float], sizes:
     deficient.
     """
     idx = [a for a, x in enumerate(inv) if x != 0.0]
+    if not idx:  # every row satisfied (dead-zone) or zero: nothing to do
+        return np.zeros(Jn.shape[1]), [RobustLevelInfo(0, 0, 0.0, False, False, 0.0) for _ in sizes]
     A = Jn if len(idx) == len(inv) else Jn[idx]
     Jb = (Jbn if len(idx) == len(inv) else Jbn[idx]).tolist()
     m = len(idx)
@@ -285,16 +287,15 @@ def _gram_full_rank(J: Array, Jbar: Array, r: Array, mu0: int, w: Array, ss: boo
     MATH.md S.3.4 item 1 costs a few float divisions.
     """
     m = J.shape[0]
-    try:
-        L = np.linalg.cholesky(J @ J.T).tolist()
-    except np.linalg.LinAlgError:
+    G = J @ J.T
+    L = _cholesky(G)
+    if L is None:
         return None
     tol = max(rtol, 1e-7) ** 2
     dn = []
-    for a in range(m):
+    for a, g in enumerate(G.diagonal().tolist()):
+        da = 1.0 / math.sqrt(g)
         La = L[a]
-        nrm = math.sqrt(sum(x * x for x in La[:a + 1]))
-        da = 1.0 / nrm
         for c in range(a + 1):
             La[c] *= da
         if La[a] * La[a] <= tol:
@@ -349,6 +350,14 @@ def _gram_full_rank(J: Array, Jbar: Array, r: Array, mu0: int, w: Array, ss: boo
             acc -= L[c][a] * y[c]
         y[a] = acc / L[a][a]
     return np.array([ya * da for ya, da in zip(y, dn, strict=True)]) @ A, infos
+
+
+def _cholesky(G: Array) -> list[list[float]] | None:
+    """Lower Cholesky factor of G as nested lists, or None if G is not positive definite."""
+    try:
+        return np.linalg.cholesky(G).tolist()
+    except np.linalg.LinAlgError:
+        return None
 
 
 def _smallest_singular_value(L: list[list[float]], rows: list[int]) -> float:

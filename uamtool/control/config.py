@@ -128,8 +128,9 @@ class ControllerConfig:
     def section7(cls, stack: int = 4, **overrides: Any) -> ControllerConfig:
         """The plugging experiment of Section VII: 5 cm pre-plug, 5 s descent, FoV off while
         plugging, CoG hysteresis 0.17/0.13 m ("15 +- 2 cm"), done "stably" (0.5 s)."""
-        base = dict(stack=stack, final_phase="plug", pre_grasp_offset=0.05, trajectory_duration=5.0,
-                    cog_on=0.17, cog_off=0.13, fov_off_in_final=True, done_hold_time=0.5, object_name="base")
+        base: dict[str, Any] = {"stack": stack, "final_phase": "plug", "pre_grasp_offset": 0.05,
+                                "trajectory_duration": 5.0, "cog_on": 0.17, "cog_off": 0.13, "fov_off_in_final": True,
+                                "done_hold_time": 0.5, "object_name": "base"}
         base.update(overrides)
         return cls(**base)
 

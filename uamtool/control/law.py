@@ -247,12 +247,30 @@ def solve_stacked(J: Array, Jbar: Array, rate: Array, sizes: list[int], varpi: A
     if exact:
         v, infos = _solve_exact(J, Jbar, rate, sizes, w, ss, ncomp, rank_rtol)
     else:
-        scale = None if weights is None else 1.0 / np.sqrt(np.asarray(weights, dtype=float).reshape(n))
+        scale = None if weights is None else _scale_of(weights, n)
         v, infos = solve_robust(J, Jbar, rate, sizes, w, keep=keep, scale=scale, ss=ss, ncomp=ncomp, clamp=clamp,
                                 eps=dls_eps, dmax=dls_max, rtol=rank_rtol)
     if not diagnostics:
         return PriorityResult(v, ())
     return PriorityResult(v, None, (J, Jbar, rate, sizes, w, v, infos, names))
+
+
+_scale_cache: list[tuple[object, bytes, Array]] = []
+
+
+def _scale_of(weights: ArrayLike, n: int) -> Array:
+    """``W^-1/2`` (n,) of the joint-rate weighting, cached for the last weights array."""
+    if isinstance(weights, np.ndarray) and _scale_cache:
+        obj, key, scale = _scale_cache[0]
+        if obj is weights and key == weights.tobytes():
+            return scale
+    wv = np.asarray(weights, dtype=float).reshape(n)
+    if not np.all(wv > 0.0):
+        raise InputError(f"priority law: weights must be > 0, got {wv}")
+    scale = 1.0 / np.sqrt(wv)
+    if isinstance(weights, np.ndarray):
+        _scale_cache[:] = [(weights, weights.tobytes(), scale)]
+    return scale
 
 
 def _solve_exact(J_all: Array, Jb_all: Array, r_all: Array, sizes: list[int], w: Array, ss: bool, ncomp: int,

@@ -14,9 +14,8 @@ differences of the task function along ``UamState.derivative`` in ``tests/contro
 
 from __future__ import annotations
 
-from typing import NamedTuple, Protocol
-
 import math
+from typing import NamedTuple, Protocol
 
 import numpy as np
 

@@ -9,7 +9,7 @@ from uamtool.control.tasks.base import TaskValue, task_frame
 from uamtool.errors import InputError
 from uamtool.model import UamModel, UamState
 
-__all__ = ["FieldOfView", "MIN_DEPTH"]
+__all__ = ["MIN_DEPTH", "FieldOfView"]
 
 #: Depth (m) below which a point is treated as at this depth in the interaction matrix, so
 #: that a point at or behind the image plane never produces inf/NaN.
