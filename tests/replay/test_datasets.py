@@ -1,0 +1,33 @@
+"""The shipped sample recordings replay on a fresh clone (issue 6, item 7)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+DATASETS = Path(__file__).resolve().parents[2] / "datasets"
+
+
+@pytest.mark.parametrize(("name", "log"), [("grasp-stack4", "recording.mcap"), ("plug-stack4", "recording.bag")])
+def test_shipped_dataset_replays_and_recomputes_the_recorded_commands(name, log, tmp_path):
+    folder = DATASETS / name
+    assert (folder / log).is_file() and (folder / "topics.toml").is_file()
+    res = subprocess.run([sys.executable, "-m", "uamtool", "-q", "replay", str(folder), "--out", str(tmp_path / "run")],
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    ts = pd.read_parquet(tmp_path / "run" / "timeseries.parquet")
+    assert len(ts) > 200 and ts.vision_ok.mean() > 0.9
+    # The recorded commands come back: to 1e-9 with the code that made the recording (see
+    # test_replay.py's round trip); the shipped files predate later numerical refinements of the
+    # law, so allow 1e-6 here and regenerate them (datasets/regenerate.sh) when this fails.
+    assert ts.cmd_diff_norm.max() < 1e-6
+    assert ts.done.any()  # the recorded mission completed, and so does the replayed controller
+
+
+def test_datasets_stay_small():
+    total = sum(p.stat().st_size for p in DATASETS.rglob("*") if p.is_file())
+    assert total < 20 * 2**20
