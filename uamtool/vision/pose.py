@@ -9,7 +9,10 @@ planar PnP (IPPE-square) and the known ``T_obj_marker``,
 Multi-marker: the contour points (corners + edge mid-points) of every visible marker, in the
 object frame by eq. (4), matched to their image points (the mid-points are mapped through the
 marker's image homography, exact under perspective), all in the normalised image plane
-(undistorted). Hypotheses: both IPPE solutions of every marker (a marker-level minimal sample)
+(undistorted). When the image is at hand, each marker's corners are first re-measured as the
+intersections of lines fitted to its four outer edges (:func:`refine_corners_on_edges`): this
+removes the inward bias of ArUco's corner refinement and repairs a corner dragged off by an
+occluder. Hypotheses: both IPPE solutions of every marker (a marker-level minimal sample)
 and AP3P inside RANSAC over all points (``solvePnPRansac`` with EPnP keeps only 5 of 12 points of
 a planar set: TOOLCHAIN.md §4). The hypothesis with the most inliers (reprojection error below
 the threshold, every point in front of the camera) wins, ties broken by the truncated squared
