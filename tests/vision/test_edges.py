@@ -7,7 +7,8 @@ import pytest
 
 from uamtool.vision import MarkerDetector, ObjectModel, ObjectPoseEstimator, PinholeCamera, PoseConfig
 from uamtool.vision.markers import MarkerDetections
-from uamtool.vision.pose import estimate_object_pose, refine_corners_on_edges
+from uamtool.vision.edges import refine_corners_on_edges
+from uamtool.vision.pose import estimate_object_pose
 from uamtool.vision.synthetic import project_marker_corners, render_markers
 
 from .helpers import CAMERA, PLATE, facing_pose, pose_error
