@@ -64,3 +64,17 @@ def test_simulate_rerun_recordings_verify_and_show_the_camera_corners(simulated)
     for path in ("/world/vehicle/camera/image/corners", "/world/object/estimate", "/world/object/groundtruth",
                  "/world/vehicle/arm", "/plots/errors/e_s_norm", "/plots/timing/detect", "/status/stack"):
         assert f" - {path} - " in out, path
+
+
+def test_report_rerun_keeps_the_simulators_own_recording(simulated, tmp_path):
+    """simulate --rerun logged camera corners; report --rerun must not replace it by a poorer rebuild."""
+    import shutil
+
+    run = tmp_path / "stack-3"
+    shutil.copytree(simulated / "stack-3", run)
+    before = (run / "scene.rrd").read_bytes()
+    res = subprocess.run([sys.executable, "-m", "uamtool", "report", str(run), "--rerun"], capture_output=True,
+                         text=True, timeout=240)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert (run / "scene.rrd").read_bytes() == before
+    assert "the run's own recording, kept" in (run / "report.html").read_text(encoding="utf-8")

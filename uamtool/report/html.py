@@ -101,7 +101,8 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
     Args:
         paths: run directories or multi-run folders.
         out_dir: where to write; default the single path given, else ``./report``.
-        rerun: also write a Rerun recording of each run (``scene.rrd``, see :mod:`uamtool.viz`).
+        rerun: also write a Rerun recording of each run (``scene.rrd``, see :mod:`uamtool.viz`); a
+            run's own ``scene.rrd`` (written by ``simulate --rerun``) is kept, not rebuilt.
 
     Raises:
         InputError: a run directory is missing, incomplete, failed or malformed.
@@ -245,11 +246,18 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
     if rerun:
         from uamtool.viz import from_run_dir
 
+        kept = []
         for r in runs:
             target = out / "scene.rrd" if len(runs) == 1 else out / _safe(r.label) / "scene.rrd"
+            if target.resolve() == (r.path / "scene.rrd").resolve() and target.is_file():
+                # the driver's own recording (camera images, corners) is richer than one rebuilt from files
+                kept.append(target)
+                rrds.append(target)
+                continue
             rrds.append(from_run_dir(r.path, target))
         sections.append("<h2 id='rerun'>Rerun</h2><ul>" + "".join(
-            f"<li><code>{html.escape(str(p.relative_to(out) if p.is_relative_to(out) else p))}</code></li>"
+            f"<li><code>{html.escape(str(p.relative_to(out) if p.is_relative_to(out) else p))}</code>"
+            + (" (the run's own recording, kept)" if p in kept else "") + "</li>"
             for p in rrds) + "</ul><p>Open with <code>rerun FILE</code>.</p>")
 
     # Manifests ------------------------------------------------------------------------------
