@@ -83,12 +83,14 @@ def test_recorded_commands_state_and_groundtruth_come_with_their_frame(recording
 
 
 def test_ros1_bag_and_ros2_sqlite3_copies_give_the_same_frames(recording: tuple[Path, Written], tmp_path: Path) -> None:
-    """The recording converted with rosbags (ROS 1 lz4-chunked bag, ROS 2 sqlite3 folder) replays identically."""
+    """The recording converted with rosbags (ROS 1 lz4-chunked bag, ROS 2 sqlite3 folder and bare .db3, ROS 2
+    mcap bag folder) replays identically."""
     path, _ = recording
     ref, _ = _frames(path, t_offset=0.003)
     bag = convert_log(path, tmp_path / "rec.bag", "ros1", compression="lz4")
     db = convert_log(path, tmp_path / "rec_sqlite", "sqlite3")
-    for other in (bag, db, db / "rec_sqlite.db3"):
+    folder = convert_log(path, tmp_path / "rec_mcap", "mcap")
+    for other in (bag, db, db / "rec_sqlite.db3", folder):
         got, summary = _frames(other, t_offset=0.003)
         assert len(got) == len(ref) == summary.frames_used
         for a, b in zip(ref, got, strict=True):
