@@ -22,7 +22,9 @@ The peers control the same 10 velocities ``[o_b_dot, omega_z, q_dot]``: the arm 
 vehicle (the model's DH table, masses, limits) on a base with 3 prismatic joints and a yaw joint.
 They have no FoV task and no roll/pitch compensation (their solvers cannot express either), so
 they solve a smaller problem. The states come from a kinematic closed-loop run of the reference
-grasp (MATH.md S.6.2) with noise. The garbage collector is off while timing, for all methods.
+grasp (MATH.md S.6.2) with noise. The methods are timed interleaved (each state through every
+method in turn) so that a shared machine's drifting load affects them alike; the garbage
+collector is off while timing.
 """
 
 from __future__ import annotations
@@ -72,22 +74,35 @@ def reference_states(model: UamModel, steps: int, seed: int) -> tuple[list[UamSt
     return out_states, T_grasp
 
 
-def timed(fn, items: list) -> np.ndarray:  # type: ignore[type-arg]
-    """Per-call wall time (us) of ``fn(item)`` for each item, after 200 warm-up calls."""
+def timed(fns: dict[str, object], items: list) -> dict[str, tuple[np.ndarray, np.ndarray]]:  # type: ignore[type-arg]
+    """Per-call wall time and thread CPU time (us) of every ``fn(item)``, interleaved.
+
+    For each item all methods run one after the other (in a rotating order), so that the load of
+    a shared machine, which drifts over seconds, hits every method alike. 200 warm-up items first.
+    The CPU time leaves out the time the thread waited for a core (preemption).
+    """
+    names = list(fns)
     for it in items[:200]:
-        fn(it)
-    out = np.empty(len(items))
+        for name in names:
+            fns[name](it)  # type: ignore[operator]
+    wall = {k: np.empty(len(items)) for k in names}
+    cpu = {k: np.empty(len(items)) for k in names}
     gc.collect()
     gc.disable()
     try:
-        clock = time.perf_counter_ns
+        clock, tclock = time.perf_counter_ns, time.thread_time_ns
         for i, it in enumerate(items):
-            t0 = clock()
-            fn(it)
-            out[i] = clock() - t0
+            for j in range(len(names)):
+                name = names[(i + j) % len(names)]
+                fn = fns[name]
+                c0 = tclock()
+                t0 = clock()
+                fn(it)  # type: ignore[operator]
+                wall[name][i] = clock() - t0
+                cpu[name][i] = tclock() - c0
     finally:
         gc.enable()
-    return out / 1e3
+    return {k: (wall[k] / 1e3, cpu[k] / 1e3) for k in names}
 
 
 def base_and_arm_pinocchio(model: UamModel):  # type: ignore[no-untyped-def]
@@ -161,14 +176,13 @@ def main() -> None:
     rng = np.random.default_rng(args.seed + 1)
     varpi = [rng.normal(scale=0.05, size=2) for _ in states]
     items = list(zip(states, varpi, strict=True))
-    results: dict[str, np.ndarray] = {}
+    fns: dict[str, object] = {}
 
     # uamtool: the full controller
     ctl = Controller(model, ControllerConfig.section6(stack=4, T_obj_grasp=np.eye(4)))
-    clock = iter(np.arange(len(items) + 400) * 0.04)
+    clock = iter(np.arange(len(items) + 400) * 0.04)  # one camera frame per call
     centroid = np.zeros(3)
-    results["uamtool Controller.step (stack 4)"] = timed(
-        lambda it: ctl.step(next(clock), it[0], it[1], T_grasp, centroid), items)
+    fns["uamtool Controller.step (stack 4)"] = lambda it: ctl.step(next(clock), it[0], it[1], T_grasp, centroid)
 
     # uamtool: tasks + law
     kernel = TaskKernel(model, (0.0, -0.1))
@@ -183,7 +197,7 @@ def main() -> None:
         rate = -np.array(val)
         return solve_stacked(J, Jb, rate, [2, 1, 1, 1], it[1], weights=W, names=["main", "fov", "cog", "joint_limits"]).v
 
-    results["uamtool tasks + law (5 tasks)"] = timed(core, items)
+    fns["uamtool tasks + law (5 tasks)"] = core
 
     pos, ori = tasks.GripperPosition(p_t), tasks.GripperOrientation(T_grasp[:3, :3])
     fov, cog, lim = tasks.FieldOfView((0.0, -0.1)), tasks.CenterOfGravity(), tasks.JointLimits()
@@ -196,7 +210,7 @@ def main() -> None:
                                                            cog.evaluate(model, s), lim.evaluate(model, s))]
         return solve_priority(lv, it[1], weights=W).v
 
-    results["uamtool task classes + solve_priority"] = timed(reference, items)
+    fns["uamtool task classes + solve_priority"] = reference
 
     # pink
     import pink
@@ -217,7 +231,7 @@ def main() -> None:
         cfg = pink.Configuration(pm, pdata, peer_q(it[0]), copy_data=False)
         return pink.solve_ik(cfg, ptasks, dt=0.04, solver="daqp", safety_break=False)
 
-    results["pink solve_ik (3 tasks + limits, daqp)"] = timed(pink_step, items)
+    fns["pink solve_ik (3 tasks + limits, daqp)"] = pink_step
 
     # mink
     import mink
@@ -238,7 +252,8 @@ def main() -> None:
         mcfg.update(peer_q(it[0]))
         return mink.solve_ik(mcfg, mtasks, dt=0.04, solver="daqp", limits=mlimits)
 
-    results["mink solve_ik (3 tasks + limits, daqp)"] = timed(mink_step, items)
+    fns["mink solve_ik (3 tasks + limits, daqp)"] = mink_step
+    results = timed(fns, items)
 
     # consistency: the peer models are the same arm
     cfg = pink.Configuration(pm, pdata, peer_q(states[5]))
@@ -252,15 +267,17 @@ def main() -> None:
           f"pin {__import__('pinocchio').__version__}, mujoco {mujoco.__version__}, "
           f"pink {getattr(pink, '__version__', '?')}; {platform.processor() or platform.machine()}")
     print(f"# peer models agree with uamtool's gripper position to {max(err_pink, err_mink):.1e} m")
-    print("| method | median (us) | p99 (us) |")
-    print("|---|---|---|")
-    for name, t in results.items():
-        print(f"| {name} | {np.median(t):.1f} | {np.percentile(t, 99):.1f} |")
-    ours = float(np.median(results["uamtool Controller.step (stack 4)"]))
-    core_med = float(np.median(results["uamtool tasks + law (5 tasks)"]))
-    peer = min(float(np.median(results[k])) for k in results if k.startswith(("pink", "mink")))
-    print(f"\nfaster peer median {peer:.1f} us: Controller.step is {peer / ours:.1f}x faster, "
-          f"tasks + law {peer / core_med:.1f}x faster")
+    print("| method | wall median (us) | wall p99 (us) | CPU median (us) | CPU p99 (us) |")
+    print("|---|---|---|---|---|")
+    for name, (wall, cpu) in results.items():
+        print(f"| {name} | {np.median(wall):.1f} | {np.percentile(wall, 99):.1f} | {np.median(cpu):.1f} | "
+              f"{np.percentile(cpu, 99):.1f} |")
+    for col, label in ((0, "wall"), (1, "CPU")):
+        ours = float(np.median(results["uamtool Controller.step (stack 4)"][col]))
+        core_med = float(np.median(results["uamtool tasks + law (5 tasks)"][col]))
+        peer = min(float(np.median(results[k][col])) for k in results if k.startswith(("pink", "mink")))
+        print(f"{label}: faster peer median {peer:.1f} us; speed-up of Controller.step {peer / ours:.2f}x, "
+              f"of tasks + law {peer / core_med:.2f}x")
 
 
 if __name__ == "__main__":

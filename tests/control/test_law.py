@@ -204,6 +204,14 @@ def test_gram_path_equals_the_per_level_svd_path(cases: list[tuple[list[Level], 
                 for x, y in zip(ia, ib, strict=True):
                     assert (x.rank, x.damped, x.clamped) == (y.rank, y.damped, y.clamped)
                     assert abs(x.sigma_min - y.sigma_min) < 1e-8
+    rng = np.random.default_rng(36)  # a 6-row main level (the 3-D position and orientation tasks)
+    for _ in range(50):
+        J, Jb, r = rng.normal(size=(9, 10)), rng.normal(size=(9, 2)), rng.normal(size=9)
+        kw = {"keep": None, "scale": scale, "ss": False, "ncomp": 1, "clamp": 0.1, "eps": 0.05, "dmax": 0.05,
+              "rtol": 1e-10}
+        a, _ = solve_robust(J, Jb, r, [6, 1, 1, 1], np.array([0.1, -0.2]), **kw)  # type: ignore[arg-type]
+        b, _ = solve_robust(J, Jb, r, [6, 1, 1, 1], np.array([0.1, -0.2]), use_gram=False, **kw)  # type: ignore[arg-type]
+        np.testing.assert_allclose(a, b, atol=1e-9)
 
 
 def test_a_stack_whose_rows_are_all_satisfied_commands_nothing() -> None:

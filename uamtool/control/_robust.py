@@ -51,7 +51,7 @@ def solve_robust(J: Array, Jb: Array, r: Array, sizes: list[int], w: Array, *, k
     n = J.shape[1]
     if scale is not None:
         J = J * scale
-    if use_gram and sizes[0] <= 2 and (keep is None or all(keep)) and all(sz == 1 for sz in sizes[1:]):
+    if use_gram and (keep is None or all(keep)) and all(sz == 1 for sz in sizes[1:]):
         fast = _gram_full_rank(J, Jb, r, sizes[0], w, ss, ncomp, clamp, eps, dmax, rtol)
         if fast is not None:
             v, infos_fast = fast
@@ -279,8 +279,8 @@ def _solve_gram(Jn: Array, Jbn: Array, rn: list[float], inv: list[float], sizes:
 def _gram_full_rank(J: Array, Jbar: Array, r: Array, mu0: int, w: Array, ss: bool, ncomp: int,
                     clamp: float | None, eps: float, dmax: float, rtol: float
                     ) -> tuple[Array, list[RobustLevelInfo]] | None:
-    """:func:`_solve_gram` for the common case: every row kept, a 1- or 2-row main level, scalar
-    lower levels and a positive-definite Gram matrix; None otherwise.
+    """:func:`_solve_gram` for the common case: every row kept, scalar lower levels and a
+    positive-definite Gram matrix; None otherwise.
 
     Works on the unnormalised rows: with ``D = diag(1/||J_a||)``, the Cholesky factor of the
     normalised Gram matrix is ``D L`` where ``J J^T = L L^T``, so the row normalisation of
@@ -305,18 +305,20 @@ def _gram_full_rank(J: Array, Jbar: Array, r: Array, mu0: int, w: Array, ss: boo
     Jb = [[x * da, y * da] for (x, y), da in zip(Jbar.tolist(), dn, strict=True)]
     A = J
     comp = ncomp > 0
-    # level 0 (1 or 2 rows): beta_0 = L0^-1 r0, Gamma_0 = L0^-1 Jbar_0
-    l00 = L[0][0]
-    beta = [rn[0] / l00]
-    gam = [(Jb[0][0] / l00, Jb[0][1] / l00) if comp else (0.0, 0.0)]
-    if mu0 == 2:
-        l10, l11 = L[1][0], L[1][1]
-        beta.append((rn[1] - l10 * beta[0]) / l11)
-        gam.append(((Jb[1][0] - l10 * gam[0][0]) / l11, (Jb[1][1] - l10 * gam[0][1]) / l11) if comp else (0.0, 0.0))
-        smin = _smallest_singular_value(L, [0, 1])
-        infos = [RobustLevelInfo(2, 2, smin, False, False, math.sqrt(beta[0] ** 2 + beta[1] ** 2))]
-    else:
-        infos = [RobustLevelInfo(1, 1, l00, False, False, abs(beta[0]))]
+    # level 0 (mu0 rows): beta_0 = L0^-1 r0, Gamma_0 = L0^-1 Jbar_0 (forward substitution)
+    beta: list[float] = []
+    gam: list[tuple[float, float]] = []
+    for a in range(mu0):
+        La = L[a]
+        x, g1, g2 = rn[a], Jb[a][0], Jb[a][1]
+        for c in range(a):
+            x -= La[c] * beta[c]
+            g1 -= La[c] * gam[c][0]
+            g2 -= La[c] * gam[c][1]
+        beta.append(x / La[a])
+        gam.append((g1 / La[a], g2 / La[a]) if comp else (0.0, 0.0))
+    smin = _smallest_singular_value(L, list(range(mu0)))
+    infos = [RobustLevelInfo(mu0, mu0, smin, False, False, math.sqrt(sum(b * b for b in beta)))]
     for a in range(mu0, m):
         La = L[a]
         s = La[a]
