@@ -123,7 +123,7 @@ def run_dask(jobs: Sequence[Job], out: str, *, force: bool, scheduler: str, on_r
                               retries=0)
             futures.append(f)
             by_key[f.key] = j
-        for f in as_completed(futures):
+        for f in as_completed(futures, loop=client.loop):
             job = by_key[f.key]
             if f.status == "finished":
                 on_result(job, f.result())

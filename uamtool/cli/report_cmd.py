@@ -17,14 +17,14 @@ def register(app: typer.Typer) -> None:
 
 @reports_errors
 def report(
-    runs: Annotated[list[Path], typer.Argument(help="Run directories, or a multi-run folder (simulate --stack all).")],
+    runs: Annotated[list[Path], typer.Argument(help="Run directories, a multi-run folder (simulate --stack all) or a batch folder.")],
     out: Annotated[Path | None, typer.Option("--out", "-o", help="Output folder (default: the run folder when "
                                                                  "one is given, else ./report).")] = None,
     rerun: Annotated[bool, typer.Option("--rerun", help="Also write a Rerun recording (scene.rrd) per run.")] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the summary as one JSON document.")] = False,
 ) -> None:
     """Task outcomes, object pose-error statistics and timing of runs, as figures and report.html."""
-    from uamtool.report.html import build_report
+    from uamtool.report.batch import build_report  # run directories as in report.html, plus batch folders
 
     rep = build_report(list(runs), out, rerun=rerun)
     if as_json:
