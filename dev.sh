@@ -36,7 +36,7 @@ setup_venv
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 case "$cmd" in
   run)  exec .venv/bin/uamtool simulate "$@" ;;
-  test) exec .venv/bin/python -m pytest -n 2 "$@" ;;
+  test) exec .venv/bin/python -m pytest -n 2 --dist loadfile "$@" ;;
   setup) ;;
   *) echo "usage: ./dev.sh run|test|setup [ARGS...]" >&2; exit 2 ;;
 esac
