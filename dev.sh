@@ -3,7 +3,8 @@
 #   ./dev.sh run [ARGS...]   set everything up, then run the main job (uamtool simulate, defaults)
 #   ./dev.sh test [ARGS...]  set everything up, then run the whole test suite
 # Set-up is idempotent: a venv in .venv with the pinned packages (constraints.txt), and the
-# headless OpenGL libraries MuJoCo renders with (EGL, OSMesa) from the OS package manager.
+# headless OpenGL libraries MuJoCo renders with (EGL, OSMesa) and headless Chromium (the HTML
+# report test) from the OS package manager.
 set -euo pipefail
 cd "$(dirname "$0")"
 PY=${PYTHON:-python3.11}
@@ -14,7 +15,7 @@ setup_os() {
   local missing=""
   for p in $pkgs; do dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"; done
   [ -z "$missing" ] && return 0
-  echo "dev.sh: installing headless OpenGL libraries:$missing" >&2
+  echo "dev.sh: installing OS packages (headless OpenGL for MuJoCo, Chromium for the report test):$missing" >&2
   local sudo=""; [ "$(id -u)" = 0 ] || sudo="sudo"
   $sudo apt-get update -qq && $sudo apt-get install -y -qq --no-install-recommends $missing >/dev/null
 }
