@@ -242,3 +242,26 @@ def test_calib_extrinsics_with_a_bad_camera_yaml_fails_before_reading_the_log(ca
     res = run("calib", "extrinsics", logs["board"], "--topics", root / "topics.toml", "--pattern",
               "chessboard:9x6:0.025", "--camera", cam)
     assert res.exit_code == 2 and f"{cam}: camera_matrix says 3x3 but has 6 values" in res.stderr
+
+
+def test_detect_with_camera_and_size_prints_each_marker_pose(tmp_path):
+    from uamtool.geometry import rpy_to_matrix
+    from uamtool.vision import ObjectModel
+    from uamtool.vision.synthetic import render_markers
+
+    from .helpers import CAMERA, pose_error
+
+    model = ObjectModel.single_marker(7, 0.1)
+    T = make_transform(rpy_to_matrix([np.pi + 0.5, 0.2, 0.4]), [0.05, -0.03, 0.6])
+    img = tmp_path / "m.png"
+    cv2.imwrite(str(img), render_markers(CAMERA, model, T))
+    cam = tmp_path / "cam.yaml"
+    cam.write_text(CAMERA.to_yaml())
+    res = run("detect", img, "--camera", cam, "--size", 0.1, "--json")
+    assert res.exit_code == 0, res.output
+    m = json.loads(res.stdout)["images"][0]["markers"][0]
+    assert m["id"] == 7 and m["pose_ok"]
+    dt, dr = pose_error(T, np.array(m["T_cam_marker"]))
+    assert dt < 0.005 and dr < 1.0
+    res = run("detect", img, "--size", 0.1)
+    assert res.exit_code == 2 and "both --camera and --size" in res.stderr

@@ -51,9 +51,18 @@ def detect(
                                                    "(nmarkers, markersize, marker_i).")] = None,
     refinement: Annotated[str, typer.Option("--refine", help="Corner refinement: subpix, none, contour, "
                                             "apriltag.")] = "subpix",
+    camera: Annotated[Path | None, typer.Option("--camera", help="Intrinsics YAML (camera_info or OpenCV): "
+                                                "with --size, also print each marker's pose.")] = None,
+    size: Annotated[float | None, typer.Option("--size", help="Marker side (m), for the poses.")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON document.")] = False,
 ) -> None:
-    """Detect markers in IMAGE... and print, per image, each marker's id and its four corners (px)."""
+    """Detect markers in IMAGE... and print, per image, each marker's id and its four corners (px).
+
+    With --camera and --size, each marker's pose T_cam_marker (eqs. 2-3 with the marker as the
+    object; corners re-measured on its edges) is printed too, with ``ambiguous`` when the planar
+    pose cannot be told from its mirror solution.
+    """
+    from uamtool.errors import InputError
     from uamtool.vision.markers import MarkerDetector, dictionary_from_yaml
 
     if dict_file is not None:
@@ -63,12 +72,24 @@ def detect(
         d = dictionary
         dict_name = dictionary
     detector = MarkerDetector(d, refinement)
+    if (camera is None) != (size is None):
+        raise InputError("marker poses need both --camera and --size")
+    if size is not None and not size > 0:
+        raise InputError(f"--size must be > 0 (the marker side in m), got {size}")
+    cam = None
+    if camera is not None:
+        from uamtool.vision import PinholeCamera
+
+        cam = PinholeCamera.from_yaml(read_text(camera, "camera calibration"), str(camera))
     loaded = [(p, read_image(p)) for p in images]  # every file is checked before any output
     results = []
     for path, img in loaded:
         dets = detector.detect(img)
+        markers = dets.to_dict()
+        if cam is not None and size is not None:
+            _add_poses(markers, dets, img, cam, size)
         results.append({"image": str(path), "width": int(img.shape[1]), "height": int(img.shape[0]),
-                        "n_markers": len(dets), "markers": dets.to_dict()})
+                        "n_markers": len(dets), "markers": markers})
     if as_json:
         print(json.dumps({"dictionary": dict_name, "refinement": refinement, "images": results}, indent=2))
         return
@@ -77,3 +98,22 @@ def detect(
         for m in r["markers"]:
             corners = " ".join(f"({u:.2f},{v:.2f})" for u, v in m["corners"])
             print(f"  id {m['id']:>4}  {corners}")
+            if "T_cam_marker" in m:
+                t = m["T_cam_marker"]
+                flag = "" if m["pose_ok"] else f"  ({m['pose_reason']})"
+                print(f"           t_cam_marker = ({t[0][3]:.4f}, {t[1][3]:.4f}, {t[2][3]:.4f}) m{flag}")
+
+
+def _add_poses(markers: list[dict[str, Any]], dets: Any, img: Any, cam: Any, size: float) -> None:
+    """Single-marker pose of every detection (the marker frame is the object frame)."""
+    from uamtool.vision import ObjectModel
+    from uamtool.vision.markers import MarkerDetections
+    from uamtool.vision.pose import estimate_object_pose
+
+    for m, marker_id, corners in zip(markers, dets.ids, dets.corners):
+        model = ObjectModel.single_marker(int(marker_id), size)
+        pose = estimate_object_pose(model, cam, MarkerDetections.from_arrays([marker_id], corners[None]), image=img)
+        m["T_cam_marker"] = [[round(float(v), 6) for v in row] for row in pose.T_cam_obj]
+        m["pose_ok"] = pose.ok
+        m["pose_reason"] = pose.reason
+        m["rms_px"] = None if pose.rms_px != pose.rms_px else round(pose.rms_px, 4)
