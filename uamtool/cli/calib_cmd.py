@@ -141,7 +141,8 @@ def _target(pattern: str | None, obj: str | None) -> Any:
 
 
 def _extrinsics_for_log(log: Path, topics: Path | None, target: Any, camera: Path | None, method: str,
-                        min_rotation: float, every: int, target_stream: str) -> tuple[Any, Any]:
+                        min_rotation: float, every: int, target_stream: str, time_source: str | None = None,
+                        t_max_diff: float | None = None) -> tuple[Any, Any]:
     from uamtool.errors import InputError
     from uamtool.replay.calib_log import collect_views
     from uamtool.vision.calibration import calibrate_hand_eye
@@ -149,7 +150,8 @@ def _extrinsics_for_log(log: Path, topics: Path | None, target: Any, camera: Pat
     if not log.exists():
         raise InputError(f"{log}: no such log")
     cam = _load_camera(camera) if camera is not None else None
-    views = collect_views(log, topics, target=target, camera=cam, every=every, target_stream=target_stream)
+    views = collect_views(log, topics, target=target, camera=cam, every=every, target_stream=target_stream,
+                          time_source=time_source, t_max_diff=t_max_diff)
     from uamtool.errors import CalibrationError
 
     if len(views.T_cam_target) < 3:
@@ -227,6 +229,10 @@ def extrinsics(
     every: Annotated[int, typer.Option("--every", min=1, help="Use every n-th camera frame.")] = 1,
     target_stream: Annotated[str, typer.Option("--target-stream", help="Topic-map [groundtruth] name of a "
                                                "mocap-tracked target.")] = "target",
+    time_source: Annotated[str | None, typer.Option("--time-source", help="header or log (default: the topic "
+                                                    "map's).")] = None,
+    t_max_diff: Annotated[float | None, typer.Option("--t-max-diff", help="Largest image-to-mocap time gap (s) "
+                                                     "(default: the topic map's).")] = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Camera-to-body extrinsics T_body_cam from a log: hand-eye against mocap (all methods, spread, residuals)."""
@@ -234,7 +240,7 @@ def extrinsics(
     from uamtool.vision.calibration import extrinsics_to_yaml
 
     res, views = _extrinsics_for_log(log, topics, _target(pattern, obj), camera, method, min_rotation, every,
-                                     target_stream)
+                                     target_stream, time_source, t_max_diff)
     if out is not None:
         with atomic_write(out, encoding="utf-8") as f:
             f.write(extrinsics_to_yaml(res, f"from {log}"))
