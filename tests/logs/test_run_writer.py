@@ -104,3 +104,12 @@ def test_outputs_get_the_umask_mode_not_mkstemps_0600(tmp_path: Path) -> None:
     os.umask(mask)
     for name in ("manifest.json", "timeseries.parquet", "recording.mcap", "poses/estimate.tum"):
         assert stat.S_IMODE((tmp_path / "run" / name).stat().st_mode) == 0o666 & ~mask, name
+
+
+def test_manifest_is_strict_json_nan_becomes_null(tmp_path: Path) -> None:
+    with RunWriter(tmp_path / "run", kind="replay", config={"x": float("nan"), "v": np.array([1.0, np.inf])}):
+        pass
+    text = (tmp_path / "run" / "manifest.json").read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    m = json.loads(text)
+    assert m["config"] == {"x": None, "v": [1.0, None]}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import tempfile
 from collections.abc import Iterator
@@ -44,10 +45,26 @@ def atomic_write(path: str | Path, mode: str = "w", **kwargs: Any) -> Iterator[I
 
 
 def write_json(path: str | Path, doc: Any) -> None:
-    """Write a JSON document atomically (indented, UTF-8, trailing newline)."""
+    """Write a JSON document atomically (indented, UTF-8, trailing newline).
+
+    The output is strict JSON: NaN and infinities become ``null``; numpy arrays and scalars become
+    lists and numbers, paths strings.
+    """
     with atomic_write(path, encoding="utf-8") as f:
-        json.dump(doc, f, indent=2, sort_keys=False, default=_jsonable)
+        json.dump(_strict(doc), f, indent=2, sort_keys=False, default=_jsonable, allow_nan=False)
         f.write("\n")
+
+
+def _strict(obj: Any) -> Any:
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _strict(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_strict(v) for v in obj]
+    if hasattr(obj, "tolist") and not isinstance(obj, (str, bytes)):
+        return _strict(obj.tolist())
+    return obj
 
 
 def _jsonable(obj: Any) -> Any:

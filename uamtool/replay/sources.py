@@ -129,9 +129,11 @@ class RunningStats:
     def mean(self) -> float:
         return self.total / self.n if self.n else math.nan
 
-    def as_dict(self) -> dict[str, float | int]:
-        return {"n": self.n, "mean": self.mean, "min": self.lo if self.n else math.nan,
-                "max": self.hi if self.n else math.nan}
+    def as_dict(self) -> dict[str, float | int | None]:
+        """``{"n", "mean", "min", "max"}``; the statistics are None when there were no values."""
+        if not self.n:
+            return {"n": 0, "mean": None, "min": None, "max": None}
+        return {"n": self.n, "mean": self.mean, "min": self.lo, "max": self.hi}
 
 
 @dataclass
