@@ -2,13 +2,32 @@
 and the mission phases, behind one :class:`Controller` called once per camera frame.
 
 Pure: arrays and dataclasses in, arrays and dataclasses out (no I/O).
+
+* :mod:`uamtool.control.tasks`: one class per task, ``evaluate(model, state, **measurements) ->
+  TaskValue`` with the corrected Jacobians of MATH.md S.2 (the reference implementation).
+* :func:`priority_velocity` / :func:`solve_priority` with :class:`Level`: the law, ``mode="exact"``
+  (eqs. 13-16 literally) or ``"robust"`` (MATH.md S.3.4-S.3.8), ``variant="paper"`` or
+  ``"siciliano-slotine"``; :func:`solve_stacked` takes the levels already stacked.
+* :class:`Hysteresis`, :class:`SmoothTransition` (eq. 17), :class:`TaskStackManager`,
+  :class:`MissionPhases`: the state machines of MATH.md S.4.
+* :class:`Controller` (configured by :class:`ControllerConfig`, returns :class:`ControlOutput`):
+  what the simulator and the replay call; it evaluates the tasks with :class:`TaskKernel`, the
+  fused equivalent of the task classes.
 """
 
 from uamtool.control import tasks
 from uamtool.control.config import STACK_PRESETS, ControllerConfig
 from uamtool.control.controller import Controller
 from uamtool.control.hysteresis import Hysteresis
-from uamtool.control.law import Level, LevelDiagnostics, PriorityResult, priority_velocity, solve_priority
+from uamtool.control.kernel import KernelValues, TaskKernel
+from uamtool.control.law import (
+    Level,
+    LevelDiagnostics,
+    PriorityResult,
+    priority_velocity,
+    solve_priority,
+    solve_stacked,
+)
 from uamtool.control.output import ControlOutput
 from uamtool.control.phases import MissionPhases, PhaseTarget
 from uamtool.control.stack import StackLayout, TaskStackManager
@@ -20,6 +39,7 @@ __all__ = [
     "Controller",
     "ControllerConfig",
     "Hysteresis",
+    "KernelValues",
     "Level",
     "LevelDiagnostics",
     "MissionPhases",
@@ -27,8 +47,10 @@ __all__ = [
     "PriorityResult",
     "SmoothTransition",
     "StackLayout",
+    "TaskKernel",
     "TaskStackManager",
     "priority_velocity",
     "solve_priority",
+    "solve_stacked",
     "tasks",
 ]

@@ -54,7 +54,25 @@ class Controller:
     command decays smoothly to zero (hover, arm still) with eq. (17), the phase and the
     trajectory time are frozen, ``ControlOutput.hold`` is True and ``status`` says why; errors
     are still reported against the last known target. It resumes, again through (17), on the
-    first frame with a pose.
+    first frame with a pose. Without ``p_world_centroid`` the FoV task is left out of the stack
+    for that frame (its hysteresis state is kept) and ``e_s_norm`` is NaN.
+
+    Driver contract:
+
+    * Call :meth:`step` once per camera frame with non-decreasing ``t``; apply ``out.v`` with a
+      zero-order hold until the next frame. ``out.v = [o_b_dot (m/s, world), omega_z (rad/s,
+      about the world vertical), q_dot (rad/s)]``; an autopilot that wants body rates gets
+      ``omega_body* = R_b^T [varpi; omega_z]``.
+    * Record ``out.row()``: the control columns of ``timeseries.parquet`` (DESIGN.md) with the
+      exact names ``t, stack, phase, active_tasks, e_p_norm, e_o_norm, e_o_deg, e_s_norm,
+      e_g_norm, joint_limit_distance, cmd_vx..cmd_wz, cmd_dq1..cmd_dqN, vision_ok``.
+    * ``out.gripper_close`` (= ``out.done``) turns True on the frame the grasp (plug) is declared;
+      the controller keeps regulating the final pose afterwards. ``out.levels`` has the law's
+      per-level diagnostics, ``out.status`` a one-line summary.
+    * The final gripper pose is ``T_world_obj @ T_obj_grasp``, with ``T_obj_grasp`` from the
+      config or from the vehicle description's object ``config.object_name``.
+    * :meth:`reset` starts a new run; :meth:`set_order` changes the priorities at run time.
+      One instance per vehicle and run; not thread-safe.
 
     Args:
         model: the vehicle (:meth:`UamModel.default` is the Section VI quadrotor).
