@@ -222,8 +222,8 @@ def _vec(v: Any) -> np.ndarray:
 
 def imu_from_msg(msg: Any, log_ns: int) -> ImuSample:
     """``sensor_msgs/Imu`` to :class:`ImuSample` (the attitude only when its covariance[0] != -1)."""
-    cov = np.asarray(msg.orientation_covariance, dtype=float)
-    q = None if cov.size and cov[0] == -1.0 else _q_wxyz(msg.orientation)
+    cov = msg.orientation_covariance
+    q = None if len(cov) and cov[0] == -1.0 else _q_wxyz(msg.orientation)
     if q is not None and not quat_is_valid(q):
         q = None
     return ImuSample(stamp_ns=header_stamp_ns(msg) or 0, log_ns=log_ns, omega_body=_vec(msg.angular_velocity),

@@ -436,6 +436,8 @@ class LogSource:
         self._buffers: dict[str, _Buffer] = {k: _Buffer(k) for hs in handlers.values() for k, _ in hs
                                              if k not in ("camera", "info")}
         self._last_t: dict[str, int] = {}
+        self._modes: dict[str, str] = {}
+        self._waited = [b for k, b in self._buffers.items() if self._mode(k) == "interpolate"]
         self._camera_info: M.CameraInfo | None = None
         self._twist_log_stamp: tuple[int, int] | None = None
         self._first_t: int | None = None
@@ -555,13 +557,16 @@ class LogSource:
             raise AssertionError(key)
         for t, s in samples:
             stamp = getattr(s, "stamp_ns", None) if key != "control_state" else None
-            self._check_monotonic(f"{topic} ({ps.parent}->{ps.child})" if ps and ps.child else topic, t)
+            self._check_monotonic(f"{topic} ({ps.parent}->{ps.child})" if ps is not None and ps.child else topic, t)
             if key != "control_state" and not key.startswith("command.array"):
                 self._latency(topic, stamp, log_ns)
             buf.add(t, s)
 
     def _mode(self, key: str) -> str:
-        return self.association[key.split(".")[0] if key != "control_state" else "command"]
+        mode = self._modes.get(key)
+        if mode is None:
+            mode = self._modes[key] = self.association[key.split(".")[0] if key != "control_state" else "command"]
+        return mode
 
     def _ready(self, p: _Pending, log_now: int) -> bool:
         if self._camera_info is None and self.calibration is None:
@@ -570,8 +575,11 @@ class LogSource:
             return False  # messages logged at the frame's own log time may still come
         if log_now > p.log_ns + self.wait_ns:
             return True
-        return all(b.latest_t is not None and b.latest_t >= p.t for k, b in self._buffers.items()
-                   if self._mode(k) == "interpolate")
+        t = p.t
+        for b in self._waited:
+            if not b.times or b.times[-1] < t:
+                return False
+        return True
 
     def _prune(self, pending: deque[_Pending]) -> None:
         marks = [m for m in (pending[0].t_prev if pending else self._emitted_prev,
