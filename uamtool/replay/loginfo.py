@@ -99,14 +99,17 @@ class LogInfo:
                  f"{dur:.3f} s" + (f" (log time {self.start:.3f} .. {self.end:.3f} s)" if self.start is not None else "")]
         w = max([len(t.topic) for t in self.topics] + [5])
         wt = max([len(t.msgtype) for t in self.topics] + [4])
-        lines.append(f"{'topic':<{w}}  {'type':<{wt}}  {'count':>7}  {'span s':>8}  {'rate Hz min/mean/max':>22}  gaps")
+        lines.append(f"{'topic':<{w}}  {'type':<{wt}}  {'count':>7}  {'span s':>8}  {'rate Hz min/mean/max':>22}  gaps"
+                     "  log-header s")
 
         def f(x: float | None) -> str:
             return "-" if x is None or not math.isfinite(x) else f"{x:.1f}"
 
         for t in self.topics:
             rate = f"{f(t.rate_min)}/{f(t.rate_mean)}/{f(t.rate_max)}"
-            lines.append(f"{t.topic:<{w}}  {t.msgtype:<{wt}}  {t.count:>7}  {t.span:>8.3f}  {rate:>22}  {t.n_gaps}")
+            lat = "-" if t.latency_median is None else f"{t.latency_median:.6f}"
+            lines.append(f"{t.topic:<{w}}  {t.msgtype:<{wt}}  {t.count:>7}  {t.span:>8.3f}  {rate:>22}  {t.n_gaps:>4}"
+                         f"  {lat:>12}")
             if t.tf_pairs:
                 pairs = ", ".join(f"{k} ×{v}" for k, v in list(t.tf_pairs.items())[:12])
                 more = f" (+{len(t.tf_pairs) - 12} more)" if len(t.tf_pairs) > 12 else ""
