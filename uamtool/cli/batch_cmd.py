@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -79,7 +80,20 @@ def batch(
         print(f"{len(spec.jobs)} jobs -> {out}")
         return
 
-    result = _run_with_progress(run_batch, spec, out, workers, scheduler, force)
+    import signal
+
+    def _terminate(_signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt  # a CI runner's cancel (SIGTERM) stops the batch like Ctrl-C
+
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        result = _run_with_progress(run_batch, spec, out, workers, scheduler, force)
+    except KeyboardInterrupt:
+        print(f"{out}: interrupted; the finished jobs are kept, re-run the same command to run the rest",
+              file=sys.stderr)
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     n = len(spec.jobs)
     print(f"{out}: {result.count('complete')} of {n} jobs complete ({result.skipped} skipped as already complete), "
           f"{result.count('failed')} failed, {result.wall_s:.1f} s; summary: {out / 'summary.md'}")
