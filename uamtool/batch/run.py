@@ -92,6 +92,8 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None, s
         raise
     finally:
         for job in spec.jobs:
+            if job.id not in res.results and (late := read_result(job, out)) is not None:
+                res.results[job.id] = {**late, "this_run": "ran"}  # finished in its worker, result not back yet
             if job.id not in res.results:
                 reason = "interrupted before it finished" if res.interrupted else "not run"
                 res.results[job.id] = {"job": job.id, "status": "interrupted", "this_run": "ran", "reason": reason,

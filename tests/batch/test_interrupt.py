@@ -1,0 +1,86 @@
+"""Stopping a batch midway (Ctrl-C on the terminal's process group, or a CI runner's SIGTERM to the command)
+keeps every finished run; the same command run again finishes only the missing jobs."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from .helpers import write
+
+N_JOBS = 6
+SWEEP = f"""name = "stop"
+[[simulate]]
+name = "seeds"
+scenario = "grasp"
+vision = "ideal"
+record = false
+[simulate.set]
+duration = 2.5
+[simulate.sweep]
+seed = "range({N_JOBS})"
+"""
+
+
+def _complete(out: Path) -> dict[str, str]:
+    """Job id -> the ``end`` stamp of its complete manifest."""
+    done = {}
+    for m in (out / "jobs").glob("*/manifest.json"):
+        try:
+            doc = json.loads(m.read_text())
+        except json.JSONDecodeError:  # never: manifests are written atomically
+            raise AssertionError(f"{m} is not whole") from None
+        if doc.get("status") == "complete":
+            done[m.parent.name] = doc["end"]
+    return done
+
+
+def _cli(*args: str, **kw) -> subprocess.Popen:
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    return subprocess.Popen([sys.executable, "-m", "uamtool", "-q", "batch", *args], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, **kw)
+
+
+@pytest.mark.parametrize("how", ["ctrl-c", "sigterm"])
+def test_stopping_midway_keeps_finished_runs_and_a_rerun_finishes_only_the_missing_jobs(tmp_path, how):
+    batch = write(tmp_path / "stop.toml", SWEEP)
+    out = tmp_path / "out"
+    proc = _cli(str(batch), "--out", str(out), "--workers", "1", start_new_session=True)
+    deadline = time.monotonic() + 120
+    while len(_complete(out)) < 2 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert proc.poll() is None, f"the batch ended before it could be stopped: {proc.communicate()}"
+    if how == "ctrl-c":
+        os.killpg(proc.pid, signal.SIGINT)  # what the terminal sends: every process of the group
+    else:
+        proc.send_signal(signal.SIGTERM)  # what a CI runner sends: the command only
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted; the finished jobs are kept" in err
+    finished = _complete(out)
+    assert 2 <= len(finished) < N_JOBS, finished
+    summary = pd.read_parquet(out / "summary.parquet")
+    status = dict(zip(summary["job"], summary["status"]))
+    assert {j for j, s in status.items() if s == "complete"} == set(finished)
+    assert all(s == "interrupted" for j, s in status.items() if j not in finished)
+    assert json.loads((out / "manifest.json").read_text())["status"] == "failed"
+
+    again = _cli(str(batch), "--out", str(out), "--workers", "1")
+    stdout, err = again.communicate(timeout=300)
+    assert again.returncode == 0, err
+    assert f"{N_JOBS} of {N_JOBS} jobs complete ({len(finished)} skipped as already complete)" in stdout
+    summary = pd.read_parquet(out / "summary.parquet")
+    ran = dict(zip(summary["job"], summary["this_run"]))
+    assert {j for j, r in ran.items() if r == "skipped"} == set(finished)
+    assert (summary["status"] == "complete").all()
+    after = _complete(out)
+    assert all(after[j] == end for j, end in finished.items()), "a finished run was redone"
+    assert not list(out.rglob("*.part")), "no half-written file is left behind"
