@@ -58,8 +58,11 @@ class BatchResult:
 
 
 def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None, scheduler: str | None = None,
-              force: bool = False, progress: Progress | None = None) -> BatchResult:
-    """Run the jobs of ``spec`` into the batch folder ``out`` (see the module docstring)."""
+              force: bool = False, progress: Progress | None = None, scheduler_timeout: float = 10.0) -> BatchResult:
+    """Run the jobs of ``spec`` into the batch folder ``out`` (see the module docstring).
+
+    ``scheduler_timeout`` (s) bounds the wait for the Dask scheduler to answer.
+    """
     from uamtool.record.files import write_json
 
     out = Path(out).resolve()
@@ -84,7 +87,7 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None, s
     try:
         if todo:
             if scheduler:
-                run_dask(todo, str(out), force=force, scheduler=scheduler, on_result=done)
+                run_dask(todo, str(out), force=force, scheduler=scheduler, on_result=done, timeout_s=scheduler_timeout)
             else:
                 run_local(todo, str(out), force=force, workers=workers or default_workers(), on_result=done)
     except KeyboardInterrupt:

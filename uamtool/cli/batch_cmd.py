@@ -25,6 +25,8 @@ def batch(
                                                 "(default: the CPU cores).")] = None,
     scheduler: Annotated[str | None, typer.Option("--scheduler", help="Run on the Dask cluster at tcp://HOST:PORT "
                                                   "(needs uamtool[dask]; shared file system).")] = None,
+    scheduler_timeout: Annotated[float, typer.Option("--scheduler-timeout", min=0.1, help="Seconds to wait for the "
+                                                     "Dask scheduler to answer.")] = 10.0,
     force: Annotated[bool, typer.Option("--force", help="Run complete jobs again.")] = False,
     check: Annotated[Path | None, typer.Option("--check", help="Thresholds TOML: exit 3 when a job breaks one "
                                                "(or failed); writes JUnit XML.")] = None,
@@ -87,7 +89,7 @@ def batch(
 
     previous = signal.signal(signal.SIGTERM, _terminate)
     try:
-        result = _run_with_progress(run_batch, spec, out, workers, scheduler, force)
+        result = _run_with_progress(run_batch, spec, out, workers, scheduler, force, scheduler_timeout)
     except KeyboardInterrupt:
         print(f"{out}: interrupted; the finished jobs are kept, re-run the same command to run the rest",
               file=sys.stderr)
@@ -116,9 +118,10 @@ def batch(
         raise UamtoolError(f"batch: {len(result.failed)} of {n} jobs failed (see {out / 'summary.md'})")
 
 
-def _run_with_progress(fn, spec, out, workers, scheduler, force):  # noqa: ANN001, ANN202
+def _run_with_progress(fn, spec, out, workers, scheduler, force, scheduler_timeout):  # noqa: ANN001, ANN202
+    kw = dict(workers=workers, scheduler=scheduler, force=force, scheduler_timeout=scheduler_timeout)
     if not progress_enabled():
-        return fn(spec, out, workers=workers, scheduler=scheduler, force=force)
+        return fn(spec, out, **kw)
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, \
         TimeRemainingColumn
 
@@ -139,4 +142,4 @@ def _run_with_progress(fn, spec, out, workers, scheduler, force):  # noqa: ANN00
                 bar.console.print(f"[red]failed[/red] {escape(job.id)}: {escape(str(result['reason']))}",
                                   highlight=False)
 
-        return fn(spec, out, workers=workers, scheduler=scheduler, force=force, progress=progress)
+        return fn(spec, out, progress=progress, **kw)
