@@ -101,11 +101,13 @@ class TaskKernel:
             T_world_ee: (4, 4) measured gripper pose for e_p and e_o, or None (kinematics).
         """
         f = task_frame(self.model, state)
+        # columns of f.vectors: R_world_ee (0:3) | r_e | r_g | t_cam | R_world_cam (6:9)
+        V0, V1, V2 = f.vectors.tolist()
         ox, oy, oz = state.position.tolist()
-        rex, rey, rez = f.r_e.tolist()
+        rex, rey, rez = V0[3], V1[3], V2[3]
         px, py, pz = np.asarray(p_target, dtype=float).tolist()
         if T_world_ee is None:
-            Wl = f.R_world_ee.tolist()
+            Wl = [V0[0:3], V1[0:3], V2[0:3]]
             e_p = (px - ox - rex, py - oy - rey, pz - oz - rez)
         else:
             T_m = np.asarray(T_world_ee, dtype=float)
@@ -122,8 +124,8 @@ class TaskKernel:
             e_o, de = (-e_o[0], -e_o[1], -e_o[2]), -de
         e_c, fov_base = None, (0.0,) * 6
         if p_world_centroid is not None:
-            Rc = f.R_world_cam.tolist()
-            tx, ty, tz = f.t_cam.tolist()
+            Rc = [V0[6:9], V1[6:9], V2[6:9]]
+            tx, ty, tz = V0[5], V1[5], V2[5]
             qx, qy, qz = np.asarray(p_world_centroid, dtype=float).tolist()
             dx, dy, dz = qx - ox - tx, qy - oy - ty, qz - oz - tz
             cx = Rc[0][0] * dx + Rc[1][0] * dy + Rc[2][0] * dz
@@ -140,7 +142,7 @@ class TaskKernel:
             fov_base = (gb[0], gb[1], gb[2], go[0] + ty * gb[2] - tz * gb[1], go[1] + tz * gb[0] - tx * gb[2],
                         go[2] + tx * gb[1] - ty * gb[0])
             e_c = (ex, ey)
-        rgx, rgy, rgz = f.r_g.tolist()
+        rgx, rgy, rgz = V0[4], V1[4], V2[4]
         e_q = self.q_mid - state.q
         d = 0.5 - np.abs(e_q) / self.range
         e_o_norm = math.sqrt(e_o[0] * e_o[0] + e_o[1] * e_o[1] + e_o[2] * e_o[2])

@@ -93,6 +93,7 @@ class TaskFrame(NamedTuple):
         R_world_ee: (3, 3) ``R_b R_e^b`` (kinematic gripper orientation).
         R_world_cam: (3, 3) ``R_c = R_b R_bc``.
         arm_blocks: (9, nu) ``[J_qP; J_qO; J_g]`` stacked (the three above are views of it).
+        vectors: (3, 9) ``[R_world_ee | r_e | r_g | t_cam | R_world_cam]`` (the others are views).
     """
 
     R_world_body: Array
@@ -106,6 +107,7 @@ class TaskFrame(NamedTuple):
     R_world_ee: Array
     R_world_cam: Array
     arm_blocks: Array
+    vectors: Array
 
 
 _cache: dict[int, tuple[bytes, TaskFrame]] = {}
@@ -139,6 +141,6 @@ def task_frame(model: UamModel, state: UamState) -> TaskFrame:
     # vectors and rotations: R @ [R_e^b, o_e^b | p_g^b | t_bc, R_bc]
     V = R @ np.concatenate((arm.T_body_ee[0:3], arm.p_body_cog[:, None], cam), axis=1)
     frame = TaskFrame(R, arm, arm_blocks[0:3], arm_blocks[3:6], arm_blocks[6:9], V[:, 3], V[:, 4], V[:, 5],
-                      V[:, 0:3], V[:, 6:9], arm_blocks)
+                      V[:, 0:3], V[:, 6:9], arm_blocks, V)
     _cache[id(model)] = (key, frame)
     return frame
