@@ -62,7 +62,7 @@ def test_rendered_markers_are_detected_at_their_projected_corners():
     """The camera (pose and intrinsics) and the marker textures are consistent: OpenCV finds each corner within 1 px."""
     model = MODELS["section6-quadrotor"]
     desc = model.description
-    T_world_obj = make_transform(rotz(0.3), [0.15, 0.0, 0.3])
+    T_world_obj = make_transform(rotz(0.3), [0.15, -0.25, 0.3])  # beside the arm, which would hide a corner
     mm = build_world(desc, {"target": T_world_obj}).compile()
     d = mujoco.MjData(mm)
     state = UamState([0, 0, 1.0], [0.05, -0.03, 0.2], [0.0, 60.0 * np.pi / 180, 0.0, 0.0, 0.0, 0.0])
