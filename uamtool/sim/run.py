@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -36,20 +37,19 @@ def simulate(scenario: Scenario, stacks: Sequence[str], out: str | Path, *, visi
                        dof=sim.model.dof) as run:
             rec = run.recorder(metadata={"scenario": scenario.name, "stack": label, "seed": str(seed), "vision": vision}) \
                 if record else None
-            scene = None
-            if rerun:
-                from uamtool.viz import SceneLogger
+            with contextlib.ExitStack() as scene_stack:
+                scene = None
+                if rerun:
+                    from uamtool.viz import SceneLogger
 
-                scene = SceneLogger(run_dir / "scene.rrd", sim.model)
-            sink = RunSink(sim, run, rec, scene)
+                    scene = scene_stack.enter_context(SceneLogger(run_dir / "scene.rrd", sim.model, stack=label))
+                sink = RunSink(sim, run, rec, scene)
 
-            def tick(t: float, _frame_wall_s: float, label: str = label) -> None:
-                if progress is not None:
-                    progress(label, t, scenario.duration)
+                def tick(t: float, _frame_wall_s: float, label: str = label) -> None:
+                    if progress is not None:
+                        progress(label, t, scenario.duration)
 
-            summary = sim.run(sink, tick)
-            if scene is not None:
-                scene.close()
+                summary = sim.run(sink, tick)  # on an exception the scene is aborted, the run marked failed
             if record:
                 with atomic_write(run_dir / "topics.toml", encoding="utf-8") as f:
                     f.write(replay_topic_map(scenario, label))
