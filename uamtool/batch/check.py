@@ -154,7 +154,9 @@ def evaluate(rows: list[dict[str, Any]], thresholds: list[Threshold]) -> list[Jo
             verdicts.append(v)
             continue
         if kind == "calib_check" and (_is_na(row.get("calib_passed")) or not row.get("calib_passed")):
-            v.failures.append(f"calibration out of tolerance ({row.get('reason') or 'see the job manifest'})")
+            why = row.get("reason")
+            v.failures.append(f"calibration {why}" if isinstance(why, str) and why else
+                              "calibration out of tolerance (see the job's manifest.json)")
         for th in thresholds:
             if th.kind not in ("all", kind):
                 continue
