@@ -209,9 +209,11 @@ def test_gram_path_equals_the_per_level_svd_path(cases: list[tuple[list[Level], 
         J, Jb, r = rng.normal(size=(9, 10)), rng.normal(size=(9, 2)), rng.normal(size=9)
         kw = {"keep": None, "scale": scale, "ss": False, "ncomp": 1, "clamp": 0.1, "eps": 0.05, "dmax": 0.05,
               "rtol": 1e-10}
-        a, _ = solve_robust(J, Jb, r, [6, 1, 1, 1], np.array([0.1, -0.2]), **kw)  # type: ignore[arg-type]
-        b, _ = solve_robust(J, Jb, r, [6, 1, 1, 1], np.array([0.1, -0.2]), use_gram=False, **kw)  # type: ignore[arg-type]
+        a, ia = solve_robust(J, Jb, r, [6, 1, 1, 1], np.array([0.1, -0.2]), **kw)  # type: ignore[arg-type]
+        b, ib = solve_robust(J, Jb, r, [6, 1, 1, 1], np.array([0.1, -0.2]), use_gram=False, **kw)  # type: ignore[arg-type]
         np.testing.assert_allclose(a, b, atol=1e-9)
+        smin = ia[0].sigma_min() if callable(ia[0].sigma_min) else ia[0].sigma_min
+        assert abs(smin - float(ib[0].sigma_min)) < 1e-8
 
 
 def test_a_stack_whose_rows_are_all_satisfied_commands_nothing() -> None:

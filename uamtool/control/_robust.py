@@ -11,7 +11,9 @@ ones an SVD.
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -22,11 +24,11 @@ __all__ = ["RobustLevelInfo", "solve_robust"]
 
 
 class RobustLevelInfo(NamedTuple):
-    """Per-level facts gathered by :func:`solve_robust`."""
+    """Per-level facts gathered by :func:`solve_robust` (``sigma_min`` may be a deferred callable)."""
 
     rows: int
     rank: int
-    sigma_min: float
+    sigma_min: float | Callable[[], float]
     damped: bool
     clamped: bool
     contribution_norm: float
@@ -317,7 +319,11 @@ def _gram_full_rank(J: Array, Jbar: Array, r: Array, mu0: int, w: Array, ss: boo
             g2 -= La[c] * gam[c][1]
         beta.append(x / La[a])
         gam.append((g1 / La[a], g2 / La[a]) if comp else (0.0, 0.0))
-    smin = _smallest_singular_value(L, list(range(mu0)))
+    smin: float | Callable[[], float]
+    if mu0 <= 2:
+        smin = _smallest_singular_value(L, list(range(mu0)))
+    else:  # an SVD: computed only if the diagnostics are read
+        smin = functools.partial(_smallest_singular_value, [row[:mu0] for row in L[:mu0]], list(range(mu0)))
     infos = [RobustLevelInfo(mu0, mu0, smin, False, False, math.sqrt(sum(b * b for b in beta)))]
     for a in range(mu0, m):
         La = L[a]

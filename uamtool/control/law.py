@@ -146,7 +146,8 @@ def _diagnostics(J: Array, Jbar: Array, rate: Array, sizes: list[int], w: Array,
     diags = []
     row = 0
     for i, (size, info) in enumerate(zip(sizes, infos, strict=True)):
-        diags.append(LevelDiagnostics("" if names is None else names[i], info.rows, info.rank, info.sigma_min,
+        smin = info.sigma_min() if callable(info.sigma_min) else info.sigma_min
+        diags.append(LevelDiagnostics("" if names is None else names[i], info.rows, info.rank, smin,
                                       rate[row:row + size], achieved[row:row + size], info.damped, info.clamped,
                                       info.contribution_norm))
         row += size
