@@ -113,12 +113,17 @@ class FlightController:
         ah = np.hypot(a[0], a[1])
         if ah > a_h_max:
             a[:2] *= a_h_max / ah
-        F = self.mass * (a + np.array([0.0, 0.0, GRAVITY]))
-        b3 = F / np.linalg.norm(F)
-        b1c = np.array([math.cos(self.yaw_ref), math.sin(self.yaw_ref), 0.0])
-        b2 = np.cross(b3, b1c)
-        b2 /= np.linalg.norm(b2)
-        self.R_des = np.column_stack([np.cross(b2, b3), b2, b3])
+        # desired attitude (Lee et al.): b3 along the thrust vector, b1 towards the yaw reference
+        fx, fy, fz = (self.mass * float(a[0]), self.mass * float(a[1]), self.mass * (float(a[2]) + GRAVITY))
+        nf = math.sqrt(fx * fx + fy * fy + fz * fz)
+        b3 = (fx / nf, fy / nf, fz / nf)
+        c, s = math.cos(self.yaw_ref), math.sin(self.yaw_ref)
+        b2 = (-b3[2] * s, b3[2] * c, b3[0] * s - b3[1] * c)  # b3 x (c, s, 0)
+        n2 = math.sqrt(b2[0] ** 2 + b2[1] ** 2 + b2[2] ** 2)
+        b2 = (b2[0] / n2, b2[1] / n2, b2[2] / n2)
+        b1 = (b2[1] * b3[2] - b2[2] * b3[1], b2[2] * b3[0] - b2[0] * b3[2], b2[0] * b3[1] - b2[1] * b3[0])
+        self.R_des = np.array([[b1[0], b2[0], b3[0]], [b1[1], b2[1], b3[1]], [b1[2], b2[2], b3[2]]])
+        F = np.array([fx, fy, fz])
         self.collective = float(F @ R[:, 2])
 
     def attitude_loop(self, R: Array, omega_body: Array, dt: float, torque_ff: Array | None = None) -> list[float]:

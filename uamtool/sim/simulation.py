@@ -178,11 +178,14 @@ class Simulation:
         last_output: Any = None
         done_at: float | None = None
         try:
+            imu, mocap, joints = self.imu, self.mocap, self.joints
             while plant.time < duration - 1e-9:
                 t = plant.time
-                truth = plant.truth()
-                self._sample_sensors(t, truth, sink)
-                if t + 1e-9 >= next_frame:
+                frame_due = t + 1e-9 >= next_frame
+                if frame_due or imu.due(t) or mocap.due(t) or joints.due(t):  # read the truth only when used
+                    truth = plant.truth()
+                    self._sample_sensors(t, truth, sink)
+                if frame_due:
                     w0 = time.perf_counter()
                     rec = self._frame(t, truth)
                     render_s += rec.wall_s
