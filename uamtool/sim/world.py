@@ -197,8 +197,9 @@ def build_world(
     xml = f"""<mujoco model={quoteattr(desc.name)}>
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{timestep:.17g}" integrator="implicitfast" gravity="0 0 -9.81"/>
+  <!-- offsamples=0: no multisample anti-aliasing, which halves the CPU (llvmpipe) render time -->
   <visual><global offwidth="{max(cam.width, 640)}" offheight="{max(cam.height, 480)}"/>
-    <quality shadowsize="0"/><headlight ambient="0.5 0.5 0.5" diffuse="0.4 0.4 0.4"/></visual>
+    <quality shadowsize="0" offsamples="0"/><headlight ambient="0.5 0.5 0.5" diffuse="0.4 0.4 0.4"/></visual>
   <asset>
     <texture name="floor" type="2d" builtin="checker" rgb1="0.55 0.55 0.5" rgb2="0.45 0.45 0.4" width="512" height="512"/>
     <material name="floor" texture="floor" texrepeat="10 10"/>
