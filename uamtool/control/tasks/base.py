@@ -111,7 +111,7 @@ class TaskFrame(NamedTuple):
 
 
 _cache: dict[int, tuple[bytes, TaskFrame]] = {}
-_camera_block: dict[int, Array] = {}
+_camera_block: dict[int, tuple[object, Array]] = {}
 
 
 def task_frame(model: UamModel, state: UamState) -> TaskFrame:
@@ -127,10 +127,14 @@ def task_frame(model: UamModel, state: UamState) -> TaskFrame:
     if hit is not None and hit[0] == key and hit[1].arm is arm:
         return hit[1]
     nu = arm.J_body_ee.shape[1]
-    cam = _camera_block.get(id(model.description))
-    if cam is None:
-        T_bc = model.description.camera.T_body_cam
-        cam = _camera_block[id(model.description)] = np.ascontiguousarray(np.c_[T_bc[0:3, 3:4], T_bc[0:3, 0:3]])
+    desc = model.description
+    cam_hit = _camera_block.get(id(desc))
+    if cam_hit is None or cam_hit[0] is not desc:
+        T_bc = desc.camera.T_body_cam
+        if len(_camera_block) > 32:
+            _camera_block.clear()
+        cam_hit = _camera_block[id(desc)] = (desc, np.ascontiguousarray(np.c_[T_bc[0:3, 3:4], T_bc[0:3, 0:3]]))
+    cam = cam_hit[1]
     phi, theta, psi = state.rpy.tolist()
     cf, sf, ct, st, cp, sp = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
     R = np.array([[cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf],
@@ -140,6 +144,8 @@ def task_frame(model: UamModel, state: UamState) -> TaskFrame:
     arm_blocks = (R @ np.concatenate((arm.J_body_ee, arm.J_body_cog)).reshape(3, 3, nu)).reshape(9, nu)
     # vectors and rotations: R @ [R_e^b, o_e^b | p_g^b | t_bc, R_bc]
     V = R @ np.concatenate((arm.T_body_ee[0:3], arm.p_body_cog[:, None], cam), axis=1)
+    if len(_cache) > 32:
+        _cache.clear()
     frame = TaskFrame(R, arm, arm_blocks[0:3], arm_blocks[3:6], arm_blocks[6:9], V[:, 3], V[:, 4], V[:, 5],
                       V[:, 0:3], V[:, 6:9], arm_blocks, V)
     _cache[id(model)] = (key, frame)

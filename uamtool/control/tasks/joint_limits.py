@@ -13,18 +13,23 @@ from uamtool.model import UamModel, UamState
 __all__ = ["JointLimit", "JointLimits", "joint_limit_distances"]
 
 
-_limits: dict[int, tuple[Array, Array, Array, Array]] = {}
+_limits: dict[int, tuple[object, tuple[Array, Array, Array, Array]]] = {}
 
 
 def _limits_of(model: UamModel) -> tuple[Array, Array, Array, Array]:
-    """``(q_L, q_H, q*, Lambda_L diagonal)`` of a model, cached per description."""
-    key = id(model.description)
-    hit = _limits.get(key)
-    if hit is None:
+    """``(q_L, q_H, q*, Lambda_L diagonal)`` of a model, cached per description object.
+
+    Entries hold their description, so a recycled ``id`` never returns another vehicle's limits.
+    """
+    desc = model.description
+    hit = _limits.get(id(desc))
+    if hit is None or hit[0] is not desc:
         lo, hi = model.joint_limits
-        hit = (lo, hi, 0.5 * (lo + hi), 1.0 / (hi - lo) ** 2)
-        _limits[key] = hit
-    return hit
+        if len(_limits) > 32:
+            _limits.clear()
+        hit = (desc, (lo, hi, 0.5 * (lo + hi), 1.0 / (hi - lo) ** 2))
+        _limits[id(desc)] = hit
+    return hit[1]
 
 
 def _weights(model: UamModel) -> tuple[Array, Array]:
