@@ -60,18 +60,6 @@ class KernelValues:
     e_s_norm: float
     e_g_norm: float
 
-    def sigma(self, name: str, mask: Array | None = None, w: Array | None = None) -> float:
-        """sigma of a scalar task (``joint_limits`` needs ``mask`` and the weights ``w``)."""
-        if name == "position":
-            return self.e_p[0] ** 2 + self.e_p[1] ** 2 + self.e_p[2] ** 2
-        if name == "orientation":
-            return self.e_o[0] ** 2 + self.e_o[1] ** 2 + self.e_o[2] ** 2
-        if name == "fov":
-            return math.nan if self.e_c is None else self.e_c[0] ** 2 + self.e_c[1] ** 2
-        if name == "cog":
-            return self.e_g[0] ** 2 + self.e_g[1] ** 2
-        raise KeyError(name)
-
 
 class TaskKernel:
     """Evaluate the tasks of a stack together (see the module docstring).
