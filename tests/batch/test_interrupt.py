@@ -84,3 +84,25 @@ def test_stopping_midway_keeps_finished_runs_and_a_rerun_finishes_only_the_missi
     after = _complete(out)
     assert all(after[j] == end for j, end in finished.items()), "a finished run was redone"
     assert not list(out.rglob("*.part")), "no half-written file is left behind"
+
+
+def test_a_worker_killed_midway_is_replaced_and_its_jobs_run_again(tmp_path):
+    """The OOM killer or a crash in a native library takes a worker down: the pool breaks, the jobs it held
+    run once more in a fresh pool, and the batch still completes."""
+    import psutil
+
+    batch = write(tmp_path / "stop.toml", SWEEP)
+    out = tmp_path / "out"
+    proc = _cli(str(batch), "--out", str(out), "--workers", "2")
+    deadline = time.monotonic() + 120
+    while not _complete(out) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    workers = [p for p in psutil.Process(proc.pid).children()
+               if "spawn_main" in " ".join(p.cmdline()) and "resource_tracker" not in " ".join(p.cmdline())]
+    assert len(workers) == 2 and proc.poll() is None, "two spawn workers are running jobs"
+    workers[0].kill()
+    stdout, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    assert f"{N_JOBS} of {N_JOBS} jobs complete" in stdout
+    summary = pd.read_parquet(out / "summary.parquet")
+    assert (summary["status"] == "complete").all() and len(summary) == N_JOBS

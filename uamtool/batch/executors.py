@@ -14,10 +14,11 @@ that was running is left incomplete (its manifest never says complete) and runs 
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import signal
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
@@ -39,13 +40,41 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
+#: One thread per worker process for the numeric libraries (what dask's nanny does by default): N workers on
+#: N cores, not N x cores threads. A variable the user set is kept.
+WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MUJOCO_GL": "egl"}
+
+
 def _worker_init() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
-    os.environ.setdefault("MUJOCO_GL", "egl")
+    try:
+        import cv2
+
+        cv2.setNumThreads(1)
+    except ImportError:  # pragma: no cover - opencv is a dependency
+        pass
 
 
-def _lost(job: Job, why: str) -> dict[str, Any]:
+@contextlib.contextmanager
+def _child_environment() -> Iterator[None]:
+    """Set :data:`WORKER_ENV` (where unset) while worker processes are started; restore it after."""
+    added = [k for k in WORKER_ENV if k not in os.environ]
+    os.environ.update({k: WORKER_ENV[k] for k in added})
+    try:
+        yield
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
+
+
+def _lost(job: Job, why: str, out: str) -> dict[str, Any]:
+    """The result of a job whose worker was lost: complete if its run finished first, else failed."""
+    from uamtool.batch.job import read_result
     from uamtool.batch.summary import failure_row
+
+    done = read_result(job, out)
+    if done is not None:
+        return {**done, "this_run": "ran"}
 
     reason = f"the worker running the job was lost ({why}); re-run the batch to retry it"
     return {"job": job.id, "status": "failed", "this_run": "ran", "reason": reason,
@@ -64,29 +93,36 @@ def run_local(jobs: Sequence[Job], out: str, *, force: bool, workers: int, on_re
     ctx = multiprocessing.get_context(start_method)
     pending = list(jobs)
     tries: dict[str, int] = {}
-    while pending:
-        retry: list[Job] = []
-        ex = ProcessPoolExecutor(max_workers=min(workers, len(pending)), mp_context=ctx, initializer=_worker_init)
-        futures: dict[Future[Any], Job] = {ex.submit(run_job, j.to_dict(), out, force): j for j in pending}
-        try:
-            not_done = set(futures)
-            while not_done:
-                done, not_done = wait(not_done, return_when=FIRST_COMPLETED)
-                for f in sorted(done, key=lambda f: futures[f].index):
-                    job = futures[f]
-                    exc = f.exception()
-                    if exc is None:
-                        on_result(job, f.result())
-                    elif isinstance(exc, BrokenProcessPool) and tries.get(job.id, 0) == 0:
-                        tries[job.id] = 1
-                        retry.append(job)
-                    else:
-                        on_result(job, _lost(job, f"{type(exc).__name__}: {exc}"))
-        except BaseException:
-            _stop(ex, futures)
-            raise
-        ex.shutdown(wait=True)
-        pending = sorted(retry, key=lambda j: j.index)
+    with _child_environment():
+        while pending:
+            pending = _pool_round(pending, out, force, workers, on_result, ctx, tries)
+
+
+def _pool_round(pending: list[Job], out: str, force: bool, workers: int, on_result: OnResult, ctx: Any,
+                tries: dict[str, int]) -> list[Job]:
+    """Run ``pending`` on one pool; returns the jobs to retry because the pool broke under them."""
+    retry: list[Job] = []
+    ex = ProcessPoolExecutor(max_workers=min(workers, len(pending)), mp_context=ctx, initializer=_worker_init)
+    futures: dict[Future[Any], Job] = {ex.submit(run_job, j.to_dict(), out, force): j for j in pending}
+    try:
+        not_done = set(futures)
+        while not_done:
+            done, not_done = wait(not_done, return_when=FIRST_COMPLETED)
+            for f in sorted(done, key=lambda f: futures[f].index):
+                job = futures[f]
+                exc = f.exception()
+                if exc is None:
+                    on_result(job, f.result())
+                elif isinstance(exc, BrokenProcessPool) and tries.get(job.id, 0) == 0:
+                    tries[job.id] = 1
+                    retry.append(job)
+                else:
+                    on_result(job, _lost(job, f"{type(exc).__name__}: {exc}", out))
+    except BaseException:
+        _stop(ex, futures)
+        raise
+    ex.shutdown(wait=True)
+    return sorted(retry, key=lambda j: j.index)
 
 
 def _stop(ex: ProcessPoolExecutor, futures: dict[Future[Any], Job]) -> None:
@@ -129,7 +165,7 @@ def run_dask(jobs: Sequence[Job], out: str, *, force: bool, scheduler: str, on_r
                 on_result(job, f.result())
             else:
                 exc = f.exception()
-                on_result(job, _lost(job, f"{type(exc).__name__}: {exc}"))
+                on_result(job, _lost(job, f"{type(exc).__name__}: {exc}", out))
     except BaseException:
         if futures:
             client.cancel(futures)
