@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 import xml.etree.ElementTree as ET
 
+from pathlib import Path
+
 import pandas as pd
 import pytest
 from typer.testing import CliRunner
@@ -158,3 +160,21 @@ def test_cli_check_on_the_batch_exits_3_with_one_junit_case_per_job(lab, tmp_pat
     assert suite.get("tests") == "17" and suite.get("errors") == "1" and suite.get("failures") == "0"
     (err,) = [c for c in cases if c.find("error") is not None]
     assert err.get("name") == "flights-corrupt" and "cannot read log" in err.find("error").get("message")
+
+
+SAMPLES = Path(__file__).resolve().parents[2] / "datasets"
+
+
+@pytest.mark.skipif(not (SAMPLES / "grasp-stack4").is_dir() or not (SAMPLES / "plug-stack4").is_dir(),
+                    reason="the sample recordings (datasets/regenerate.sh) are not there")
+def test_the_sample_recordings_mcap_and_ros1_bag_replay_in_one_batch(tmp_path):
+    from uamtool.batch import jobs_from_logs
+
+    spec = jobs_from_logs([str(SAMPLES / "*") + "/"], name="samples")
+    assert [j.id for j in spec.jobs] == ["replay-grasp-stack4", "replay-plug-stack4"]
+    res = run_batch(spec, tmp_path / "samples", workers=2)
+    df = res.table.set_index("job")
+    assert (df["status"] == "complete").all(), df["reason"].to_dict()
+    assert (df["final_e_p_norm"] < 0.01).all() and df["done"].all(), "both missions end done within 1 cm"
+    assert df.loc["replay-grasp-stack4", "cmd_diff_max"] < 1e-6, "the recorded commands are recomputed (MCAP)"
+    assert (df["pose_rmse_m"] < 0.01).all()

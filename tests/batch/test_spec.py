@@ -106,7 +106,11 @@ def test_log_globs_give_one_job_per_log_named_by_its_folder(flights):
     assert [j.id for j in spec.jobs][:4] == ["replay-flight-01", "replay-flight-02", "replay-flight-03",
                                              "replay-corrupt"]
     assert len(spec.jobs) == 9, "a log matched twice is one job"
-    with pytest.raises(InputError, match="matches no file"):
+    every_file = jobs_from_logs([str(flights / "logs" / "*" / "*")])
+    assert len(every_file.jobs) == 9, "a wildcard skips the topics.toml files beside the logs"
+    assert [j.id for j in jobs_from_logs([str(flights / "logs" / "flight-0*") + "/"]).jobs] == [
+        f"replay-flight-0{i}" for i in range(1, 9)], "a trailing / matches folders (their recording)"
+    with pytest.raises(InputError, match="matches no log"):
         jobs_from_logs([str(flights / "nothing-*.mcap")])
 
 

@@ -53,6 +53,7 @@ import glob
 import hashlib
 import itertools
 import json
+import os
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -216,10 +217,13 @@ def _paths(value: Any, base: Path, where: str) -> list[Path]:
         raise ConfigError(f"{where}: logs must be a glob or a list of globs, got {value!r}")
     out: list[Path] = []
     for pat in patterns:
-        full = pat if Path(pat).is_absolute() else str(base / pat)
+        full = pat if Path(pat).is_absolute() else os.path.join(base, pat)  # keeps a trailing "/" (folders only)
         hits = sorted(Path(p) for p in glob.glob(full, recursive=True))
+        if glob.has_magic(pat):  # a wildcard picks logs and folders, not the topic maps and notes beside them
+            hits = [h for h in hits if h.is_dir() or h.suffix.lower() in LOG_SUFFIXES]
         if not hits:
-            raise InputError(f"{where}: {pat!r} matches no file (relative to {base})")
+            raise InputError(f"{where}: {pat!r} matches no log ({', '.join(LOG_SUFFIXES)} file, ROS 2 bag or run "
+                             f"folder) relative to {base}")
         for h in hits:
             if h.is_dir() and not (h / "metadata.yaml").is_file():  # a run or dataset folder: its recording
                 rec = next((h / n for n in ("recording.mcap", "recording.bag") if (h / n).is_file()), None)
@@ -242,7 +246,7 @@ def _log_labels(logs: list[Path]) -> list[str]:
     while all(len(pp) > n + 1 and pp[n] == parts[0][n] for pp in parts):
         n += 1
     common = Path(*parts[0][:n]) if n else Path("/")
-    same_name = len({p.name for p in logs}) == 1  # e.g. */recording.mcap: the folders tell them apart
+    same_name = len({p.stem for p in logs}) == 1  # e.g. */recording.mcap: the folders tell them apart
     labels = []
     for p in logs:
         rel = p.relative_to(common)
