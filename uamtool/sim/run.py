@@ -94,7 +94,7 @@ def replay_topic_map(scenario: Scenario, stack: str) -> str:
         "control_state": {"topic": T.CONTROL_STATE},
         "groundtruth": {"base": T.GROUNDTRUTH_BASE, scenario.object: T.groundtruth_object(scenario.object)},
         # what the simulator's pipeline used: the last mocap and joint samples received, the mean gyro
-        "time": {"source": "log", "t_max_diff": 0.05,
+        "time": {"source": "log", "t_max_diff": 1.0 / scenario.model().description.camera.rate_hz,
                  "association": {"base_pose": "latest", "joints": "latest", "imu": "interpolate"}},
     })
     config = dataclasses.asdict(scenario.controller_config(stack))

@@ -22,7 +22,7 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from uamtool.geometry import Array, invert, make_transform, quat_to_matrix
+from uamtool.geometry import Array, invert, make_transform, matrix_to_quat, quat_to_matrix
 from uamtool.model import UamModel
 from uamtool.pipeline import FrameInputs, Pipeline, StepResult
 from uamtool.sim.plant import GroundTruth, Plant
@@ -113,6 +113,9 @@ class Simulation:
         self.imu: DelayedSensor[tuple[Array, Array]] = DelayedSensor(s.imu)
         self.mocap: DelayedSensor[Array] = DelayedSensor(s.mocap)
         self.joints: DelayedSensor[Array] = DelayedSensor(s.joints)
+        # The first camera frame comes one frame period in; its gyro mean is over (0, period], the
+        # window a replay uses too (topics.toml sets t_max_diff to the frame period): no sample at 0.
+        self.imu.next_sample = self.imu.period
         self.gyro_bias = self.rng.normal(0.0, s.imu.bias, 3) if s.imu.bias > 0 else np.zeros(3)
         self.frame_period = 1.0 / desc.camera.rate_hz
         self._renderer: Any = None
@@ -135,10 +138,12 @@ class Simulation:
         if self.mocap.due(t):
             p = truth.position + self.rng.normal(0.0, s.mocap.noise, 3)
             dR = _small_rotation(self.rng.normal(0.0, s.mocap.angle_noise, 3))
-            T = make_transform(dR @ truth.R_world_body, p)
+            # the pipeline gets the pose from the quaternion the recording stores: a replay sees the same bits
+            q = matrix_to_quat(dR @ truth.R_world_body)
+            T = make_transform(quat_to_matrix(q), p)
             self.mocap.push(t, T)
             if sink is not None:
-                sink.sensor("mocap", t, T)
+                sink.sensor("mocap", t, (p, q))
                 sink.sensor("groundtruth_base", t, make_transform(truth.R_world_body, truth.position))
         if self.joints.due(t):
             q = truth.q + self.rng.normal(0.0, s.joints.noise, truth.q.shape)
@@ -187,7 +192,8 @@ class Simulation:
                     self._sample_sensors(t, truth, sink)
                 if frame_due:
                     w0 = time.perf_counter()
-                    rec = self._frame(t, truth)
+                    # the pipeline sees the frame time as recorded (integer ns), as a replay will
+                    rec = self._frame(round(t * 1e9) / 1e9, truth)
                     render_s += rec.wall_s
                     plant.command(rec.result.command)
                     if rec.result.output.gripper_close and not plant.gripper_closed:
