@@ -21,13 +21,9 @@ def test_shipped_dataset_replays_and_recomputes_the_recorded_commands(name, log,
     assert res.returncode == 0, res.stderr
     ts = pd.read_parquet(tmp_path / "run" / "timeseries.parquet")
     assert len(ts) > 150 and ts.vision_ok.mean() > 0.9
-    # The recorded commands come back. test_replay.py checks the exact round trip (1e-9) of a
-    # fresh recording; these files were recorded by an earlier state of the code, and numerical
-    # refinements of the law since (e.g. a different inverse on a near-singular frame) move
-    # single commands, so this only checks that the replay agrees closely. Regenerate the files
-    # (datasets/regenerate.sh) after changing the control law.
-    assert (ts.cmd_diff_norm < 1e-6).mean() > 0.95
-    assert ts.cmd_diff_norm.max() < 0.05
+    # Same code, same inputs: the recorded commands come back exactly (regenerate the files with
+    # datasets/regenerate.sh after changing the control law, the vision or the simulator).
+    assert ts.cmd_diff_norm.max() < 1e-9
     assert ts.done.any()  # the recorded mission completed, and so does the replayed controller
 
 
