@@ -3,7 +3,7 @@
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_batch.py                     # 8 replays of datasets/grasp-stack4 per run
+    .venv/bin/python benchmarks/bench_batch.py                     # 12 replays of datasets/grasp-stack4 per run
     .venv/bin/python benchmarks/bench_batch.py --jobs 4 --quick    # smoke run (1 repetition)
     .venv/bin/python benchmarks/bench_batch.py --out results.json
 
@@ -13,7 +13,8 @@ folder) go through :func:`uamtool.batch.run_batch` three ways: a spawn process p
 start-up is not counted; the local pools' start-up is). The wall time of the whole batch gives
 jobs/minute; scaling = rate(2 workers) / rate(1 worker), 2.0 being perfect. Each configuration is run
 ``--repeat`` times (best kept), interleaved, and the load average is recorded next to each number
-because the machine may be shared.
+because the machine may be shared. "workers busy" is the job time over (wall time x workers): what is
+not busy is pool start-up (spawn + imports, in the local pools) and waiting for the last jobs.
 """
 
 from __future__ import annotations
@@ -54,15 +55,17 @@ def run_once(spec, out: Path, **kw) -> dict:  # noqa: ANN001
         raise SystemExit(f"{len(spec.jobs) - ok} job(s) failed: {[r['reason'] for r in res.failed]}")
     job_wall = sorted(float(r["row"]["wall_s"]) for r in res.results.values())
     frames = int(res.table["n_steps"].sum())
+    slots = kw.get("workers") or 2
     return {"wall_s": wall, "jobs_per_min": 60.0 * len(spec.jobs) / wall, "frames": frames,
             "frames_per_s": frames / wall, "job_wall_median_s": job_wall[len(job_wall) // 2],
+            "busy_fraction": sum(job_wall) / (wall * slots),  # time the workers spent inside jobs
             "load_before": load0, "load_after": os.getloadavg()[0]}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--log", type=Path, default=ROOT / "datasets" / "grasp-stack4" / "recording.mcap")
-    ap.add_argument("--jobs", type=int, default=8, help="replay jobs per batch")
+    ap.add_argument("--jobs", type=int, default=12, help="replay jobs per batch")
     ap.add_argument("--repeat", type=int, default=2, help="runs of each configuration (best kept)")
     ap.add_argument("--quick", action="store_true", help="one repetition")
     ap.add_argument("--out", type=Path, help="write the results as JSON here")
@@ -92,13 +95,14 @@ def main() -> None:
            "cpus": os.cpu_count(), "python": platform.python_version(), "machine": platform.machine(),
            "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
     print()
-    print("| executor | wall s | jobs/min | frames/s | median job s | load avg (1 min) before → after |")
-    print("|---|---|---|---|---|---|")
+    print("| executor | wall s | jobs/min | frames/s | median job s | workers busy | load avg (1 min) before → after |")
+    print("|---|---|---|---|---|---|---|")
     for name, label in (("local-1", "local pool, 1 worker"), ("local-2", "local pool, 2 workers"),
                         ("dask-2", "dask LocalCluster, 2 workers")):
         b = best[name]
         print(f"| {label} | {b['wall_s']:.1f} | {b['jobs_per_min']:.2f} | {b['frames_per_s']:.0f} | "
-              f"{b['job_wall_median_s']:.2f} | {b['load_before']:.1f} → {b['load_after']:.1f} |")
+              f"{b['job_wall_median_s']:.2f} | {100 * b['busy_fraction']:.0f} % | {b['load_before']:.1f} → "
+              f"{b['load_after']:.1f} |")
     print(f"\nscaling 2 workers vs 1: {scaling:.2f}x; dask / local (2 workers): {doc['dask_vs_local_2']:.2f}")
     if args.out:
         args.out.write_text(json.dumps(doc, indent=2) + "\n")
