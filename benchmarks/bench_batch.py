@@ -91,11 +91,13 @@ def main() -> None:
     best = {k: min(v, key=lambda x: x["wall_s"]) for k, v in results.items()}
     scaling = best["local-2"]["jobs_per_min"] / best["local-1"]["jobs_per_min"]
     doc = {"log": str(args.log), "jobs": args.jobs, "repeat": repeat, "best": best, "all": results,
-           "scaling_2_vs_1": scaling, "dask_vs_local_2": best["dask-2"]["jobs_per_min"] / best["local-2"]["jobs_per_min"],
+           "scaling_2_vs_1": scaling,
+           "dask_vs_local_2": best["dask-2"]["jobs_per_min"] / best["local-2"]["jobs_per_min"],
            "cpus": os.cpu_count(), "python": platform.python_version(), "machine": platform.machine(),
            "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
     print()
-    print("| executor | wall s | jobs/min | frames/s | median job s | workers busy | load avg (1 min) before → after |")
+    print("| executor | wall s | jobs/min | frames/s | median job s | workers busy | load avg (1 min) before → "
+          "after |")
     print("|---|---|---|---|---|---|---|")
     for name, label in (("local-1", "local pool, 1 worker"), ("local-2", "local pool, 2 workers"),
                         ("dask-2", "dask LocalCluster, 2 workers")):

@@ -63,7 +63,9 @@ class Threshold:
         if missing:
             return None if self.kind == "all" else f"{self.column} has no value (needs {self.describe()})"
         if self.equal is not None:
-            return None if bool(v) == self.equal else f"{self.column} = {str(bool(v)).lower()} (needs {self.describe()})"
+            if bool(v) == self.equal:
+                return None
+            return f"{self.column} = {str(bool(v)).lower()} (needs {self.describe()})"
         x = float(v)
         if (self.min is not None and x < self.min) or (self.max is not None and x > self.max):
             return f"{self.column} = {x:.6g} (needs {self.describe()})"

@@ -103,14 +103,15 @@ def _reason(exc: BaseException) -> str:
 
 def _mark_failed(run_dir: Path, job: Job, reason: str) -> None:
     """Make sure the job's manifest says failed with ``reason`` (the driver may have failed before writing one)."""
+    import datetime as dt
+
     from uamtool.record.files import write_json
-    from uamtool.record.run_writer import _now
 
     doc = _read_json(run_dir / "manifest.json")
     if not isinstance(doc, dict):
         doc = {"name": run_dir.name, "kind": job.kind, "config": job.params, "start": None}
     doc = {k: v for k, v in doc.items() if k not in ("status", "reason")}
-    doc["end"] = doc.get("end") or _now()
+    doc["end"] = doc.get("end") or dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
     doc["reason"] = reason
     doc["status"] = "failed"  # always last
     write_json(run_dir / "manifest.json", doc)

@@ -312,6 +312,8 @@ def _calib_jobs(block: dict[str, Any], base: Path, where: str) -> list[Job]:
               "every": every}
     if params["object"] is None and params["pattern"] is None:
         raise ConfigError(f"{where}: give the target: object = \"layout.toml\" or pattern = \"chessboard:...\"")
+    if params["object"] is not None and params["pattern"] is not None:
+        raise ConfigError(f"{where}: give one target, object or pattern, not both")
     logs = _paths(block.get("logs"), base, f"{where}.logs")
     return [Job(_job_id([name, label]), "calib_check", {**params, "log": str(log)})
             for log, label in zip(logs, _log_labels(logs))]

@@ -48,8 +48,9 @@ NUMERIC_COLUMNS = (
 BOOL_COLUMNS = ("done", "calib_passed")
 TEXT_COLUMNS = ("calib_mode",)
 #: Every fixed column, in table order (``param.*`` columns follow the identity columns).
-COLUMNS = (IDENTITY + ("done",) + tuple(c for c in NUMERIC_COLUMNS if not c.startswith(("calib_", "wall", "timing_")))
-           + ("calib_mode", "calib_passed") + tuple(c for c in NUMERIC_COLUMNS if c.startswith(("calib_", "wall", "timing_"))))
+_LATE = ("calib_", "wall", "timing_")
+COLUMNS = (IDENTITY + ("done",) + tuple(c for c in NUMERIC_COLUMNS if not c.startswith(_LATE))
+           + ("calib_mode", "calib_passed") + tuple(c for c in NUMERIC_COLUMNS if c.startswith(_LATE)))
 WALL_CLOCK = ("this_run", "wall_s")
 
 NAN = float("nan")
