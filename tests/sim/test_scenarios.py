@@ -136,3 +136,20 @@ def test_same_seed_gives_identical_outputs_and_another_seed_does_not(tmp_path):
         runs.append(pd.read_parquet(run_dir / "timeseries.parquet"))
     pd.testing.assert_frame_equal(runs[0], runs[1])
     assert not runs[0][["base_x", "cmd_vx"]].equals(runs[2][["base_x", "cmd_vx"]])
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("duration = -1", r"duration: must be > 0, got -1"),
+    ("duration = 1\n[controller]\ngainz = 1", r"\[controller\]/\[mission\]: .*gainz"),
+    ("duration = 1\n[controller]\ntau = 5.0", r"tau: must be > 0 and < 1/max\(gain\)"),
+    ('duration = 1\n[stacks]\n1 = ["main", "wings"]', r"stacks\.1: must be a list of task names"),
+])
+def test_bad_scenarios_give_an_error_naming_the_field(tmp_path, text, message):
+    from uamtool.errors import ConfigError
+
+    path = tmp_path / "scenario.toml"
+    head, _, rest = text.partition("\n")  # top-level key first, then [start], then the text's tables
+    path.write_text(f'name = "x"\nvehicle = "section6-quadrotor"\nobject = "target"\n{head}\n'
+                    f"[start]\ngripper_offset = [0.5, 0.0, 0.5]\n{rest}\n")
+    with pytest.raises(ConfigError, match=message):
+        load_scenario(path)

@@ -87,10 +87,12 @@ class Simulation:
         from uamtool.control import Controller
         from uamtool.vision import ObjectPoseEstimator, ObjectModel, PinholeCamera
 
-        if stack not in scenario.stacks:
-            from uamtool.errors import ConfigError
+        from uamtool.errors import ConfigError
 
+        if stack not in scenario.stacks:
             raise ConfigError(f"{scenario.source}: stack {stack!r} is not defined (stacks: {', '.join(scenario.stacks)})")
+        if vision not in ("rendered", "ideal"):
+            raise ConfigError(f"vision must be 'rendered' or 'ideal', got {vision!r}")
         self.scenario, self.stack, self.vision, self.seed = scenario, stack, vision, seed
         self.model: UamModel = scenario.model()
         desc = self.model.description
