@@ -49,13 +49,21 @@ def _cli(*args: str, **kw) -> subprocess.Popen:
                             stderr=subprocess.PIPE, text=True, **kw)
 
 
+REPLAYS = """
+[[replay]]
+name = "flights"
+logs = ["{logs}/corrupt", "{logs}/flight-01"]
+"""
+
+
 @pytest.mark.parametrize("how", ["ctrl-c", "sigterm"])
-def test_stopping_midway_keeps_finished_runs_and_a_rerun_finishes_only_the_missing_jobs(tmp_path, how):
-    batch = write(tmp_path / "stop.toml", SWEEP)
+def test_stopping_midway_keeps_finished_runs_and_a_rerun_finishes_only_the_missing_jobs(tmp_path, flights, how):
+    batch = write(tmp_path / "stop.toml", SWEEP + REPLAYS.format(logs=flights / "logs"))
+    n_jobs = N_JOBS + 2
     out = tmp_path / "out"
     proc = _cli(str(batch), "--out", str(out), "--workers", "1", start_new_session=True)
     deadline = time.monotonic() + 120
-    while len(_complete(out)) < 2 and proc.poll() is None and time.monotonic() < deadline:
+    while len(_complete(out)) < 3 and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)
     assert proc.poll() is None, f"the batch ended before it could be stopped: {proc.communicate()}"
     if how == "ctrl-c":
@@ -66,21 +74,24 @@ def test_stopping_midway_keeps_finished_runs_and_a_rerun_finishes_only_the_missi
     assert proc.returncode == 130, err
     assert "interrupted; the finished jobs are kept" in err
     finished = _complete(out)
-    assert 2 <= len(finished) < N_JOBS, finished
+    assert "flights-flight-01" in finished and 3 <= len(finished) < n_jobs - 1, finished
     summary = pd.read_parquet(out / "summary.parquet")
     status = dict(zip(summary["job"], summary["status"]))
+    assert status.pop("flights-corrupt") == "failed"
     assert {j for j, s in status.items() if s == "complete"} == set(finished)
     assert all(s == "interrupted" for j, s in status.items() if j not in finished)
     assert json.loads((out / "manifest.json").read_text())["status"] == "failed"
 
     again = _cli(str(batch), "--out", str(out), "--workers", "1")
     stdout, err = again.communicate(timeout=300)
-    assert again.returncode == 0, err
-    assert f"{N_JOBS} of {N_JOBS} jobs complete ({len(finished)} skipped as already complete)" in stdout
+    assert again.returncode == 1 and "1 of 8 jobs failed" in err, err
+    assert f"{n_jobs - 1} of {n_jobs} jobs complete ({len(finished)} skipped as already complete), 1 failed" in stdout
+    assert "FAILED flights-corrupt: " in stdout and "cannot read log" in stdout
     summary = pd.read_parquet(out / "summary.parquet")
     ran = dict(zip(summary["job"], summary["this_run"]))
     assert {j for j, r in ran.items() if r == "skipped"} == set(finished)
-    assert (summary["status"] == "complete").all()
+    assert summary.set_index("job")["status"].to_dict() == {j: "failed" if j == "flights-corrupt" else "complete"
+                                                              for j in ran}
     after = _complete(out)
     assert all(after[j] == end for j, end in finished.items()), "a finished run was redone"
     assert not list(out.rglob("*.part")), "no half-written file is left behind"
