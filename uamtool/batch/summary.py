@@ -202,6 +202,9 @@ def table(rows: Sequence[dict[str, Any]]) -> Any:
     for c in params:  # lists (a stack order) as text; parquet needs one type per column
         if df[c].map(lambda v: isinstance(v, (list, dict))).any():
             df[c] = df[c].map(lambda v: "+".join(map(str, v)) if isinstance(v, list) else v)
+        kinds = {type(v) for v in df[c] if v is not None and not (isinstance(v, float) and math.isnan(v))}
+        if len(kinds - {int, float}) and len(kinds) > 1:  # e.g. [1, "auto"]: all as text
+            df[c] = df[c].map(lambda v: None if v is None or (isinstance(v, float) and math.isnan(v)) else str(v))
     for c in ("seed",):
         df[c] = pd.to_numeric(df[c], errors="coerce").astype("Int64")
     for c in ("stack",):
