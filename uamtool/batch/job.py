@@ -147,7 +147,7 @@ def _simulate(job: Job, run_dir: Path) -> None:
 
 def _calib_check(job: Job, run_dir: Path) -> None:
     """What ``uamtool calib check`` does for one log (the same helpers), kept as a run directory."""
-    from uamtool.cli.calib_cmd import _calibrate_sources, _extrinsics_for_log, _target
+    from uamtool.replay.calibration import calibrate_extrinsics, calibrate_intrinsics, parse_target
     from uamtool.record.run_writer import RunWriter
     from uamtool.vision import PinholeCamera
     from uamtool.vision.calibration import (
@@ -169,16 +169,16 @@ def _calib_check(job: Job, run_dir: Path) -> None:
     with RunWriter(run_dir, kind="calib_check", config={**p, "mode": mode}, inputs=inputs) as run:
         if mode == "extrinsics":
             T_expected = extrinsics_from_yaml(text, str(expected))
-            target = _target(p.get("pattern"), p.get("object"))
+            target = parse_target(p.get("pattern"), p.get("object"))
             camera = Path(p["camera"]) if p.get("camera") else None
-            res, _ = _extrinsics_for_log(log, topics, target, camera, "auto", 5.0, int(p["every"]), "target")
+            res, _ = calibrate_extrinsics(log, topics, target, camera, "auto", 5.0, int(p["every"]), "target")
             items = check_extrinsics(T_expected, res, str(log), p["tolerance"])
         else:
             if not p.get("pattern"):
                 raise ConfigError(f"{expected}: an intrinsics check needs pattern = \"chessboard:COLSxROWS:SQUARE\"")
             stored = PinholeCamera.from_yaml(text, str(expected))
             pat = CalibrationPattern.parse(p["pattern"])
-            res = _calibrate_sources([("log", log)], pat, topics, int(p["every"]), False, False)
+            res = calibrate_intrinsics([("log", log)], pat, topics, int(p["every"]), False, False)
             items = check_intrinsics(stored, res, str(log), p["tolerance"])
         run.close(extra={"check": CheckReport(mode, items, []).to_dict()})
 

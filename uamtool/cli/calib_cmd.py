@@ -13,157 +13,8 @@ from uamtool.cli._common import reports_errors
 calib_app = typer.Typer(help="Camera calibration: intrinsics, camera-to-body extrinsics, CI checks.",
                         no_args_is_help=True)
 
-LOG_SUFFIXES = {".bag", ".mcap", ".db3"}
-
-
 def register(app: typer.Typer) -> None:
     app.add_typer(calib_app, name="calib")
-
-
-# ------------------------------------------------------------------------------------------ inputs
-def _is_log(p: Path) -> bool:
-    return p.suffix.lower() in LOG_SUFFIXES or (p.is_dir() and (p / "metadata.yaml").is_file())
-
-
-def _expand_images(inputs: list[Path]) -> list[tuple[str, list[Path] | Path]]:
-    """Group inputs into sources: ("log", path) or ("images", [files]); folders expand to their images."""
-    from uamtool.cli.vision_cmd import IMAGE_SUFFIXES
-    from uamtool.errors import InputError
-
-    sources: list[tuple[str, list[Path] | Path]] = []
-    loose: list[Path] = []
-    for p in inputs:
-        if not p.exists():
-            raise InputError(f"{p}: no such file or folder")
-        if _is_log(p):
-            sources.append(("log", p))
-        elif p.is_dir():
-            files = sorted(f for f in p.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
-            if not files:
-                raise InputError(f"{p}: the folder has no images ({', '.join(sorted(IMAGE_SUFFIXES))})")
-            sources.append(("images", files))
-        else:
-            loose.append(p)
-    if loose:
-        sources.insert(0, ("images", loose))
-    return sources
-
-
-def _views_for_source(kind: str, src: list[Path] | Path, pattern: Any, topics: Path | None,
-                      every: int) -> tuple[list[Any], list[str], tuple[int, int]]:
-    from uamtool.cli.vision_cmd import read_image
-    from uamtool.errors import CalibrationError
-
-    if kind == "log":
-        from uamtool.replay.calib_log import collect_pattern_views
-
-        return collect_pattern_views(src, topics, pattern, every=every)  # type: ignore[arg-type]
-    files: list[Path] = src  # type: ignore[assignment]
-    images = [read_image(f) for f in files]  # every file is read (and checked) first
-    size = (images[0].shape[1], images[0].shape[0])
-    for img, f in zip(images, files):
-        if (img.shape[1], img.shape[0]) != size:
-            raise CalibrationError(f"{f}: image is {img.shape[1]}x{img.shape[0]}, {files[0]} is {size[0]}x{size[1]}; "
-                                   "calibrate one camera resolution at a time")
-    return [pattern.detect(img) for img in images], [str(f) for f in files], size
-
-
-def _calibrate_sources(sources: list[tuple[str, list[Path] | Path]], pattern: Any, topics: Path | None, every: int,
-                       drop_outliers: bool, fix_k3: bool) -> Any:
-    import cv2
-
-    from uamtool.errors import CalibrationError
-    from uamtool.vision.calibration import calibrate_from_views
-
-    views: list[Any] = []
-    names: list[str] = []
-    size: tuple[int, int] | None = None
-    for kind, src in sources:
-        v, n, s = _views_for_source(kind, src, pattern, topics, every)
-        if size is not None and s != size:
-            raise CalibrationError(f"{src}: images are {s[0]}x{s[1]}, earlier inputs {size[0]}x{size[1]}")
-        size = s
-        views += v
-        names += n
-    assert size is not None
-    return calibrate_from_views(views, names, size, pattern, drop_outliers=drop_outliers,
-                                flags=cv2.CALIB_FIX_K3 if fix_k3 else 0)
-
-
-def _load_camera(path: Path) -> Any:
-    from uamtool.cli.vision_cmd import read_text
-    from uamtool.vision import PinholeCamera
-
-    return PinholeCamera.from_yaml(read_text(path, "camera calibration"), str(path))
-
-
-def load_object_layout(spec: str) -> Any:
-    """A marker layout from TOML: ``dictionary`` and ``markers = [{id, size, translation, rpy_deg}]``,
-    or a vehicle description / file with ``[objects.NAME]`` tables (``file.toml#NAME`` picks one)."""
-    import tomllib
-
-    from uamtool.errors import ConfigError
-    from uamtool.model.description import _parse_object, _Reader
-    from uamtool.vision import ObjectModel
-
-    path_s, _, name = spec.partition("#")
-    path = Path(path_s)
-    from uamtool.cli.vision_cmd import read_text
-
-    try:
-        doc = tomllib.loads(read_text(path, "object layout"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
-    if "objects" in doc:
-        objs = doc["objects"]
-        if not isinstance(objs, dict) or not objs:
-            raise ConfigError(f"{path}: [objects] has no object tables")
-        if not name:
-            if len(objs) != 1:
-                raise ConfigError(f"{path}: several objects ({', '.join(objs)}); pick one with {path}#NAME")
-            name = next(iter(objs))
-        if name not in objs:
-            raise ConfigError(f"{path}: no object {name!r} (objects: {', '.join(objs)})")
-        table = objs[name]
-    else:
-        table, name = doc, name or path.stem
-    return ObjectModel.from_description(_parse_object(_Reader(str(path)), name, table))
-
-
-def _target(pattern: str | None, obj: str | None) -> Any:
-    from uamtool.errors import InputError
-    from uamtool.vision.calibration import CalibrationPattern
-
-    if (pattern is None) == (obj is None):
-        raise InputError("give exactly one target: --pattern chessboard:COLSxROWS:SQUARE|charuco:... or "
-                         "--object layout.toml")
-    return CalibrationPattern.parse(pattern) if pattern else load_object_layout(obj)  # type: ignore[arg-type]
-
-
-def _extrinsics_for_log(log: Path, topics: Path | None, target: Any, camera: Path | None, method: str,
-                        min_rotation: float, every: int, target_stream: str, time_source: str | None = None,
-                        t_max_diff: float | None = None) -> tuple[Any, Any]:
-    from uamtool.errors import InputError
-    from uamtool.replay.calib_log import collect_views
-    from uamtool.vision.calibration import calibrate_hand_eye
-
-    if not log.exists():
-        raise InputError(f"{log}: no such log")
-    cam = _load_camera(camera) if camera is not None else None
-    views = collect_views(log, topics, target=target, camera=cam, every=every, target_stream=target_stream,
-                          time_source=time_source, t_max_diff=t_max_diff)
-    from uamtool.errors import CalibrationError
-
-    if len(views.T_cam_target) < 3:
-        why = ", ".join(f"{k}: {v}" for k, v in views.skipped.most_common()) or "no frames"
-        raise CalibrationError(f"{log}: the target was seen with a body pose in {len(views.T_cam_target)} of "
-                               f"{views.frames_total} frames, need at least 3 ({why})")
-    try:
-        res = calibrate_hand_eye(views.T_world_body, views.T_cam_target, T_world_target=views.T_world_target,
-                                 min_rotation_deg=min_rotation, method=method)
-    except CalibrationError as exc:
-        raise CalibrationError(f"{log}: {exc}") from None
-    return res, views
 
 
 # ------------------------------------------------------------------------------------------ commands
@@ -188,11 +39,13 @@ def intrinsics(
     as_json: JsonOpt = False,
 ) -> None:
     """Camera intrinsics (K, plumb_bob distortion) from pattern views, with per-view errors and outliers."""
+    from uamtool.replay.calibration import calibrate_intrinsics, expand_inputs
+
     from uamtool.record.files import atomic_write
     from uamtool.vision.calibration import CalibrationPattern
 
     pat = CalibrationPattern.parse(pattern)
-    res = _calibrate_sources(_expand_images(images), pat, topics, every, drop_outliers, fix_k3)
+    res = calibrate_intrinsics(expand_inputs(images), pat, topics, every, drop_outliers, fix_k3)
     if out is not None:
         with atomic_write(out, encoding="utf-8") as f:
             f.write(res.camera.to_yaml())
@@ -236,10 +89,12 @@ def extrinsics(
     as_json: JsonOpt = False,
 ) -> None:
     """Camera-to-body extrinsics T_body_cam from a log: hand-eye against mocap (all methods, spread, residuals)."""
+    from uamtool.replay.calibration import calibrate_extrinsics, parse_target
+
     from uamtool.record.files import atomic_write
     from uamtool.vision.calibration import extrinsics_to_yaml
 
-    res, views = _extrinsics_for_log(log, topics, _target(pattern, obj), camera, method, min_rotation, every,
+    res, views = calibrate_extrinsics(log, topics, parse_target(pattern, obj), camera, method, min_rotation, every,
                                      target_stream, time_source, t_max_diff)
     if out is not None:
         with atomic_write(out, encoding="utf-8") as f:
@@ -280,7 +135,9 @@ def check(
     as_json: JsonOpt = False,
 ) -> None:
     """Recompute the calibration from INPUTS and fail (exit 3) when it is out of tolerance of --expected."""
-    from uamtool.cli.vision_cmd import read_text
+    from uamtool.replay.calibration import calibrate_extrinsics, calibrate_intrinsics, expand_inputs, parse_target
+
+    from uamtool.replay.inputs import read_text
     from uamtool.errors import CheckFailed, InputError, UamtoolError
     from uamtool.record.files import atomic_write, write_json
     from uamtool.vision.calibration import (
@@ -298,10 +155,10 @@ def check(
     errors: list[tuple[str, str]] = []
     if mode == "extrinsics":
         T_expected = extrinsics_from_yaml(text, str(expected))
-        target = _target(pattern, obj)
+        target = parse_target(pattern, obj)
         for log in inputs:
             try:
-                res, _ = _extrinsics_for_log(log, topics, target, camera, "auto", 5.0, every, "target")
+                res, _ = calibrate_extrinsics(log, topics, target, camera, "auto", 5.0, every, "target")
                 items += check_extrinsics(T_expected, res, str(log), tol)
             except UamtoolError as exc:
                 errors.append((str(log), str(exc)))
@@ -313,10 +170,10 @@ def check(
         if pattern is None:
             raise InputError("an intrinsics check needs --pattern chessboard:COLSxROWS:SQUARE or charuco:...")
         pat = CalibrationPattern.parse(pattern)
-        for kind, src in _expand_images(inputs):
+        for kind, src in expand_inputs(inputs):
             name = str(src) if kind == "log" else (str(src[0].parent) if len(src) > 1 else str(src[0]))  # type: ignore[index]
             try:
-                res = _calibrate_sources([(kind, src)], pat, topics, every, False, False)
+                res = calibrate_intrinsics([(kind, src)], pat, topics, every, False, False)
                 items += check_intrinsics(stored, res, name, tol)
             except UamtoolError as exc:
                 errors.append((name, str(exc)))

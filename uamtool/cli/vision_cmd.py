@@ -10,36 +10,10 @@ import typer
 
 from uamtool.cli._common import reports_errors
 
-IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".webp"}
 
 
 def register(app: typer.Typer) -> None:
     app.command("detect")(detect)
-
-
-def read_image(path: Path) -> Any:
-    """Read an image file as uint8 gray, or raise an InputError naming the file."""
-    import cv2
-
-    from uamtool.errors import InputError
-
-    if not path.is_file():
-        raise InputError(f"{path}: no such image file")
-    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    if img is None:
-        raise InputError(f"{path}: cannot read the image (not an image file, or a format OpenCV cannot decode)")
-    return img
-
-
-def read_text(path: Path, what: str) -> str:
-    from uamtool.errors import InputError
-
-    try:
-        return path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError(f"{path}: {what} not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read {what} ({exc})") from None
 
 
 @reports_errors
@@ -62,6 +36,8 @@ def detect(
     object; corners re-measured on its edges) is printed too, with ``ambiguous`` when the planar
     pose cannot be told from its mirror solution.
     """
+    from uamtool.replay.inputs import read_image, read_text
+
     from uamtool.errors import InputError
     from uamtool.vision.markers import MarkerDetector, dictionary_from_yaml
 
