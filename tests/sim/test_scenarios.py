@@ -57,6 +57,17 @@ def test_grasp_approach_takes_distance_over_cruise_speed_and_stacks_agree(grasp_
     assert max(grasp) - min(grasp) < 1.0
 
 
+def test_grasp_orientation_converges_in_seconds_and_lower_tasks_do_not_degrade_it(grasp_runs):
+    """S.6.6 items 6 and 11: a few degrees at the start, below 2 deg within 5 s, and it stays there
+    in every stack: the lower tasks do not visibly disturb the main task."""
+    for s in "1234":
+        ts = grasp_runs[s]
+        assert 3.0 < ts.e_o_deg.iloc[0] < 8.0
+        t2 = float(ts.loc[ts.e_o_deg < 2.0, "t"].min())
+        assert t2 < 5.0
+        assert ts.loc[ts.t > t2, "e_o_deg"].max() < 3.0, f"stack {s}"
+
+
 def test_grasp_fov_task_keeps_the_image_error_lower_than_stack_1(grasp_runs):
     """S.6.6 item 8: with the FoV task (stacks 2-4) ||e_s|| is smaller than without it (stack 1).
 
