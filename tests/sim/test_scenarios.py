@@ -139,6 +139,18 @@ def test_a_lost_marker_for_1s_holds_and_the_mission_resumes(tmp_path):
     assert summary.t_end == pytest.approx(9.0, abs=0.05)
 
 
+def test_thrust_saturation_for_1s_does_not_crash_and_is_reported(tmp_path):
+    """Physics sanity (issue 5): motors capped at 1.02x hover thrust for 1 s saturate; the run goes on."""
+    sc = load_scenario("grasp").with_overrides({"duration": 7.0, "faults.weak_motors": [[3.0, 4.0, 1.02]]})
+    [(run_dir, summary)] = simulate(sc, ["1"], tmp_path / "weak", vision="ideal", seed=4, record=False)
+    ts = pd.read_parquet(run_dir / "timeseries.parquet")
+    weak = ts[(ts.t >= 3.0) & (ts.t < 4.0)]
+    assert weak.thrust_saturated.any() and not ts[ts.t < 2.9].thrust_saturated.any()
+    assert np.all(np.isfinite(ts[["cmd_vx", "base_x", "base_z", "e_p_norm"]].to_numpy()))
+    assert ts.e_p_norm.iloc[-1] < ts.e_p_norm.iloc[0] - 0.4  # the approach went on
+    assert summary.t_end == pytest.approx(7.0, abs=0.05)
+
+
 def test_same_seed_gives_identical_outputs_and_another_seed_does_not(tmp_path):
     sc = load_scenario("grasp").with_overrides({"duration": 2.0})
     runs = []

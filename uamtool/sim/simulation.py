@@ -123,7 +123,11 @@ class Simulation:
         self._renderer: Any = None
         self._gyro_sum = np.zeros(3)
         self._gyro_n = 0
+        # faults (scenario [faults]): occlude = [[t0, t1], ...] hides the markers; weak_motors =
+        # [[t0, t1, fraction], ...] caps every rotor's thrust at that fraction of the hover thrust
         self._occlusions = [tuple(map(float, w)) for w in scenario.faults.get("occlude", [])]
+        self._weak_motors = [tuple(map(float, w)) for w in scenario.faults.get("weak_motors", [])]
+        self._max_thrust = self.plant.flight.max_thrust
 
     # -- sensors ---------------------------------------------------------------------------
     def _sample_sensors(self, t: float, truth: GroundTruth, sink: SimSink | None) -> None:
@@ -230,6 +234,8 @@ class Simulation:
         self._gyro_sum[:] = 0.0
         self._gyro_n = 0
         occluded = any(a <= t < b for a, b in self._occlusions)
+        weak = [f for a, b, f in self._weak_motors if a <= t < b]
+        self.plant.flight.max_thrust = min(weak) * self.plant.flight.hover_thrust if weak else self._max_thrust
         image = None
         detections = None
         T_world_obj_true = self.ic.T_world_obj
