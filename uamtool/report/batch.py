@@ -137,7 +137,7 @@ def batch_section(batch_dir: str | Path, fig_dir: str | Path) -> tuple[str, list
     import pandas as pd
 
     from uamtool.errors import InputError
-    from uamtool.report.html import _img, _table
+    from uamtool.report.html import figure_html, html_table
 
     batch_dir, fig_dir = Path(batch_dir), Path(fig_dir)
     path = batch_dir / "summary.parquet"
@@ -155,13 +155,13 @@ def batch_section(batch_dir: str | Path, fig_dir: str | Path) -> tuple[str, list
     metrics = _metrics(df)
     rows = [[r["job"], r["kind"], r["status"], *(r[p] for p in params), *(r[m] for m in metrics),
              r["reason"] if isinstance(r["reason"], str) else None] for _, r in df.iterrows()]
-    parts.append(_table(["job", "kind", "status", *(p.removeprefix("param.") for p in params),
+    parts.append(html_table(["job", "kind", "status", *(p.removeprefix("param.") for p in params),
                          *(METRICS[m] for m in metrics), "reason"], rows, "batch"))
     figs: list[Path] = []
     if metrics and (df["status"] == "complete").any():
         p = plot_metric_distributions(df, fig_dir / f"batch_{name}_distributions")
         figs += p
-        parts.append(_img(p[0], "Metrics of the jobs per configuration across seeds (box, violin)"))
+        parts.append(figure_html(p[0], "Metrics of the jobs per configuration across seeds (box, violin)"))
         for param in params:
             if param == "param.seed" or not pd.api.types.is_numeric_dtype(df[param]):
                 continue
@@ -169,7 +169,7 @@ def batch_section(batch_dir: str | Path, fig_dir: str | Path) -> tuple[str, list
                 continue
             p = plot_metric_vs_parameter(df, param, fig_dir / f"batch_{name}_vs_{param.removeprefix('param.')}")
             figs += p
-            parts.append(_img(p[0], f"Metrics against the swept {param.removeprefix('param.')} (points: jobs; "
+            parts.append(figure_html(p[0], f"Metrics against the swept {param.removeprefix('param.')} (points: jobs; "
                                     "line: mean over seeds)"))
     summary = {"jobs": len(df), "status": counts, "figures": [str(f) for f in figs]}
     return "".join(parts), figs, summary
@@ -177,7 +177,7 @@ def batch_section(batch_dir: str | Path, fig_dir: str | Path) -> tuple[str, list
 
 def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rerun: bool = False) -> Any:
     """:func:`uamtool.report.html.build_report`, plus a batch comparison for each batch folder in ``paths``."""
-    from uamtool.report.html import _CSS, Report
+    from uamtool.report.html import PAGE_CSS, Report
     from uamtool.report.html import build_report as build_runs_report
 
     batches = [Path(p) for p in paths if is_batch_folder(p)]
@@ -201,7 +201,7 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
         rep = Report(html=out / "report.html")
         title = "uamtool report: " + ", ".join(b.name for b in batches)
         page = (f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
-                f"<style>{_CSS}</style></head><body><h1>{html.escape(title)}</h1>" + "".join(sections)
+                f"<style>{PAGE_CSS}</style></head><body><h1>{html.escape(title)}</h1>" + "".join(sections)
                 + "</body></html>")
     out.mkdir(parents=True, exist_ok=True)
     with atomic_write(rep.html, encoding="utf-8") as f:

@@ -27,7 +27,7 @@ from uamtool.metrics.timing import normalize_stage_columns
 from uamtool.record.files import atomic_write
 from uamtool.report.run_dir import RunData, expand_runs, load_run
 
-__all__ = ["Report", "build_report", "object_pose_errors"]
+__all__ = ["PAGE_CSS", "Report", "build_report", "figure_html", "html_table", "object_pose_errors"]
 
 
 @dataclass
@@ -71,20 +71,20 @@ def _fmt(v: Any, digits: int = 4) -> str:
     return html.escape(str(v))
 
 
-def _table(headers: list[str], rows: list[list[Any]], cls: str = "") -> str:
+def html_table(headers: list[str], rows: list[list[Any]], cls: str = "") -> str:
     head = "".join(f"<th>{html.escape(h)}</th>" for h in headers)
     body = "".join("<tr>" + "".join(f"<td>{_fmt(c)}</td>" for c in r) + "</tr>" for r in rows)
     return f'<table class="{cls}"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
 
 
-def _img(path: Path, caption: str) -> str:
+def figure_html(path: Path, caption: str) -> str:
     data = base64.b64encode(path.read_bytes()).decode("ascii")
     name = html.escape(path.stem)
     return (f'<figure id="fig-{name}"><img class="figure" data-name="{name}" alt="{html.escape(caption)}" '
             f'src="data:image/png;base64,{data}"><figcaption>{html.escape(caption)}</figcaption></figure>')
 
 
-_CSS = """
+PAGE_CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:1.5em auto;max-width:1100px;color:#222}
 h1{font-size:1.5em}h2{font-size:1.2em;border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:1.6em}
 table{border-collapse:collapse;margin:.6em 0;font-size:.85em}th,td{border:1px solid #ccc;padding:.25em .5em;
@@ -127,7 +127,7 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
                      s.final.get("e_o_deg"), s.final.get("e_s_norm"), s.final.get("e_g_norm"),
                      s.min_joint_limit_distance, s.approach_end, s.time_to_converge.get("e_p_norm"),
                      100.0 * s.vision_ok_fraction if np.isfinite(s.vision_ok_fraction) else None, s.done_at])
-    task_table = _table(["run", "stack", "kind", "duration [s]", "final ‖e_p‖ [m]", "final e_o [deg]",
+    task_table = html_table(["run", "stack", "kind", "duration [s]", "final ‖e_p‖ [m]", "final e_o [deg]",
                          "final ‖e_s‖", "final ‖e_g‖ [m]", "min joint-limit dist.", "approach end [s]",
                          "‖e_p‖<2 cm from [s]", "vision ok [%]", "done at [s]"], rows, "tasks")
     act_rows = []
@@ -137,7 +137,7 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
                              "; ".join(f"{a:.2f}–{b:.2f}" for a, b in ivs[:6]) + (" …" if len(ivs) > 6 else "")])
     sections.append("<h2 id='tasks'>Task outcomes</h2>" + task_table
                     + ("<h3>Task activation intervals</h3>"
-                       + _table(["run", "task", "intervals", "active [s]", "intervals [s]"], act_rows, "activations")
+                       + html_table(["run", "task", "intervals", "active [s]", "intervals [s]"], act_rows, "activations")
                        if act_rows else ""))
 
     # Paper panels ---------------------------------------------------------------------------
@@ -147,13 +147,13 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
     if grasp:
         p = F.plot_section6_panel(grasp, fig_dir / "section6_task_errors")
         figs += p
-        panel_html.append(_img(p[0], "Section VI panel (paper Fig. 2 a–e): ‖e_p‖, orientation error, ‖e_s‖ with "
+        panel_html.append(figure_html(p[0], "Section VI panel (paper Fig. 2 a–e): ‖e_p‖, orientation error, ‖e_s‖ with "
                                      "its activation band, ‖e_g‖, normalised joint-limit distance; dashed: end of "
                                      "the approach phase"))
     if plug:
         p = F.plot_section7_panel(plug, fig_dir / "section7_task_errors")
         figs += p
-        panel_html.append(_img(p[0], "Section VII panel (paper Fig. 6 a–e) for the plugging run(s); dotted: end of "
+        panel_html.append(figure_html(p[0], "Section VII panel (paper Fig. 6 a–e) for the plugging run(s); dotted: end of "
                                      "the approach phase"))
     sections.append("<h2 id='panels'>Task errors</h2>" + "".join(panel_html))
 
@@ -178,7 +178,7 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
         dist[r.label] = tr.error
     pose_html = ""
     if pose_rows:
-        pose_html += _table(["run", "pairs", "rmse [m]", "mean [m]", "median [m]", "std [m]", "min [m]", "max [m]",
+        pose_html += html_table(["run", "pairs", "rmse [m]", "mean [m]", "median [m]", "std [m]", "min [m]", "max [m]",
                              "rmse [deg]", "mean [deg]", "median [deg]", "max [deg]"], pose_rows, "pose")
         for name, fn, args, cap in (
             ("object_pose_error", F.plot_object_pose_error, (fig5,),
@@ -191,7 +191,7 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
         ):
             p = fn(*args, fig_dir / name)
             figs += p
-            pose_html += _img(p[0], cap)
+            pose_html += figure_html(p[0], cap)
     else:
         pose_html = "<p>No run has both poses/estimate.tum and poses/groundtruth.tum with matching stamps.</p>"
     sections.append("<h2 id='pose'>Object pose estimate vs ground truth</h2>" + pose_html)
@@ -222,23 +222,23 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
             reg.append((r.label, stamps, r.camera_period))
     tim_html = ""
     if t_rows:
-        tim_html += _table(["run", "stage", "n", "median [ms]", "p95 [ms]", "p99 [ms]", "max [ms]", "budget [ms]",
+        tim_html += html_table(["run", "stage", "n", "median [ms]", "p95 [ms]", "p99 [ms]", "max [ms]", "budget [ms]",
                             "deadline misses"], t_rows, "timing")
     if s_rows:
-        tim_html += "<h3>Sampling regularity</h3>" + _table(
+        tim_html += "<h3>Sampling regularity</h3>" + html_table(
             ["run", "samples", "rate [Hz]", "jitter std [ms]", "jitter p99 [ms]", "max Δt [ms]", "dropouts",
              "missing samples"], s_rows, "sampling")
     if lat_rows:
-        tim_html += "<h3>Header-vs-log latency</h3>" + _table(
+        tim_html += "<h3>Header-vs-log latency</h3>" + html_table(
             ["run", "n", "median [ms]", "p95 [ms]", "p99 [ms]", "max [ms]"], lat_rows, "latency")
     if hist:
         p = F.plot_stage_latency_histogram(hist, runs[0].camera_period, fig_dir / "stage_latency")
         figs += p
-        tim_html += _img(p[0], "Pipeline stage latency against the camera-period budget")
+        tim_html += figure_html(p[0], "Pipeline stage latency against the camera-period budget")
     if reg:
         p = F.plot_sampling_regularity(reg, fig_dir / "sampling_regularity")
         figs += p
-        tim_html += _img(p[0], "Δt between steps; red crosses: dropouts (Δt > 1.5 periods)")
+        tim_html += figure_html(p[0], "Δt between steps; red crosses: dropouts (Δt > 1.5 periods)")
     sections.append("<h2 id='timing'>Timing</h2>" + (tim_html or "<p>No timing data.</p>"))
 
     # Rerun ----------------------------------------------------------------------------------
@@ -276,7 +276,7 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
     title = "uamtool report: " + ", ".join(r.label for r in runs)
     now = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
     page = (f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
-            f"<meta name='viewport' content='width=device-width, initial-scale=1'><style>{_CSS}</style></head><body>"
+            f"<meta name='viewport' content='width=device-width, initial-scale=1'><style>{PAGE_CSS}</style></head><body>"
             f"<h1>{html.escape(title)}</h1><p>{len(runs)} run(s), generated {now} by uamtool. Figures are made "
             "from the run files alone.</p>" + "".join(sections) + "</body></html>")
     out.mkdir(parents=True, exist_ok=True)
