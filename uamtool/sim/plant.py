@@ -57,6 +57,7 @@ class Plant:
         self._R_base = self.d.xmat[self._base_id]
         self._q_low, self._q_high = model.description.arm.q_low, model.description.arm.q_high
         self._arm_moving = False
+        self.saturated_steps = 0  # physics steps with a rotor at its thrust limit (the driver reads and resets it)
         self.flight = FlightController(world.rotor_positions, world.rotor_spin, model.description.rotors.torque_coefficient,
                                        model.description.rotors.max_thrust, mass, self._base_inertia(), gains)
         self.arm_qpos = slice(7, 7 + model.dof)
@@ -125,6 +126,7 @@ class Plant:
         r = R.reshape(9).tolist()
         torque_ff = (r[0] * tx + r[3] * ty, r[1] * tx + r[4] * ty, r[2] * tx + r[5] * ty)
         d.ctrl[: self.n_rotors] = self.flight.attitude_loop(r, d.qvel[3:6].tolist(), self.dt, torque_ff)
+        self.saturated_steps += self.flight.saturated
         if self._arm_moving:
             np.clip(self.q_ref + self.q_dot_cmd * self.dt, self._q_low, self._q_high, out=self.q_ref)
             d.ctrl[self.servo_ctrl] = self.q_ref

@@ -255,9 +255,10 @@ class Simulation:
                                                     noise_px=self.scenario.sensors.pixel_noise, rng=self.rng)
         inputs = FrameInputs(t=t, T_world_body=T_world_body, q=q, omega_body=omega, image=image, detections=detections)
         result = self.pipeline.step(inputs)
+        saturated = self.plant.saturated_steps > 0  # at any physics step since the previous frame
+        self.plant.saturated_steps = 0
         return FrameRecord(result=result, image=image, truth=truth, T_world_obj_true=T_world_obj_true,
-                           thrust_saturated=self.plant.flight.saturated, occluded=occluded,
-                           wall_s=time.perf_counter() - w0)
+                           thrust_saturated=saturated, occluded=occluded, wall_s=time.perf_counter() - w0)
 
 
 def _small_rotation(rotvec: Array) -> Array:
