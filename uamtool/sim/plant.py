@@ -3,8 +3,8 @@
 :class:`Plant` owns ``MjModel``/``MjData``. Each :meth:`step` runs the attitude loop and one
 physics step (1 kHz); the velocity loop runs every ``velocity_loop_every`` steps. Commands
 from the task layer arrive through :meth:`command`: world-frame base velocity and yaw rate go
-to the flight controller, joint rates are integrated into the servo references (clamped to the
-joint limits).
+to the flight controller, joint rates go to the arm servos, which integrate them into their
+position references inside MuJoCo (``intvelocity`` actuators, clamped to the joint limits).
 """
 
 from __future__ import annotations
@@ -48,21 +48,20 @@ class Plant:
         self.n_rotors = len(world.rotor_positions)
         self.velocity_loop_every = velocity_loop_every
         self._steps = 0
-        self.q_ref = model.q_initial
         self.q_dot_cmd = np.zeros(model.dof)
         self.gripper_closed = False
         self._base_id = self.m.body("base").id
         mass = float(self.m.body_subtreemass[self._base_id])
         self._weight = mass * 9.81
         self._R_base = self.d.xmat[self._base_id]
-        self._q_low, self._q_high = model.description.arm.q_low, model.description.arm.q_high
-        self._arm_moving = False
         self.saturated_steps = 0  # physics steps with a rotor at its thrust limit (the driver reads and resets it)
         self.flight = FlightController(world.rotor_positions, world.rotor_spin, model.description.rotors.torque_coefficient,
                                        model.description.rotors.max_thrust, mass, self._base_inertia(), gains)
         self.arm_qpos = slice(7, 7 + model.dof)
         self.arm_qvel = slice(6, 6 + model.dof)
         self.servo_ctrl = slice(self.n_rotors, self.n_rotors + model.dof)
+        adr = self.m.actuator_actadr[self.n_rotors]
+        self.servo_act = slice(int(adr), int(adr) + model.dof)  # the servos' integrated position references
         self.finger_ctrl = slice(self.n_rotors + model.dof, self.n_rotors + model.dof + 2)
 
     def _base_inertia(self) -> Array:
@@ -84,9 +83,9 @@ class Plant:
         self.d.qpos[0:3] = state.position
         self.d.qpos[3:7] = matrix_to_quat(state.R_world_body)
         self.d.qpos[self.arm_qpos] = state.q
-        self.q_ref = state.q.copy()
         self.q_dot_cmd[:] = 0.0
-        self.d.ctrl[self.servo_ctrl] = state.q
+        self.d.ctrl[self.servo_ctrl] = 0.0
+        self.d.act[self.servo_act] = state.q
         self.d.ctrl[self.finger_ctrl] = GRIPPER_OPEN
         self.flight.inertia = self._base_inertia()
         self.flight.reset(state.position, float(state.rpy[2]))
@@ -102,7 +101,7 @@ class Plant:
         v = np.asarray(v, dtype=float)
         self.flight.set_command(v[0:3], float(v[3]))
         self.q_dot_cmd = v[4:].copy()
-        self._arm_moving = bool(np.any(self.q_dot_cmd != 0.0))
+        self.d.ctrl[self.servo_ctrl] = self.q_dot_cmd
 
     def close_gripper(self, closed: bool = True) -> None:
         self.gripper_closed = closed
@@ -115,7 +114,7 @@ class Plant:
                            d.qpos[self.arm_qpos].copy(), d.qvel[self.arm_qvel].copy())
 
     def step(self) -> None:
-        """One physics step: velocity loop (every N steps), attitude loop, servo references, mj_step."""
+        """One physics step: velocity loop (every N steps), attitude loop, mj_step."""
         d = self.d
         R = self._R_base.reshape(3, 3)  # MuJoCo's base orientation at the current qpos
         if self._steps % self.velocity_loop_every == 0:
@@ -127,13 +126,15 @@ class Plant:
         torque_ff = (r[0] * tx + r[3] * ty, r[1] * tx + r[4] * ty, r[2] * tx + r[5] * ty)
         d.ctrl[: self.n_rotors] = self.flight.attitude_loop(r, d.qvel[3:6].tolist(), self.dt, torque_ff)
         self.saturated_steps += self.flight.saturated
-        if self._arm_moving:
-            np.clip(self.q_ref + self.q_dot_cmd * self.dt, self._q_low, self._q_high, out=self.q_ref)
-            d.ctrl[self.servo_ctrl] = self.q_ref
         self._mj.mj_step(self.m, d)
         self._mj.mj_kinematics(self.m, d)  # xmat and subtree_com at the new qpos for the next step
         self._mj.mj_comPos(self.m, d)
         self._steps += 1
+
+    @property
+    def q_ref(self) -> Array:
+        """The arm servos' position references (rad)."""
+        return self.d.act[self.servo_act].copy()
 
     def yaw(self) -> float:
         R = quat_to_matrix(self.d.qpos[3:7])

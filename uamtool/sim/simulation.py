@@ -189,13 +189,20 @@ class Simulation:
         last_output: Any = None
         done_at: float | None = None
         try:
-            imu, mocap, joints = self.imu, self.mocap, self.joints
-            while plant.time < duration - 1e-9:
-                t = plant.time
+            sensors = (self.imu, self.mocap, self.joints)
+            d = plant.d
+            next_event = 0.0  # the next time a sensor samples or the camera takes a frame
+            while d.time < duration - 1e-9:
+                t = d.time
+                if t + 1e-9 < next_event:  # nothing to sample: just physics (the 1 kHz hot path)
+                    plant.step()
+                    steps += 1
+                    continue
                 frame_due = t + 1e-9 >= next_frame
-                if frame_due or imu.due(t) or mocap.due(t) or joints.due(t):  # read the truth only when used
-                    truth = plant.truth()
-                    self._sample_sensors(t, truth, sink)
+                truth = plant.truth()
+                self._sample_sensors(t, truth, sink)
+                next_event = min(next_frame + (self.frame_period if frame_due else 0.0),
+                                 *(s.next_sample for s in sensors))
                 if frame_due:
                     w0 = time.perf_counter()
                     # the pipeline sees the frame time as recorded (integer ns), as a replay will

@@ -2,7 +2,8 @@
 
 The multirotor is a free body with one thrust actuator per rotor (site actuators: thrust along
 the rotor axis plus the drag torque about it); the arm is the description's modified-DH chain of
-hinge joints with the description's masses, CoGs and limits, driven by position servos; a
+hinge joints with the description's masses, CoGs and limits, driven by joint servos that
+integrate the commanded rates (MuJoCo ``intvelocity``); a
 two-finger gripper sits on the end-effector frame; the camera is mounted at ``T_body_cam`` with
 the description's intrinsics; every object of the description is a static body ``object_<name>`` with
 its ArUco markers as textured quads (images generated with OpenCV from the layout).
@@ -187,8 +188,11 @@ def build_world(
         for i in range(n_rot)
     )
     actuators += "".join(
-        f'<position name="servo{i + 1}" joint="joint{i + 1}" kp="150" kv="3" '
-        f'ctrlrange="{arm.q_low[i]:.17g} {arm.q_high[i]:.17g}" forcerange="-30 30"/>'
+        # integrated-velocity servos: ctrl is q_dot*, MuJoCo integrates it into the position
+        # reference (the actuator's activation, clamped to the joint limits) and tracks it
+        f'<intvelocity name="servo{i + 1}" joint="joint{i + 1}" kp="150" kv="3" '
+        f'actrange="{arm.q_low[i]:.17g} {arm.q_high[i]:.17g}" ctrlrange="{-arm.max_joint_rate:.17g} {arm.max_joint_rate:.17g}" '
+        'forcerange="-30 30"/>'
         for i in range(arm.dof)
     )
     actuators += "".join(
