@@ -43,8 +43,8 @@ def simulate(
     out = out or Path("runs") / f"{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     results = _run_with_progress(run_simulation, sc, stacks, out, vision, seed, not no_record, rerun)
     for run_dir, summary in results:
-        status = "done" if summary.done else "NOT done"
-        print(f"{run_dir}: {status} at t={summary.t_end:.2f} s, {summary.frames} frames, "
+        status = "mission done" if summary.done else "mission not finished (scenario duration reached)"
+        print(f"{run_dir}: {status} at t = {summary.t_end:.2f} s, {summary.frames} frames, "
               f"{summary.real_time_factor:.1f}x real time")
 
 
@@ -67,6 +67,6 @@ def _run_with_progress(fn, sc, stacks, out, vision, seed, record, rerun):  # noq
             bar.update(tasks[label], completed=t, rtf=t / wall if wall > 0 else 0.0)
 
         results = fn(sc, stacks, out, vision=vision, seed=seed, record=record, rerun=rerun, progress=progress)
-        for label, task in tasks.items():
-            bar.update(task, completed=bar.tasks[task].total)
+        for (label, task), (_, summary) in zip(tasks.items(), results):
+            bar.update(task, completed=summary.t_end, total=summary.t_end)  # a done mission ends early
         return results
