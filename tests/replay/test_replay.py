@@ -87,6 +87,15 @@ def test_a_truncated_recording_fails_with_one_line_and_a_failed_run_directory(si
         assert not (run / "timeseries.parquet").exists()
 
 
+def test_a_missing_log_is_one_line_and_no_run_directory(tmp_path):
+    res = subprocess.run([sys.executable, "-m", "uamtool", "-q", "replay", str(tmp_path / "nope.mcap"),
+                          "--out", str(tmp_path / "run")], capture_output=True, text=True)
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert res.stderr.strip() == f"uamtool: error: {tmp_path / 'nope.mcap'}: log not found (an .mcap, .bag or .db3 " \
+        "file, a ROS 2 bag folder or a run folder)"
+    assert not (tmp_path / "run").exists()
+
+
 def test_a_topic_map_naming_a_missing_topic_is_a_clear_error(sim_run, tmp_path):
     topics = tmp_path / "topics.toml"
     topics.write_text((sim_run / "topics.toml").read_text().replace("/uam/imu", "/uam/imu_missing"))

@@ -87,6 +87,8 @@ def replay(log: str | Path, out: str | Path, *, topic_map: str | Path | None = N
     from uamtool.vision import ObjectModel, ObjectPoseEstimator, PinholeCamera
 
     log = Path(log)
+    if not log.exists():
+        raise LogError(f"{log}: log not found (an .mcap, .bag or .db3 file, a ROS 2 bag folder or a run folder)")
     tm_path = Path(topic_map) if topic_map is not None else find_topic_map(log)
     tm = load_topic_map(tm_path) if tm_path is not None else None
     control = dict(tm.control) if tm is not None else {}
