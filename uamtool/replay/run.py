@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from uamtool.errors import ConfigError, LogError
+from uamtool.errors import ConfigError, InputError, LogError
 from uamtool.geometry import Array
 
 __all__ = ["ReplayResult", "find_topic_map", "replay"]
@@ -89,6 +89,8 @@ def replay(log: str | Path, out: str | Path, *, topic_map: str | Path | None = N
     log = Path(log)
     if not log.exists():
         raise LogError(f"{log}: log not found (an .mcap, .bag or .db3 file, a ROS 2 bag folder or a run folder)")
+    if Path(out).exists() and not Path(out).is_dir():
+        raise InputError(f"{out}: exists and is not a folder; choose another --out")
     tm_path = Path(topic_map) if topic_map is not None else find_topic_map(log)
     tm = load_topic_map(tm_path) if tm_path is not None else None
     control = dict(tm.control) if tm is not None else {}

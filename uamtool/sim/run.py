@@ -27,6 +27,10 @@ def simulate(scenario: Scenario, stacks: Sequence[str], out: str | Path, *, visi
     lists them (DESIGN.md). Returns each run folder with its summary.
     """
     out = Path(out)
+    if out.exists() and not out.is_dir():
+        from uamtool.errors import InputError
+
+        raise InputError(f"{out}: exists and is not a folder; choose another --out")
     results: list[tuple[Path, SimulationSummary]] = []
     config = {"scenario": scenario.raw, "scenario_source": scenario.source, "vision": vision, "stacks": list(stacks)}
     for label in stacks:
