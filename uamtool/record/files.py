@@ -11,7 +11,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["atomic_path", "atomic_write", "default_file_mode", "write_json"]
+__all__ = ["atomic_path", "atomic_write", "default_file_mode", "jsonable", "write_json"]
 
 
 def default_file_mode() -> int:
@@ -51,7 +51,7 @@ def write_json(path: str | Path, doc: Any) -> None:
     lists and numbers, paths strings.
     """
     with atomic_write(path, encoding="utf-8") as f:
-        json.dump(_strict(doc), f, indent=2, sort_keys=False, default=_jsonable, allow_nan=False)
+        json.dump(_strict(doc), f, indent=2, sort_keys=False, default=jsonable, allow_nan=False)
         f.write("\n")
 
 
@@ -67,7 +67,8 @@ def _strict(obj: Any) -> Any:
     return obj
 
 
-def _jsonable(obj: Any) -> Any:
+def jsonable(obj: Any) -> Any:
+    """``json`` ``default=`` hook: numpy arrays and scalars become lists and numbers, paths strings."""
     if hasattr(obj, "tolist"):
         return obj.tolist()
     if isinstance(obj, Path):

@@ -46,7 +46,7 @@ from numpy.typing import ArrayLike
 from uamtool.geometry import matrix_to_quat
 from uamtool.record import cdr
 from uamtool.record import topics as T
-from uamtool.record.files import default_file_mode
+from uamtool.record.files import default_file_mode, jsonable
 
 __all__ = ["McapRecorder", "ros_typestore", "seconds_to_ns"]
 
@@ -369,13 +369,5 @@ class McapRecorder:
 
     def json(self, t_ns: int, doc: Mapping[str, Any], *, topic: str = T.CONTROL_STATE) -> None:
         """``std_msgs/String`` holding one JSON object (numpy arrays/scalars become lists/numbers)."""
-        text = _json.dumps(doc, separators=(",", ":"), default=_jsonable, allow_nan=True)
+        text = _json.dumps(doc, separators=(",", ":"), default=jsonable, allow_nan=True)
         self.write_cdr(topic, "std_msgs/msg/String", t_ns, cdr.string(text))
-
-
-def _jsonable(obj: Any) -> Any:
-    if hasattr(obj, "tolist"):
-        return obj.tolist()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
