@@ -19,6 +19,7 @@ from typing import NamedTuple
 import numpy as np
 
 from uamtool.geometry import Array
+from uamtool.native import lib as _native
 
 __all__ = ["RobustLevelInfo", "solve_robust"]
 
@@ -36,7 +37,7 @@ class RobustLevelInfo(NamedTuple):
 
 def solve_robust(J: Array, Jb: Array, r: Array, sizes: list[int], w: Array, *, keep: list[bool] | None,
                  scale: Array | None, ss: bool, ncomp: int, clamp: float | None, eps: float, dmax: float,
-                 rtol: float, use_gram: bool = True) -> tuple[Array, list[RobustLevelInfo]]:
+                 rtol: float, use_gram: bool | str = True) -> tuple[Array, list[RobustLevelInfo]]:
     """Robust hierarchical velocity for stacked levels; returns ``(v*, per-level info)``.
 
     Args:
@@ -48,13 +49,15 @@ def solve_robust(J: Array, Jb: Array, r: Array, sizes: list[int], w: Array, *, k
         clamp: lower-level contribution clamp or None. eps, dmax: variable damping.
         rtol: rank threshold on the normalised rows.
         use_gram: take the Gram/Cholesky path when every lower level is one row (the same
-            result, fewer operations); False forces the per-level SVD path.
+            result, fewer operations); False forces the per-level SVD path; ``"python"``
+            the Gram path without the compiled kernel (the reference the tests compare with).
     """
     n = J.shape[1]
     if scale is not None:
         J = J * scale
     if use_gram and (keep is None or all(keep)) and all(sz == 1 for sz in sizes[1:]):
-        fast = _gram_full_rank(J, Jb, r, sizes[0], w, ss, ncomp, clamp, eps, dmax, rtol)
+        gram = _gram_full_rank_native if _native is not None and use_gram != "python" else _gram_full_rank
+        fast = gram(J, Jb, r, sizes[0], w, ss, ncomp, clamp, eps, dmax, rtol)
         if fast is not None:
             v, infos_fast = fast
             return (v * scale if scale is not None else v), infos_fast
@@ -358,6 +361,32 @@ def _gram_full_rank(J: Array, Jbar: Array, r: Array, mu0: int, w: Array, ss: boo
             acc -= L[c][a] * y[c]
         y[a] = acc / L[a][a]
     return np.array([ya * da for ya, da in zip(y, dn, strict=True)]) @ A, infos
+
+
+def _gram_full_rank_native(J: Array, Jbar: Array, r: Array, mu0: int, w: Array, ss: bool, ncomp: int,
+                           clamp: float | None, eps: float, dmax: float, rtol: float
+                           ) -> tuple[Array, list[RobustLevelInfo]] | None:
+    """:func:`_gram_full_rank` by ``_native.gram_full_rank`` (the same algorithm in C)."""
+    m, n = J.shape
+    v = np.empty(n)
+    L = np.empty((m, m))
+    info = np.empty(4 * (m - mu0 + 1))
+    f64 = np.float64
+    if not _native.gram_full_rank(m, n, np.ascontiguousarray(J, dtype=f64),  # type: ignore[union-attr]
+                                  np.ascontiguousarray(Jbar, dtype=f64), np.ascontiguousarray(r, dtype=f64), mu0,
+                                  np.ascontiguousarray(w, dtype=f64), bool(ss), ncomp,
+                                  math.nan if clamp is None else float(clamp), eps, dmax, rtol, v, L, info):
+        return None
+    k = info.tolist()
+    smin = k[0] if mu0 <= 2 else functools.partial(_level0_sigma_min, L, mu0)  # an SVD: only if read
+    infos = [RobustLevelInfo(mu0, mu0, smin, False, False, k[3])]
+    infos += [RobustLevelInfo(1, 1, k[i], k[i + 1] != 0.0, k[i + 2] != 0.0, k[i + 3]) for i in range(4, len(k), 4)]
+    return v, infos
+
+
+def _level0_sigma_min(L: Array, mu0: int) -> float:
+    """Smallest singular value of the normalised level-0 block ``L[:mu0, :mu0]``."""
+    return _smallest_singular_value(L[:mu0, :mu0].tolist(), list(range(mu0)))
 
 
 def _cholesky(G: Array) -> list[list[float]] | None:

@@ -20,12 +20,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from uamtool.control.tasks.base import TaskFrame, task_frame
+from uamtool.control.tasks.base import task_frame
 from uamtool.control.tasks.field_of_view import MIN_DEPTH
 from uamtool.control.tasks.gripper_orientation import quat_wxyz
 from uamtool.control.tasks.joint_limits import _limits_of
 from uamtool.geometry import Array
 from uamtool.model import UamModel, UamState
+from uamtool.native import lib as _native
 
 __all__ = ["KernelValues", "TaskKernel"]
 
@@ -38,10 +39,11 @@ class KernelValues:
     centroid), ``e_g`` (m, horizontal), ``e_q`` (rad, (nu,)), the joint distances ``d``, the FoV
     gradients, and the norms ``e_p_norm``, ``e_o_norm``, ``e_o_deg`` (theta~ =
     2 atan2(||e_o||, delta_eta)), ``e_s_norm`` (NaN without a centroid), ``e_g_norm``
-    (MATH.md S.2).
+    (MATH.md S.2). ``arm_blocks`` is :attr:`TaskFrame.arm_blocks`; ``buf`` the same values in
+    the layout of ``uamtool/_native.c`` (compiled path only).
     """
 
-    frame: TaskFrame
+    arm_blocks: Array
     e_p: tuple[float, float, float]
     v_target: tuple[float, float, float]
     e_o: tuple[float, float, float]
@@ -59,6 +61,7 @@ class KernelValues:
     e_o_deg: float
     e_s_norm: float
     e_g_norm: float
+    buf: Array | None = None
 
 
 class TaskKernel:
@@ -76,6 +79,11 @@ class TaskKernel:
         self.sx, self.sy = (float(x) for x in np.asarray(fov_desired, dtype=float).reshape(2))
         lo, hi, self.q_mid, self.w_l = _limits_of(model)
         self.range = hi - lo
+        T_bc = model.description.camera.T_body_cam
+        self._cam = np.ascontiguousarray(np.c_[T_bc[0:3, 3:4], T_bc[0:3, 0:3]], dtype=float)
+        self._fov = np.array([self.sx, self.sy])
+        self._codes: dict[tuple[str, ...], tuple[Array, int]] = {}
+        self.native = _native is not None  # False: the Python reference (tests compare the two)
 
     def evaluate(self, state: UamState, p_target: ArrayLike, q_target: ArrayLike, v_target: ArrayLike | None = None,
                  p_world_centroid: ArrayLike | None = None, T_world_ee: ArrayLike | None = None) -> KernelValues:
@@ -88,6 +96,8 @@ class TaskKernel:
             p_world_centroid: (3,) marker centroid in the world, or None (no FoV).
             T_world_ee: (4, 4) measured gripper pose for e_p and e_o, or None (kinematics).
         """
+        if self.native:
+            return self._evaluate_native(state, p_target, q_target, v_target, p_world_centroid, T_world_ee)
         f = task_frame(self.model, state)
         # columns of f.vectors: R_world_ee (0:3) | r_e | r_g | t_cam | R_world_cam (6:9)
         V0, V1, V2 = f.vectors.tolist()
@@ -134,10 +144,35 @@ class TaskKernel:
         e_q = self.q_mid - state.q
         d = 0.5 - np.abs(e_q) / self.range
         e_o_norm = math.sqrt(e_o[0] * e_o[0] + e_o[1] * e_o[1] + e_o[2] * e_o[2])
-        return KernelValues(f, e_p, vt, e_o, de, e_c, fov_base, (-rgx, -rgy), (rex, rey, rez), rgz, e_q, d,
+        return KernelValues(f.arm_blocks, e_p, vt, e_o, de, e_c, fov_base, (-rgx, -rgy), (rex, rey, rez), rgz, e_q, d,
                             math.sqrt(e_p[0] * e_p[0] + e_p[1] * e_p[1] + e_p[2] * e_p[2]), e_o_norm,
                             math.degrees(2.0 * math.atan2(e_o_norm, de)),
                             math.nan if e_c is None else math.hypot(e_c[0], e_c[1]), math.hypot(rgx, rgy))
+
+    def _evaluate_native(self, state: UamState, p_target: ArrayLike, q_target: ArrayLike,
+                         v_target: ArrayLike | None, p_world_centroid: ArrayLike | None,
+                         T_world_ee: ArrayLike | None) -> KernelValues:
+        """:meth:`evaluate` by ``_native.kernel_evaluate`` (the same formulas in C)."""
+        arm = self.model.arm(state.q)
+        nu = self.nu
+        R = np.empty(9)
+        blocks = np.empty((9, nu))
+        V = np.empty(27)
+        buf = np.empty(30)
+        eqd = np.empty(2 * nu)
+        f64 = np.float64
+        _native.kernel_evaluate(  # type: ignore[union-attr]
+            nu, state.rpy, state.position, state.q, arm.J_body_ee, arm.J_body_cog, arm.T_body_ee, arm.p_body_cog,
+            self._cam, np.asarray(p_target, dtype=f64), np.asarray(q_target, dtype=f64),
+            _EMPTY3 if v_target is None else np.asarray(v_target, dtype=f64),
+            _EMPTY if p_world_centroid is None else np.asarray(p_world_centroid, dtype=f64),
+            _EMPTY if T_world_ee is None else np.ascontiguousarray(T_world_ee, dtype=f64),
+            self._fov, self.q_mid, self.range, R, blocks, V, buf, eqd)
+        k = buf.tolist()
+        has_c = k[12] != 0.0
+        return KernelValues(blocks, (k[0], k[1], k[2]), (k[3], k[4], k[5]), (k[6], k[7], k[8]), k[9],
+                            (k[10], k[11]) if has_c else None, tuple(k[13:19]), (k[19], k[20]),  # type: ignore[arg-type]
+                            (k[21], k[22], k[23]), k[24], eqd[:nu], eqd[nu:], k[25], k[26], k[27], k[28], k[29], buf)
 
     def assemble(self, kv: KernelValues, rows: list[str], joint_mask: Array | None = None
                  ) -> tuple[Array, Array, list[float], list[float]]:
@@ -145,6 +180,8 @@ class TaskKernel:
 
         ``value`` is sigma for the scalar tasks and the error components for the vector ones.
         """
+        if kv.buf is not None and self.native:
+            return self._assemble_native(kv, rows, joint_mask)
         nu, n = self.nu, self.n
         # one list per row: 4 base columns | 9 coefficients of [J_qP; J_qO; J_g] | 2 of Jbar
         X: list[list[float]] = []
@@ -215,7 +252,42 @@ class TaskKernel:
         Xa = np.array(X)
         J = np.empty((len(X), n))
         J[:, 0:4] = Xa[:, 0:4]
-        J[:, 4:] = Xa[:, 4:13] @ kv.frame.arm_blocks
+        J[:, 4:] = Xa[:, 4:13] @ kv.arm_blocks
         for r, jq in joint_rows:
             J[r, 4:] = jq
         return J, Xa[:, 13:15], value, ff
+
+    def _assemble_native(self, kv: KernelValues, rows: list[str], joint_mask: Array | None
+                         ) -> tuple[Array, Array, list[float], list[float]]:
+        """:meth:`assemble` by ``_native.kernel_assemble``."""
+        key = tuple(rows)
+        hit = self._codes.get(key)
+        if hit is None:
+            codes = [_ROW_CODES[r] if r in _ROW_CODES else _joint_code(r, self.nu) for r in rows]
+            m = sum(3 if c in (5, 6) else 1 for c in codes)
+            hit = self._codes[key] = (np.array(codes, dtype=np.int64), m)
+        codes_a, m = hit
+        J = np.empty((m, self.n))
+        Jb = np.empty((m, 2))
+        val = np.empty(m)
+        ff = np.empty(m)
+        mask = _EMPTY if joint_mask is None else np.asarray(joint_mask, dtype=np.float64)
+        _native.kernel_assemble(self.nu, codes_a, kv.buf, kv.arm_blocks, kv.e_q, self.w_l, mask,  # type: ignore[union-attr]
+                                J, Jb, val, ff)
+        return J, Jb, val.tolist(), ff.tolist()
+
+
+_EMPTY = np.empty(0)
+_EMPTY3 = np.zeros(3)
+_ROW_CODES = {"position": 0, "orientation": 1, "fov": 2, "cog": 3, "joint_limits": 4, "position_vector": 5,
+              "orientation_vector": 6}
+
+
+def _joint_code(name: str, nu: int) -> int:
+    """Code of ``joint_limit_<k>`` (1-based k): 100 + k - 1."""
+    if not name.startswith("joint_limit_"):
+        raise KeyError(f"unknown task row {name!r}")
+    k = int(name.rsplit("_", 1)[1])
+    if not 1 <= k <= nu:
+        raise KeyError(f"unknown task row {name!r}")
+    return 99 + k
