@@ -583,21 +583,21 @@ static int attitude_loop(double *s, const double *p, const double *r, const doub
     return sat;
 }
 
-/* plant_advance(m_addr, d_addr, mj_step, mj_kinematics, mj_comPos, base_id, nsteps, step_count,
+/* plant_advance(m_addr, d_addr, mj_step1, mj_step2, base_id, nsteps, step_count,
  *               qpos, qvel, ctrl, xmat, subtree_com, sensordata, params, fstate,
  *               snap_at (int64 step offsets, increasing), out snaps (len(snap_at), nq+nv+ns))
  *   -> saturated steps.
- * Each step is Plant.step: the velocity loop every FP_EVERY steps (counting from step_count),
- * the attitude loop with the arm's CoG torque feed-forward, mj_step, then mj_kinematics and
- * mj_comPos so that xmat and subtree_com are those of the new qpos. A snapshot [qpos, qvel,
- * sensordata] is taken before the step whose offset is listed (offset nsteps: after the last). */
+ * Each step is Plant.step: mj_step1 (kinematics, CoM, velocities at the current state), the
+ * velocity loop every FP_EVERY steps (counting from step_count), the attitude loop with the
+ * arm's CoG torque feed-forward, mj_step2. A snapshot [qpos, qvel, sensordata] is taken
+ * before the step whose offset is listed (offset nsteps: after the last). */
 static PyObject *plant_advance(PyObject *self, PyObject *args) {
-    unsigned long long m_addr, d_addr, f_step, f_kin, f_com;
+    unsigned long long m_addr, d_addr, f_step1, f_step2;
     int base, nsteps;
     long long count;
     Py_buffer b[10];
     memset(b, 0, sizeof(b));
-    if (!PyArg_ParseTuple(args, "KKKKKiiLw*w*w*y*y*y*y*w*y*w*", &m_addr, &d_addr, &f_step, &f_kin, &f_com, &base,
+    if (!PyArg_ParseTuple(args, "KKKKiiLw*w*w*y*y*y*y*w*y*w*", &m_addr, &d_addr, &f_step1, &f_step2, &base,
                           &nsteps, &count, &b[0], &b[1], &b[2], &b[3], &b[4], &b[5], &b[6], &b[7], &b[8], &b[9]))
         return NULL;
     PyObject *ret = NULL;
@@ -617,7 +617,7 @@ static PyObject *plant_advance(PyObject *self, PyObject *args) {
         goto done;
     }
     {
-        mj_fn step = (mj_fn)(uintptr_t)f_step, kin = (mj_fn)(uintptr_t)f_kin, compos = (mj_fn)(uintptr_t)f_com;
+        mj_fn step1 = (mj_fn)(uintptr_t)f_step1, step2 = (mj_fn)(uintptr_t)f_step2;
         const void *m = (const void *)(uintptr_t)m_addr;
         void *d = (void *)(uintptr_t)d_addr;
         double dt = p[FP_DT], weight = p[FP_WEIGHT];
@@ -633,6 +633,7 @@ static PyObject *plant_advance(PyObject *self, PyObject *args) {
                 next_snap++;
             }
             if (k == nsteps) break;
+            step1(m, d);
             const double *R = xmat + 9 * base;
             if ((count + k) % every == 0) velocity_loop(s, p, qpos, qvel, R, dt * every);
             double cx = com[3 * base] - qpos[0], cy = com[3 * base + 1] - qpos[1];
@@ -642,9 +643,7 @@ static PyObject *plant_advance(PyObject *self, PyObject *args) {
             s[FS_SAT] = sat;
             sat_steps += sat;
             for (int r = 0; r < nrot; r++) ctrl[r] = f[r];
-            step(m, d);
-            kin(m, d);
-            compos(m, d);
+            step2(m, d);
         }
         ret = PyLong_FromLong(sat_steps);
     }

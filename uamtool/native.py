@@ -28,11 +28,11 @@ def _load() -> ModuleType | None:
 
 lib: ModuleType | None = _load()
 
-_mj_functions: tuple[int, int, int] | None = None
+_mj_functions: tuple[int, int] | None = None
 
 
-def mujoco_functions() -> tuple[int, int, int] | None:
-    """Addresses of ``mj_step``, ``mj_kinematics`` and ``mj_comPos`` in the loaded MuJoCo library, or None."""
+def mujoco_functions() -> tuple[int, int] | None:
+    """Addresses of ``mj_step1`` and ``mj_step2`` in the loaded MuJoCo library, or None."""
     global _mj_functions
     if _mj_functions is None:
         import ctypes
@@ -46,7 +46,7 @@ def mujoco_functions() -> tuple[int, int, int] | None:
             return None
         so = ctypes.CDLL(str(paths[0]))
         _mj_functions = tuple(ctypes.cast(getattr(so, n), ctypes.c_void_p).value or 0  # type: ignore[assignment]
-                              for n in ("mj_step", "mj_kinematics", "mj_comPos"))
+                              for n in ("mj_step1", "mj_step2"))
     return _mj_functions
 
 

@@ -63,10 +63,12 @@ def _now() -> str:
 
 
 def versions() -> dict[str, str]:
-    """uamtool, Python and the main libraries' versions (read from metadata, nothing imported)."""
+    """uamtool (and whether its hot paths run compiled), Python and the main libraries' versions (read
+    from metadata, nothing imported)."""
     from uamtool import __version__
+    from uamtool.native import summary
 
-    out = {"uamtool": __version__, "python": platform.python_version()}
+    out = {"uamtool": __version__, "uamtool_hot_paths": summary(), "python": platform.python_version()}
     for pkg in _VERSION_PACKAGES:
         try:
             out[pkg] = importlib.metadata.version(pkg)

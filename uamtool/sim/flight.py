@@ -96,25 +96,35 @@ class FlightController:
         g = self.gains
         if self.p_ref is None:
             self.reset(position, math.atan2(R[1, 0], R[0, 0]))
-        dv = self.v_cmd - self.v_ref
-        n = float(np.linalg.norm(dv))
+        # scalar arithmetic, in the order uamtool/_native.c repeats it (same bits on both paths)
+        vc, vr, pr = self.v_cmd.tolist(), self.v_ref.tolist(), self.p_ref.tolist()
+        pos, vel = position.tolist(), velocity.tolist()
+        dv = [vc[i] - vr[i] for i in range(3)]
+        n = math.sqrt(dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2])
         step = g.max_accel * dt
-        self.v_ref = self.v_cmd.copy() if n <= step else self.v_ref + dv * (step / n)
-        self.p_ref = self.p_ref + self.v_ref * dt
-        err = self.p_ref - position
-        n = np.linalg.norm(err)
+        if n <= step:
+            vr = list(vc)
+        else:
+            k = step / n
+            vr = [vr[i] + dv[i] * k for i in range(3)]
+        pr = [pr[i] + vr[i] * dt for i in range(3)]
+        err = [pr[i] - pos[i] for i in range(3)]
+        n = math.sqrt(err[0] * err[0] + err[1] * err[1] + err[2] * err[2])
         if n > g.max_pos_error:  # never let the reference run away from the vehicle
-            err *= g.max_pos_error / n
-            self.p_ref = position + err
+            k = g.max_pos_error / n
+            err = [e * k for e in err]
+            pr = [pos[i] + err[i] for i in range(3)]
+        self.v_ref, self.p_ref = np.array(vr), np.array(pr)
         self.yaw_ref += self.wz_cmd * dt
-        a = g.k_pos * err + g.k_vel * (self.v_ref - velocity)
+        a = [g.k_pos * err[i] + g.k_vel * (vr[i] - vel[i]) for i in range(3)]
         # tilt limit: horizontal acceleration at most g tan(max_tilt)
         a_h_max = GRAVITY * math.tan(math.radians(g.max_tilt_deg))
-        ah = np.hypot(a[0], a[1])
+        ah = math.sqrt(a[0] * a[0] + a[1] * a[1])
         if ah > a_h_max:
-            a[:2] *= a_h_max / ah
+            k = a_h_max / ah
+            a[0], a[1] = a[0] * k, a[1] * k
         # desired attitude (Lee et al.): b3 along the thrust vector, b1 towards the yaw reference
-        fx, fy, fz = (self.mass * float(a[0]), self.mass * float(a[1]), self.mass * (float(a[2]) + GRAVITY))
+        fx, fy, fz = self.mass * a[0], self.mass * a[1], self.mass * (a[2] + GRAVITY)
         nf = math.sqrt(fx * fx + fy * fy + fz * fz)
         b3 = (fx / nf, fy / nf, fz / nf)
         c, s = math.cos(self.yaw_ref), math.sin(self.yaw_ref)
@@ -123,8 +133,7 @@ class FlightController:
         b2 = (b2[0] / n2, b2[1] / n2, b2[2] / n2)
         b1 = (b2[1] * b3[2] - b2[2] * b3[1], b2[2] * b3[0] - b2[0] * b3[2], b2[0] * b3[1] - b2[1] * b3[0])
         self.R_des = np.array([[b1[0], b2[0], b3[0]], [b1[1], b2[1], b3[1]], [b1[2], b2[2], b3[2]]])
-        F = np.array([fx, fy, fz])
-        self.collective = float(F @ R[:, 2])
+        self.collective = fx * float(R[0, 2]) + fy * float(R[1, 2]) + fz * float(R[2, 2])
 
     def attitude_loop(self, R: Array, omega_body: Array, dt: float, torque_ff: Array | None = None) -> list[float]:
         """Rotor thrusts (N,) for the current attitude and body rates (run every physics step).
@@ -173,6 +182,31 @@ class FlightController:
         if self.saturated:
             f = [min(hi, max(0.0, x)) for x in f]
         return f
+
+    # -- the compiled plant step (uamtool/_native.c plant_advance) reads and writes these arrays --
+    def param_array(self, dt: float, velocity_loop_every: int, weight: float) -> Array:
+        """Gains, mass, timing, inertia and mixer in the layout of ``_native.c`` (``FP_*``)."""
+        g = self.gains
+        a_h_max = GRAVITY * math.tan(math.radians(g.max_tilt_deg))
+        return np.array([g.k_pos, g.k_vel, a_h_max, g.max_pos_error, g.max_accel, g.k_att, g.k_rate, g.k_att_int,
+                         g.k_yaw, g.k_yaw_rate, g.max_int, self.mass, weight, dt, velocity_loop_every,
+                         len(self._mixer_rows), *self._J_list, *(x for row in self._mixer_rows for x in row)])
+
+    def state_array(self) -> Array:
+        """The evolving state in the layout of ``_native.c`` (``FS_*``)."""
+        assert self.p_ref is not None
+        return np.array([*self.p_ref.tolist(), *self.v_ref.tolist(), *self.v_cmd.tolist(), self.wz_cmd, self.yaw_ref,
+                         self._int0, self._int1, *self._R_des_list, self.collective, float(self.saturated),
+                         self.max_thrust])
+
+    def load_state_array(self, x: Array) -> None:
+        """The inverse of :meth:`state_array` (``max_thrust`` and the command are inputs: not read back)."""
+        k = x.tolist()
+        self.p_ref, self.v_ref = np.array(k[0:3]), np.array(k[3:6])
+        self.yaw_ref, self._int0, self._int1 = k[10], k[11], k[12]
+        self._R_des_list = k[13:22]
+        self._R_des = np.array(self._R_des_list).reshape(3, 3)
+        self.collective, self.saturated = k[22], k[23] != 0.0
 
     @property
     def int_att(self) -> Array:

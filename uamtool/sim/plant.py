@@ -15,6 +15,8 @@ import numpy as np
 
 from uamtool.geometry import Array, matrix_to_quat, quat_to_matrix
 from uamtool.model import UamModel, UamState
+from uamtool.native import lib as _native
+from uamtool.native import mujoco_functions
 from uamtool.sim.flight import FlightController, FlightGains
 from uamtool.sim.world import GRIPPER_OPEN, World
 
@@ -63,6 +65,7 @@ class Plant:
         adr = self.m.actuator_actadr[self.n_rotors]
         self.servo_act = slice(int(adr), int(adr) + model.dof)  # the servos' integrated position references
         self.finger_ctrl = slice(self.n_rotors + model.dof, self.n_rotors + model.dof + 2)
+        self.native = True
 
     def _base_inertia(self) -> Array:
         """Rotational inertia of the whole vehicle about the base origin, body axes, at the current q."""
@@ -114,8 +117,14 @@ class Plant:
                            d.qpos[self.arm_qpos].copy(), d.qvel[self.arm_qvel].copy())
 
     def step(self) -> None:
-        """One physics step: velocity loop (every N steps), attitude loop, mj_step."""
+        """One physics step: mj_step1, velocity loop (every N steps), attitude loop, mj_step2.
+
+        mj_step1 computes the kinematics and centres of mass at the current state, which the
+        loops read (``xmat``, ``subtree_com``); after mj_step2 they belong to the previous state,
+        so a reader of ``xpos``/``xmat`` (the renderer) calls :meth:`sync_kinematics` first.
+        """
         d = self.d
+        self._mj.mj_step1(self.m, d)
         R = self._R_base.reshape(3, 3)  # MuJoCo's base orientation at the current qpos
         if self._steps % self.velocity_loop_every == 0:
             self.flight.velocity_loop(d.qpos[0:3], d.qvel[0:3], R, self.dt * self.velocity_loop_every)
@@ -126,10 +135,55 @@ class Plant:
         torque_ff = (r[0] * tx + r[3] * ty, r[1] * tx + r[4] * ty, r[2] * tx + r[5] * ty)
         d.ctrl[: self.n_rotors] = self.flight.attitude_loop(r, d.qvel[3:6].tolist(), self.dt, torque_ff)
         self.saturated_steps += self.flight.saturated
-        self._mj.mj_step(self.m, d)
-        self._mj.mj_kinematics(self.m, d)  # xmat and subtree_com at the new qpos for the next step
-        self._mj.mj_comPos(self.m, d)
+        self._mj.mj_step2(self.m, d)
         self._steps += 1
+
+    def sync_kinematics(self) -> None:
+        """Positions and orientations of bodies, geoms, sites and cameras at the current qpos."""
+        self._mj.mj_kinematics(self.m, self.d)
+        self._mj.mj_camlight(self.m, self.d)
+
+    def advance(self, nsteps: int, snap_at: Array) -> Array:
+        """:meth:`step` ``nsteps`` times; returns the snapshots ``[qpos, qvel, sensordata]`` taken
+        before the steps at the offsets ``snap_at`` (increasing int64, ``nsteps`` = after the last).
+
+        Runs in ``uamtool._native.plant_advance`` when it is built (the same arithmetic in C:
+        ``tests/sim/test_native_plant.py`` checks that both give the same bits), else in Python.
+        """
+        d = self.d
+        nq, nv = self.m.nq, self.m.nv
+        snaps = np.empty((len(snap_at), nq + nv + self.m.nsensordata))
+        if self.native:
+            x = self.flight.state_array()
+            self.saturated_steps += _native.plant_advance(  # type: ignore[union-attr]
+                self._m_addr, self._d_addr, *self._mj_fns, self._base_id, nsteps, self._steps, d.qpos, d.qvel,
+                d.ctrl, d.xmat, d.subtree_com, d.sensordata,
+                self.flight.param_array(self.dt, self.velocity_loop_every, self._weight), x, snap_at, snaps)
+            self.flight.load_state_array(x)
+            self._steps += nsteps
+            return snaps
+        at = snap_at.tolist()
+        j = 0
+        for k in range(nsteps + 1):
+            while j < len(at) and at[j] == k:
+                snaps[j, :nq], snaps[j, nq:nq + nv], snaps[j, nq + nv:] = d.qpos, d.qvel, d.sensordata
+                j += 1
+            if k < nsteps:
+                self.step()
+        return snaps
+
+    @property
+    def native(self) -> bool:
+        """True when :meth:`advance` runs compiled (set False to run the Python reference)."""
+        return self._native
+
+    @native.setter
+    def native(self, on: bool) -> None:
+        fns = mujoco_functions() if on and _native is not None else None
+        self._native = fns is not None
+        if fns is not None:
+            self._mj_fns = fns
+            self._m_addr, self._d_addr = int(self.m._address), int(self.d._address)
 
     @property
     def q_ref(self) -> Array:

@@ -130,32 +130,68 @@ class Simulation:
         self._max_thrust = self.plant.flight.max_thrust
 
     # -- sensors ---------------------------------------------------------------------------
-    def _sample_sensors(self, t: float, truth: GroundTruth, sink: SimSink | None) -> None:
+    def _plan(self, t: float, next_frame: float, duration: float) -> tuple[int, list[tuple[int, float, int]], bool]:
+        """The physics steps from ``t`` to the next camera frame (or the end of the run).
+
+        Returns ``(steps, samples, frame_due)``: after ``steps`` physics steps the frame is due
+        (or the run ends); ``samples`` lists ``(step offset, time, sensor)`` (0 IMU, 1 mocap,
+        2 joints) in the order they are taken. Times advance by exact float additions of the
+        physics step, as MuJoCo's clock does, and a sensor is due at ``t + 1e-9 >= next_sample``.
+        """
+        dt = self.plant.dt
+        sensors = (self.imu, self.mocap, self.joints)
+        nxt = [s.next_sample for s in sensors]
+        samples: list[tuple[int, float, int]] = []
+        k, tk = 0, t
+        while tk < duration - 1e-9:
+            for i in range(3):
+                if tk + 1e-9 >= nxt[i]:
+                    samples.append((k, tk, i))
+                    nxt[i] += sensors[i].period
+            if tk + 1e-9 >= next_frame:
+                return k, samples, True
+            tk += dt
+            k += 1
+        return k, samples, False
+
+    def _sample_sensors(self, samples: list[tuple[int, float, int]], snaps: Array, rows: list[int],
+                        sink: SimSink | None) -> None:
+        """The IMU, mocap and joint samples of one interval from the plant's snapshots (noise drawn
+        per sensor for the whole interval)."""
         s = self.scenario.sensors
-        d = self.plant.d
-        if self.imu.due(t):
-            gyro = truth.omega_body + self.gyro_bias + self.rng.normal(0.0, s.imu.noise, 3)
-            accel = d.sensordata[3:6] + self.rng.normal(0.0, s.accel.noise, 3)
-            self.imu.push(t, (gyro, accel))
-            self._gyro_sum += gyro
-            self._gyro_n += 1
+        nq, nv = self.plant.m.nq, self.plant.m.nv
+        arm_q, arm_v = self.plant.arm_qpos, self.plant.arm_qvel
+        by = ([], [], [])  # per sensor: (time, snapshot row)
+        for (_, tk, i), row in zip(samples, rows, strict=True):
+            by[i].append((tk, row))
+        rng = self.rng
+        if by[0]:
+            X = snaps[[r for _, r in by[0]]]
+            gyro = X[:, nq + 3:nq + 6] + self.gyro_bias + rng.normal(0.0, s.imu.noise, (len(X), 3))
+            accel = X[:, nq + nv + 3:nq + nv + 6] + rng.normal(0.0, s.accel.noise, (len(X), 3))
+            self._gyro_sum += gyro.sum(axis=0)
+            self._gyro_n += len(X)
+            self.imu.next_sample += self.imu.period * len(X)
             if sink is not None:
-                sink.sensor("imu", t, (gyro, accel))
-        if self.mocap.due(t):
-            p = truth.position + self.rng.normal(0.0, s.mocap.noise, 3)
-            dR = _small_rotation(self.rng.normal(0.0, s.mocap.angle_noise, 3))
-            # the pipeline gets the pose from the quaternion the recording stores: a replay sees the same bits
-            q = matrix_to_quat(dR @ truth.R_world_body)
-            T = make_transform(quat_to_matrix(q), p)
-            self.mocap.push(t, T)
-            if sink is not None:
-                sink.sensor("mocap", t, (p, q))
-                sink.sensor("groundtruth_base", t, make_transform(truth.R_world_body, truth.position))
-        if self.joints.due(t):
-            q = truth.q + self.rng.normal(0.0, s.joints.noise, truth.q.shape)
-            self.joints.push(t, q)
-            if sink is not None:
-                sink.sensor("joints", t, (q, truth.q_dot))
+                for (tk, _), g, a in zip(by[0], gyro, accel, strict=True):
+                    sink.sensor("imu", tk, (g, a))
+        if by[1]:
+            X = snaps[[r for _, r in by[1]]]
+            p = X[:, 0:3] + rng.normal(0.0, s.mocap.noise, (len(X), 3))
+            # the pose the pipeline gets is rebuilt from this quaternion, as a replay of the recording does
+            quats = _perturbed_quaternions(X[:, 3:7], rng.normal(0.0, s.mocap.angle_noise, (len(X), 3)))
+            for (tk, _), pk, qk, xk in zip(by[1], p, quats, X, strict=True):
+                self.mocap.push(tk, (pk, qk))
+                if sink is not None:
+                    sink.sensor("mocap", tk, (pk, qk))
+                    sink.sensor("groundtruth_base", tk, make_transform(quat_to_matrix(xk[3:7]), xk[0:3]))
+        if by[2]:
+            X = snaps[[r for _, r in by[2]]]
+            q = X[:, arm_q] + rng.normal(0.0, s.joints.noise, (len(X), self.model.dof))
+            for (tk, _), qk, xk in zip(by[2], q, X, strict=True):
+                self.joints.push(tk, qk)
+                if sink is not None:
+                    sink.sensor("joints", tk, (qk, xk[nq:][arm_v]))
 
     def _render(self) -> Any:
         import mujoco
@@ -164,6 +200,7 @@ class Simulation:
             cam = self.model.description.camera
             self._renderer = mujoco.Renderer(self.plant.m, cam.height, cam.width)
         r = self._renderer
+        self.plant.sync_kinematics()
         r.update_scene(self.plant.d, camera="camera")
         r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
         r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
@@ -189,42 +226,34 @@ class Simulation:
         last_output: Any = None
         done_at: float | None = None
         try:
-            sensors = (self.imu, self.mocap, self.joints)
-            d = plant.d
-            next_event = 0.0  # the next time a sensor samples or the camera takes a frame
-            while d.time < duration - 1e-9:
-                t = d.time
-                if t + 1e-9 < next_event:  # nothing to sample: just physics (the 1 kHz hot path)
-                    plant.step()
-                    steps += 1
-                    continue
-                frame_due = t + 1e-9 >= next_frame
-                truth = plant.truth()
-                self._sample_sensors(t, truth, sink)
-                next_event = min(next_frame + (self.frame_period if frame_due else 0.0),
-                                 *(s.next_sample for s in sensors))
-                if frame_due:
-                    w0 = time.perf_counter()
-                    # the pipeline sees the frame time as recorded (integer ns), as a replay will
-                    rec = self._frame(round(t * 1e9) / 1e9, truth)
-                    render_s += rec.wall_s
-                    plant.command(rec.result.command)
-                    if rec.result.output.gripper_close and not plant.gripper_closed:
-                        plant.close_gripper(True)
-                    if sink is not None:
-                        sink.frame(rec)
-                    last_output = rec.result.output
-                    frames += 1
-                    next_frame += self.frame_period
-                    if progress is not None:
-                        progress(t, time.perf_counter() - w0)
-                    if last_output.done and done_at is None:
-                        done_at = t
-                    if done_at is not None and t >= done_at + 0.5:  # let the gripper close, then stop
-                        done = True
-                        break
-                plant.step()
-                steps += 1
+            while plant.time < duration - 1e-9:
+                steps_to, samples, frame_due = self._plan(plant.time, next_frame, duration)
+                at = sorted({k for k, _, _ in samples} | {steps_to})
+                snaps = plant.advance(steps_to, np.array(at, dtype=np.int64))
+                steps += steps_to
+                self._sample_sensors(samples, snaps, [at.index(k) for k, _, _ in samples], sink)
+                if not frame_due:
+                    break
+                t = plant.time
+                w0 = time.perf_counter()
+                # the pipeline sees the frame time as recorded (integer ns), as a replay will
+                rec = self._frame(round(t * 1e9) / 1e9, _truth_of(snaps[-1], plant))
+                render_s += rec.wall_s
+                plant.command(rec.result.command)
+                if rec.result.output.gripper_close and not plant.gripper_closed:
+                    plant.close_gripper(True)
+                if sink is not None:
+                    sink.frame(rec)
+                last_output = rec.result.output
+                frames += 1
+                next_frame += self.frame_period
+                if progress is not None:
+                    progress(t, time.perf_counter() - w0)
+                if last_output.done and done_at is None:
+                    done_at = t
+                if done_at is not None and t >= done_at + 0.5:  # let the gripper close, then stop
+                    done = True
+                    break
         finally:
             self.close()
         wall = time.perf_counter() - wall0
@@ -235,7 +264,10 @@ class Simulation:
         w0 = time.perf_counter()
         mocap = self.mocap.latest(t)
         joints = self.joints.latest(t)
-        T_world_body = mocap[1] if mocap is not None else make_transform(truth.R_world_body, truth.position)
+        if mocap is not None:
+            T_world_body = make_transform(quat_to_matrix(mocap[1][1]), mocap[1][0])
+        else:
+            T_world_body = make_transform(truth.R_world_body, truth.position)
         q = joints[1] if joints is not None else truth.q
         omega = self._gyro_sum / self._gyro_n if self._gyro_n else truth.omega_body
         self._gyro_sum[:] = 0.0
@@ -268,11 +300,28 @@ class Simulation:
                            thrust_saturated=saturated, occluded=occluded, wall_s=time.perf_counter() - w0)
 
 
-def _small_rotation(rotvec: Array) -> Array:
-    """Rotation matrix of a small rotation vector (exact Rodrigues)."""
-    angle = float(np.linalg.norm(rotvec))
-    if angle < 1e-15:
-        return np.eye(3)
-    w, x, y, z = math.cos(angle / 2), *(np.sin(angle / 2) * rotvec / angle)
-    return quat_to_matrix([w, x, y, z])
+def _truth_of(snap: Array, plant: Plant) -> GroundTruth:
+    """The :class:`GroundTruth` of one snapshot ``[qpos, qvel, sensordata]`` of :meth:`Plant.advance`."""
+    nq = plant.m.nq
+    qpos, qvel = snap[:nq], snap[nq:nq + plant.m.nv]
+    return GroundTruth(qpos[0:3].copy(), quat_to_matrix(qpos[3:7]), qvel[0:3].copy(), qvel[3:6].copy(),
+                       qpos[plant.arm_qpos].copy(), qvel[plant.arm_qvel].copy())
 
+
+def _perturbed_quaternions(q_true: Array, rotvecs: Array) -> Array:
+    """Unit quaternions (k, 4) of ``exp(S(rotvec_i)) R(q_true_i)``, scalar first, ``w >= 0``."""
+    q = q_true / np.linalg.norm(q_true, axis=1, keepdims=True)
+    angle = np.linalg.norm(rotvecs, axis=1)
+    half = 0.5 * angle
+    k = np.divide(np.sin(half), angle, out=np.full_like(angle, 0.5), where=angle > 1e-15)
+    dw, dv = np.cos(half), rotvecs * k[:, None]
+    w, x, y, z = q.T
+    a, b, c = dv.T
+    out = np.empty_like(q)  # dq (x) q
+    out[:, 0] = dw * w - (a * x + b * y + c * z)
+    out[:, 1] = dw * x + w * a + (b * z - c * y)
+    out[:, 2] = dw * y + w * b + (c * x - a * z)
+    out[:, 3] = dw * z + w * c + (a * y - b * x)
+    out /= np.linalg.norm(out, axis=1, keepdims=True)
+    out[out[:, 0] < 0.0] *= -1.0
+    return out
