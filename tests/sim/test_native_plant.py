@@ -12,7 +12,7 @@ from uamtool import native
 from uamtool.geometry import matrix_to_quat, quat_to_matrix
 from uamtool.model import UamModel, UamState
 from uamtool.sim.plant import Plant
-from uamtool.sim.simulation import _perturbed_quaternions
+from uamtool.sim.simulation import perturbed_quaternion
 from uamtool.sim.world import build_world
 
 needs_native = pytest.mark.skipif(native.lib is None, reason="uamtool._native is not built (no C compiler at "
@@ -71,7 +71,7 @@ def test_advance_snapshots_are_the_states_before_the_listed_steps() -> None:
 @given(q=st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(lambda v: np.linalg.norm(v) > 0.1),
        w=st.lists(st.floats(-0.1, 0.1), min_size=3, max_size=3))
 def test_mocap_noise_quaternion_is_the_small_rotation_times_the_true_attitude(q: list[float], w: list[float]) -> None:
-    got = _perturbed_quaternions(np.array([q]), np.array([w]))[0]
+    got = perturbed_quaternion(q, w)
     R = Rotation.from_rotvec(w).as_matrix() @ quat_to_matrix(q)
     ref = matrix_to_quat(R)
     np.testing.assert_allclose(got * np.sign(got @ ref), ref, atol=1e-12)  # w = 0: both signs are w >= 0

@@ -178,13 +178,13 @@ class Simulation:
         if by[1]:
             X = snaps[[r for _, r in by[1]]]
             p = X[:, 0:3] + rng.normal(0.0, s.mocap.noise, (len(X), 3))
-            # the pose the pipeline gets is rebuilt from this quaternion, as a replay of the recording does
-            quats = _perturbed_quaternions(X[:, 3:7], rng.normal(0.0, s.mocap.angle_noise, (len(X), 3)))
-            for (tk, _), pk, qk, xk in zip(by[1], p, quats, X, strict=True):
-                self.mocap.push(tk, (pk, qk))
+            rotvecs = rng.normal(0.0, s.mocap.angle_noise, (len(X), 3)).tolist()
+            for (tk, _), pk, rv, xk in zip(by[1], p, rotvecs, X, strict=True):
+                q_true = xk[3:7].tolist()
+                self.mocap.push(tk, (pk, q_true, rv))  # the quaternion is made when it is read (_frame)
                 if sink is not None:
-                    sink.sensor("mocap", tk, (pk, qk))
-                    sink.sensor("groundtruth_base", tk, make_transform(quat_to_matrix(xk[3:7]), xk[0:3]))
+                    sink.sensor("mocap", tk, (pk, perturbed_quaternion(q_true, rv)))
+                    sink.sensor("groundtruth_base", tk, make_transform(quat_to_matrix(q_true), xk[0:3]))
         if by[2]:
             X = snaps[[r for _, r in by[2]]]
             q = X[:, arm_q] + rng.normal(0.0, s.joints.noise, (len(X), self.model.dof))
@@ -264,8 +264,9 @@ class Simulation:
         w0 = time.perf_counter()
         mocap = self.mocap.latest(t)
         joints = self.joints.latest(t)
-        if mocap is not None:
-            T_world_body = make_transform(quat_to_matrix(mocap[1][1]), mocap[1][0])
+        if mocap is not None:  # rebuilt from the quaternion the recording stores, as a replay does
+            p, q_true, rv = mocap[1]
+            T_world_body = make_transform(quat_to_matrix(perturbed_quaternion(q_true, rv)), p)
         else:
             T_world_body = make_transform(truth.R_world_body, truth.position)
         q = joints[1] if joints is not None else truth.q
@@ -308,20 +309,16 @@ def _truth_of(snap: Array, plant: Plant) -> GroundTruth:
                        qpos[plant.arm_qpos].copy(), qvel[plant.arm_qvel].copy())
 
 
-def _perturbed_quaternions(q_true: Array, rotvecs: Array) -> Array:
-    """Unit quaternions (k, 4) of ``exp(S(rotvec_i)) R(q_true_i)``, scalar first, ``w >= 0``."""
-    q = q_true / np.linalg.norm(q_true, axis=1, keepdims=True)
-    angle = np.linalg.norm(rotvecs, axis=1)
-    half = 0.5 * angle
-    k = np.divide(np.sin(half), angle, out=np.full_like(angle, 0.5), where=angle > 1e-15)
-    dw, dv = np.cos(half), rotvecs * k[:, None]
-    w, x, y, z = q.T
-    a, b, c = dv.T
-    out = np.empty_like(q)  # dq (x) q
-    out[:, 0] = dw * w - (a * x + b * y + c * z)
-    out[:, 1] = dw * x + w * a + (b * z - c * y)
-    out[:, 2] = dw * y + w * b + (c * x - a * z)
-    out[:, 3] = dw * z + w * c + (a * y - b * x)
-    out /= np.linalg.norm(out, axis=1, keepdims=True)
-    out[out[:, 0] < 0.0] *= -1.0
-    return out
+def perturbed_quaternion(q_true: list[float], rotvec: list[float]) -> Array:
+    """Unit quaternion (w, x, y, z), ``w >= 0``, of ``exp(S(rotvec)) R(q_true)``: a noisy attitude."""
+    w, x, y, z = q_true
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    a, b, c = rotvec
+    angle = math.sqrt(a * a + b * b + c * c)
+    k = math.sin(0.5 * angle) / angle if angle > 1e-15 else 0.5
+    dw, a, b, c = math.cos(0.5 * angle), a * k, b * k, c * k
+    q = np.array([dw * w - (a * x + b * y + c * z), dw * x + w * a + (b * z - c * y),  # dq (x) q
+                  dw * y + w * b + (c * x - a * z), dw * z + w * c + (a * y - b * x)])
+    q /= math.sqrt(float(q @ q))
+    return -q if q[0] < 0.0 else q
