@@ -5,8 +5,11 @@ Usage::
     .venv/bin/python benchmarks/bench_sim.py [--duration 20] [--repeats 3] [--stack 4]
 
 Each configuration runs ``--repeats`` times (fresh Simulation each time, no recording); the
-median and the spread (min-max) are printed as a markdown table for BENCHMARKS.md. Also times a
-bare ``mj_step`` loop of the same model (the physics floor) for the ratio.
+median and the spread (min-max) are printed as a markdown table for BENCHMARKS.md, with the
+wall time per camera frame (image or projected corners, the pipeline, the command) and per
+physics step between frames (plant and sensors). Ideal vision also runs with the Python
+reference plant (``Plant.native = False``) for the ratio, and a bare ``mj_step`` loop of the
+same model is the physics floor.
 """
 
 from __future__ import annotations
@@ -33,14 +36,21 @@ def main() -> None:
 
     sc = load_scenario("grasp").with_overrides({"duration": args.duration})
     rows = []
-    for vision in ("rendered", "ideal"):
-        rtf, sps = [], []
+    configs = [("rendered", True), ("ideal", True), ("ideal", False)]
+    for vision, compiled in configs:
+        rtf, sps, frame_ms, step_us = [], [], [], []
         for rep in range(args.repeats):
             sim = Simulation(sc, stack=args.stack, vision=vision, seed=rep)
+            sim.plant.native = compiled
             s = sim.run()
             rtf.append(s.real_time_factor)
             sps.append(s.physics_steps / s.wall_s)
-        rows.append((vision, rtf, sps))
+            frame_ms.append(1e3 * s.render_s / s.frames)  # the whole frame: image or corners, pipeline, command
+            step_us.append(1e6 * (s.wall_s - s.render_s) / s.physics_steps)  # physics + sensors, per step
+        label = vision if compiled else f"{vision}, Python plant (UAMTOOL_NATIVE=0 reference)"
+        if not sim.plant.native and compiled:
+            label += " (extension not built: Python plant)"
+        rows.append((label, rtf, sps, frame_ms, step_us))
     sim = Simulation(sc, stack=args.stack, vision="ideal", seed=0)
     m, d = sim.plant.m, sim.plant.d
     t0 = time.perf_counter()
@@ -50,12 +60,14 @@ def main() -> None:
     bare = n / (time.perf_counter() - t0)
     print(f"grasp scenario, stack {args.stack}, {args.duration:.0f} s simulated, {args.repeats} repeats, "
           f"640x480 camera at 25 Hz, physics 1 kHz")
-    print("| vision | real-time factor, median (min-max) | physics steps/s, median (min-max) |")
-    print("|---|---|---|")
-    for vision, rtf, sps in rows:
-        print(f"| {vision} | {statistics.median(rtf):.1f}x ({min(rtf):.1f}-{max(rtf):.1f}) | "
-              f"{statistics.median(sps):,.0f} ({min(sps):,.0f}-{max(sps):,.0f}) |")
-    print(f"| bare mj_step loop (physics floor) | {bare / 1000:.1f}x | {bare:,.0f} |")
+    print("| vision | real-time factor, median (min-max) | physics steps/s, median (min-max) | "
+          "per camera frame (ms) | per physics step incl. sensors (us) |")
+    print("|---|---|---|---|---|")
+    for label, rtf, sps, frame_ms, step_us in rows:
+        print(f"| {label} | {statistics.median(rtf):.1f}x ({min(rtf):.1f}-{max(rtf):.1f}) | "
+              f"{statistics.median(sps):,.0f} ({min(sps):,.0f}-{max(sps):,.0f}) | {statistics.median(frame_ms):.2f} | "
+              f"{statistics.median(step_us):.1f} |")
+    print(f"| bare mj_step loop (physics floor) | {bare / 1000:.1f}x | {bare:,.0f} | | {1e6 / bare:.1f} |")
 
 
 if __name__ == "__main__":
