@@ -134,9 +134,11 @@ def build_world(
     def gripper_xml() -> str:
         T = arm.T_flange_ee
         fi = 0.4 * FINGER_MASS * 0.01**2
+        # the joint range extends past the open position: a finger resting on its range limit would
+        # keep a limit constraint (and MuJoCo's constraint solver) active at every physics step
         fingers = "".join(
             f'<body name="finger_{side}" pos="0 0 0.03">'
-            f'<joint name="finger_{side}" type="slide" axis="0 {sgn} 0" range="0 {GRIPPER_OPEN}" damping="1"/>'
+            f'<joint name="finger_{side}" type="slide" axis="0 {sgn} 0" range="0 {1.2 * GRIPPER_OPEN}" damping="1"/>'
             f'<inertial pos="0 0 0.02" mass="{FINGER_MASS}" diaginertia="{fi} {fi} {fi}"/>'
             f'<geom type="box" pos="0 {sgn * 0.005} 0.02" size="0.004 0.004 0.02" rgba="0.9 0.6 0.1 1" '
             'contype="0" conaffinity="0" group="1" mass="0"/></body>'
