@@ -17,6 +17,7 @@ import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import cv2
@@ -86,6 +87,24 @@ class PinholeCamera:
     def has_distortion(self) -> bool:
         return self._distorted  # type: ignore[attr-defined, no-any-return]
 
+    @cached_property
+    def max_pixel(self) -> Array:
+        """``(width - 0.5, height - 0.5)``: the far edges of the image in pixel coordinates (pixel centres integer)."""
+        return np.array([self.width - 0.5, self.height - 0.5])
+
+    # constants of the per-point conversions
+    @cached_property
+    def _K2T(self) -> Array:
+        return self.K[:2, :2].T.copy()
+
+    @cached_property
+    def _c(self) -> Array:
+        return self.K[:2, 2].copy()
+
+    @cached_property
+    def _f(self) -> Array:
+        return np.array([self.K[0, 0], self.K[1, 1]])
+
     # ---------------------------------------------------------------- eq. (1)
     def project(self, p_cam: ArrayLike) -> Array:
         """Pixels ``(N, 2)`` of points ``p_cam`` ``(N, 3)`` in the optical frame (eq. 1 + K + distortion)."""
@@ -106,7 +125,7 @@ class PinholeCamera:
             xd = x * radial + 2 * k[2] * x * y + k[3] * (r2 + 2 * x * x)
             yd = y * radial + k[2] * (r2 + 2 * y * y) + 2 * k[3] * x * y
             s = np.stack([xd, yd], axis=1)
-        return s @ self.K[:2, :2].T + self.K[:2, 2]
+        return s @ self._K2T + self._c
 
     def pixels_to_normalized(self, uv: ArrayLike) -> Array:
         """Normalised image-plane points ``(N, 2)`` of pixels ``(N, 2)``: ``K^-1 [u, v, 1]``, undistorted."""
@@ -117,7 +136,7 @@ class PinholeCamera:
             out = cv2.undistortPoints(uv.reshape(-1, 1, 2), self.K, self.distortion, None, None, None,
                                           (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-10))
             return out.reshape(-1, 2).astype(float)
-        return (uv - self.K[:2, 2]) / np.array([self.fx, self.fy])
+        return (uv - self._c) / self._f
 
     def back_project(self, uv: ArrayLike, depth: ArrayLike | float = 1.0) -> Array:
         """Points ``(N, 3)`` in the optical frame for pixels ``uv`` at depth ``z`` (m); the ray when z = 1."""

@@ -16,12 +16,18 @@ occluder. Hypotheses: both IPPE solutions of every marker (a marker-level minima
 and AP3P inside RANSAC over all points (``solvePnPRansac`` with EPnP keeps only 5 of 12 points of
 a planar set: TOOLCHAIN.md §4). The hypothesis with the most inliers (reprojection error below
 the threshold, every point in front of the camera) wins, ties broken by the truncated squared
-error; it is refined with Levenberg-Marquardt on its inliers, the inliers are re-selected and it is
-refined again.
+error; it is refined to the least-squares optimum on its inliers (Gauss-Newton, OpenCV's
+Levenberg-Marquardt where that does not converge), the inliers are re-selected and it is refined again.
+
+Per frame this runs in scalar math and a few batched numpy expressions (:mod:`uamtool.vision.pnp`):
+IPPE written out, the hypotheses scored in one product, the per-object constants packed once
+(:attr:`ObjectModel.packed`). :mod:`uamtool.vision._reference` keeps the straightforward version
+it is tested against.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import dataclass, field
@@ -36,6 +42,7 @@ from uamtool.vision.camera import PinholeCamera
 from uamtool.vision.edges import refine_corners_on_edges
 from uamtool.vision.markers import MarkerDetections
 from uamtool.vision.object_model import ObjectModel, marker_corner_points
+from uamtool.vision.pnp import marker_contour_and_poses, refine_pose, score_poses
 
 __all__ = [
     "FAILURE_REASONS",
@@ -58,6 +65,7 @@ FAILURE_REASONS = {
 }
 
 _EYE3 = np.eye(3)
+_BEHIND24 = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, -1.0] * 2  # a pose with every point behind
 _LM_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 1e-12)
 
 
@@ -185,19 +193,6 @@ def single_marker_poses(corners_norm: Array, size: float) -> list[tuple[Array, f
     return sorted(out, key=lambda x: x[1])
 
 
-_SQUARE = np.float32([[-1, 1], [1, 1], [1, -1], [-1, -1]])
-_MIDS_H = np.array([[0.0, 1.0, 1.0], [1.0, 0.0, 1.0], [0.0, -1.0, 1.0], [-1.0, 0.0, 1.0]])
-
-
-def _image_contour(corners_norm: Array, out: Array) -> None:
-    """Image contour points into ``out`` (8, 2): the corners and, through the marker homography, the mid-points."""
-    out[:4] = corners_norm
-    if out.shape[0] > 4:
-        H = cv2.getPerspectiveTransform(_SQUARE, corners_norm.astype(np.float32))
-        mids = _MIDS_H @ H.T
-        out[4:] = mids[:, :2] / mids[:, 2:3]
-
-
 def _residuals(T: Array, obj: Array, img: Array) -> tuple[Array, Array]:
     """Reprojection error norms (normalised units) and in-front mask of every point for pose T."""
     p = obj @ T[:3, :3].T + T[:3, 3]
@@ -208,6 +203,24 @@ def _residuals(T: Array, obj: Array, img: Array) -> tuple[Array, Array]:
     return np.where(front, r, np.inf), front
 
 
+def _lm(obj_h: Array, img_t: Array, A: Array) -> Array:
+    """OpenCV's Levenberg-Marquardt from ``A`` (3, 4): the fallback when Gauss-Newton does not descend."""
+    rvec, tvec = cv2.solvePnPRefineLM(np.ascontiguousarray(obj_h[:3].T).reshape(-1, 1, 3),
+                                      np.ascontiguousarray(img_t.T).reshape(-1, 1, 2), _EYE3, None,
+                                      cv2.Rodrigues(A[:, :3])[0], A[:, 3:].copy(), _LM_CRITERIA)
+    out = np.empty((3, 4))
+    out[:, :3] = cv2.Rodrigues(rvec)[0]
+    out[:, 3] = tvec.reshape(3)
+    return out
+
+
+_LAST_ROW = np.array([[0.0, 0.0, 0.0, 1.0]])
+
+
+def _to_T(A: Array) -> Array:
+    return np.concatenate((A, _LAST_ROW))
+
+
 def estimate_object_pose(model: ObjectModel, camera: PinholeCamera, detections: MarkerDetections,
                          config: PoseConfig = PoseConfig(), image: NDArray[np.uint8] | None = None) -> PoseEstimate:
     """Object pose ``T_cam_obj`` from detected marker corners (pixels, distorted as the camera sees them).
@@ -216,139 +229,170 @@ def estimate_object_pose(model: ObjectModel, camera: PinholeCamera, detections: 
     re-measured on the marker edges (``config.refine_edges``). See the module docstring.
     """
     t0 = time.perf_counter()
-    keep = [k for k, i in enumerate(detections.ids) if int(i) in model.markers]
+    pk = model.packed
+    prow = pk.row
+    det_ids = detections.ids.tolist()
+    keep = [k for k, i in enumerate(det_ids) if i in prow]
     if not keep:
         return PoseEstimate(False, "no_markers", _nan_pose(), t_pose_s=time.perf_counter() - t0)
-    ids = detections.ids[keep]
+    all_kept = len(keep) == len(det_ids)
+    ids = det_ids if all_kept else [det_ids[k] for k in keep]
+    corners_px = detections.corners if all_kept else detections.corners[keep]
     if image is not None and config.refine_edges:
-        corners_norm, _ = refine_corners_on_edges(image, camera, detections.corners[keep],
-                                                  search_px=config.edge_search_px)
+        corners_norm, _ = refine_corners_on_edges(image, camera, corners_px, search_px=config.edge_search_px)
     else:
-        corners_norm = camera.pixels_to_normalized(detections.corners[keep].reshape(-1, 2)).reshape(-1, 4, 2)
+        corners_norm = camera.pixels_to_normalized(corners_px.reshape(-1, 2))
+    n_markers = len(ids)
     npm = 8 if config.use_midpoints else 4
-    obj = np.empty((len(ids) * npm, 3))
-    img = np.empty((len(ids) * npm, 2))
-    hyps: list[tuple[Array, str]] = []
-    alt_by_marker: dict[int, list[tuple[Array, float]]] = {}
-    first_hyp: dict[int, int] = {}
-    for k, (mid, c) in enumerate(zip(ids, corners_norm)):
-        m = model.markers[int(mid)]
-        obj[k * npm:(k + 1) * npm] = m.contour_obj[:npm]
-        _image_contour(c, img[k * npm:(k + 1) * npm])
-        sols = single_marker_poses(c, m.size)
-        alt_by_marker[k] = sols
-        first_hyp[k] = len(hyps)
-        hyps.extend((object_pose_from_marker(T, m.T_obj_marker), f"ippe:{int(mid)}") for T, _ in sols)
-    point_ids = np.repeat(ids, npm)
+    rows = tuple(prow[i] for i in ids)
+    # contour points in the object frame (eq. 4) and in each marker's own frame, and their marker ids
+    obj_h, obj_in_marker, point_ids = pk.object_points(rows, npm)
+
+    # Per marker: its image contour points and both IPPE-square poses T_cam_marker (scalar math).
+    xs: list[float] = []
+    ys: list[float] = []
+    flat: list[float] = []
+    n_sols: list[int] = []
+    for k, c in enumerate(np.reshape(corners_norm, (n_markers, 4, 2)).tolist()):
+        cx, cy, poses = marker_contour_and_poses(c, 0.5 * pk.size[rows[k]])
+        if npm == 4:
+            cx, cy = cx[:4], cy[:4]
+        xs += cx
+        ys += cy
+        flat += poses if poses is not None else _BEHIND24
+        n_sols.append(0 if poses is None else 2)
+    img_t = np.array((xs, ys))  # (2, N)
+    A_cm = np.array(flat).reshape(2 * n_markers, 3, 4)  # rows 2k, 2k+1: marker k's two solutions
+    n_points = len(xs)
     f = 0.5 * (camera.fx + camera.fy)
     th = config.inlier_threshold_px / f
-    n_points = obj.shape[0]
+    th2 = th * th
 
-    n_markers = len(ids)
+    # Hypotheses: both IPPE solutions of every marker, mapped to the object frame (eqs. 2-3) and
+    # scored in one product: the contour points in each marker's frame through that marker's poses.
+    P = (A_cm.reshape(n_markers, 6, 4) @ obj_in_marker).reshape(2 * n_markers, 3, n_points)
+    n_l, cost_l, good_l, r2_b, front_b = score_poses(P, img_t, n_markers, npm, th)
+    h_rows = [2 * k + j for k in range(n_markers) for j in range(n_sols[k])]
+    # per hypothesis: [pose (3, 4), or its IPPE row until needed; name; inlier points; truncated cost;
+    #                  inlier markers; (squared errors, in-front masks) of its batch; its row there]
+    scored: list[list[Any]] = [[h, f"ippe:{ids[h // 2]}", n_l[h], cost_l[h], good_l[h], (r2_b, front_b), h]
+                               for h in h_rows]
 
-    def score(T: Array) -> tuple[int, float, Array]:
-        # Marker-level consensus: the mid-points are derived from the corners, so a marker is an
-        # inlier as a whole when all its points reproject within the threshold.
-        r, _ = _residuals(T, obj, img)
-        good = np.all((r < th).reshape(n_markers, npm), axis=1)
-        inl = np.repeat(good, npm)
-        n = int(inl.sum())
-        return n, float(r[inl] @ r[inl]) + (n_points - n) * th * th, inl
+    def pose_of(s: list[Any]) -> Array:
+        if isinstance(s[0], int):  # an IPPE hypothesis: T_cam_obj = T_cam_marker T_marker_obj (eqs. 2-3)
+            s[0] = A_cm[s[0]] @ pk.T_marker_obj[rows[s[0] // 2]]
+        return s[0]
 
-    def score_all(Ts: list[Array]) -> list[tuple[int, float, Array]]:
-        """:func:`score` of several hypotheses at once (one batched projection)."""
-        Tn = np.stack(Ts)
-        p = np.einsum("hij,nj->hni", Tn[:, :3, :3], obj) + Tn[:, None, :3, 3]
-        z = p[..., 2]
-        front = z > 1e-9
-        zs = np.where(front, z, 1.0)
-        r = np.where(front, np.hypot(p[..., 0] / zs - img[:, 0], p[..., 1] / zs - img[:, 1]), np.inf)
-        good = np.all((r < th).reshape(len(Ts), n_markers, npm), axis=2)
-        inl = np.repeat(good, npm, axis=1)
-        n = inl.sum(axis=1)
-        cost = np.where(inl, r, 0.0)
-        cost = np.einsum("hn,hn->h", cost, cost) + (n_points - n) * th * th
-        return [(int(n[h]), float(cost[h]), inl[h]) for h in range(len(Ts))]
+    def ippe_errors(k: int) -> tuple[int, float, float]:
+        """Marker k's better IPPE solution (0 or 1), the RMS corner error of that one and of the other (normalised)."""
+        Pk = P[2 * k:2 * k + 2, :, k * npm:k * npm + 4]
+        d = Pk[:, :2] / Pk[:, 2:3] - img_t[:, k * npm:k * npm + 4]
+        e0, e1 = np.sqrt(np.einsum("hij,hij->h", d, d) / 8.0).tolist()
+        return (1, e1, e0) if e1 < e0 else (0, e0, e1)
 
-    scored = [(sc, T, name) for sc, (T, name) in zip(score_all([T for T, _ in hyps]), hyps)]
-    best = max(scored, key=lambda s: (s[0][0], -s[0][1]))
-    if len(ids) > 1 and best[0][0] < n_points:
+    def best_of() -> list[Any]:
+        return max(scored, key=lambda s: (s[2], -s[3]))
+
+    def add(As: list[Array], names: list[str]) -> None:
+        n_, cost_, good_, r2_, front_ = score_poses(np.stack(As) @ obj_h, img_t, n_markers, npm, th)
+        scored.extend([A_, nm, n_[j], cost_[j], good_[j], (r2_, front_), j] for j, (A_, nm) in enumerate(zip(As, names)))
+
+    if not scored:  # no marker gave a pose (degenerate quads)
+        return PoseEstimate(False, "too_few_inliers", _nan_pose(), n_markers, (), 0, n_points, math.nan,
+                            np.zeros(n_points, dtype=bool), point_ids.copy(), "", t_pose_s=time.perf_counter() - t0)
+    best = best_of()
+    if n_markers > 1 and best[2] < n_points:
         # Marker pairs: refine each marker's best solution on its own and one other marker's points.
         # A single 8 cm marker's rotation error, times the lever arm to the other marker, can push
         # that marker's points past the threshold although both agree.
-        pairs = [(a, b) for a in range(len(ids)) for b in range(a + 1, len(ids))][:10]
-        for a, b in pairs:
-            sel = np.r_[a * npm:(a + 1) * npm, b * npm:(b + 1) * npm]
-            if not alt_by_marker[a]:
+        As, names = [], []
+        for a, b in list(itertools.combinations(range(n_markers), 2))[:10]:
+            if not n_sols[a]:
                 continue
-            rvec, tvec = _T_to_rt(hyps[first_hyp[a]][0])
-            rvec, tvec = cv2.solvePnPRefineLM(obj[sel].reshape(-1, 1, 3), img[sel].reshape(-1, 1, 2), _EYE3, None,
-                                              rvec, tvec, _LM_CRITERIA)
-            T = _rt_to_T(rvec, tvec)
-            scored.append((score(T), T, f"pair:{int(ids[a])},{int(ids[b])}"))
-        best = max(scored, key=lambda s: (s[0][0], -s[0][1]))
-    if len(ids) > 1 and best[0][0] < n_points and n_points >= 4:
+            sel = np.r_[a * npm:(a + 1) * npm, b * npm:(b + 1) * npm]
+            start = pose_of(scored[h_rows.index(2 * a + ippe_errors(a)[0])])
+            As.append(_lm(obj_h[:, sel], img_t[:, sel], start))
+            names.append(f"pair:{ids[a]},{ids[b]}")
+        if As:
+            add(As, names)
+            best = best_of()
+    if n_markers > 1 and best[2] < n_points and n_points >= 4:
         try:
-            ok, rvec, tvec, _ = cv2.solvePnPRansac(obj.reshape(-1, 1, 3), img.reshape(-1, 1, 2), _EYE3, None,
+            ok, rvec, tvec, _ = cv2.solvePnPRansac(np.ascontiguousarray(obj_h[:3].T).reshape(-1, 1, 3),
+                                                   img_t.T.copy().reshape(-1, 1, 2), _EYE3, None,
                                                    iterationsCount=config.ransac_iterations, reprojectionError=th,
                                                    confidence=0.999, flags=cv2.SOLVEPNP_AP3P)
         except cv2.error:
             ok = False
         if ok:
-            T = _rt_to_T(rvec, tvec)
-            scored.append((score(T), T, "ransac-ap3p"))
-            best = max(scored, key=lambda s: (s[0][0], -s[0][1]))
-    (n_inl, _, inl), T, method = best
+            add([np.concatenate((cv2.Rodrigues(rvec)[0], tvec.reshape(3, 1)), axis=1)], ["ransac-ap3p"])
+            best = best_of()
+    A, method, n_inl, good_m = pose_of(best), best[1], best[2], best[4]
+    r2_cur = best[5][0][best[6]]
     if n_inl == 0:
-        reason = "behind_camera" if all(not np.any(_residuals(T_, obj, img)[1]) for _, T_, _ in scored) \
-            else "too_few_inliers"
-        return PoseEstimate(False, reason, T, len(ids), (), 0, n_points, math.nan, inl, point_ids, method,
-                            t_pose_s=time.perf_counter() - t0)
-    # Refine on the inliers, re-select, refine again (MATH.md S.5 step 5).
+        reason = "behind_camera" if not any(s[5][1][s[6]].any() for s in scored) else "too_few_inliers"
+        return PoseEstimate(False, reason, _to_T(A), n_markers, (), 0, n_points, math.nan,
+                            np.zeros(n_points, dtype=bool), point_ids.copy(), method, t_pose_s=time.perf_counter() - t0)
+
+    # Refine on the inliers (Gauss-Newton to the least-squares optimum, OpenCV's LM where it does
+    # not descend), re-select, refine again (MATH.md S.5 step 5).
     for _ in range(2):
-        if inl.sum() >= 4:
-            rvec, tvec = _T_to_rt(T)
-            rvec, tvec = cv2.solvePnPRefineLM(obj[inl].reshape(-1, 1, 3), img[inl].reshape(-1, 1, 2), _EYE3, None,
-                                              rvec, tvec, _LM_CRITERIA)
-            T_new = _rt_to_T(rvec, tvec)
-            n_new, _, inl_new = score(T_new)
-            if n_new < n_inl:
-                break
-            same = bool(np.array_equal(inl_new, inl))
-            T, inl, n_inl = T_new, inl_new, n_new
-            if same:
-                break
-    r, _ = _residuals(T, obj, img)
-    rms_px = float(np.sqrt(np.mean(r[inl] ** 2)) * f) if n_inl else math.nan
-    used = tuple(sorted({int(i) for i in point_ids[inl]}))
+        if n_inl < 4:
+            break
+        everyone = n_inl == n_points
+        sel = None if everyone else np.repeat(np.array(good_m), npm)
+        res = refine_pose(obj_h, img_t, A) if everyone else refine_pose(obj_h[:, sel], img_t[:, sel], A)
+        if res is not None and everyone:  # its squared errors are those of all points
+            A_new, r2_new = res
+            good_new = tuple((r2_new.reshape(n_markers, npm).max(axis=1) < th2).tolist())
+            n_new = npm * sum(good_new)
+        else:
+            A_new = res[0] if res is not None else _lm(obj_h[:, sel] if sel is not None else obj_h,
+                                                      img_t[:, sel] if sel is not None else img_t, A)
+            ns, _, goods, r2s, _ = score_poses((A_new @ obj_h)[None], img_t, n_markers, npm, th)
+            n_new, good_new, r2_new = ns[0], goods[0], r2s[0]
+        if n_new < n_inl:
+            break
+        same = good_new == good_m
+        A, good_m, n_inl, r2_cur = A_new, good_new, n_new, r2_new
+        if same:
+            break
+    if n_inl == n_points:
+        inl = np.ones(n_points, dtype=bool)
+        rms_px = math.sqrt(float(r2_cur.mean())) * f
+    else:
+        inl = np.repeat(np.array(good_m), npm)
+        rms_px = math.sqrt(float(r2_cur[inl].mean())) * f
+    used_set = {i for i, g in zip(ids, good_m) if g}
+    used = tuple(sorted(used_set))
     reason = ""
     if n_inl < config.min_inliers:
         reason = "too_few_inliers"
     elif rms_px > config.max_rms_px:
         reason = "high_reprojection_error"
     elif len(used) == 1:
-        k = [j for j, i in enumerate(ids) if int(i) == used[0]][0]
-        sols = alt_by_marker[k]
-        if len(sols) == 2:
-            e_best, e_alt = sols[0][1] * f, sols[1][1] * f
-            differ = rotation_angle(sols[0][0][:3, :3].T @ sols[1][0][:3, :3]) > math.radians(2.0)
+        k = ids.index(used[0])
+        if n_sols[k] == 2:
+            _, e_best, e_alt = ippe_errors(k)
+            e_best, e_alt = e_best * f, e_alt * f
+            differ = rotation_angle(A_cm[2 * k, :, :3].T @ A_cm[2 * k + 1, :, :3]) > math.radians(2.0)
             if differ and e_alt < config.ambiguity_ratio * max(e_best, config.noise_floor_px):
                 reason = "ambiguous"
-    if not reason:
+    if not reason and len(used_set) < len(set(ids)):
         # Another hypothesis supported as strongly, and as tightly, by a disjoint set of markers:
         # the markers disagree (e.g. one moved). A marker with a misdetected corner explains its
-        # own points only loosely, and does not count.
-        used_set = set(used)
+        # own points only loosely, and does not count. (With every marker used, none is disjoint.)
         floor = config.ambiguity_ratio * max(rms_px, config.noise_floor_px)
-        for (n_o, cost_o, inl_o), _, _ in scored:
-            other = {int(i) for i in point_ids[inl_o]}
+        for s in scored:
+            n_o, cost_o = s[2], s[3]
+            other = {i for i, g in zip(ids, s[4]) if g}
             if other and not other & used_set and n_o >= n_inl:
-                rms_o = math.sqrt(max(cost_o - (n_points - n_o) * th * th, 0.0) / n_o) * f
+                rms_o = math.sqrt(max(cost_o - (n_points - n_o) * th2, 0.0) / n_o) * f
                 if rms_o < floor:
                     reason = "inconsistent_markers"
                     break
-    return PoseEstimate(not reason, reason, T, len(ids), used, n_inl, n_points, rms_px, inl, point_ids, method,
-                        t_pose_s=time.perf_counter() - t0)
+    return PoseEstimate(not reason, reason, _to_T(A), n_markers, used, n_inl, n_points, rms_px, inl,
+                        point_ids.copy(), method, t_pose_s=time.perf_counter() - t0)
 
 
 def estimate_object_pose_single_marker(model: ObjectModel, camera: PinholeCamera, detections: MarkerDetections,

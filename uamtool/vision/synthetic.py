@@ -8,6 +8,7 @@ area-averaged, then applies the plumb_bob distortion with ``cv2.remap``. Pure: a
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import cv2
@@ -17,7 +18,7 @@ from numpy.typing import NDArray
 from uamtool.geometry import Array
 from uamtool.vision.camera import PinholeCamera
 from uamtool.vision.markers import MarkerDetections, get_dictionary
-from uamtool.vision.object_model import ObjectModel, marker_corner_points
+from uamtool.vision.object_model import ObjectModel
 
 __all__ = [
     "chessboard_texture",
@@ -33,32 +34,41 @@ def project_marker_corners(camera: PinholeCamera, model: ObjectModel, T_cam_obj:
                            min_cos: float = 0.1) -> MarkerDetections:
     """Pixel corners of the object's markers at pose ``T_cam_obj``, as a detector would return them.
 
+    Markers come in ascending id order. The noise is drawn for the markers that pass the
+    visibility test before it, in that order, 8 values per marker, so a seeded ``rng`` gives
+    the same corners whatever else the caller does between frames.
+
     Args:
         noise_px: standard deviation of Gaussian noise added to each corner coordinate (px).
         visible_only: drop markers behind the camera, facing away (cos of the view angle below
             ``min_cos``) or with a corner outside the image.
     """
     rng = rng if rng is not None else np.random.default_rng()
-    ids, corners = [], []
-    for mid in model.ids:
-        m = model.markers[mid]
-        T_cam_marker = T_cam_obj @ m.T_obj_marker
-        p = marker_corner_points(m.size) @ T_cam_marker[:3, :3].T + T_cam_marker[:3, 3]
-        if visible_only:
-            if np.any(p[:, 2] <= 1e-3):
-                continue
-            centre = T_cam_marker[:3, 3]
-            if float(-T_cam_marker[:3, 2] @ centre) / np.linalg.norm(centre) < min_cos:
-                continue
-        uv = camera.project(p)
-        if noise_px > 0:
-            uv = uv + rng.normal(0.0, noise_px, uv.shape)
-        if visible_only and (np.any(uv < -0.5) or np.any(uv[:, 0] > camera.width - 0.5)
-                             or np.any(uv[:, 1] > camera.height - 0.5)):
-            continue
-        ids.append(mid)
-        corners.append(uv)
-    return MarkerDetections.from_arrays(ids, np.array(corners).reshape(-1, 4, 2))
+    pk = model.packed
+    A = np.asarray(T_cam_obj, dtype=float)[:3]
+    P = A @ pk.corners_h  # (3, 4 M): every marker's corners in the camera frame
+    n = len(pk.ids)
+    keep = list(range(n))
+    if visible_only:
+        z = P[2].tolist()
+        (cx, nx), (cy, ny), (cz, nz) = (A @ pk.centre_normal_h).reshape(3, 2, n).tolist()
+        keep = [k for k in keep if not any(v <= 1e-3 for v in z[4 * k:4 * k + 4])
+                and not -(nx[k] * cx[k] + ny[k] * cy[k] + nz[k] * cz[k])
+                / math.sqrt(cx[k] * cx[k] + cy[k] * cy[k] + cz[k] * cz[k]) < min_cos]
+        if len(keep) < n:
+            P = P.reshape(3, n, 4)[:, keep].reshape(3, -1)
+    if not keep:
+        return MarkerDetections.empty()
+    uv = camera.normalized_to_pixels((P[:2] / P[2]).T).reshape(-1, 4, 2)
+    if noise_px > 0:
+        uv += rng.normal(0.0, noise_px, uv.shape)
+    if visible_only:
+        w = uv.reshape(-1, 8)
+        out = (w < -0.5).any(axis=1) | (uv > camera.max_pixel).any(axis=(1, 2))
+        if out.any():
+            keep = [k for k, o in zip(keep, out.tolist()) if not o]
+            uv = uv[~out]
+    return MarkerDetections(np.array([pk.ids[k] for k in keep], dtype=np.int64), uv)
 
 
 def marker_texture(dictionary: str | Any, marker_id: int, *, px_per_bit: int = 16,
