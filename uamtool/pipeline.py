@@ -122,6 +122,7 @@ class Pipeline:
         self.controller = controller
         self.T_body_cam = model.T_body_cam if T_body_cam is None else np.asarray(T_body_cam, dtype=float)
         self.centroid_obj = np.asarray(estimator.model.centroid(), dtype=float)
+        self._centroid_h = np.append(self.centroid_obj, 1.0)
         self.prior_gate = prior_gate
         self.prior_max_age = prior_max_age
         self._last: tuple[float, Array] | None = None  # (t, T_world_obj) of the last accepted pose
@@ -177,7 +178,7 @@ class Pipeline:
         state = UamState(T_world_body[:3, 3], matrix_to_rpy(R), inputs.q)
         varpi = (R @ np.asarray(inputs.omega_body, dtype=float))[:2]
         T_world_obj = self._accept(inputs.t, pose, T_world_body @ self.T_body_cam)
-        p_centroid = None if T_world_obj is None else T_world_obj[:3, :3] @ self.centroid_obj + T_world_obj[:3, 3]
+        p_centroid = None if T_world_obj is None else (T_world_obj @ self._centroid_h)[:3]
         output = self.controller.step(inputs.t, state, varpi, T_world_obj, p_centroid)
         t2 = time.perf_counter()
         detect = 0.0 if pose is None else float(pose.t_detect_s)

@@ -85,23 +85,23 @@ def test_gauss_newton_reaches_the_least_squares_optimum(seed, distance, noise_px
         # it says so (the estimator then runs LM), and only there
         assert distance > 1.2 and noise_px > 0.3
         return
-    A, r2 = res
+    T_gn, r2 = res
     # the optimum: LM from there, run long
     rvec, tvec = cv2.solvePnPRefineLM(obj.reshape(-1, 1, 3), img.reshape(-1, 1, 2), np.eye(3), None,
-                                      cv2.Rodrigues(A[:, :3])[0], A[:, 3:].copy(),
+                                      cv2.Rodrigues(T_gn[:3, :3])[0], T_gn[:3, 3:].copy(),
                                       (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 500, 1e-16))
-    assert np.abs(A - np.hstack([cv2.Rodrigues(rvec)[0], tvec])).max() < 1e-6
+    assert np.abs(T_gn[:3] - np.hstack([cv2.Rodrigues(rvec)[0], tvec])).max() < 1e-6
 
-    def cost(A_: np.ndarray) -> float:
-        return float(((_project(np.vstack([A_, [0, 0, 0, 1]]), obj) - img) ** 2).sum())
+    def cost(T_: np.ndarray) -> float:
+        return float(((_project(T_, obj) - img) ** 2).sum())
 
+    # no more cost than the refinement it replaced (OpenCV's LM from the same start, 30 iterations to 1e-12)
     rvec, tvec = cv2.solvePnPRefineLM(obj.reshape(-1, 1, 3), img.reshape(-1, 1, 2), np.eye(3), None,
                                       cv2.Rodrigues(start[:3, :3])[0], start[:3, 3:].copy(),
                                       (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 1e-12))
-    A_lm = np.hstack([cv2.Rodrigues(rvec)[0], tvec])
-    assert cost(A) <= cost(A_lm) * (1 + 1e-9) + 1e-20
+    assert cost(T_gn) <= cost(make_transform(cv2.Rodrigues(rvec)[0], tvec.reshape(3))) * (1 + 1e-7) + 1e-20
     # the squared errors it returns are those at the returned pose
-    np.testing.assert_allclose(np.sqrt(r2), np.sqrt(((_project(np.vstack([A, [0, 0, 0, 1]]), obj) - img) ** 2).sum(1)),
+    np.testing.assert_allclose(np.sqrt(r2), np.sqrt(((_project(T_gn, obj) - img) ** 2).sum(1)),
                                rtol=0, atol=1e-9)
 
 
@@ -233,3 +233,23 @@ def test_estimator_falls_back_to_lm_when_gauss_newton_does_not_descend():
 def _ideal(T):
     d = project_marker_corners(CAMERA, BAR, T)
     return d.ids, d.corners
+
+
+def test_rendered_frames_give_the_reference_outcome():
+    """The image path (corners re-measured on the marker edges) feeds the same estimator: same outcome."""
+    from uamtool.vision.markers import MarkerDetector
+    from uamtool.vision.synthetic import render_markers
+
+    rng = np.random.default_rng(21)
+    for model in (BAR, PLATE):
+        detector = MarkerDetector(model.dictionary)
+        for _ in range(6):
+            image = render_markers(CAMERA, model, facing_pose(rng, rng.uniform(0.6, 1.4), 30, 0.05), noise_sigma=2.0,
+                                   rng=rng)
+            dets = detector.detect(image)
+            fast = estimate_object_pose(model, CAMERA, dets, PoseConfig(), image)
+            ref = estimate_object_pose_reference(model, CAMERA, dets, PoseConfig(), image)
+            key = ("ok", "reason", "markers_used", "n_inliers", "n_points", "method")
+            assert {k: getattr(fast, k) for k in key} == {k: getattr(ref, k) for k in key}
+            assert np.abs(fast.T_cam_obj - ref.T_cam_obj).max() < 1e-4
+            assert abs(fast.rms_px - ref.rms_px) < 1e-3

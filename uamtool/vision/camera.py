@@ -92,6 +92,11 @@ class PinholeCamera:
         """``(width - 0.5, height - 0.5)``: the far edges of the image in pixel coordinates (pixel centres integer)."""
         return np.array([self.width - 0.5, self.height - 0.5])
 
+    @cached_property
+    def max_pixel_8(self) -> Array:
+        """:attr:`max_pixel` repeated for the four corners of a marker, ``(8,)`` as ``[u0, v0, u1, v1, ...]``."""
+        return np.tile(self.max_pixel, 4)
+
     # constants of the per-point conversions
     @cached_property
     def _K2T(self) -> Array:

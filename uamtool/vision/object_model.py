@@ -65,6 +65,8 @@ class PackedMarkers:
         contour_h: ``(M, 4, 8)`` homogeneous contour points in the object frame (eq. 4), as columns.
         corners_h: ``(4, 4 M)`` homogeneous corners in the object frame, marker after marker.
         centre_normal_h: ``(4, 2 M)`` homogeneous marker centres, then face normals (w = 0), in the object frame.
+        project_h: ``(4, 6 M)``, ``corners_h`` then ``centre_normal_h`` (what the corner projection transforms).
+        ids_array: ``ids`` as an int64 array.
     """
 
     ids: list[int]
@@ -75,6 +77,8 @@ class PackedMarkers:
     contour_h: Array
     corners_h: Array
     centre_normal_h: Array
+    project_h: Array
+    ids_array: NDArray[np.int64]
 
     def object_points(self, rows: tuple[int, ...], npm: int) -> tuple[Array, Array, NDArray[np.int64]]:
         """Homogeneous contour points of the markers in ``rows``, ``npm`` per marker (cached: do not modify).
@@ -168,11 +172,14 @@ class ObjectModel:
         contour_h = np.ones((len(ms), 4, 8))
         for k, m in enumerate(ms):
             contour_h[k, :3] = m.contour_obj.T
+        corners_h = np.ascontiguousarray(np.concatenate(list(contour_h[:, :, :4]), axis=1))
+        centre_normal_h = np.column_stack([m.T_obj_marker[:, 3] for m in ms] + [m.T_obj_marker[:, 2] for m in ms])
         return PackedMarkers(
             ids=ids, row={i: k for k, i in enumerate(ids)}, size=[m.size for m in ms],
             corners_marker=[np.ascontiguousarray(marker_corner_points(m.size)) for m in ms], T_marker_obj=T_mo,
-            contour_h=contour_h, corners_h=np.ascontiguousarray(np.concatenate(list(contour_h[:, :, :4]), axis=1)),
-            centre_normal_h=np.column_stack([m.T_obj_marker[:, 3] for m in ms] + [m.T_obj_marker[:, 2] for m in ms]))
+            contour_h=contour_h, corners_h=corners_h, centre_normal_h=centre_normal_h,
+            project_h=np.ascontiguousarray(np.concatenate([corners_h, centre_normal_h], axis=1)),
+            ids_array=np.array(ids, dtype=np.int64))
 
     def centroid(self) -> Array:
         """3-D centroid of the marker centres in the object frame (the FoV task's point, MATH.md S.2.3)."""

@@ -276,10 +276,10 @@ def refine_pose(obj_h: Array, img_t: Array, A: Array, *, tol: float = 1e-7,
     Args:
         obj_h: ``(4, N)`` homogeneous object points, ``N >= 3``.
         img_t: ``(2, N)`` their image points.
-        A: ``(3, 4)`` starting pose ``[R | t]``.
+        A: ``(3, 4)`` (or ``(4, 4)``) starting pose ``[R | t]``.
 
     Returns:
-        ``(A, r2)``: the refined ``(3, 4)`` pose and the squared reprojection errors ``(N,)``
+        ``(T, r2)``: the refined pose ``(4, 4)`` and the squared reprojection errors ``(N,)``
         there (to first order in the last step); ``None`` when a step increased the cost, the system was singular, a point ended
         behind the camera or it did not converge in ``max_iter`` steps.
     """
@@ -287,8 +287,13 @@ def refine_pose(obj_h: Array, img_t: Array, A: Array, *, tol: float = 1e-7,
     b = _buffers(n)
     P, z, xy, iz, q, e, Va, Vb, W, W2 = b.P, b.z, b.xy, b.iz, b.q, b.e, b.Va, b.Vb, b.W, b.W2
     F, F2, F2T, G, G6, g, step, dt, w = b.F, b.F2, b.F2T, b.G, b.G6, b.g, b.step, b.dt, b.w
-    A_prev = A.copy()  # the last accepted pose
-    A = A.copy()  # the pose being evaluated
+    # the pose being evaluated and the last accepted one, 4x4 with the last row (0, 0, 0, 1)
+    Ta = np.empty((4, 4))
+    Ta[:3] = A[:3]
+    Ta[3] = (0.0, 0.0, 0.0, 1.0)
+    Tb = Ta.copy()
+    T, A, t_col = Ta, Ta[:3], Ta[:3, 3]
+    T_prev, A_prev, t_prev = Tb, Tb[:3], Tb[:3, 3]
     cost_prev = math.inf
     s_prev = 0.0  # no estimate of the distance left before the second step
     halvings = slow = 0
@@ -308,16 +313,14 @@ def refine_pose(obj_h: Array, img_t: Array, A: Array, *, tol: float = 1e-7,
             halvings += 1
             step *= 0.5
             np.matmul(cv2.Rodrigues(w)[0], A_prev, out=A)
-            t_col = A[:, 3]
             t_col += dt
             continue
         halvings = 0
         cost_prev = cost
-        A_prev, A = A, A_prev
+        T, A, t_col, T_prev, A_prev, t_prev = T_prev, A_prev, t_prev, T, A, t_col
         if not cv2.solve(G6, g, step, cv2.DECOMP_CHOLESKY)[0]:
             return None
         np.matmul(cv2.Rodrigues(w)[0], A_prev, out=A)
-        t_col = A[:, 3]
         t_col += dt
         s = math.sqrt(float(np.vdot(step, step)))
         rate = s / s_prev if s_prev > 0.0 else 1.0
@@ -328,7 +331,7 @@ def refine_pose(obj_h: Array, img_t: Array, A: Array, *, tol: float = 1e-7,
             # O(|step|^2), is below 1e-10 px here)
             e_new = F2[6] - step.T @ F2[:6]
             e_new *= e_new
-            return A, e_new[0, :n] + e_new[0, n:]
+            return T, e_new[0, :n] + e_new[0, n:]
         slow = slow + 1 if rate > 0.8 else 0
         if slow == 3:  # not converging (residual curvature beats the information: LM's case)
             return None

@@ -204,10 +204,10 @@ def _residuals(T: Array, obj: Array, img: Array) -> tuple[Array, Array]:
 
 
 def _lm(obj_h: Array, img_t: Array, A: Array) -> Array:
-    """OpenCV's Levenberg-Marquardt from ``A`` (3, 4): the fallback when Gauss-Newton does not descend."""
+    """OpenCV's Levenberg-Marquardt from ``A`` (3, 4): the fallback when Gauss-Newton does not converge."""
     rvec, tvec = cv2.solvePnPRefineLM(np.ascontiguousarray(obj_h[:3].T).reshape(-1, 1, 3),
                                       np.ascontiguousarray(img_t.T).reshape(-1, 1, 2), _EYE3, None,
-                                      cv2.Rodrigues(A[:, :3])[0], A[:, 3:].copy(), _LM_CRITERIA)
+                                      cv2.Rodrigues(A[:3, :3])[0], A[:3, 3:].copy(), _LM_CRITERIA)
     out = np.empty((3, 4))
     out[:, :3] = cv2.Rodrigues(rvec)[0]
     out[:, 3] = tvec.reshape(3)
@@ -218,7 +218,7 @@ _LAST_ROW = np.array([[0.0, 0.0, 0.0, 1.0]])
 
 
 def _to_T(A: Array) -> Array:
-    return np.concatenate((A, _LAST_ROW))
+    return A if A.shape[0] == 4 else np.concatenate((A, _LAST_ROW))
 
 
 def estimate_object_pose(model: ObjectModel, camera: PinholeCamera, detections: MarkerDetections,
@@ -273,9 +273,9 @@ def estimate_object_pose(model: ObjectModel, camera: PinholeCamera, detections: 
     P = (A_cm.reshape(n_markers, 6, 4) @ obj_in_marker).reshape(2 * n_markers, 3, n_points)
     n_l, cost_l, good_l, r2_b, front_b = score_poses(P, img_t, n_markers, npm, th)
     h_rows = [2 * k + j for k in range(n_markers) for j in range(n_sols[k])]
-    # per hypothesis: [pose (3, 4), or its IPPE row until needed; name; inlier points; truncated cost;
+    # per hypothesis: [pose (3, 4), or its IPPE row until needed; name (None: IPPE); inlier points; truncated cost;
     #                  inlier markers; (squared errors, in-front masks) of its batch; its row there]
-    scored: list[list[Any]] = [[h, f"ippe:{ids[h // 2]}", n_l[h], cost_l[h], good_l[h], (r2_b, front_b), h]
+    scored: list[list[Any]] = [[h, None, n_l[h], cost_l[h], good_l[h], (r2_b, front_b), h]
                                for h in h_rows]
 
     def pose_of(s: list[Any]) -> Array:
@@ -327,7 +327,8 @@ def estimate_object_pose(model: ObjectModel, camera: PinholeCamera, detections: 
         if ok:
             add([np.concatenate((cv2.Rodrigues(rvec)[0], tvec.reshape(3, 1)), axis=1)], ["ransac-ap3p"])
             best = best_of()
-    A, method, n_inl, good_m = pose_of(best), best[1], best[2], best[4]
+    A, n_inl, good_m = pose_of(best), best[2], best[4]
+    method = best[1] or f"ippe:{ids[best[6] // 2]}"  # (an IPPE hypothesis is named when it wins)
     r2_cur = best[5][0][best[6]]
     if n_inl == 0:
         reason = "behind_camera" if not any(s[5][1][s[6]].any() for s in scored) else "too_few_inliers"
@@ -349,7 +350,7 @@ def estimate_object_pose(model: ObjectModel, camera: PinholeCamera, detections: 
         else:
             A_new = res[0] if res is not None else _lm(obj_h[:, sel] if sel is not None else obj_h,
                                                       img_t[:, sel] if sel is not None else img_t, A)
-            ns, _, goods, r2s, _ = score_poses((A_new @ obj_h)[None], img_t, n_markers, npm, th)
+            ns, _, goods, r2s, _ = score_poses((A_new[:3] @ obj_h)[None], img_t, n_markers, npm, th)
             n_new, good_new, r2_new = ns[0], goods[0], r2s[0]
         if n_new < n_inl:
             break
@@ -359,10 +360,10 @@ def estimate_object_pose(model: ObjectModel, camera: PinholeCamera, detections: 
             break
     if n_inl == n_points:
         inl = np.ones(n_points, dtype=bool)
-        rms_px = math.sqrt(float(r2_cur.mean())) * f
+        rms_px = math.sqrt(float(r2_cur.sum()) / n_points) * f
     else:
         inl = np.repeat(np.array(good_m), npm)
-        rms_px = math.sqrt(float(r2_cur[inl].mean())) * f
+        rms_px = math.sqrt(float(r2_cur[inl].sum()) / n_inl) * f
     used_set = {i for i, g in zip(ids, good_m) if g}
     used = tuple(sorted(used_set))
     reason = ""

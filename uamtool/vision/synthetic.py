@@ -45,30 +45,32 @@ def project_marker_corners(camera: PinholeCamera, model: ObjectModel, T_cam_obj:
     """
     rng = rng if rng is not None else np.random.default_rng()
     pk = model.packed
-    A = np.asarray(T_cam_obj, dtype=float)[:3]
-    P = A @ pk.corners_h  # (3, 4 M): every marker's corners in the camera frame
     n = len(pk.ids)
+    A = np.asarray(T_cam_obj, dtype=float)[:3]
+    Q = A @ pk.project_h  # (3, 6 M): every marker's corners, then centres and normals, in the camera frame
+    P = Q[:, :4 * n]
     keep = list(range(n))
     if visible_only:
         z = P[2].tolist()
-        (cx, nx), (cy, ny), (cz, nz) = (A @ pk.centre_normal_h).reshape(3, 2, n).tolist()
+        (cx, nx), (cy, ny), (cz, nz) = Q[:, 4 * n:].reshape(3, 2, n).tolist()
         keep = [k for k in keep if not any(v <= 1e-3 for v in z[4 * k:4 * k + 4])
                 and not -(nx[k] * cx[k] + ny[k] * cy[k] + nz[k] * cz[k])
                 / math.sqrt(cx[k] * cx[k] + cy[k] * cy[k] + cz[k] * cz[k]) < min_cos]
+        if not keep:
+            return MarkerDetections.empty()
         if len(keep) < n:
             P = P.reshape(3, n, 4)[:, keep].reshape(3, -1)
-    if not keep:
-        return MarkerDetections.empty()
     uv = camera.normalized_to_pixels((P[:2] / P[2]).T).reshape(-1, 4, 2)
     if noise_px > 0:
         uv += rng.normal(0.0, noise_px, uv.shape)
     if visible_only:
         w = uv.reshape(-1, 8)
-        out = (w < -0.5).any(axis=1) | (uv > camera.max_pixel).any(axis=(1, 2))
-        if out.any():
-            keep = [k for k, o in zip(keep, out.tolist()) if not o]
-            uv = uv[~out]
-    return MarkerDetections(np.array([pk.ids[k] for k in keep], dtype=np.int64), uv)
+        out = ((w < -0.5) | (w > camera.max_pixel_8)).any(axis=1).tolist()
+        if any(out):
+            keep = [k for k, o in zip(keep, out) if not o]
+            uv = uv[[not o for o in out]]
+    ids = pk.ids_array.copy() if len(keep) == n else np.array([pk.ids[k] for k in keep], dtype=np.int64)
+    return MarkerDetections(ids, uv)
 
 
 def marker_texture(dictionary: str | Any, marker_id: int, *, px_per_bit: int = 16,
