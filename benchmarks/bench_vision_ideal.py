@@ -19,6 +19,9 @@ and, with the same inputs, the implementations they replaced (``uamtool.vision._
 whose results it compares with the fast path's. Per stage it prints the mean time per frame,
 median and spread (min-max) over the passes, and the median and p99 of single frames. The
 machine is shared: the spread shows how much other processes moved the numbers.
+
+``--rtf N`` also runs the whole simulation (grasp, stack 4, ideal vision, ``--duration`` s) N
+times with each implementation, each run in a fresh process, and prints the real-time factors.
 """
 
 from __future__ import annotations
@@ -92,12 +95,45 @@ def _time(fn: Any, items: list[Any], passes: int) -> dict[str, float]:
             "frame_p50": float(np.percentile(singles, 50)), "frame_p99": float(np.percentile(singles, 99))}
 
 
+def _rtf_child(duration: float, reference: bool) -> None:
+    """One simulation run (the ``--rtf`` child): print its real-time factor."""
+    from uamtool.sim.scenario import load_scenario
+    from uamtool.sim.simulation import Simulation
+    from uamtool.vision import synthetic
+    from uamtool.vision._reference import estimate_object_pose_reference, project_marker_corners_reference
+
+    sim = Simulation(load_scenario("grasp").with_overrides({"duration": duration}), stack="4", vision="ideal", seed=0)
+    if reference:
+        synthetic.project_marker_corners = project_marker_corners_reference  # type: ignore[assignment]
+        e = sim.estimator
+        e.estimate_from_detections = (  # type: ignore[method-assign]
+            lambda d: estimate_object_pose_reference(e.model, e.camera, d, e.config))
+    print(sim.run().real_time_factor)
+
+
+def _rtf(duration: float, runs: int) -> dict[str, list[float]]:
+    import subprocess
+
+    out: dict[str, list[float]] = {"fast": [], "reference": []}
+    for _ in range(runs):
+        for name, values in out.items():  # alternate, so that load affects both alike
+            cmd = [sys.executable, __file__, "--duration", str(duration), "--rtf-child", name]
+            res = subprocess.run(cmd, capture_output=True, text=True, check=True)
+            values.append(float(res.stdout.strip().splitlines()[-1]))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=10.0, help="simulated seconds recorded (25 frames/s)")
     ap.add_argument("--passes", type=int, default=15)
+    ap.add_argument("--rtf", type=int, default=0, metavar="N", help="also N whole simulations per implementation")
+    ap.add_argument("--rtf-child", choices=["fast", "reference"], help=argparse.SUPPRESS)
     ap.add_argument("--json", type=Path, default=None, help="also write the numbers here")
     args = ap.parse_args()
+    if args.rtf_child:
+        _rtf_child(args.duration, args.rtf_child == "reference")
+        return
 
     import cv2
 
@@ -161,10 +197,14 @@ def main() -> None:
               f"{r['frame_p50'] * 1e6:.1f} | {r['frame_p99'] * 1e6:.1f} |")
     print(f"| project + step (ideal vision per frame) | {total * 1e6:.1f} | | |")
     print(f"| the same with the reference implementations | {total_ref * 1e6:.1f} | | |")
+    rtf = _rtf(args.duration, args.rtf) if args.rtf else {}
+    for name, values in rtf.items():
+        print(f"simulation real-time factor, {name} vision: median {statistics.median(values):.1f}x "
+              f"({min(values):.1f}-{max(values):.1f}, {len(values)} runs)")
     if args.json:
         args.json.write_text(json.dumps({"frames": len(frames), "passes": args.passes, "load": load,
                                          "stages_s": res, "total_s": total, "total_reference_s": total_ref,
-                                         "same_outcome": same_outcome, "max_dT": dT}, indent=2))
+                                         "same_outcome": same_outcome, "max_dT": dT, "rtf": rtf}, indent=2))
 
 
 if __name__ == "__main__":

@@ -47,6 +47,7 @@ def _jacobian_map() -> Array:
 
 
 _C = _jacobian_map()
+_LAST_ROW = np.array([[0.0, 0.0, 0.0, 1.0]])
 
 
 def contour_image_points(corners_norm: Array) -> tuple[list[float], list[float]]:
@@ -288,9 +289,7 @@ def refine_pose(obj_h: Array, img_t: Array, A: Array, *, tol: float = 1e-7,
     P, z, xy, iz, q, e, Va, Vb, W, W2 = b.P, b.z, b.xy, b.iz, b.q, b.e, b.Va, b.Vb, b.W, b.W2
     F, F2, F2T, G, G6, g, step, dt, w = b.F, b.F2, b.F2T, b.G, b.G6, b.g, b.step, b.dt, b.w
     # the pose being evaluated and the last accepted one, 4x4 with the last row (0, 0, 0, 1)
-    Ta = np.empty((4, 4))
-    Ta[:3] = A[:3]
-    Ta[3] = (0.0, 0.0, 0.0, 1.0)
+    Ta = np.concatenate((A[:3], _LAST_ROW))
     Tb = Ta.copy()
     T, A, t_col = Ta, Ta[:3], Ta[:3, 3]
     T_prev, A_prev, t_prev = Tb, Tb[:3], Tb[:3, 3]
