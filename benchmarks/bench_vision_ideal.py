@@ -67,7 +67,8 @@ def _record(duration: float) -> tuple[Any, list[Any], list[Any]]:
         return project(camera, model, T_cam_obj, **kw)
 
     def step_and_record(frame: Any) -> Any:
-        inputs.append(frame)
+        if frame.detections is not None and len(frame.detections):
+            inputs.append((frame, poses[-1]))  # the pose its corners were projected from
         return step(frame)
 
     synthetic.project_marker_corners = project_and_record  # type: ignore[assignment]
@@ -76,7 +77,14 @@ def _record(duration: float) -> tuple[Any, list[Any], list[Any]]:
         sim.run()
     finally:
         synthetic.project_marker_corners = project  # type: ignore[assignment]
-    return sim, poses, [f for f in inputs if f.detections is not None and len(f.detections)]
+    return sim, poses, inputs
+
+
+def _pose_error(T_true: Any, T_est: Any) -> tuple[float, float]:
+    from uamtool.geometry import rotation_angle
+
+    return (1e3 * float(np.linalg.norm(T_est[:3, 3] - T_true[:3, 3])),
+            float(np.degrees(rotation_angle(T_true[:3, :3].T @ T_est[:3, :3]))))
 
 
 def _time(fn: Any, items: list[Any], passes: int) -> dict[str, float]:
@@ -142,7 +150,8 @@ def main() -> None:
     from uamtool.vision._reference import estimate_object_pose_reference, project_marker_corners_reference
     from uamtool.vision.synthetic import project_marker_corners
 
-    sim, poses, frames = _record(args.duration)
+    sim, poses, recorded = _record(args.duration)
+    frames = [f for f, _ in recorded]
     cam, model = sim.camera, sim.object_model
     noise = sim.scenario.sensors.pixel_noise
     est = ObjectPoseEstimator(cam, model)
@@ -159,6 +168,9 @@ def main() -> None:
     same_outcome = sum((p.ok, p.reason, p.markers_used, p.n_inliers) == (q.ok, q.reason, q.markers_used, q.n_inliers)
                        for p, q in zip(fast, ref))
     dT = max(float(np.abs(p.T_cam_obj - q.T_cam_obj).max()) for p, q in zip(fast, ref))
+    # accuracy against the truth the corners were projected from: (translation mm, rotation deg)
+    err = {name: np.array([_pose_error(T, p.T_cam_obj) for (_, T), p in zip(recorded, ests)])
+           for name, ests in (("fast", fast), ("reference", ref))}
 
     rng = np.random.default_rng(0)
     pipe = Pipeline(sim.model, est, _NoController())
@@ -190,6 +202,9 @@ def main() -> None:
           f"{platform.python_version()}, OpenCV {cv2.__version__}, numpy {np.__version__}; load average {load:.2f}")
     print(f"same detections as the reference: {proj_same} (corners within {proj_diff:.1e} px); same ok/reason/"
           f"markers/inliers: {same_outcome}/{len(dets)} frames; T_cam_obj within {dT:.1e}")
+    for name, e in err.items():
+        print(f"pose error against the truth, {name}: median {np.median(e[:, 0]):.3f} mm / {np.median(e[:, 1]):.4f} deg,"
+              f" p95 {np.percentile(e[:, 0], 95):.3f} mm / {np.percentile(e[:, 1], 95):.4f} deg")
     print("| stage (us per frame) | mean: median (min-max) over passes | single frame: median | p99 |")
     print("|---|---|---|---|")
     for name, r in res.items():
@@ -204,7 +219,9 @@ def main() -> None:
     if args.json:
         args.json.write_text(json.dumps({"frames": len(frames), "passes": args.passes, "load": load,
                                          "stages_s": res, "total_s": total, "total_reference_s": total_ref,
-                                         "same_outcome": same_outcome, "max_dT": dT, "rtf": rtf}, indent=2))
+                                         "same_outcome": same_outcome, "max_dT": dT, "rtf": rtf,
+                                         "pose_error_median": {k: np.median(e, axis=0).tolist() for k, e in err.items()}},
+                                        indent=2))
 
 
 if __name__ == "__main__":
