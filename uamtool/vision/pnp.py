@@ -4,13 +4,17 @@ All in the normalised image plane (``K = I``, undistorted), for the handful of p
 markers per frame. They are written for that size: scalar math where numpy's per-call overhead
 would dominate, one batched numpy expression where there are several hypotheses.
 
-- :func:`contour_image_points`: a marker's four corners and the images of its edge mid-points
-  through the square-to-quad homography (exact under perspective).
+- :func:`marker_contour_and_poses`: a marker's four corners, the images of its edge mid-points
+  through the square-to-quad homography (exact under perspective) and both IPPE-square poses
+  (OpenCV's ``SOLVEPNP_IPPE_SQUARE``, written out); :func:`contour_image_points`: the points only.
 - :func:`score_poses`: reprojection errors of every contour point for several poses at once, and
   the marker-level consensus of :func:`uamtool.vision.pose.estimate_object_pose`.
 - :func:`refine_pose`: Gauss-Newton on the squared reprojection error (the cost OpenCV's
-  ``solvePnPRefineLM`` minimises), run to convergence; ``None`` when it does not descend, so that
+  ``solvePnPRefineLM`` minimises), run to convergence; ``None`` when it does not converge, so that
   the caller can fall back to Levenberg-Marquardt.
+
+``tests/vision/test_fast_path.py`` checks them against OpenCV and against the implementations in
+:mod:`uamtool.vision._reference`.
 """
 
 from __future__ import annotations
@@ -23,7 +27,8 @@ import numpy as np
 
 from uamtool.geometry import Array
 
-__all__ = ["contour_image_points", "refine_pose", "score_poses"]
+__all__ = ["contour_image_points", "marker_contour_and_poses", "refine_pose", "score_poses"]
+
 
 def _jacobian_map() -> Array:
     """``C`` with ``F = C W``: the image Jacobian rows and the residuals from products of ``V``.
@@ -117,6 +122,16 @@ def marker_contour_and_poses(c: list[list[float]], half: float, *, poses: bool =
     # determinant, half the side times the diagonals' cross product, below 1e-9): nor does this
     if not poses or abs(half * ((x0 - x2) * (y1 - y3) - (y0 - y2) * (x1 - x3))) < 1e-9:
         return xs, ys, None
+    try:
+        return xs, ys, _ippe_square(c, half, a, b, d, e, g, h)
+    except ZeroDivisionError:  # a degenerate homography the test above let through
+        return xs, ys, None
+
+
+def _ippe_square(c: list[list[float]], half: float, a: float, b: float, d: float, e: float, g: float,
+                 h: float) -> list[float]:
+    """Both IPPE poses (24 values) of the quad ``c`` with unit-square homography ``(a, b, d, e, g, h)``."""
+    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = c
     # H in marker-plane coordinates (X, Y) = (half (2u - 1), half (1 - 2v)), scaled to H22 = 1: the
     # centre's image (p, q) and the Jacobian J of the homography there.
     w0 = 1.0 + 0.5 * (g + h)
@@ -176,7 +191,7 @@ def marker_contour_and_poses(c: list[list[float]], half: float, *, poses: bool =
         ty = det_inv * (s01 * atb0 + s11 * atb1 + s12 * atb2)
         tz = det_inv * (s02 * atb0 + s12 * atb1 + s22 * atb2)
         out += (R00, R01, R02, tx, R10, R11, R12, ty, R20, R21, R22, tz)
-    return xs, ys, out
+    return out
 
 
 def score_poses(P: Array, img_t: Array, n_markers: int, npm: int, th: float
