@@ -171,27 +171,30 @@ def _ippe_square(c: list[list[float]], half: float, a: float, b: float, d: float
     det_inv = 1.0 / (16.0 * srho - 4.0 * su * su - 4.0 * sv * sv)
     s00, s01, s02 = 4.0 * srho - sv * sv, su * sv, 4.0 * su
     s11, s12, s22 = 4.0 * srho - su * su, 4.0 * sv, 16.0
-    out: list[float] = []
-    for sgn in (1.0, -1.0):
-        m02, m12 = sgn * (c1 * r10 - c0 * r11), sgn * (c0 * r01 - c1 * r00)
-        m20, m21 = sgn * c0, sgn * c1
-        R00 = r00 * rv00 + r10 * rv01 + m20 * rv02
-        R01 = r01 * rv00 + r11 * rv01 + m21 * rv02
-        R02 = m02 * rv00 + m12 * rv01 + m22 * rv02
-        R10 = r00 * rv10 + r10 * rv11 + m20 * rv12
-        R11 = r01 * rv10 + r11 * rv11 + m21 * rv12
-        R12 = m02 * rv10 + m12 * rv11 + m22 * rv12
-        R20 = r00 * rv20 + r10 * rv21 + m20 * rv22
-        R21 = r01 * rv20 + r11 * rv21 + m21 * rv22
-        R22 = m02 * rv20 + m12 * rv21 + m22 * rv22
-        atb0 = R20 * sux + R21 * suy
-        atb1 = R20 * svx + R21 * svy
-        atb2 = R00 * sux + R01 * suy + R10 * svx + R11 * svy - R20 * srx - R21 * sry
-        tx = det_inv * (s00 * atb0 + s01 * atb1 + s02 * atb2)
-        ty = det_inv * (s01 * atb0 + s11 * atb1 + s12 * atb2)
-        tz = det_inv * (s02 * atb0 + s12 * atb1 + s22 * atb2)
-        out += (R00, R01, R02, tx, R10, R11, R12, ty, R20, R21, R22, tz)
-    return out
+    # R = Rv M with M's columns (r00, r10, +-c0), (r01, r11, +-c1), (+-k02, +-k12, m22) (the cross product
+    # of the first two): R = S +- V in the first two columns, W +- U in the third
+    k02, k12 = c1 * r10 - c0 * r11, c0 * r01 - c1 * r00
+    S00, S01 = r00 * rv00 + r10 * rv01, r01 * rv00 + r11 * rv01
+    S10, S11 = r00 * rv10 + r10 * rv11, r01 * rv10 + r11 * rv11
+    S20, S21 = r00 * rv20 + r10 * rv21, r01 * rv20 + r11 * rv21
+    V00, V01, V10, V11, V20, V21 = c0 * rv02, c1 * rv02, c0 * rv12, c1 * rv12, c0 * rv22, c1 * rv22
+    U0, U1, U2 = k02 * rv00 + k12 * rv01, k02 * rv10 + k12 * rv11, k02 * rv20 + k12 * rv21
+    W0, W1, W2 = m22 * rv02, m22 * rv12, m22 * rv22
+    # A^T b is linear in R, so t = tS +- tV
+    b0, b1 = S20 * sux + S21 * suy, S20 * svx + S21 * svy
+    b2 = S00 * sux + S01 * suy + S10 * svx + S11 * svy - S20 * srx - S21 * sry
+    d0, d1 = V20 * sux + V21 * suy, V20 * svx + V21 * svy
+    d2 = V00 * sux + V01 * suy + V10 * svx + V11 * svy - V20 * srx - V21 * sry
+    tSx = det_inv * (s00 * b0 + s01 * b1 + s02 * b2)
+    tSy = det_inv * (s01 * b0 + s11 * b1 + s12 * b2)
+    tSz = det_inv * (s02 * b0 + s12 * b1 + s22 * b2)
+    tVx = det_inv * (s00 * d0 + s01 * d1 + s02 * d2)
+    tVy = det_inv * (s01 * d0 + s11 * d1 + s12 * d2)
+    tVz = det_inv * (s02 * d0 + s12 * d1 + s22 * d2)
+    return [S00 + V00, S01 + V01, W0 + U0, tSx + tVx, S10 + V10, S11 + V11, W1 + U1, tSy + tVy,
+            S20 + V20, S21 + V21, W2 + U2, tSz + tVz,
+            S00 - V00, S01 - V01, W0 - U0, tSx - tVx, S10 - V10, S11 - V11, W1 - U1, tSy - tVy,
+            S20 - V20, S21 - V21, W2 - U2, tSz - tVz]
 
 
 def score_poses(P: Array, img_t: Array, n_markers: int, npm: int, th: float
