@@ -336,7 +336,7 @@ def estimate_object_pose(model: ObjectModel, camera: PinholeCamera, detections: 
                             np.zeros(n_points, dtype=bool), point_ids.copy(), method, t_pose_s=time.perf_counter() - t0)
 
     # Refine on the inliers (Gauss-Newton to the least-squares optimum, OpenCV's LM where it does
-    # not descend), re-select, refine again (MATH.md S.5 step 5).
+    # not converge), re-select, refine again (MATH.md S.5 step 5).
     for _ in range(2):
         if n_inl < 4:
             break
