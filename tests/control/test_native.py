@@ -77,7 +77,7 @@ def test_gram_full_rank_equals_the_python_reference(seed: int, m_lower: int, mu0
     verdict; 0.01: a pivot below the damping threshold).
     """
     rng = np.random.default_rng(seed)
-    m, n = mu0 + m_lower, 10
+    m, n = mu0 + m_lower, 12  # m <= 11 < n: random rows are independent
     J = rng.normal(scale=scale, size=(m, n))
     if dependent is not None and m > 1:
         J[-1] = J[0] * 0.5 + dependent * scale * rng.normal(size=n)
