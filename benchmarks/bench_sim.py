@@ -53,11 +53,15 @@ def main() -> None:
         rows.append((label, rtf, sps, frame_ms, step_us))
     sim = Simulation(sc, stack=args.stack, vision="ideal", seed=0)
     m, d = sim.plant.m, sim.plant.d
-    t0 = time.perf_counter()
-    n = 20000
-    for _ in range(n):
-        mujoco.mj_step(m, d)
-    bare = n / (time.perf_counter() - t0)
+    n = 1000  # 1 s at hover thrust, controls frozen: still airborne, no contacts
+    rates = []
+    for _ in range(5):
+        sim.plant.reset(sim.ic.state)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            mujoco.mj_step(m, d)
+        rates.append(n / (time.perf_counter() - t0))
+    bare = statistics.median(rates)
     print(f"grasp scenario, stack {args.stack}, {args.duration:.0f} s simulated, {args.repeats} repeats, "
           f"640x480 camera at 25 Hz, physics 1 kHz")
     print("| vision | real-time factor, median (min-max) | physics steps/s, median (min-max) | "
@@ -67,7 +71,8 @@ def main() -> None:
         print(f"| {label} | {statistics.median(rtf):.1f}x ({min(rtf):.1f}-{max(rtf):.1f}) | "
               f"{statistics.median(sps):,.0f} ({min(sps):,.0f}-{max(sps):,.0f}) | {statistics.median(frame_ms):.2f} | "
               f"{statistics.median(step_us):.1f} |")
-    print(f"| bare mj_step loop (physics floor) | {bare / 1000:.1f}x | {bare:,.0f} | | {1e6 / bare:.1f} |")
+    print(f"| bare mj_step from Python, no control (physics floor) | {bare / 1000:.1f}x | {bare:,.0f} | | "
+          f"{1e6 / bare:.1f} |")
 
 
 if __name__ == "__main__":
