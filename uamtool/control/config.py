@@ -52,6 +52,10 @@ class ControllerConfig:
             ``vector_off``), ``"scalar"`` or ``"vector"``.
         dead_zone_position, dead_zone_angle_deg: scalar rows below these errors are dropped
             (S.3.4 item 2).
+        corrector_iterations: the one-step corrector of the scalar main task (S.3.5 remedy 3;
+            0 = off, 2 in the "scalar_robust" preset of S.6.3): predict the state one frame
+            ahead, correct the main rows' requested rates by what the zero-order hold will miss,
+            solve again.
 
     Scenario (MATH.md S.4.4):
         final_phase: ``"grasp"`` (Section VI) or ``"plug"`` (Section VII).
@@ -101,6 +105,7 @@ class ControllerConfig:
     vector_off: float = 0.08
     dead_zone_position: float = 1e-3
     dead_zone_angle_deg: float = 0.05
+    corrector_iterations: int = 0
     final_phase: str = "grasp"
     object_name: str = "target"
     T_obj_grasp: Any = None
@@ -180,6 +185,8 @@ class ControllerConfig:
             raise fail("variant", "must be 'paper' or 'siciliano-slotine'")
         if self.main_task not in ("auto", "scalar", "vector"):
             raise fail("main_task", "must be 'auto', 'scalar' or 'vector'")
+        if not (isinstance(self.corrector_iterations, int) and 0 <= self.corrector_iterations <= 10):
+            raise fail("corrector_iterations", "must be an integer from 0 to 10")
         if not self.vector_on < self.vector_off:
             raise fail("vector_on", "must be below vector_off")
         if self.final_phase in ("approach", "done") or not self.final_phase:

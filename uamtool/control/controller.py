@@ -8,6 +8,7 @@ nothing else: no clock, no I/O. Feed it the same inputs and it returns the same 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -186,10 +187,17 @@ class Controller:
         rows, sizes, level_names, task_names, keep = self._rows(layout, form, kv)
         J, Jb, value, ff = self.kernel.assemble(kv, rows, layout.joint_mask)
         rates = self._rates(rows, value, ff, kv, e_p)
-        res = solve_stacked(J, Jb, rates, sizes, w, mode=c.mode, variant=c.variant,  # type: ignore[arg-type]
-                            names=level_names, keep=keep if form == "scalar" else None, comp_levels=c.comp_levels,
-                            clamp=c.clamp, dls_eps=c.dls_eps, dls_max=c.dls_max, rank_rtol=c.rank_rtol,
-                            weights=None if c.mode == "exact" else self._weights)
+
+        def solve(r: Array) -> PriorityResult:
+            return solve_stacked(J, Jb, r, sizes, w, mode=c.mode, variant=c.variant,  # type: ignore[arg-type]
+                                 names=level_names, keep=keep if form == "scalar" else None,
+                                 comp_levels=c.comp_levels, clamp=c.clamp, dls_eps=c.dls_eps, dls_max=c.dls_max,
+                                 rank_rtol=c.rank_rtol, weights=None if c.mode == "exact" else self._weights)
+
+        res = solve(rates)
+        if c.corrector_iterations and form == "scalar" and dt > 0.0 and "main" in layout.levels:
+            res = self._corrected(res, solve, rates, rows, keep, state, w, dt, target, q_target, p_world_centroid,
+                                  kv if T_world_ee is None else None)
         done = self.phases.phase == DONE
         status = f"{self.phases.phase}: stack {','.join(task_names)}"
         return self._finish(t, res.v, (*layout.identity, form), layout, form, task_names, res, kv, target,
@@ -258,6 +266,34 @@ class Controller:
                 out.append(-self._gains.get(name, c.gain_joint_extract) * value[i])
             i += 1
         return np.array(out)
+
+    def _corrected(self, res: PriorityResult, solve: Callable[[Array], PriorityResult], rates: Array,
+                   rows: list[str], keep: list[bool], state: UamState, w: ArrayLike, dt: float, target: PhaseTarget,
+                   q_target: tuple[float, float, float, float], p_world_centroid: ArrayLike | None,
+                   kv_now: KernelValues | None) -> PriorityResult:
+        """The one-step corrector of MATH.md S.3.5 on the scalar main rows ``sigma_p``, ``sigma_o``.
+
+        ``r_0 <- r_0 - (sigma_0(x+, t + dt) - sigma_0(x, t) - dt r_0,desired) / dt`` with
+        ``x+ = x + dt x_dot(x, v, varpi)`` (the zero-order hold over one frame), then solve again;
+        ``config.corrector_iterations`` times. Both sigmas come from the kinematics (a measured
+        gripper pose is for the current frame only).
+        """
+        i_p, i_o = rows.index("position"), rows.index("orientation")
+        if kv_now is None:
+            kv_now = self.kernel.evaluate(state, target.position, q_target, target.velocity, p_world_centroid)
+        now = (kv_now.e_p_norm ** 2, kv_now.e_o_norm ** 2)
+        desired = (float(rates[i_p]), float(rates[i_o]))
+        r = np.array(rates, dtype=float)
+        p_next = target.position + dt * target.velocity
+        for _ in range(self.config.corrector_iterations):
+            nxt = state.advanced(res.v, w, dt)
+            kv = self.kernel.evaluate(nxt, p_next, q_target, target.velocity, p_world_centroid)
+            for i, sigma_now, sigma_next, want in ((i_p, now[0], kv.e_p_norm ** 2, desired[0]),
+                                                   (i_o, now[1], kv.e_o_norm ** 2, desired[1])):
+                if keep[i]:
+                    r[i] -= (sigma_next - sigma_now - dt * want) / dt
+            res = solve(r)
+        return res
 
     def _hold(self, t: float, kv: KernelValues, target: PhaseTarget | None, status: str) -> ControlOutput:
         layout = StackLayout((), (), np.ones(self.model.dof, bool))
