@@ -22,7 +22,7 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from uamtool.geometry import Array, invert, make_transform, matrix_to_quat, quat_to_matrix
+from uamtool.geometry import Array, invert, make_transform, quat_to_matrix
 from uamtool.model import UamModel
 from uamtool.pipeline import FrameInputs, Pipeline, StepResult
 from uamtool.sim.plant import GroundTruth, Plant
@@ -85,9 +85,8 @@ class Simulation:
 
     def __init__(self, scenario: Scenario, stack: str = "1", vision: Vision = "rendered", seed: int = 0) -> None:
         from uamtool.control import Controller
-        from uamtool.vision import ObjectPoseEstimator, ObjectModel, PinholeCamera
-
         from uamtool.errors import ConfigError
+        from uamtool.vision import ObjectModel, ObjectPoseEstimator, PinholeCamera
 
         if stack not in scenario.stacks:
             raise ConfigError(f"{scenario.source}: stack {stack!r} is not defined (stacks: {', '.join(scenario.stacks)})")

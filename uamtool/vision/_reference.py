@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
 
 import cv2
 import numpy as np
@@ -24,7 +23,16 @@ from uamtool.vision.camera import PinholeCamera
 from uamtool.vision.edges import refine_corners_on_edges
 from uamtool.vision.markers import MarkerDetections
 from uamtool.vision.object_model import ObjectModel, marker_corner_points
-from uamtool.vision.pose import PoseConfig, PoseEstimate, _nan_pose, object_pose_from_marker, single_marker_poses
+from uamtool.vision.pose import (
+    PoseConfig,
+    PoseEstimate,
+    _nan_pose,
+    _residuals,
+    _rt_to_T,
+    _T_to_rt,
+    object_pose_from_marker,
+    single_marker_poses,
+)
 
 __all__ = ["estimate_object_pose_reference", "project_marker_corners_reference"]
 
@@ -34,17 +42,6 @@ _SQUARE = np.float32([[-1, 1], [1, 1], [1, -1], [-1, -1]])
 _MIDS_H = np.array([[0.0, 1.0, 1.0], [1.0, 0.0, 1.0], [0.0, -1.0, 1.0], [-1.0, 0.0, 1.0]])
 
 
-def _rt_to_T(rvec: Any, tvec: Any) -> Array:
-    T = np.eye(4)
-    T[:3, :3] = cv2.Rodrigues(np.asarray(rvec, dtype=float).reshape(3, 1))[0]
-    T[:3, 3] = np.asarray(tvec, dtype=float).reshape(3)
-    return T
-
-
-def _T_to_rt(T: Array) -> tuple[Array, Array]:
-    return cv2.Rodrigues(T[:3, :3])[0], T[:3, 3].reshape(3, 1).copy()
-
-
 def _image_contour(corners_norm: Array, out: Array) -> None:
     """Image contour points into ``out`` (8, 2): the corners and, through the marker homography, the mid-points."""
     out[:4] = corners_norm
@@ -52,16 +49,6 @@ def _image_contour(corners_norm: Array, out: Array) -> None:
         H = cv2.getPerspectiveTransform(_SQUARE, corners_norm.astype(np.float32))
         mids = _MIDS_H @ H.T
         out[4:] = mids[:, :2] / mids[:, 2:3]
-
-
-def _residuals(T: Array, obj: Array, img: Array) -> tuple[Array, Array]:
-    """Reprojection error norms (normalised units) and in-front mask of every point for pose T."""
-    p = obj @ T[:3, :3].T + T[:3, 3]
-    z = p[:, 2]
-    front = z > 1e-9
-    zs = np.where(front, z, 1.0)
-    r = np.hypot(p[:, 0] / zs - img[:, 0], p[:, 1] / zs - img[:, 1])
-    return np.where(front, r, np.inf), front
 
 
 def estimate_object_pose_reference(model: ObjectModel, camera: PinholeCamera, detections: MarkerDetections,
