@@ -616,6 +616,11 @@ static PyObject *plant_advance(PyObject *self, PyObject *args) {
         if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "_native.plant_advance: bad sizes");
         goto done;
     }
+    for (Py_ssize_t i = 0; i < nsnap; i++)
+        if (snap_at[i] < (i ? snap_at[i - 1] : 0) || snap_at[i] > nsteps) {
+            PyErr_SetString(PyExc_ValueError, "_native.plant_advance: snapshot offsets must increase within 0..nsteps");
+            goto done;
+        }
     {
         mj_fn step1 = (mj_fn)(uintptr_t)f_step1, step2 = (mj_fn)(uintptr_t)f_step2;
         const void *m = (const void *)(uintptr_t)m_addr;

@@ -108,3 +108,13 @@ def test_simulation_with_the_compiled_plant_equals_the_python_plant() -> None:
                                     for x, y in zip(a, b, strict=True))
     kinds = [x[0] for x in a]
     assert (kinds.count("imu"), kinds.count("mocap"), kinds.count("joints")) == (749, 300, 150)
+
+
+@needs_native
+def test_advance_rejects_offsets_out_of_order() -> None:
+    model = UamModel.default()
+    plant = Plant(model, build_world(model.description, {}))
+    plant.reset(UamState([0, 0, 1.5], [0, 0, 0], model.q_initial))
+    for bad in ([3, 1], [0, 11], [-1]):
+        with pytest.raises(ValueError, match="snapshot offsets"):
+            plant.advance(10, np.array(bad, dtype=np.int64))

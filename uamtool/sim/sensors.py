@@ -61,11 +61,8 @@ class DelayedSensor(Generic[T]):
         self.queue: collections.deque[tuple[float, T]] = collections.deque()
         self.current: tuple[float, T] | None = None
 
-    def due(self, t: float) -> bool:
-        """True when a sample should be taken at sim time t (call :meth:`push` then)."""
-        return t + 1e-9 >= self.next_sample
-
     def push(self, t: float, value: T) -> None:
+        """A sample taken at ``t`` (the simulator's loop decides when, from :attr:`next_sample`)."""
         self.queue.append((t, value))
         self.next_sample += self.period
 

@@ -170,7 +170,8 @@ class Simulation:
             accel = X[:, nq + nv + 3:nq + nv + 6] + rng.normal(0.0, s.accel.noise, (len(X), 3))
             self._gyro_sum += gyro.sum(axis=0)
             self._gyro_n += len(X)
-            self.imu.next_sample += self.imu.period * len(X)
+            for _ in by[0]:  # one addition per sample, as _plan counts
+                self.imu.next_sample += self.imu.period
             if sink is not None:
                 for (tk, _), g, a in zip(by[0], gyro, accel, strict=True):
                     sink.sensor("imu", tk, (g, a))
