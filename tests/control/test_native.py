@@ -130,3 +130,15 @@ def test_controller_equals_the_python_reference_along_the_grasp(model: UamModel,
         phases.add(a.phase)
         state = state.advanced(a.v, varpi, 0.04)
     assert {"approach", "grasp"} <= phases
+
+
+def test_kernel_takes_strided_and_list_inputs(model: UamModel) -> None:
+    """Views with strides, tuples and lists are accepted and give the Python kernel's values."""
+    fast, ref = _kernels(model)
+    s = states(model, 1, seed=54)[0]
+    big = np.arange(40.0) * 0.01
+    args = (big[::4][:3], np.array([1.0, 0, 0, 0, 0, 0, 0, 0])[::2], [0.01, 0.0, -0.02], big[::5][:3] + 1.0,
+            np.asfortranarray(model.end_effector_pose(s)))
+    a, b = fast.evaluate(s, *args), ref.evaluate(s, *args)
+    np.testing.assert_allclose(a.e_p, b.e_p, atol=1e-13)
+    assert abs(a.e_s_norm - b.e_s_norm) < 1e-12

@@ -160,14 +160,15 @@ class TaskKernel:
         V = np.empty(27)
         buf = np.empty(30)
         eqd = np.empty(2 * nu)
+        c = np.ascontiguousarray  # float64, C order: what the C code reads (a view may be strided)
         f64 = np.float64
         _native.kernel_evaluate(  # type: ignore[union-attr]
-            nu, state.rpy, state.position, state.q, arm.J_body_ee, arm.J_body_cog, arm.T_body_ee, arm.p_body_cog,
-            self._cam, np.asarray(p_target, dtype=f64), np.asarray(q_target, dtype=f64),
-            _EMPTY3 if v_target is None else np.asarray(v_target, dtype=f64),
-            _EMPTY if p_world_centroid is None else np.asarray(p_world_centroid, dtype=f64),
-            _EMPTY if T_world_ee is None else np.ascontiguousarray(T_world_ee, dtype=f64),
-            self._fov, self.q_mid, self.range, R, blocks, V, buf, eqd)
+            nu, c(state.rpy, f64), c(state.position, f64), c(state.q, f64), arm.J_body_ee, arm.J_body_cog,
+            arm.T_body_ee, arm.p_body_cog, self._cam, c(p_target, f64), c(q_target, f64),
+            _EMPTY3 if v_target is None else c(v_target, f64),
+            _EMPTY if p_world_centroid is None else c(p_world_centroid, f64),
+            _EMPTY if T_world_ee is None else c(T_world_ee, f64), self._fov, self.q_mid, self.range, R, blocks, V,
+            buf, eqd)
         k = buf.tolist()
         has_c = k[12] != 0.0
         return KernelValues(blocks, (k[0], k[1], k[2]), (k[3], k[4], k[5]), (k[6], k[7], k[8]), k[9],
@@ -271,7 +272,7 @@ class TaskKernel:
         Jb = np.empty((m, 2))
         val = np.empty(m)
         ff = np.empty(m)
-        mask = _EMPTY if joint_mask is None else np.asarray(joint_mask, dtype=np.float64)
+        mask = _EMPTY if joint_mask is None else np.ascontiguousarray(joint_mask, dtype=np.float64)
         _native.kernel_assemble(self.nu, codes_a, kv.buf, kv.arm_blocks, kv.e_q, self.w_l, mask,  # type: ignore[union-attr]
                                 J, Jb, val, ff)
         return J, Jb, val.tolist(), ff.tolist()
