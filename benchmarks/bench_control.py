@@ -3,6 +3,8 @@
 Usage::
 
     .venv/bin/python benchmarks/bench_control.py [--steps 10000] [--seed 0]
+    UAMTOOL_NATIVE=0 .venv/bin/python benchmarks/bench_control.py   # the Python references instead of
+                                                                    # the compiled kernel and law
 
 Times, per step, over ``--steps`` states (median and 99th percentile, microseconds):
 
