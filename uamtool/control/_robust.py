@@ -248,18 +248,7 @@ def _solve_gram(Jn: Array, Jbn: Array, rn: list[float], inv: list[float], sizes:
             continue
         La = L[a]
         s = La[a]
-        if s < eps:
-            gain, damped = s / (s * s + (1.0 - (s / eps) ** 2) * dmax * dmax), True
-        else:
-            gain, damped = 1.0 / s, False
-        ri = rn[idx[a]]
-        if ss:
-            for c in range(a):
-                ri -= La[c] * beta[c]
-        b_a = gain * ri
-        clamped = False
-        if clamp is not None and abs(b_a) > clamp:
-            b_a, clamped = math.copysign(clamp, b_a), True
+        b_a, gain, damped, clamped = _lower_level(rn[idx[a]], La, beta, a, ss, eps, dmax, clamp)
         beta[a] = b_a
         if lev < ncomp:
             g1, g2 = Jb[a]
@@ -331,18 +320,7 @@ def _gram_full_rank(J: Array, Jbar: Array, r: Array, mu0: int, w: Array, ss: boo
     for a in range(mu0, m):
         La = L[a]
         s = La[a]
-        if s < eps:
-            gain, damped = s / (s * s + (1.0 - (s / eps) ** 2) * dmax * dmax), True
-        else:
-            gain, damped = 1.0 / s, False
-        ri = rn[a]
-        if ss:
-            for c in range(a):
-                ri -= La[c] * beta[c]
-        b_a = gain * ri
-        clamped = False
-        if clamp is not None and abs(b_a) > clamp:
-            b_a, clamped = math.copysign(clamp, b_a), True
+        b_a, gain, damped, clamped = _lower_level(rn[a], La, beta, a, ss, eps, dmax, clamp)
         beta.append(b_a)
         if a - mu0 + 1 < ncomp:
             g1, g2 = Jb[a]
@@ -387,6 +365,27 @@ def _gram_full_rank_native(J: Array, Jbar: Array, r: Array, mu0: int, w: Array, 
 def _level0_sigma_min(L: Array, mu0: int) -> float:
     """Smallest singular value of the normalised level-0 block ``L[:mu0, :mu0]``."""
     return _smallest_singular_value(L[:mu0, :mu0].tolist(), list(range(mu0)))
+
+
+def _lower_level(r: float, La: list[float], beta: list[float], a: int, ss: bool, eps: float, dmax: float,
+                 clamp: float | None) -> tuple[float, float, bool, bool]:
+    """``(beta_a, gain, damped, clamped)`` of a one-row lower level with pivot ``s = La[a]``.
+
+    Variable damping below ``eps`` (MATH.md S.3.4 item 3), the Siciliano-Slotine regulation of
+    the higher levels' rates when ``ss``, and the contribution clamp (item 4).
+    """
+    s = La[a]
+    if s < eps:
+        gain, damped = s / (s * s + (1.0 - (s / eps) ** 2) * dmax * dmax), True
+    else:
+        gain, damped = 1.0 / s, False
+    if ss:
+        for c in range(a):
+            r -= La[c] * beta[c]
+    b_a = gain * r
+    if clamp is not None and abs(b_a) > clamp:
+        return math.copysign(clamp, b_a), gain, damped, True
+    return b_a, gain, damped, False
 
 
 def _cholesky(G: Array) -> list[list[float]] | None:
