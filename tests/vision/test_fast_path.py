@@ -1,10 +1,10 @@
-"""The fast ideal-vision path against the implementations it replaced (``uamtool.vision._reference``) and OpenCV.
+"""The ideal-vision path against OpenCV and exact projections.
 
-The estimator's hypotheses (IPPE-square, written out in scalar math), its contour mid-points and
-its Gauss-Newton refinement are checked against OpenCV and against exact projections; the whole
-estimator against the reference on random, noisy and corrupted frames: the same outcome (``ok``,
-``reason``, markers, inliers, winning hypothesis) and a pose at least as close to the least-squares
-optimum as the reference's Levenberg-Marquardt (whose own stopping leaves it up to ~1e-5 away).
+The estimator's hypotheses (IPPE-square, written out in scalar math), its contour mid-points, its
+Gauss-Newton refinement and the corner projection are checked against OpenCV (``solvePnPGeneric`` with
+IPPE-square, ``solvePnPRefineLM``, ``projectPoints``) and exact projections; the whole estimator on
+random, noisy and corrupted frames: every accepted pose is OpenCV's least-squares optimum on its inlier
+points, and uncorrupted frames give the true pose.
 """
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ from hypothesis import strategies as st
 
 from uamtool.geometry import make_transform, rotation_angle, rpy_to_matrix
 from uamtool.vision import ObjectModel, ObjectPoseEstimator, PinholeCamera, PoseConfig
-from uamtool.vision._reference import estimate_object_pose_reference, project_marker_corners_reference
 from uamtool.vision.markers import MarkerDetections
 from uamtool.vision.object_model import marker_contour_points, marker_corner_points
 from uamtool.vision.pnp import contour_image_points, marker_contour_and_poses, refine_pose
@@ -128,94 +127,123 @@ def _corrupt(rng: np.random.Generator, dets: MarkerDetections, kind: int) -> Mar
     return MarkerDetections.from_arrays(dets.ids, corners)
 
 
-def _same_outcome(model, camera, dets, config=None, exact=False):
+def _lm_optimum(obj: np.ndarray, img: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """OpenCV's Levenberg-Marquardt from ``T``, run long: the least-squares optimum near ``T`` (3x4)."""
+    rvec, tvec = cv2.solvePnPRefineLM(obj.reshape(-1, 1, 3), img.reshape(-1, 1, 2), np.eye(3), None,
+                                      cv2.Rodrigues(T[:3, :3])[0], T[:3, 3:].copy(),
+                                      (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 500, 1e-16))
+    return np.hstack([cv2.Rodrigues(rvec)[0], tvec])
+
+
+def _check_against_opencv(model, camera, dets, config=None, T_true=None, noise_px=0.0):
+    """The estimate is OpenCV's least-squares optimum on its inlier points, its rms is the reprojection rms there,
+    and, on clean or noisy (uncorrupted) corners, it is the true pose within what the noise allows."""
     config = config if config is not None else PoseConfig()
-    fast = estimate_object_pose(model, camera, dets, config)
-    ref = estimate_object_pose_reference(model, camera, dets, config)
-    # On exact corners every hypothesis that explains all points does so to rounding: which one
-    # "wins" (``method``) is then a tie, broken differently by the two implementations' rounding.
-    key = ("ok", "reason", "n_markers", "markers_used", "n_inliers", "n_points") + (() if exact else ("method",))
-    assert {k: getattr(fast, k) for k in key} == {k: getattr(ref, k) for k in key}
-    np.testing.assert_array_equal(fast.inliers, ref.inliers)
-    np.testing.assert_array_equal(fast.point_ids, ref.point_ids)
-    if ref.n_inliers >= 4:
-        obj, img = _inlier_points(ref, model, camera, dets, 8 if config.use_midpoints else 4)
-
-        def cost(T):
-            return float(((_project(T, obj) - img) ** 2).sum())
-
-        # the same pose (to 1e-6), or one at least as close to the least-squares optimum (the reference LM stops within 1e-9..1e-4 of it,
-        # GN within ~1e-7): no more cost on the same points, to 1e-6
-        if np.abs(fast.T_cam_obj - ref.T_cam_obj).max() > 1e-6:
-            assert cost(fast.T_cam_obj) <= cost(ref.T_cam_obj) * (1 + 1e-6) + 1e-20
-        assert abs(fast.rms_px - ref.rms_px) <= 1e-3 * max(ref.rms_px, 0.01)
-    return fast
+    pose = estimate_object_pose(model, camera, dets, config)
+    assert pose.ok == (pose.reason == "")
+    if T_true is not None:
+        assert pose.ok, pose.reason
+    if not pose.ok:
+        return pose
+    npm = 8 if config.use_midpoints else 4
+    obj, img = _inlier_points(pose, model, camera, dets, npm)
+    assert len(obj) == pose.n_inliers >= config.min_inliers
+    # the pose is the minimum of the reprojection error on its inliers (OpenCV's LM cannot improve it)
+    np.testing.assert_allclose(pose.T_cam_obj[:3], _lm_optimum(obj, img, pose.T_cam_obj), atol=1e-5)
+    residual = (_project(pose.T_cam_obj, obj) - img) * camera.fx
+    assert abs(pose.rms_px - float(np.sqrt((residual ** 2).sum(1).mean()))) <= 1e-3 * max(pose.rms_px, 0.01) + 1e-6
+    if T_true is not None:
+        if noise_px == 0.0:
+            assert np.abs(pose.T_cam_obj - T_true).max() < 1e-6
+        else:  # a loose bound that only a wrong pose breaks
+            assert np.linalg.norm(pose.T_cam_obj[:3, 3] - T_true[:3, 3]) < 0.05 * T_true[2, 3] * noise_px + 0.02
+    return pose
 
 
 @settings(max_examples=150, deadline=None)
 @given(seeds, st.sampled_from(["bar", "plate", "plate3", "tiny"]), st.floats(0.3, 2.5), st.integers(0, 3),
        st.sampled_from([0.0]) | st.floats(0.05, 1.0))
-def test_fast_estimator_gives_the_reference_outcome(seed, which, distance, corruption, noise_px):
-    """Same ok/reason/markers/inliers/method as the reference on random, noisy and corrupted frames."""
+def test_estimator_gives_opencvs_optimum_on_random_noisy_and_corrupted_frames(seed, which, distance, corruption,
+                                                                             noise_px):
+    """Every accepted pose is OpenCV's least-squares optimum on its inliers; uncorrupted frames give the truth."""
     model = {"bar": BAR, "plate": PLATE, "tiny": ObjectModel.single_marker(3, 0.04),
              "plate3": ObjectModel.from_markers([(i, 0.08, PLATE.markers[i].T_obj_marker) for i in (0, 1, 2)])}[which]
     rng = np.random.default_rng(seed)
     T = facing_pose(rng, distance, 40, 0.1)
     dets = _corrupt(rng, project_marker_corners(CAMERA, model, T, noise_px=noise_px, rng=rng), corruption)
-    _same_outcome(model, CAMERA, dets, exact=noise_px == 0)
+    clean = corruption == 0 and len(dets) >= 2  # a lone marker may be (rightly) ambiguous
+    _check_against_opencv(model, CAMERA, dets, T_true=T if clean else None, noise_px=noise_px)
 
 
 @settings(max_examples=40, deadline=None)
 @given(seeds, st.floats(0.4, 1.5))
-def test_fast_estimator_gives_the_reference_outcome_with_distortion_and_corners_only(seed, distance):
+def test_estimator_gives_opencvs_optimum_with_distortion_and_corners_only(seed, distance):
     cam = PinholeCamera(CAMERA.K, [-0.28, 0.08, 0.001, -0.0005, 0.01], 640, 480)
     rng = np.random.default_rng(seed)
-    dets = project_marker_corners(cam, BAR, facing_pose(rng, distance, 35, 0.05), noise_px=0.3, rng=rng)
-    _same_outcome(BAR, cam, dets)
-    _same_outcome(BAR, cam, dets, PoseConfig(use_midpoints=False, min_inliers=4))
+    T = facing_pose(rng, distance, 35, 0.05)
+    dets = project_marker_corners(cam, BAR, T, noise_px=0.3, rng=rng)
+    truth = T if len(dets) >= 2 else None  # close up, markers leave the image
+    _check_against_opencv(BAR, cam, dets, T_true=truth, noise_px=0.3)
+    _check_against_opencv(BAR, cam, dets, PoseConfig(use_midpoints=False, min_inliers=4), T_true=truth, noise_px=0.3)
 
 
-def test_special_frames_give_the_reference_outcome():
-    """No markers, unknown ids, behind the camera, a lone ambiguous marker, two disagreeing markers."""
+def test_special_frames_give_their_reasons():
+    """No markers, unknown ids, a lone ambiguous marker, two disagreeing markers, a duplicate id."""
     rng = np.random.default_rng(8)
-    assert _same_outcome(BAR, CAMERA, MarkerDetections.empty()).reason == "no_markers"
+    assert _check_against_opencv(BAR, CAMERA, MarkerDetections.empty()).reason == "no_markers"
     sq = np.array([[[300.0, 200.0], [340.0, 200.0], [340.0, 240.0], [300.0, 240.0]]])
-    assert _same_outcome(BAR, CAMERA, MarkerDetections.from_arrays([17], sq)).reason == "no_markers"
+    assert _check_against_opencv(BAR, CAMERA, MarkerDetections.from_arrays([17], sq)).reason == "no_markers"
     T = facing_pose(rng, 0.8, 20, 0.02)
     dets = project_marker_corners(CAMERA, BAR, T)
     corners = dets.corners.copy()
     corners[list(dets.ids).index(2)] += [30.0, 0.0]
     shifted = MarkerDetections.from_arrays(dets.ids, corners)
-    assert _same_outcome(BAR, CAMERA, shifted, exact=True).reason == "inconsistent_markers"
+    assert _check_against_opencv(BAR, CAMERA, shifted).reason == "inconsistent_markers"
     tiny = ObjectModel.single_marker(3, 0.04)
     reasons = set()
     for _ in range(20):
         T = make_transform(rpy_to_matrix([np.pi + rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05), 0]), [0, 0, 2.5])
-        reasons.add(_same_outcome(tiny, CAMERA, project_marker_corners(CAMERA, tiny, T, noise_px=0.3, rng=rng)).reason)
+        reasons.add(_check_against_opencv(tiny, CAMERA, project_marker_corners(CAMERA, tiny, T, noise_px=0.3,
+                                                                              rng=rng)).reason)
     assert "ambiguous" in reasons
     # the same marker detected twice (a duplicate id) and a marker id the object does not have
-    dets = project_marker_corners(CAMERA, BAR, facing_pose(rng, 0.8, 20, 0.02), noise_px=0.2, rng=rng)
+    T = facing_pose(rng, 0.8, 20, 0.02)
+    dets = project_marker_corners(CAMERA, BAR, T, noise_px=0.2, rng=rng)
     dup = MarkerDetections.from_arrays(list(dets.ids) + [int(dets.ids[0]), 9],
                                        np.concatenate([dets.corners, dets.corners[:1] + 0.3, sq]))
-    _same_outcome(BAR, CAMERA, dup)
+    assert _check_against_opencv(BAR, CAMERA, dup).ok
 
 
 @settings(max_examples=100, deadline=None)
 @given(seeds, st.floats(0.05, 3.0), st.floats(0.0, 2.0), st.booleans(), st.booleans())
-def test_projection_draws_the_reference_noise_and_drops_the_same_markers(seed, distance, noise_px, distorted, visible):
-    """Same ids and corners (to 1e-9 px, 1e-12 relative) as the per-marker loop from the same generator state, at
-    poses that put markers behind the camera, edge-on or outside the image."""
+def test_projection_equals_opencvs_project_points_and_drops_hidden_markers(seed, distance, noise_px, distorted,
+                                                                           visible):
+    """Noise-free corners equal ``cv2.projectPoints`` (1e-9 px); a marker is kept only when all its corners are in
+    front of the camera, it faces the camera and (visible_only) lies inside the image; the noise has the asked
+    standard deviation and is drawn 8 values per kept marker, so a seeded generator gives the same corners."""
     cam = PinholeCamera(CAMERA.K, [-0.28, 0.08, 0.001, -0.0005, 0.01] if distorted else np.zeros(5), 640, 480)
     rng = np.random.default_rng(seed)
     R = rpy_to_matrix(rng.uniform(-np.pi, np.pi, 3))
     T = make_transform(R, [rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), distance])
     for model in (BAR, PLATE):
-        a = project_marker_corners(cam, model, T, noise_px=noise_px, rng=np.random.default_rng(seed), visible_only=visible)
-        b = project_marker_corners_reference(cam, model, T, noise_px=noise_px, rng=np.random.default_rng(seed),
-                                             visible_only=visible)
+        a = project_marker_corners(cam, model, T, visible_only=visible)
+        for mid, c in zip(a.ids, a.corners):
+            obj = model.markers[int(mid)].contour_obj[:4]
+            in_front = bool(((obj @ T[:3, :3].T + T[:3, 3])[:, 2] > 1e-3).all())
+            assert in_front or not visible
+            if not in_front:
+                continue
+            px = cv2.projectPoints(obj, cv2.Rodrigues(T[:3, :3])[0], T[:3, 3], cam.K, cam.distortion)[0].reshape(4, 2)
+            np.testing.assert_allclose(c, px, rtol=1e-12, atol=1e-9)
+            if visible:
+                assert ((c >= 0) & (c < [cam.width, cam.height])).all()
+        # the noise: 8 draws per marker in id order (all markers when nothing is dropped)
+        a = project_marker_corners(cam, model, T, visible_only=False)
+        b = project_marker_corners(cam, model, T, noise_px=noise_px, rng=np.random.default_rng(seed),
+                                   visible_only=False)
         np.testing.assert_array_equal(a.ids, b.ids)
-        assert a.corners.shape == b.corners.shape and a.corners.dtype == b.corners.dtype
-        np.testing.assert_allclose(a.corners, b.corners, rtol=1e-12, atol=1e-9)
+        noise = np.random.default_rng(seed).normal(0.0, noise_px, a.corners.shape) if noise_px > 0 else 0.0
+        np.testing.assert_allclose(b.corners, a.corners + noise, rtol=1e-12, atol=1e-9)
 
 
 def test_estimator_falls_back_to_lm_when_gauss_newton_does_not_descend():
@@ -235,8 +263,9 @@ def _ideal(T):
     return d.ids, d.corners
 
 
-def test_rendered_frames_give_the_reference_outcome():
-    """The image path (corners re-measured on the marker edges) feeds the same estimator: same outcome."""
+def test_rendered_frames_give_opencvs_optimum_and_the_true_pose():
+    """The image path (corners re-measured on the marker edges) feeds the same estimator: the true pose within
+    1 cm / 1 deg at 0.6-1.4 m, and OpenCV's optimum on its inliers."""
     from uamtool.vision.markers import MarkerDetector
     from uamtool.vision.synthetic import render_markers
 
@@ -244,12 +273,10 @@ def test_rendered_frames_give_the_reference_outcome():
     for model in (BAR, PLATE):
         detector = MarkerDetector(model.dictionary)
         for _ in range(6):
-            image = render_markers(CAMERA, model, facing_pose(rng, rng.uniform(0.6, 1.4), 30, 0.05), noise_sigma=2.0,
-                                   rng=rng)
+            T = facing_pose(rng, rng.uniform(0.6, 1.4), 30, 0.05)
+            image = render_markers(CAMERA, model, T, noise_sigma=2.0, rng=rng)
             dets = detector.detect(image)
-            fast = estimate_object_pose(model, CAMERA, dets, PoseConfig(), image)
-            ref = estimate_object_pose_reference(model, CAMERA, dets, PoseConfig(), image)
-            key = ("ok", "reason", "markers_used", "n_inliers", "n_points", "method")
-            assert {k: getattr(fast, k) for k in key} == {k: getattr(ref, k) for k in key}
-            assert np.abs(fast.T_cam_obj - ref.T_cam_obj).max() < 1e-4
-            assert abs(fast.rms_px - ref.rms_px) < 1e-3
+            pose = estimate_object_pose(model, CAMERA, dets, PoseConfig(), image)
+            assert pose.ok, pose.reason
+            assert np.linalg.norm(pose.T_cam_obj[:3, 3] - T[:3, 3]) < 0.01
+            assert np.degrees(rotation_angle(T[:3, :3].T @ pose.T_cam_obj[:3, :3])) < 1.0

@@ -13,8 +13,8 @@ would dominate, one batched numpy expression where there are several hypotheses.
   ``solvePnPRefineLM`` minimises), run to convergence; ``None`` when it does not converge, so that
   the caller can fall back to Levenberg-Marquardt.
 
-``tests/vision/test_fast_path.py`` checks them against OpenCV and against the implementations in
-:mod:`uamtool.vision._reference`.
+``tests/vision/test_fast_path.py`` checks them against OpenCV (``solvePnPGeneric`` with
+IPPE-square, ``solvePnPRefineLM``, ``projectPoints``) and exact projections.
 """
 
 from __future__ import annotations

@@ -14,15 +14,15 @@ intersections of lines fitted to its four outer edges (:func:`refine_corners_on_
 removes the inward bias of ArUco's corner refinement and repairs a corner dragged off by an
 occluder. Hypotheses: both IPPE solutions of every marker (a marker-level minimal sample)
 and AP3P inside RANSAC over all points (``solvePnPRansac`` with EPnP keeps only 5 of 12 points of
-a planar set: TOOLCHAIN.md §4). The hypothesis with the most inliers (reprojection error below
+a planar set: docs/design.md, "Implementation notes"). The hypothesis with the most inliers (reprojection error below
 the threshold, every point in front of the camera) wins, ties broken by the truncated squared
 error; it is refined to the least-squares optimum on its inliers (Gauss-Newton, OpenCV's
 Levenberg-Marquardt where that does not converge), the inliers are re-selected and it is refined again.
 
 Per frame this runs in scalar math and a few batched numpy expressions (:mod:`uamtool.vision.pnp`):
 IPPE written out, the hypotheses scored in one product, the per-object constants packed once
-(:attr:`ObjectModel.packed`). :mod:`uamtool.vision._reference` keeps the straightforward version
-it is tested against.
+(:attr:`ObjectModel.packed`). ``tests/vision/test_fast_path.py`` checks every accepted pose against
+OpenCV's least-squares optimum on its inliers.
 """
 
 from __future__ import annotations
