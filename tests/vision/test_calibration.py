@@ -105,6 +105,44 @@ def test_a_corrupted_view_is_flagged_and_can_be_dropped():
     assert res2.rms_px < 0.5 * res.rms_px and abs(res2.camera.fx - 520) < 3 * res2.std_intrinsics[0]
 
 
+def test_every_parameter_has_opencvs_standard_deviation_and_the_truth_lies_within_it():
+    """Values and standard deviations of fx..k3 from ``calibrateCameraExtended``; the truth within 4 sigma."""
+    pattern, views = _views_from_true_camera(12, 5, noise_px=0.2)
+    res = calibrate_from_views(views, [str(i) for i in range(12)], (640, 480), pattern)
+    assert list(res.parameters) == ["fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3"]
+    truth = dict(zip(res.parameters, [520.0, 518.0, 322.0, 241.0, *TRUE_CAM.distortion.tolist()]))
+    for name, (value, std) in res.parameters.items():
+        assert 0 < std < np.inf, name
+        assert abs(value - truth[name]) < 4 * std + 1e-9, (name, value, std, truth[name])
+    d = res.to_dict()
+    assert d["parameters"]["k3"]["std"] == res.parameters["k3"][1] and d["model"] == "plumb_bob"
+
+
+def test_k3_from_three_views_gets_a_warning_that_names_the_fix():
+    """Three views from a narrow range of poses cannot determine k3: its std exceeds its value; the warning
+    says so and names --fix k3, and fixing it holds k3 at 0 with zero std and no warning."""
+    pattern, views = _views_from_true_camera(3, 2, noise_px=0.3)
+    res = calibrate_from_views(views, ["a", "b", "c"], (640, 480), pattern)
+    value, std = res.parameters["k3"]
+    assert std > abs(value)
+    assert any(w.startswith("k3 = ") and "--fix k3" in w for w in res.warnings), res.warnings
+    fixed = calibrate_from_views(views, ["a", "b", "c"], (640, 480), pattern, fix=["k3"])
+    assert fixed.parameters["k3"] == (0.0, 0.0) and not any(w.startswith("k3") for w in fixed.warnings)
+
+
+def test_rational_model_has_eight_coefficients_and_bad_names_are_refused():
+    pattern, views = _views_from_true_camera(10, 4)
+    res = calibrate_from_views(views, [str(i) for i in range(10)], (640, 480), pattern, model="rational",
+                               fix=["k4", "k5", "k6"])
+    assert res.model == "rational" and res.camera.distortion.size == 8
+    assert [n for n in res.parameters][4:] == ["k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"]
+    assert abs(res.camera.fx - 520) < 2
+    with pytest.raises(CalibrationError, match="unknown distortion model 'fishy'"):
+        calibrate_from_views(views, [str(i) for i in range(10)], (640, 480), pattern, model="fishy")
+    with pytest.raises(CalibrationError, match="cannot fix 'k4' with the plumb_bob model"):
+        calibrate_from_views(views, [str(i) for i in range(10)], (640, 480), pattern, fix=["k4"])
+
+
 def test_fewer_than_three_views_is_a_clear_error_naming_the_images():
     pattern, views = _views_from_true_camera(2, 1)
     with pytest.raises(CalibrationError) as exc:

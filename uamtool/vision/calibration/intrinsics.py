@@ -1,7 +1,12 @@
-"""Camera intrinsics from views of a chessboard or ChArUco pattern (``cv2.calibrateCamera``).
+"""Camera intrinsics from views of a chessboard or ChArUco pattern (``cv2.calibrateCameraExtended``).
 
 Every view gets its own RMS reprojection error; a view whose error exceeds ``outlier_factor``
-times the median is flagged (and left out of a second solve when ``drop_outliers``).
+times the median is flagged (and left out of a second solve when ``drop_outliers``). Every estimated
+parameter comes with OpenCV's standard deviation, and a distortion coefficient whose standard
+deviation exceeds its magnitude gets a warning that names the fix (``--fix k3``).
+
+Distortion models: ``plumb_bob`` (k1, k2, p1, p2, k3: OpenCV's default, ROS's ``plumb_bob``) and
+``rational`` (k1..k6 with p1, p2: ``CALIB_RATIONAL_MODEL``, ROS's ``rational_polynomial``).
 """
 
 from __future__ import annotations
@@ -20,9 +25,49 @@ from uamtool.geometry import Array
 from uamtool.vision.calibration.patterns import CalibrationPattern, PatternView
 from uamtool.vision.camera import PinholeCamera
 
-__all__ = ["IntrinsicsResult", "ViewResult", "calibrate_from_views", "calibrate_intrinsics", "view_reprojection"]
+__all__ = ["DISTORTION_MODELS", "FIXABLE", "IntrinsicsResult", "ViewResult", "calibrate_from_views",
+           "calibrate_flags", "calibrate_intrinsics", "view_reprojection"]
 
 MIN_VIEWS = 3
+
+#: Distortion model name -> (``cv2.CALIB_*`` flag, coefficient names in OpenCV's order).
+DISTORTION_MODELS: dict[str, tuple[int, tuple[str, ...]]] = {
+    "plumb_bob": (0, ("k1", "k2", "p1", "p2", "k3")),
+    "rational": (cv2.CALIB_RATIONAL_MODEL, ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")),
+}
+#: What ``fix`` may name -> the ``cv2.CALIB_*`` flag that holds it (at 0, or at the initial guess for the
+#: principal point and aspect ratio).
+FIXABLE: dict[str, int] = {
+    "k1": cv2.CALIB_FIX_K1, "k2": cv2.CALIB_FIX_K2, "k3": cv2.CALIB_FIX_K3, "k4": cv2.CALIB_FIX_K4,
+    "k5": cv2.CALIB_FIX_K5, "k6": cv2.CALIB_FIX_K6, "tangential": cv2.CALIB_ZERO_TANGENT_DIST,
+    "principal_point": cv2.CALIB_FIX_PRINCIPAL_POINT, "aspect": cv2.CALIB_FIX_ASPECT_RATIO,
+}
+_FIXES_COEFFS = {"tangential": ("p1", "p2")}
+
+
+def calibrate_flags(model: str = "plumb_bob", fix: Sequence[str] = ()) -> int:
+    """The ``cv2.CALIB_*`` flags of a distortion model with the named parameters held fixed.
+
+    Raises:
+        CalibrationError: an unknown model or parameter name (the message lists the valid ones).
+    """
+    if model not in DISTORTION_MODELS:
+        raise CalibrationError(f"unknown distortion model {model!r} (use one of: {', '.join(DISTORTION_MODELS)})")
+    flags, coeffs = DISTORTION_MODELS[model]
+    for name in fix:
+        if name not in FIXABLE or (name.startswith("k") and name not in coeffs):
+            valid = [n for n in FIXABLE if not n.startswith("k") or n in coeffs]
+            raise CalibrationError(f"cannot fix {name!r} with the {model} model (fixable: {', '.join(valid)})")
+        flags |= FIXABLE[name]
+    return flags
+
+
+def _fixed_names(flags: int) -> set[str]:
+    names = {n for n, f in FIXABLE.items() if flags & f}
+    for n, coeffs in _FIXES_COEFFS.items():
+        if n in names:
+            names.update(coeffs)
+    return names
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,6 +99,11 @@ class IntrinsicsResult:
     flags: int = 0
     std_intrinsics: Array = field(default_factory=lambda: np.full(4, np.nan))
     pattern_views: tuple[PatternView | None, ...] = field(default=(), repr=False, compare=False)
+    #: name -> (value, standard deviation) of every parameter: fx, fy, cx, cy (px), then the distortion
+    #: coefficients of the model; a fixed parameter has standard deviation 0.
+    parameters: dict[str, tuple[float, float]] = field(default_factory=dict)
+    model: str = "plumb_bob"
+    warnings: tuple[str, ...] = ()
 
     @property
     def n_used(self) -> int:
@@ -64,8 +114,12 @@ class IntrinsicsResult:
         return [v.name for v in self.views if v.outlier]
 
     def to_dict(self) -> dict[str, Any]:
-        return {"pattern": self.pattern, "rms_px": round(self.rms_px, 5), "camera": self.camera.to_dict(),
+        return {"pattern": self.pattern, "model": self.model, "rms_px": round(self.rms_px, 5),
+                "camera": self.camera.to_dict(),
                 "std_fx_fy_cx_cy": [None if not math.isfinite(v) else round(float(v), 5) for v in self.std_intrinsics],
+                "parameters": {n: {"value": v, "std": None if not math.isfinite(sd) else sd}
+                               for n, (v, sd) in self.parameters.items()},
+                "warnings": list(self.warnings),
                 "n_views": len(self.views), "n_used": self.n_used, "outliers": self.outliers,
                 "views": [v.to_dict() for v in self.views]}
 
@@ -85,19 +139,28 @@ def view_reprojection(camera: PinholeCamera, view: PatternView) -> tuple[float, 
 
 
 def calibrate_from_views(views: Sequence[PatternView | None], names: Sequence[str], image_size: tuple[int, int],
-                         pattern: CalibrationPattern, *, flags: int = 0, outlier_factor: float = 3.0,
-                         drop_outliers: bool = False, name: str = "camera") -> IntrinsicsResult:
+                         pattern: CalibrationPattern, *, flags: int | None = None, model: str = "plumb_bob",
+                         fix: Sequence[str] = (), outlier_factor: float = 3.0, drop_outliers: bool = False,
+                         name: str = "camera") -> IntrinsicsResult:
     """Calibrate from detected views (``None`` for images without the pattern).
 
     Args:
         image_size: ``(width, height)`` in px.
-        flags: ``cv2.CALIB_*`` flags (0 = OpenCV's defaults, 5-parameter plumb_bob).
+        flags: raw ``cv2.CALIB_*`` flags; when None they come from ``model`` and ``fix``
+            (:func:`calibrate_flags`).
+        model: ``plumb_bob`` or ``rational`` (:data:`DISTORTION_MODELS`).
+        fix: parameters held fixed (:data:`FIXABLE`: ``k1``..``k6``, ``tangential``, ``principal_point``, ``aspect``).
         outlier_factor: flag views whose RMS exceeds this multiple of the median view RMS.
         drop_outliers: recalibrate without the flagged views.
 
     Raises:
         CalibrationError: fewer than 3 usable views (names the images without the pattern).
     """
+    if flags is None:
+        flags = calibrate_flags(model, fix)
+    else:
+        model = "rational" if flags & cv2.CALIB_RATIONAL_MODEL else "plumb_bob"
+    coeff_names = DISTORTION_MODELS[model][1]
     usable = [k for k, v in enumerate(views) if v is not None and len(v.image_points) >= pattern.min_points]
     if len(usable) < MIN_VIEWS:
         missing = [names[k] for k, v in enumerate(views) if k not in usable]
@@ -114,10 +177,13 @@ def calibrate_from_views(views: Sequence[PatternView | None], names: Sequence[st
         except cv2.error as exc:
             raise CalibrationError(f"{pattern.spec}: OpenCV calibrateCamera failed "
                                    f"({str(exc).strip().splitlines()[-1]})") from None
-        return float(rms), K, D.reshape(-1), std_in.reshape(-1)[:4]
+        return float(rms), K, D.reshape(-1), std_in.reshape(-1)
+
+    def camera(K: Array, D: Array) -> PinholeCamera:
+        return PinholeCamera(K, D[:len(coeff_names)], image_size[0], image_size[1], name)
 
     rms, K, D, std = solve(usable)
-    cam = PinholeCamera(K, D[:5] if D.size >= 5 else D, image_size[0], image_size[1], name)
+    cam = camera(K, D)
     per_view = {k: view_reprojection(cam, views[k]) for k in usable}  # type: ignore[arg-type]
     med = float(np.median([e for e, _ in per_view.values()]))
     flagged = {k for k, (e, _) in per_view.items() if e > outlier_factor * max(med, 1e-3)}
@@ -125,7 +191,7 @@ def calibrate_from_views(views: Sequence[PatternView | None], names: Sequence[st
     if drop_outliers and flagged and len(usable) - len(flagged) >= MIN_VIEWS:
         used = set(usable) - flagged
         rms, K, D, std = solve(sorted(used))
-        cam = PinholeCamera(K, D[:5] if D.size >= 5 else D, image_size[0], image_size[1], name)
+        cam = camera(K, D)
         per_view = {k: view_reprojection(cam, views[k]) for k in usable}  # type: ignore[arg-type]
     results = []
     for k, v in enumerate(views):
@@ -134,11 +200,25 @@ def calibrate_from_views(views: Sequence[PatternView | None], names: Sequence[st
             results.append(ViewResult(names[k], True, len(v.image_points), e, k in flagged, k in used, T))  # type: ignore[union-attr]
         else:
             results.append(ViewResult(names[k], v is not None, 0 if v is None else len(v.image_points)))
-    return IntrinsicsResult(cam, rms, tuple(results), pattern.spec, flags, std, tuple(views))
+    # OpenCV's order: fx, fy, cx, cy, k1, k2, p1, p2, k3, k4, k5, k6, ...; D is k1, k2, p1, p2, k3, k4, k5, k6
+    std_coeffs = dict(zip(("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"), std[4:12].tolist()))
+    fixed = _fixed_names(flags)
+    parameters = {n: (float(v), float(sd)) for n, v, sd in zip(("fx", "fy", "cx", "cy"), (cam.fx, cam.fy, cam.cx, cam.cy),
+                                                                 std[:4].tolist())}
+    warnings = []
+    for n, v in zip(coeff_names, cam.distortion.tolist()):
+        sd = 0.0 if n in fixed else float(std_coeffs[n])
+        parameters[n] = (float(v), sd)
+        if n not in fixed and math.isfinite(sd) and sd > abs(v) and (abs(v) > 1e-3 or sd > 1e-2):
+            warnings.append(f"{n} = {v:.3g} \u00b1 {sd:.2g}: too few or too similar views to determine it; "
+                            f"use --fix {'tangential' if n in ('p1', 'p2') else n}")
+    return IntrinsicsResult(cam, rms, tuple(results), pattern.spec, flags, std[:4], tuple(views), parameters, model,
+                            tuple(warnings))
 
 
 def calibrate_intrinsics(images: Sequence[NDArray[Any]], names: Sequence[str], pattern: CalibrationPattern, *,
-                         flags: int = 0, outlier_factor: float = 3.0, drop_outliers: bool = False) -> IntrinsicsResult:
+                         flags: int | None = None, model: str = "plumb_bob", fix: Sequence[str] = (),
+                         outlier_factor: float = 3.0, drop_outliers: bool = False) -> IntrinsicsResult:
     """Detect ``pattern`` in every image and calibrate (see :func:`calibrate_from_views`).
 
     Raises:
@@ -152,5 +232,5 @@ def calibrate_intrinsics(images: Sequence[NDArray[Any]], names: Sequence[str], p
             raise CalibrationError(f"{n}: image is {img.shape[1]}x{img.shape[0]}, the first image is "
                                    f"{size[0]}x{size[1]}; calibrate one camera resolution at a time")
     views = [pattern.detect(img) for img in images]
-    return calibrate_from_views(views, names, size, pattern, flags=flags, outlier_factor=outlier_factor,
-                                drop_outliers=drop_outliers)
+    return calibrate_from_views(views, names, size, pattern, flags=flags, model=model, fix=fix,
+                                outlier_factor=outlier_factor, drop_outliers=drop_outliers)
