@@ -50,7 +50,7 @@ def scene(k: int, rng: np.random.Generator, base: np.ndarray) -> np.ndarray:
 
 def write_log(path: Path, duration_s: float, width: int = 640, height: int = 480) -> dict[str, int]:
     from uamtool.geometry import make_transform, rpy_to_matrix
-    from uamtool.record import McapRecorder, topics
+    from uamtool.io.logs import McapRecorder, topics
 
     rng = np.random.default_rng(0)
     yy, xx = np.mgrid[0:height, 0:width]
@@ -108,7 +108,7 @@ def deserialize_pass(path: Path) -> tuple[float, int]:
 
 
 def source_pass(path: Path) -> tuple[float, int]:
-    from uamtool.replay import open_log
+    from uamtool.io.logs import open_log
 
     t = time.perf_counter()
     n = 0
@@ -126,11 +126,11 @@ def child_peak_rss(path: Path, raw: bool = False) -> tuple[float, int, float]:
     body = ("from rosbags.highlevel import AnyReader\n"
             "with AnyReader([Path(%r)]) as r:\n"
             "    for _ in r.messages(): n += 1\n" if raw else
-            "from uamtool.replay import open_log\n"
+            "from uamtool.io.logs import open_log\n"
             "with open_log(%r) as s:\n"
             "    for f in s.frames(): n += 1\n") % str(path)
     code = ("import sys, time, resource; from pathlib import Path; sys.path.insert(0, %r)\n"
-            "import uamtool.replay, rosbags.highlevel\n"
+            "import uamtool.io.logs, rosbags.highlevel\n"
             "t = time.perf_counter(); n = 0\n" + body +
             "print(n, time.perf_counter() - t, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n") % str(ROOT)
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout.split()
@@ -182,7 +182,7 @@ def main() -> None:
                 if fmt == "mcap":
                     target = q
                 else:
-                    from uamtool.record import convert_log
+                    from uamtool.io.logs import convert_log
 
                     target = convert_log(q, folder / (f"mem_{minutes}.bag" if fmt == "ros1" else f"mem_{minutes}_db"),
                                          fmt)

@@ -1,28 +1,61 @@
-"""The per-frame pipeline shared by ``simulate`` and ``replay`` (DESIGN.md "The pipeline").
+"""The per-frame pipeline shared by ``simulate`` and ``replay`` (docs/design.md "The pipeline").
 
 For each camera frame: detect markers → multi-marker PnP (``T_cam_obj``) → compose with the
 camera extrinsics and the measured base pose (``T_world_obj``, the markers' 3-D centroid) →
-ϖ from the gyro (``ω_world = R_world_body ω_body``, ``ϖ = ω_world[0:2]``, the one place this
-conversion happens) → the task-priority controller → a :class:`StepResult`. Pure: no I/O, no
-clock other than ``time.perf_counter`` for the stage durations.
+ϖ from the gyro (:func:`varpi_from_gyro`, the one place this conversion is written) → the
+task-priority controller → a :class:`StepResult`. Pure: no I/O, no clock other than
+``time.perf_counter`` for the stage durations.
 
-Simulate and replay feed the same :class:`Pipeline` object type with the same
-:class:`FrameInputs`; given the same inputs they produce the same numbers.
+Simulate and replay build their :class:`Pipeline` with the same factory, :func:`build_pipeline`,
+and feed it the same :class:`FrameInputs`; given the same inputs they produce the same numbers.
+The estimator and the controller are typed by what the pipeline calls (:class:`PoseEstimator`,
+:class:`FrameController`), which ``uamtool.vision.ObjectPoseEstimator`` and
+``uamtool.control.Controller`` provide.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
+from uamtool.control import Controller, ControllerConfig, ControlOutput
 from uamtool.geometry import Array, matrix_to_rpy, rotation_angle
 from uamtool.model import UamModel, UamState
+from uamtool.vision import MarkerDetections, ObjectModel, ObjectPoseEstimator, PinholeCamera, PoseEstimate
 
-__all__ = ["FrameInputs", "Pipeline", "StepResult"]
+__all__ = ["FrameController", "FrameInputs", "Pipeline", "PoseEstimator", "StepResult", "build_pipeline",
+           "varpi_from_gyro"]
+
+
+def varpi_from_gyro(R_world_body: ArrayLike, omega_body: ArrayLike) -> Array:
+    """ϖ = [ω_x, ω_y] of ω_world = R_world_body ω_body: the uncontrolled roll/pitch rates (docs/math.md S.1.2).
+
+    The gyro measures ω in the body frame; the law compensates the world-frame rates.
+    """
+    w = np.asarray(R_world_body, dtype=float) @ np.asarray(omega_body, dtype=float)
+    return w[:2].copy()
+
+
+class PoseEstimator(Protocol):
+    """What the pipeline needs of an object pose estimator (``uamtool.vision.ObjectPoseEstimator``)."""
+
+    @property
+    def model(self) -> ObjectModel: ...
+
+    def estimate(self, image: NDArray[Any]) -> tuple[MarkerDetections, PoseEstimate]: ...
+
+    def estimate_from_detections(self, detections: MarkerDetections) -> PoseEstimate: ...
+
+
+class FrameController(Protocol):
+    """What the pipeline needs of a controller (``uamtool.control.Controller``)."""
+
+    def step(self, t: float, state: UamState, varpi: ArrayLike, T_world_obj: ArrayLike | None = None,
+             p_centroid: ArrayLike | None = None) -> ControlOutput: ...
 
 
 @dataclass
@@ -44,7 +77,7 @@ class FrameInputs:
     q: Array
     omega_body: Array
     image: NDArray[Any] | None = None
-    detections: Any = None
+    detections: MarkerDetections | None = None
 
 
 @dataclass
@@ -54,14 +87,17 @@ class StepResult:
     t: float
     state: UamState
     varpi: Array
-    pose: Any  # uamtool.vision.PoseEstimate or None
-    detections: Any
+    pose: PoseEstimate | None
+    detections: MarkerDetections | None
     T_world_obj: Array | None
-    output: Any  # uamtool.control.ControlOutput, or None for a vision-only step (no vehicle state)
+    output: ControlOutput | None  # None for a vision-only step (no vehicle state)
     durations: dict[str, float] = field(default_factory=dict)
 
     @property
     def command(self) -> Array:
+        """The law's output v* (a vision-only step has none)."""
+        if self.output is None:
+            raise ValueError("a vision-only step (no vehicle state) has no command")
         return self.output.v
 
     @property
@@ -69,7 +105,7 @@ class StepResult:
         return self.T_world_obj is not None or (self.output is None and self.pose is not None and self.pose.ok)
 
     def row(self, stack: str) -> dict[str, Any]:
-        """One ``timeseries.parquet`` row with DESIGN.md's column names (NaN where not computed)."""
+        """One ``timeseries.parquet`` row with docs/design.md's column names (NaN where not computed)."""
         out, nan = self.output, float("nan")
         nu = self.state.q.size
         v = out.v if out is not None else np.full(4 + nu, nan)
@@ -108,14 +144,17 @@ class StepResult:
 class Pipeline:
     """Estimator + controller, called once per camera frame by every driver.
 
+    Build one with :func:`build_pipeline`.
+
     Args:
         model: the UAM model (camera extrinsics ``T_body_cam`` come from its description unless given).
-        estimator: a ``uamtool.vision.ObjectPoseEstimator`` for the observed object.
-        controller: a ``uamtool.control.Controller``.
+        estimator: the pose estimator of the observed object.
+        controller: the task-priority controller.
         T_body_cam: camera-to-body extrinsics overriding the description's (e.g. from ``calib``).
     """
 
-    def __init__(self, model: UamModel, estimator: Any, controller: Any, T_body_cam: Array | None = None,
+    def __init__(self, model: UamModel, estimator: PoseEstimator, controller: FrameController,
+                 T_body_cam: ArrayLike | None = None,
                  prior_gate: tuple[float, float] = (0.05, 5.0), prior_max_age: float = 1.0) -> None:
         self.model = model
         self.estimator = estimator
@@ -127,7 +166,15 @@ class Pipeline:
         self.prior_max_age = prior_max_age
         self._last: tuple[float, Array] | None = None  # (t, T_world_obj) of the last accepted pose
 
-    def _accept(self, t: float, pose: Any, T_world_cam: Array) -> Array | None:
+    def with_camera(self, camera: PinholeCamera, T_body_cam: ArrayLike | None = None) -> Pipeline:
+        """A pipeline for another camera model (new intrinsics in a log) with the same object and controller.
+
+        The controller, and so its state, is shared; the pose tracking starts afresh.
+        """
+        return Pipeline(self.model, ObjectPoseEstimator(camera, self.estimator.model), self.controller,
+                        T_body_cam=T_body_cam, prior_gate=self.prior_gate, prior_max_age=self.prior_max_age)
+
+    def _accept(self, t: float, pose: PoseEstimate | None, T_world_cam: Array) -> Array | None:
         """``T_world_obj`` of a trusted pose, or of an untrusted best guess that agrees with the last
         accepted pose (within ``prior_gate`` m / deg, at most ``prior_max_age`` s old).
 
@@ -152,14 +199,15 @@ class Pipeline:
             return T_world_obj
         return None
 
-    def _estimate(self, image: Any, detections: Any) -> tuple[Any, Any]:
+    def _estimate(self, image: NDArray[Any] | None, detections: MarkerDetections | None
+                  ) -> tuple[MarkerDetections | None, PoseEstimate | None]:
         if image is not None:
             return self.estimator.estimate(image)
         if detections is not None:
             return detections, self.estimator.estimate_from_detections(detections)
         return None, None
 
-    def observe(self, t: float, image: Any, nu: int) -> StepResult:
+    def observe(self, t: float, image: NDArray[Any] | None, nu: int) -> StepResult:
         """Vision only (a log without vehicle state): detection and ``T_cam_obj``, no control."""
         t0 = time.perf_counter()
         detections, pose = self._estimate(image, None)
@@ -176,7 +224,7 @@ class Pipeline:
         T_world_body = np.asarray(inputs.T_world_body, dtype=float)
         R = T_world_body[:3, :3]
         state = UamState(T_world_body[:3, 3], matrix_to_rpy(R), inputs.q)
-        varpi = (R @ np.asarray(inputs.omega_body, dtype=float))[:2]
+        varpi = varpi_from_gyro(R, inputs.omega_body)
         T_world_obj = self._accept(inputs.t, pose, T_world_body @ self.T_body_cam)
         p_centroid = None if T_world_obj is None else (T_world_obj @ self._centroid_h)[:3]
         output = self.controller.step(inputs.t, state, varpi, T_world_obj, p_centroid)
@@ -184,3 +232,19 @@ class Pipeline:
         detect = 0.0 if pose is None else float(pose.t_detect_s)
         durations = {"detect": detect, "pose": max(0.0, (t1 - t0) - detect), "control": t2 - t1}
         return StepResult(inputs.t, state, varpi, pose, detections, T_world_obj, output, durations)
+
+
+def build_pipeline(model: UamModel, obj: ObjectModel, config: ControllerConfig, camera: PinholeCamera, *,
+                   T_body_cam: ArrayLike | None = None) -> Pipeline:
+    """The pipeline of one vehicle, one observed object and one controller configuration.
+
+    Both drivers build theirs here: the simulator from the scenario, replay from the log's topic map.
+
+    Args:
+        model: the UAM model.
+        obj: the marker layout of the observed object.
+        config: the controller configuration (stack, gains...).
+        camera: the camera model the images come from.
+        T_body_cam: camera extrinsics overriding the vehicle description's.
+    """
+    return Pipeline(model, ObjectPoseEstimator(camera, obj), Controller(model, config), T_body_cam=T_body_cam)

@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 
 from uamtool.errors import LogError
-from uamtool.record.convert import convert_log
+from uamtool.io.logs.convert import convert_log
 from uamtool.replay.run import replay
 from uamtool.sim.run import simulate
 from uamtool.sim.scenario import load_scenario

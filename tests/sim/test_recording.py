@@ -10,7 +10,7 @@ import pytest
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 
-from uamtool.record import topics as T
+from uamtool.io.logs import topics as T
 from uamtool.sim.run import simulate
 from uamtool.sim.scenario import load_scenario
 

@@ -70,7 +70,7 @@ def run_job(job_doc: dict[str, Any], out: str, force: bool = False) -> dict[str,
         where ``row`` is the job's line of the summary table.
     """
     from uamtool.batch.summary import failure_row, summarize_run
-    from uamtool.record.files import write_json
+    from uamtool.io.files import write_json
 
     job = Job.from_dict(job_doc)
     if not force and (done := read_result(job, out)) is not None:
@@ -105,7 +105,7 @@ def _mark_failed(run_dir: Path, job: Job, reason: str) -> None:
     """Make sure the job's manifest says failed with ``reason`` (the driver may have failed before writing one)."""
     import datetime as dt
 
-    from uamtool.record.files import write_json
+    from uamtool.io.files import write_json
 
     doc = _read_json(run_dir / "manifest.json")
     if not isinstance(doc, dict):
@@ -148,7 +148,7 @@ def _simulate(job: Job, run_dir: Path) -> None:
 def _calib_check(job: Job, run_dir: Path) -> None:
     """What ``uamtool calib check`` does for one log (the same helpers), kept as a run directory."""
     from uamtool.replay.calibration import calibrate_extrinsics, calibrate_intrinsics, parse_target
-    from uamtool.record.run_writer import RunWriter
+    from uamtool.io.rundir.writer import RunWriter
     from uamtool.vision import PinholeCamera
     from uamtool.vision.calibration import (
         CalibrationPattern,

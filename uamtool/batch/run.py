@@ -63,7 +63,7 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None, s
 
     ``scheduler_timeout`` (s) bounds the wait for the Dask scheduler to answer.
     """
-    from uamtool.record.files import write_json
+    from uamtool.io.files import write_json
 
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -127,7 +127,7 @@ def _executor_doc(workers: int | None, scheduler: str | None) -> dict[str, Any]:
 
 
 def _write_manifest(res: BatchResult, status: str, reason: str | None = None, **extra: Any) -> None:
-    from uamtool.record.run_writer import write_group_manifest
+    from uamtool.io.rundir.writer import write_group_manifest
 
     out = res.out
     jobs = []

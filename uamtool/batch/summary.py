@@ -94,7 +94,7 @@ def summarize_run(run_dir: str | Path, job: Job, wall_s: float) -> dict[str, Any
     if job.kind == "calib_check":
         _calib(row, manifest.get("check") or {})
         return row
-    from uamtool.report.run_dir import load_run
+    from uamtool.io.rundir.reader import load_run
 
     run = load_run(run_dir)
     if job.kind == "replay" and row["stack"] is None:
@@ -257,7 +257,7 @@ def to_markdown(df: Any) -> str:
 
 def write_table(df: Any, out: str | Path, stem: str = "summary") -> list[Path]:
     """Write ``<stem>.parquet``, ``<stem>.csv`` and ``<stem>.md`` into ``out`` (each atomically)."""
-    from uamtool.record.files import atomic_path, atomic_write
+    from uamtool.io.files import atomic_path, atomic_write
 
     out = Path(out)
     paths = [out / f"{stem}.parquet", out / f"{stem}.csv", out / f"{stem}.md"]

@@ -47,7 +47,7 @@ def batch(
     """Run replays, simulate sweeps and calibration checks as independent jobs; write a summary table."""
     from uamtool.batch import evaluate, jobs_from_logs, junit_xml, load_batch, load_thresholds, run_batch
     from uamtool.errors import CheckFailed, InputError, UamtoolError
-    from uamtool.record.files import atomic_write
+    from uamtool.io.files import atomic_write
 
     if scheduler is not None and workers is not None:
         raise InputError("give --workers (local pool) or --scheduler (Dask cluster), not both")

@@ -41,7 +41,7 @@ def intrinsics(
     """Camera intrinsics (K, plumb_bob distortion) from pattern views, with per-view errors and outliers."""
     from uamtool.replay.calibration import calibrate_intrinsics, expand_inputs
 
-    from uamtool.record.files import atomic_write
+    from uamtool.io.files import atomic_write
     from uamtool.vision.calibration import CalibrationPattern
 
     pat = CalibrationPattern.parse(pattern)
@@ -91,7 +91,7 @@ def extrinsics(
     """Camera-to-body extrinsics T_body_cam from a log: hand-eye against mocap (all methods, spread, residuals)."""
     from uamtool.replay.calibration import calibrate_extrinsics, parse_target
 
-    from uamtool.record.files import atomic_write
+    from uamtool.io.files import atomic_write
     from uamtool.vision.calibration import extrinsics_to_yaml
 
     res, views = calibrate_extrinsics(log, topics, parse_target(pattern, obj), camera, method, min_rotation, every,
@@ -137,9 +137,9 @@ def check(
     """Recompute the calibration from INPUTS and fail (exit 3) when it is out of tolerance of --expected."""
     from uamtool.replay.calibration import calibrate_extrinsics, calibrate_intrinsics, expand_inputs, parse_target
 
-    from uamtool.replay.inputs import read_text
+    from uamtool.io.inputs import read_text
     from uamtool.errors import CheckFailed, InputError, UamtoolError
-    from uamtool.record.files import atomic_write, write_json
+    from uamtool.io.files import atomic_write, write_json
     from uamtool.vision.calibration import (
         CheckReport,
         check_extrinsics,

@@ -27,7 +27,7 @@ def info(
 ) -> None:
     """Per topic: type, count, time span, rate min/mean/max, gaps; problems (non-monotonic or duplicate stamps,
     gaps, header-vs-log skew); the proposed topic map. Exit status 3 when problems were found."""
-    from uamtool.replay.loginfo import log_info
+    from uamtool.io.logs.info import log_info
 
     result = log_info(log, gap_factor=gap_factor, max_skew=max_skew)
     if as_json:

@@ -101,7 +101,7 @@ def _run(metric: str, gt: Path, est: Path, fmt: Fmt, topic: str | None, gt_topic
          n_align: int, relation: Relation, t_max_diff: float, t_offset: float, interpolate: bool, delta: float,
          delta_unit: DeltaUnit, all_pairs: bool, as_json: bool, arrays: bool, time_source: str = "header") -> None:
     from uamtool.metrics import evaluate
-    from uamtool.report.trajectory_io import read_trajectory
+    from uamtool.io.trajectory import read_trajectory
 
     est_fmt = "tum" if fmt is Fmt.euroc else fmt.value  # evo's euroc mode: CSV ground truth, TUM estimate
     ref = read_trajectory(gt, fmt.value, gt_topic or topic, time_source)

@@ -36,7 +36,7 @@ def detect(
     object; corners re-measured on its edges) is printed too, with ``ambiguous`` when the planar
     pose cannot be told from its mirror solution.
     """
-    from uamtool.replay.inputs import read_image, read_text
+    from uamtool.io.inputs import read_image, read_text
 
     from uamtool.errors import InputError
     from uamtool.vision.markers import MarkerDetector, dictionary_from_yaml

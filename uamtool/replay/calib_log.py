@@ -26,6 +26,8 @@ import numpy as np
 
 from uamtool.errors import CalibrationError, LogError
 from uamtool.geometry import Array
+from uamtool.io.logs import open_log
+from uamtool.io.logs.messages import CameraInfo
 from uamtool.vision.calibration.patterns import CalibrationPattern, PatternView
 from uamtool.vision.camera import PinholeCamera
 from uamtool.vision.estimator import ObjectPoseEstimator
@@ -63,9 +65,7 @@ class LogViews:
                 "reproj_px_median": float(np.median(self.reproj_px)) if self.reproj_px else None}
 
 
-def _camera_info(camera: PinholeCamera) -> Any:
-    from uamtool.replay.messages import CameraInfo
-
+def _camera_info(camera: PinholeCamera) -> CameraInfo:
     return CameraInfo(camera.K, camera.distortion, camera.width, camera.height)
 
 
@@ -101,7 +101,6 @@ def collect_views(path: str | Path, topic_map: Any = None, *, target: Calibratio
     Raises:
         LogError: the log cannot be read, or its topic map has no base pose stream.
     """
-    from uamtool.replay.sources import open_log
 
     options: dict[str, Any] = {}
     if camera is not None:
@@ -173,7 +172,6 @@ def collect_pattern_views(path: str | Path, topic_map: Any, pattern: Calibration
     Raises:
         CalibrationError: the log has no camera frames.
     """
-    from uamtool.replay.sources import open_log
 
     views: list[PatternView | None] = []
     names: list[str] = []

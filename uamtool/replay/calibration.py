@@ -8,8 +8,18 @@ against motion capture → ``T_body_cam``), and the input helpers they share wit
 
 from __future__ import annotations
 
+import tomllib
 from pathlib import Path
 from typing import Any
+
+import cv2
+
+from uamtool.errors import CalibrationError, ConfigError, InputError
+from uamtool.io.inputs import IMAGE_SUFFIXES, read_image, read_text
+from uamtool.model.description import parse_objects
+from uamtool.replay.calib_log import collect_pattern_views, collect_views
+from uamtool.vision import ObjectModel, PinholeCamera
+from uamtool.vision.calibration import CalibrationPattern, calibrate_from_views, calibrate_hand_eye
 
 __all__ = ["LOG_SUFFIXES", "calibrate_extrinsics", "calibrate_intrinsics", "expand_inputs", "is_log",
            "load_camera", "load_object_layout", "parse_target"]
@@ -22,8 +32,6 @@ def is_log(p: Path) -> bool:
 
 def expand_inputs(inputs: list[Path]) -> list[tuple[str, list[Path] | Path]]:
     """Group inputs into sources: ("log", path) or ("images", [files]); folders expand to their images."""
-    from uamtool.replay.inputs import IMAGE_SUFFIXES
-    from uamtool.errors import InputError
 
     sources: list[tuple[str, list[Path] | Path]] = []
     loose: list[Path] = []
@@ -46,12 +54,7 @@ def expand_inputs(inputs: list[Path]) -> list[tuple[str, list[Path] | Path]]:
 
 def views_for_source(kind: str, src: list[Path] | Path, pattern: Any, topics: Path | None,
                       every: int) -> tuple[list[Any], list[str], tuple[int, int]]:
-    from uamtool.replay.inputs import read_image
-    from uamtool.errors import CalibrationError
-
     if kind == "log":
-        from uamtool.replay.calib_log import collect_pattern_views
-
         return collect_pattern_views(src, topics, pattern, every=every)  # type: ignore[arg-type]
     files: list[Path] = src  # type: ignore[assignment]
     images = [read_image(f) for f in files]  # every file is read (and checked) first
@@ -65,11 +68,6 @@ def views_for_source(kind: str, src: list[Path] | Path, pattern: Any, topics: Pa
 
 def calibrate_intrinsics(sources: list[tuple[str, list[Path] | Path]], pattern: Any, topics: Path | None, every: int,
                        drop_outliers: bool, fix_k3: bool) -> Any:
-    import cv2
-
-    from uamtool.errors import CalibrationError
-    from uamtool.vision.calibration import calibrate_from_views
-
     views: list[Any] = []
     names: list[str] = []
     size: tuple[int, int] | None = None
@@ -86,24 +84,15 @@ def calibrate_intrinsics(sources: list[tuple[str, list[Path] | Path]], pattern: 
 
 
 def load_camera(path: Path) -> Any:
-    from uamtool.replay.inputs import read_text
-    from uamtool.vision import PinholeCamera
-
     return PinholeCamera.from_yaml(read_text(path, "camera calibration"), str(path))
 
 
 def load_object_layout(spec: str) -> Any:
     """A marker layout from TOML: ``dictionary`` and ``markers = [{id, size, translation, rpy_deg}]``,
     or a vehicle description / file with ``[objects.NAME]`` tables (``file.toml#NAME`` picks one)."""
-    import tomllib
-
-    from uamtool.errors import ConfigError
-    from uamtool.model.description import parse_objects
-    from uamtool.vision import ObjectModel
 
     path_s, _, name = spec.partition("#")
     path = Path(path_s)
-    from uamtool.replay.inputs import read_text
 
     try:
         doc = tomllib.loads(read_text(path, "object layout"))
@@ -126,9 +115,6 @@ def load_object_layout(spec: str) -> Any:
 
 
 def parse_target(pattern: str | None, obj: str | None) -> Any:
-    from uamtool.errors import InputError
-    from uamtool.vision.calibration import CalibrationPattern
-
     if (pattern is None) == (obj is None):
         raise InputError("give exactly one target: --pattern chessboard:COLSxROWS:SQUARE|charuco:... or "
                          "--object layout.toml")
@@ -138,16 +124,11 @@ def parse_target(pattern: str | None, obj: str | None) -> Any:
 def calibrate_extrinsics(log: Path, topics: Path | None, target: Any, camera: Path | None, method: str,
                         min_rotation: float, every: int, target_stream: str, time_source: str | None = None,
                         t_max_diff: float | None = None) -> tuple[Any, Any]:
-    from uamtool.errors import InputError
-    from uamtool.replay.calib_log import collect_views
-    from uamtool.vision.calibration import calibrate_hand_eye
-
     if not log.exists():
         raise InputError(f"{log}: no such log")
     cam = load_camera(camera) if camera is not None else None
     views = collect_views(log, topics, target=target, camera=cam, every=every, target_stream=target_stream,
                           time_source=time_source, t_max_diff=t_max_diff)
-    from uamtool.errors import CalibrationError
 
     if len(views.T_cam_target) < 3:
         why = ", ".join(f"{k}: {v}" for k, v in views.skipped.most_common()) or "no frames"

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from uamtool.record.files import atomic_write
+from uamtool.io.files import atomic_write
 
 __all__ = ["METRICS", "batch_section", "build_report", "is_batch_folder", "plot_metric_distributions",
            "plot_metric_vs_parameter"]

@@ -32,7 +32,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from uamtool.record.files import atomic_path  # noqa: E402
+from uamtool.io.files import atomic_path  # noqa: E402
 
 __all__ = [
     "STACK_COLORS",
@@ -100,7 +100,7 @@ def _task_band(manifest: Mapping[str, Any], task: str, default: tuple[float, flo
     Understands ``<task>_off``/``<task>_on`` (the scenario's controller section) and
     ``tasks.<task>.{threshold, hysteresis}``, at any depth of ``config``.
     """
-    from uamtool.report.run_dir import find_config
+    from uamtool.io.rundir.reader import find_config
 
     try:
         on, off = find_config(manifest, f"{task}_on"), find_config(manifest, f"{task}_off")

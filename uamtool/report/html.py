@@ -24,8 +24,8 @@ from uamtool.metrics import ape, associate, summarize_task_errors, timing_report
 from uamtool.metrics.pose_error import PoseErrorResult
 from uamtool.metrics.trajectory import Trajectory
 from uamtool.metrics.timing import normalize_stage_columns
-from uamtool.record.files import atomic_write
-from uamtool.report.run_dir import RunData, expand_runs, load_run
+from uamtool.io.files import atomic_write
+from uamtool.io.rundir.reader import RunData, expand_runs, load_run
 
 __all__ = ["PAGE_CSS", "Report", "build_report", "figure_html", "html_table", "object_pose_errors"]
 

@@ -3,16 +3,21 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from uamtool.record import topics as T
-from uamtool.record.files import atomic_write
-from uamtool.record.run_writer import RunWriter, write_group_manifest
-from uamtool.sim.recording import RunSink
+from uamtool.errors import InputError
+from uamtool.io.files import atomic_write
+from uamtool.io.logs import topics as T
+from uamtool.io.logs.association import SIMULATOR_ASSOCIATION
+from uamtool.io.logs.topicmap import toml_value, topic_map_from_dict
+from uamtool.io.rundir import RunWriter, write_group_manifest
+from uamtool.sim.recording import SimulationSink
 from uamtool.sim.scenario import Scenario
 from uamtool.sim.simulation import Simulation, SimulationSummary, Vision
+from uamtool.viz import SceneLogger
 
 __all__ = ["replay_topic_map", "simulate"]
 
@@ -24,12 +29,10 @@ def simulate(scenario: Scenario, stacks: Sequence[str], out: str | Path, *, visi
     """Run each stack of ``scenario`` and write ``out`` (one run directory, or ``stack-N/`` each).
 
     With more than one stack, ``out/stack-<label>/`` holds each run and ``out/manifest.json``
-    lists them (DESIGN.md). Returns each run folder with its summary.
+    lists them (docs/design.md). Returns each run folder with its summary.
     """
     out = Path(out)
     if out.exists() and not out.is_dir():
-        from uamtool.errors import InputError
-
         raise InputError(f"{out}: exists and is not a folder; choose another --out")
     results: list[tuple[Path, SimulationSummary]] = []
     config = {"scenario": scenario.raw, "scenario_source": scenario.source, "vision": vision, "stacks": list(stacks)}
@@ -44,10 +47,8 @@ def simulate(scenario: Scenario, stacks: Sequence[str], out: str | Path, *, visi
             with contextlib.ExitStack() as scene_stack:
                 scene = None
                 if rerun:
-                    from uamtool.viz import SceneLogger
-
                     scene = scene_stack.enter_context(SceneLogger(run_dir / "scene.rrd", sim.model, stack=label))
-                sink = RunSink(sim, run, rec, scene)
+                sink = SimulationSink(sim, run, rec, scene)
 
                 def tick(t: float, _frame_wall_s: float, label: str = label) -> None:
                     if progress is not None:
@@ -64,7 +65,7 @@ def simulate(scenario: Scenario, stacks: Sequence[str], out: str | Path, *, visi
     return results
 
 
-def _summary_doc(s: SimulationSummary, sink: RunSink) -> dict[str, Any]:
+def _summary_doc(s: SimulationSummary, sink: SimulationSink) -> dict[str, Any]:
     return {
         "t_end": s.t_end,
         "done": s.done,
@@ -73,9 +74,9 @@ def _summary_doc(s: SimulationSummary, sink: RunSink) -> dict[str, Any]:
         "physics_steps": s.physics_steps,
         "wall_s": s.wall_s,
         "real_time_factor": s.real_time_factor,
-        "frames_without_pose": sink.lost_frames,
+        "frames_without_pose": sink.sink.frames_without_pose,
         "frames_thrust_saturated": sink.saturated_frames,
-        "min_joint_limit_distance": sink.min_jl,
+        "min_joint_limit_distance": sink.sink.min_joint_limit_distance,
     }
 
 
@@ -85,10 +86,6 @@ def replay_topic_map(scenario: Scenario, stack: str) -> str:
     Log time and the "latest sample received" association rebuild exactly what the simulator's
     pipeline saw; ``[control]`` names the vehicle, the object and the controller configuration.
     """
-    import dataclasses
-
-    from uamtool.replay.topicmap import _toml, topic_map_from_dict
-
     tm = topic_map_from_dict({
         "camera": {"image": T.IMAGE, "info": T.CAMERA_INFO},
         "imu": {"topic": T.IMU},
@@ -99,11 +96,12 @@ def replay_topic_map(scenario: Scenario, stack: str) -> str:
         "groundtruth": {"base": T.GROUNDTRUTH_BASE, scenario.object: T.groundtruth_object(scenario.object)},
         # what the simulator's pipeline used: the last mocap and joint samples received, the mean gyro
         "time": {"source": "log", "t_max_diff": 1.0 / scenario.model().description.camera.rate_hz,
-                 "association": {"base_pose": "latest", "joints": "latest", "imu": "interpolate"}},
+                 "association": dict(SIMULATOR_ASSOCIATION)},
     })
     config = dataclasses.asdict(scenario.controller_config(stack))
     lines = [tm.to_toml().rstrip("\n"), "", "[control]",
-             f"vehicle = {_toml(scenario.vehicle)}", f"object = {_toml(scenario.object)}", f"stack = {_toml(stack)}",
+             f"vehicle = {toml_value(scenario.vehicle)}", f"object = {toml_value(scenario.object)}",
+             f"stack = {toml_value(stack)}",
              "", "[control.config]  # uamtool.control.ControllerConfig"]
-    lines += [f"{k} = {_toml(v)}" for k, v in config.items() if v is not None]
+    lines += [f"{k} = {toml_value(v)}" for k, v in config.items() if v is not None]
     return "\n".join(lines) + "\n"

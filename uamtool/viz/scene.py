@@ -312,7 +312,7 @@ def from_run_dir(run_dir: str | Path, path: str | Path | None = None, model: Any
     """
     from uamtool.model import UamModel, UamState
     from uamtool.metrics.timing import STAGES, normalize_stage_columns
-    from uamtool.report.run_dir import load_run
+    from uamtool.io.rundir.reader import load_run
 
     run = load_run(run_dir)
     target = Path(path) if path is not None else run.path / "scene.rrd"

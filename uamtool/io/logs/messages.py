@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import cv2
 import numpy as np
 
 from uamtool.geometry import make_transform, quat_to_matrix
@@ -154,8 +155,6 @@ def decode_image(msg: Any) -> np.ndarray:
         UnsupportedEncoding: an encoding outside :data:`SUPPORTED_ENCODINGS`, or a data size
             that does not match ``height * step``.
     """
-    import cv2
-
     enc = str(msg.encoding)
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
     buf = np.asarray(msg.data, dtype=np.uint8).reshape(-1)
@@ -192,8 +191,6 @@ def decode_compressed_image(msg: Any) -> np.ndarray:
     Raises:
         UnsupportedEncoding: OpenCV cannot decode the data.
     """
-    import cv2
-
     data = np.asarray(msg.data, dtype=np.uint8).reshape(-1)
     fmt = str(msg.format)
     if "compressedDepth" in fmt and data.size > 12:

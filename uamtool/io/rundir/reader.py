@@ -1,4 +1,4 @@
-"""Reading run directories (DESIGN.md "Run directory") for reports, metrics and Rerun.
+"""Reading run directories (docs/design.md "Run directory") for reports, metrics and Rerun.
 
 A run directory holds ``manifest.json`` (``"status": "complete"`` once whole),
 ``timeseries.parquet``, optionally ``timing.parquet`` and ``poses/{estimate,groundtruth}.tum``.
@@ -13,12 +13,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+import pandas as pd
+
 from uamtool.errors import InputError
+from uamtool.io.trajectory import read_tum
 from uamtool.metrics.trajectory import Trajectory
+from uamtool.model.description import load_description
 
 __all__ = ["RunData", "RunDirError", "expand_runs", "find_config", "load_run", "read_manifest"]
 
-#: The timeseries columns the report needs (the rest of DESIGN.md's list is optional here).
+#: The timeseries columns the report needs (the rest of docs/design.md's list is optional here).
 NEEDED_COLUMNS = ("t",)
 
 
@@ -33,8 +38,8 @@ class RunData:
     path: Path
     label: str
     manifest: dict[str, Any]
-    timeseries: Any  # pandas.DataFrame
-    timing: Any | None = None  # pandas.DataFrame
+    timeseries: pd.DataFrame
+    timing: pd.DataFrame | None = None
     estimate: Trajectory | None = None
     groundtruth: Trajectory | None = None
     warnings: list[str] = field(default_factory=list)
@@ -63,15 +68,11 @@ class RunData:
         vehicle = self.vehicle
         if vehicle:
             try:
-                from uamtool.model.description import load_description
-
                 return 1.0 / float(load_description(vehicle).camera.rate_hz)
             except Exception:  # noqa: BLE001 - an unknown vehicle only loses this default
                 pass
         t = self.timeseries["t"].to_numpy(dtype=float) if "t" in self.timeseries.columns else []
         if len(t) > 2:
-            import numpy as np
-
             dt = float(np.median(np.diff(t)))
             if dt > 0:
                 return dt
@@ -154,10 +155,6 @@ def load_run(path: str | Path, label: str | None = None) -> RunData:
         RunDirError: missing folder or manifest, status not ``complete``, missing or unreadable
             ``timeseries.parquet``, or no ``t`` column.
     """
-    import pandas as pd
-
-    from uamtool.report.trajectory_io import read_tum
-
     path = Path(path)
     doc = read_manifest(path)
     _check_status(path, doc)
@@ -170,7 +167,7 @@ def load_run(path: str | Path, label: str | None = None) -> RunData:
         raise RunDirError(f"{ts_path}: cannot read ({type(exc).__name__}: {exc})") from None
     missing = [c for c in NEEDED_COLUMNS if c not in ts.columns]
     if missing:
-        raise RunDirError(f"{ts_path}: lacks column(s) {', '.join(missing)} (DESIGN.md run directory contract)")
+        raise RunDirError(f"{ts_path}: lacks column(s) {', '.join(missing)} (docs/design.md run directory contract)")
     run = RunData(path=path, label=label or path.name, manifest=doc, timeseries=ts)
     tm_path = path / "timing.parquet"
     if tm_path.is_file():

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uamtool.record import cdr, ros_typestore
+from uamtool.io.logs import cdr, ros_typestore
 
 TS = ros_typestore()
 TY = TS.types

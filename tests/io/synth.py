@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from uamtool.geometry import angular_rate_map, make_transform, rpy_to_matrix
-from uamtool.record import McapRecorder, topics
+from uamtool.io.logs import McapRecorder, topics
 
 K = np.array([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]])
 D = np.array([0.01, -0.02, 0.001, 0.0, 0.0])

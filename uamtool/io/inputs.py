@@ -5,6 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import cv2
+
+from uamtool.errors import InputError
+
 __all__ = ["IMAGE_SUFFIXES", "read_image", "read_text"]
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".webp"}
@@ -12,10 +16,6 @@ IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".pp
 
 def read_image(path: Path) -> Any:
     """Read an image file as uint8 gray, or raise an InputError naming the file."""
-    import cv2
-
-    from uamtool.errors import InputError
-
     if not path.is_file():
         raise InputError(f"{path}: no such image file")
     img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
@@ -25,8 +25,7 @@ def read_image(path: Path) -> Any:
 
 
 def read_text(path: Path, what: str) -> str:
-    from uamtool.errors import InputError
-
+    """A UTF-8 text file's content, or raise an InputError naming the file and ``what`` it is."""
     try:
         return path.read_text(encoding="utf-8")
     except FileNotFoundError:

@@ -9,7 +9,7 @@ import pytest
 
 from uamtool.errors import ConfigError
 from uamtool.geometry import rpy_to_matrix
-from uamtool.replay import load_topic_map, propose_topic_map, topic_map_from_dict
+from uamtool.io.logs import load_topic_map, propose_topic_map, topic_map_from_dict
 
 FULL = """
 [camera]
@@ -92,8 +92,7 @@ def test_missing_topic_map_file(tmp_path: Path) -> None:
 
 def test_tf_topic_without_frames_is_rejected_when_opening(tmp_path: Path) -> None:
     from uamtool.errors import LogError
-    from uamtool.record import McapRecorder
-    from uamtool.replay import open_log
+    from uamtool.io.logs import McapRecorder, open_log
 
     p = tmp_path / "tf.mcap"
     with McapRecorder(p) as rec:

@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 from uamtool.geometry import make_transform, rpy_to_matrix
-from uamtool.record import REQUIRED_COLUMNS, RunWriter, write_group_manifest
+from uamtool.io.rundir import REQUIRED_COLUMNS, RunWriter, write_group_manifest
 
 
 def _row(t: float, dof: int = 2) -> dict:

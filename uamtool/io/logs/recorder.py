@@ -10,7 +10,7 @@ an exception in a ``with`` block) leaves no file that looks whole.
 
 Example (the simulator)::
 
-    from uamtool.record import McapRecorder, topics
+    from uamtool.io.logs import McapRecorder, topics
 
     with McapRecorder(run_dir / "recording.mcap") as rec:
         rec.camera_info(t_ns, K, D, width=640, height=480)
@@ -40,13 +40,17 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+import cv2
 import numpy as np
+from mcap.writer import CompressionType, Writer
 from numpy.typing import ArrayLike
+from rosbags.typesys import Stores, get_typestore
 
+from uamtool import __version__
 from uamtool.geometry import matrix_to_quat
-from uamtool.record import cdr
-from uamtool.record import topics as T
-from uamtool.record.files import default_file_mode, jsonable
+from uamtool.io.files import default_file_mode, jsonable
+from uamtool.io.logs import cdr
+from uamtool.io.logs import topics as T
 
 __all__ = ["McapRecorder", "ros_typestore", "seconds_to_ns"]
 
@@ -73,8 +77,6 @@ def ros_typestore() -> Any:
     """The rosbags ROS 2 Humble typestore used for every message uamtool writes (cached)."""
     global _TYPESTORE
     if _TYPESTORE is None:
-        from rosbags.typesys import Stores, get_typestore
-
         _TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
     return _TYPESTORE
 
@@ -82,7 +84,7 @@ def ros_typestore() -> Any:
 def _ns(t_ns: Any, what: str = "t_ns") -> int:
     if isinstance(t_ns, (bool, float)) or not isinstance(t_ns, (int, np.integer)):
         raise TypeError(f"{what} must be an integer number of nanoseconds, got {t_ns!r} "
-                        "(use uamtool.record.seconds_to_ns)")
+                        "(use uamtool.io.logs.seconds_to_ns)")
     t = int(t_ns)
     if t < 0:
         raise ValueError(f"{what} must be >= 0, got {t}")
@@ -104,10 +106,6 @@ class McapRecorder:
 
     def __init__(self, path: str | Path, *, compression: str = "zstd", chunk_size: int = 1 << 20,
                  metadata: Mapping[str, str] | None = None) -> None:
-        from mcap.writer import CompressionType, Writer
-
-        from uamtool import __version__
-
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression must be one of {COMPRESSIONS}, got {compression!r}")
         self.path = Path(path)
@@ -235,8 +233,6 @@ class McapRecorder:
 
         3-channel arrays are taken as BGR (OpenCV order).
         """
-        import cv2
-
         ext = {"png": ".png", "jpeg": ".jpg", "jpg": ".jpg"}.get(fmt)
         if ext is None:
             raise ValueError(f"fmt must be 'png' or 'jpeg', got {fmt!r}")

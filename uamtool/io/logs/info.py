@@ -26,9 +26,9 @@ from typing import Any
 import numpy as np
 
 from uamtool.errors import LogError
-from uamtool.replay import messages as M
-from uamtool.replay.sources import _why, open_reader
-from uamtool.replay.topicmap import Proposal, propose_topic_map
+from uamtool.io.logs import messages as M
+from uamtool.io.logs.reader import exception_text, open_reader
+from uamtool.io.logs.topicmap import Proposal, propose_topic_map
 
 __all__ = ["LogInfo", "TopicStats", "log_info"]
 
@@ -172,7 +172,7 @@ def log_info(path: str | Path, *, gap_factor: float = 3.0, max_skew: float = 1.0
                 break
             except Exception as exc:
                 where = f"after {last_topic} at log time {last_log / 1e9:.6f} s" if last_log is not None else "at its start"
-                raise LogError(f"{p}: cannot read the log {where}: {_why(exc)}") from None
+                raise LogError(f"{p}: cannot read the log {where}: {exception_text(exc)}") from None
             last_log, last_topic = t, conn.topic
             topic = conn.topic
             logs[topic].append(t)
@@ -186,7 +186,7 @@ def log_info(path: str | Path, *, gap_factor: float = 3.0, max_skew: float = 1.0
                 try:
                     msg = reader.deserialize(raw, conn.msgtype)
                 except Exception as exc:
-                    raise LogError(f"{p}: {topic} at log time {t / 1e9:.6f} s: cannot decode: {_why(exc)}") from None
+                    raise LogError(f"{p}: {topic} at log time {t / 1e9:.6f} s: cannot decode: {exception_text(exc)}") from None
                 d = tf[topic]
                 for tr in msg.transforms:
                     k = f"{str(tr.header.frame_id).lstrip('/')}->{str(tr.child_frame_id).lstrip('/')}"

@@ -62,11 +62,11 @@ import numpy as np
 
 from uamtool.errors import ConfigError
 from uamtool.geometry import make_transform, quat_to_matrix, rpy_to_matrix
-from uamtool.record import topics as default_topics
-from uamtool.replay import messages as M
+from uamtool.io.logs import messages as M
+from uamtool.io.logs import topics as default_topics
 
 __all__ = ["CameraSpec", "PoseStream", "Proposal", "TopicMap", "load_topic_map", "propose_topic_map",
-           "topic_map_from_dict"]
+           "toml_key", "toml_value", "topic_map_from_dict"]
 
 TIME_SOURCES = ("header", "log")
 
@@ -81,12 +81,12 @@ class PoseStream:
 
     def to_toml_value(self) -> str:
         if self.parent is None and self.child is None:
-            return _toml(self.topic)
-        parts = [f"topic = {_toml(self.topic)}"]
+            return toml_value(self.topic)
+        parts = [f"topic = {toml_value(self.topic)}"]
         if self.parent is not None:
-            parts.append(f"parent = {_toml(self.parent)}")
+            parts.append(f"parent = {toml_value(self.parent)}")
         if self.child is not None:
-            parts.append(f"child = {_toml(self.child)}")
+            parts.append(f"child = {toml_value(self.child)}")
         return "{ " + ", ".join(parts) + " }"
 
 
@@ -139,51 +139,57 @@ class TopicMap:
 
     def to_toml(self) -> str:
         """The map as TOML text (the inverse of :func:`load_topic_map` for the stream part)."""
-        lines = ["# uamtool topic map", "[camera]", f"image = {_toml(self.camera.image)}"]
+        lines = ["# uamtool topic map", "[camera]", f"image = {toml_value(self.camera.image)}"]
         if self.camera.info:
-            lines.append(f"info = {_toml(self.camera.info)}")
+            lines.append(f"info = {toml_value(self.camera.info)}")
         if self.camera.calibration is not None:
             c = self.camera.calibration
-            lines += [f"K = {_toml(c.K.tolist())}", f"D = {_toml(c.D.tolist())}", f"width = {c.width}",
+            lines += [f"K = {toml_value(c.K.tolist())}", f"D = {toml_value(c.D.tolist())}", f"width = {c.width}",
                       f"height = {c.height}"]
         if self.camera.T_body_cam is not None:
-            lines.append(f"T_body_cam = {_toml(np.asarray(self.camera.T_body_cam).tolist())}")
+            lines.append(f"T_body_cam = {toml_value(np.asarray(self.camera.T_body_cam).tolist())}")
         if self.imu:
-            lines += ["", "[imu]", f"topic = {_toml(self.imu)}"]
+            lines += ["", "[imu]", f"topic = {toml_value(self.imu)}"]
         if self.base_pose:
-            lines += ["", "[base_pose]", f"topic = {_toml(self.base_pose.topic)}"]
+            lines += ["", "[base_pose]", f"topic = {toml_value(self.base_pose.topic)}"]
             if self.base_pose.parent is not None:
-                lines.append(f"parent = {_toml(self.base_pose.parent)}")
+                lines.append(f"parent = {toml_value(self.base_pose.parent)}")
             if self.base_pose.child is not None:
-                lines.append(f"child = {_toml(self.base_pose.child)}")
+                lines.append(f"child = {toml_value(self.base_pose.child)}")
         if self.joints:
-            lines += ["", "[joints]", f"topic = {_toml(self.joints)}"]
+            lines += ["", "[joints]", f"topic = {toml_value(self.joints)}"]
             if self.joint_names:
-                lines.append(f"names = {_toml(list(self.joint_names))}")
+                lines.append(f"names = {toml_value(list(self.joint_names))}")
         if self.command_twist or self.command_array:
             lines += ["", "[command]"]
             if self.command_twist:
-                lines.append(f"twist = {_toml(self.command_twist)}")
+                lines.append(f"twist = {toml_value(self.command_twist)}")
             if self.command_array:
-                lines.append(f"array = {_toml(self.command_array)}")
+                lines.append(f"array = {toml_value(self.command_array)}")
         if self.control_state:
-            lines += ["", "[control_state]", f"topic = {_toml(self.control_state)}"]
+            lines += ["", "[control_state]", f"topic = {toml_value(self.control_state)}"]
         if self.groundtruth:
-            lines += ["", "[groundtruth]"] + [f"{_toml_key(k)} = {v.to_toml_value()}" for k, v in self.groundtruth.items()]
-        lines += ["", "[time]", f"source = {_toml(self.time_source)}", f"t_max_diff = {_toml(self.t_max_diff)}",
-                  f"t_offset = {_toml(self.t_offset)}"]
+            lines += ["", "[groundtruth]"] + [f"{toml_key(k)} = {v.to_toml_value()}" for k, v in self.groundtruth.items()]
+        lines += ["", "[time]", f"source = {toml_value(self.time_source)}", f"t_max_diff = {toml_value(self.t_max_diff)}",
+                  f"t_offset = {toml_value(self.t_offset)}"]
         if self.association != "interpolate":
             a = self.association
-            lines.append("association = " + (_toml(a) if isinstance(a, str) else
-                                              "{ " + ", ".join(f"{k} = {_toml(v)}" for k, v in a.items()) + " }"))
+            lines.append("association = " + (toml_value(a) if isinstance(a, str) else
+                                              "{ " + ", ".join(f"{k} = {toml_value(v)}" for k, v in a.items()) + " }"))
         return "\n".join(lines) + "\n"
 
 
-def _toml_key(k: str) -> str:
-    return k if k.replace("_", "").replace("-", "").isalnum() else _toml(k)
+def toml_key(k: str) -> str:
+    """A TOML key: bare when it can be, quoted otherwise."""
+    return k if k.replace("_", "").replace("-", "").isalnum() else toml_value(k)
 
 
-def _toml(v: Any) -> str:
+def toml_value(v: Any) -> str:
+    """A TOML value (bool, int, float with nan/inf, string, array) as text.
+
+    Raises:
+        TypeError: another type (tables are written by the callers).
+    """
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, (int, np.integer)):
@@ -193,7 +199,7 @@ def _toml(v: Any) -> str:
     if isinstance(v, str):
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
     if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml(x) for x in v) + "]"
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
     raise TypeError(f"cannot write {type(v).__name__} as TOML")
 
 

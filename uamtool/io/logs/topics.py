@@ -1,7 +1,7 @@
 """Default topic and frame names of uamtool recordings (``recording.mcap``).
 
-These are the names :class:`uamtool.record.McapRecorder` uses unless told otherwise, and the
-names :func:`uamtool.replay.topicmap.propose_topic_map` recognises first. Every stream is a
+These are the names :class:`uamtool.io.logs.McapRecorder` uses unless told otherwise, and the
+names :func:`uamtool.io.logs.topicmap.propose_topic_map` recognises first. Every stream is a
 standard ROS 2 message type so Foxglove, ``ros2 bag`` and Rerun open the file too.
 
 ========================== =============================== ==================================

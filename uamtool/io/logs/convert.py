@@ -1,6 +1,6 @@
 """Copy a ROS 2 log (e.g. ``recording.mcap``) to a ROS 1 ``.bag`` or a ROS 2 sqlite3/MCAP bag folder.
 
-Streaming, with rosbags only (TOOLCHAIN.md §5): ROS 1 connections use the ROS 1 Noetic
+Streaming, with rosbags only: ROS 1 connections use the ROS 1 Noetic
 typestore (its msgdefs and md5 sums carry ``Header.seq``) and messages are converted with
 ``cdr_to_ros1``; rosbag2 writers are opened with an explicit ``version=``.
 """
@@ -10,8 +10,13 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.rosbag1 import Writer as Writer1
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import Stores, get_typestore
+
 from uamtool.errors import LogError
-from uamtool.record.files import atomic_path
+from uamtool.io.files import atomic_path
 
 __all__ = ["convert_log"]
 
@@ -33,9 +38,6 @@ def convert_log(src: str | Path, dst: str | Path, fmt: str, *, compression: str 
     Raises:
         LogError: ``src`` cannot be read, or ``dst`` exists.
     """
-    from rosbags.highlevel import AnyReader, AnyReaderError
-    from rosbags.typesys import Stores, get_typestore
-
     src, dst = Path(src), Path(dst)
     if fmt not in FORMATS:
         raise ValueError(f"fmt must be one of {FORMATS}, got {fmt!r}")
@@ -45,8 +47,6 @@ def convert_log(src: str | Path, dst: str | Path, fmt: str, *, compression: str 
     try:
         with AnyReader([src], default_typestore=ts2) as reader:
             if fmt == "ros1":
-                from rosbags.rosbag1 import Writer as Writer1
-
                 ts1 = get_typestore(Stores.ROS1_NOETIC)
                 # ROS 2-only types (e.g. tf2_msgs/msg/TFMessage) are added from the log's own definitions.
                 missing = {n: d for n, d in reader.typestore.fielddefs.items() if n not in ts1.fielddefs}
@@ -62,8 +62,6 @@ def convert_log(src: str | Path, dst: str | Path, fmt: str, *, compression: str 
                         for c, t, raw in reader.messages():
                             w1.write(conns1[c.id], t, reader.typestore.cdr_to_ros1(raw, c.msgtype))
                 return dst
-
-            from rosbags.rosbag2 import StoragePlugin, Writer
 
             plugin = StoragePlugin.SQLITE3 if fmt == "sqlite3" else StoragePlugin.MCAP
             tmpdir = dst.with_name(f".{dst.name}.part")

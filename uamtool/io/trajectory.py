@@ -8,8 +8,8 @@ Formats (as evo reads them):
 * EuRoC ``state_groundtruth_estimate0/data.csv``: ``t_ns, px, py, pz, qw, qx, qy, qz, ...``.
 * bag: ``geometry_msgs/PoseStamped``, ``PoseWithCovarianceStamped``, ``TransformStamped``,
   ``tf2_msgs/TFMessage`` (one child frame) and ``nav_msgs/Odometry`` on one topic, read with
-  rosbags ``AnyReader`` through the replay's reader (ROS 1 ``.bag``, ROS 2 folders, bare
-  ``.mcap``/``.db3``); header stamps or log times.
+  rosbags ``AnyReader`` through the log reader of :mod:`uamtool.io.logs` (ROS 1 ``.bag``, ROS 2
+  folders, bare ``.mcap``/``.db3``); header stamps or log times.
 
 Every parse error names the file and line and what was expected.
 """
@@ -19,13 +19,28 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from uamtool.errors import InputError, LogError
+from uamtool.io.files import atomic_write
+from uamtool.io.logs import messages as M
+from uamtool.io.logs.reader import open_reader
 from uamtool.metrics.trajectory import Trajectory, TrajectoryError
 
-__all__ = ["FORMATS", "read_bag", "read_euroc", "read_kitti", "read_trajectory", "read_tum", "write_tum"]
+__all__ = ["FORMATS", "TUM_HEADER", "read_bag", "read_euroc", "read_kitti", "read_trajectory", "read_tum", "tum_line",
+           "write_tum"]
 
 FORMATS = ("tum", "kitti", "euroc", "bag")
+
+#: The comment line that starts every TUM file uamtool writes.
+TUM_HEADER = "# t x y z qx qy qz qw\n"
+
+
+def tum_line(t: float, p: ArrayLike, q_wxyz: ArrayLike) -> str:
+    """One TUM line ``t x y z qx qy qz qw`` (ROS quaternion order, 9 decimals, newline-terminated)."""
+    x, y, z = (float(v) for v in np.asarray(p, dtype=float).reshape(3))
+    w, qx, qy, qz = (float(v) for v in np.asarray(q_wxyz, dtype=float).reshape(4))
+    return f"{float(t):.9f} {x:.9f} {y:.9f} {z:.9f} {qx:.9f} {qy:.9f} {qz:.9f} {w:.9f}\n"
 
 
 def _lines(path: Path) -> list[str]:
@@ -114,20 +129,17 @@ def read_trajectory(path: str | Path, fmt: str = "tum", topic: str | None = None
 
 def write_tum(path: str | Path, traj: Trajectory) -> None:
     """Write ``traj`` as a TUM file, atomically."""
-    from uamtool.record.files import atomic_write
-
-    q = traj.quats_wxyz
-    with atomic_write(path) as f:
-        f.write("# timestamp tx ty tz qx qy qz qw\n")
-        for t, p, qq in zip(traj.stamps, traj.positions, q):
-            f.write(f"{t:.9f} {p[0]:.9f} {p[1]:.9f} {p[2]:.9f} {qq[1]:.9f} {qq[2]:.9f} {qq[3]:.9f} {qq[0]:.9f}\n")
+    with atomic_write(path, encoding="utf-8") as f:
+        f.write(TUM_HEADER)
+        for t, p, q in zip(traj.stamps, traj.positions, traj.quats_wxyz):
+            f.write(tum_line(t, p, q))
 
 
 def read_bag(path: str | Path, topic: str, child_frame: str | None = None, time_source: str = "header") -> Trajectory:
     """Poses on ``topic`` of a ROS 1 bag, ROS 2 bag folder or MCAP file.
 
-    Opening and decoding are the replay's (``uamtool.replay.sources.open_reader``,
-    ``uamtool.replay.messages.poses_from_msg``), so both read logs the same way.
+    Opening and decoding are those of replay (``uamtool.io.logs.reader.open_reader``,
+    ``uamtool.io.logs.messages.poses_from_msg``), so both read logs the same way.
 
     Args:
         topic: a PoseStamped, PoseWithCovarianceStamped, TransformStamped, TFMessage or Odometry
@@ -135,9 +147,6 @@ def read_bag(path: str | Path, topic: str, child_frame: str | None = None, time_
         child_frame: the TF child frame (needed when the topic carries several).
         time_source: ``"header"`` (header stamps, the default) or ``"log"`` (receive times).
     """
-    from uamtool.replay import messages as M
-    from uamtool.replay.sources import open_reader
-
     path = Path(path)
     if time_source not in ("header", "log"):
         raise InputError(f"unknown time source {time_source!r}; use 'header' or 'log'")

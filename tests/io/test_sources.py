@@ -1,6 +1,6 @@
 """open_log / LogSource.frames: association of each camera frame with pose, IMU, joints, commands.
 
-The expected values are computed independently of uamtool.replay.associate: scipy's Slerp for
+The expected values are computed independently of uamtool.io.logs.association: scipy's Slerp for
 rotations, numpy.interp for positions and joints, the analytic gyro of tests/logs/synth.py.
 """
 
@@ -11,11 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation, Slerp
-from synth import T0_NS, Written, joints, omega_body, T_world_body, write_synthetic
+from synth import T0_NS, T_world_body, Written, joints, omega_body, write_synthetic
 
-from uamtool.record import convert_log, topics
-from uamtool.replay import LogFrame, open_log, propose_topic_map
-from uamtool.replay.sources import open_reader
+from uamtool.io.logs import LogFrame, convert_log, open_log, propose_topic_map, topics
+from uamtool.io.logs import open_reader
 
 
 def _frames(path: Path, **kw) -> tuple[list[LogFrame], object]:
@@ -134,7 +133,7 @@ def test_start_end_select_frames_and_t_max_diff_drops_with_a_reason(tmp_path: Pa
 
 
 def test_nan_imu_samples_are_skipped_and_counted_not_propagated(tmp_path: Path) -> None:
-    from uamtool.record import McapRecorder
+    from uamtool.io.logs import McapRecorder
 
     p = tmp_path / "nan.mcap"
     with McapRecorder(p) as rec:
@@ -157,7 +156,7 @@ def test_nan_imu_samples_are_skipped_and_counted_not_propagated(tmp_path: Path) 
                                       "bayer_gbrg8", "bayer_grbg8"])
 def test_image_encodings_decode_to_opencv_layout(tmp_path: Path, encoding: str) -> None:
     """Colour comes out BGR; Bayer mosaics of a flat colour demosaic to that colour; padded rows are handled."""
-    from uamtool.record import McapRecorder, ros_typestore
+    from uamtool.io.logs import McapRecorder, ros_typestore
 
     ts = ros_typestore()
     H, W, pad = 8, 10, 6
@@ -235,7 +234,7 @@ def test_rosbags_rs_bag_values_decode_as_published(external: Path) -> None:
     """rosbags_rs test bags (PROVENANCE §4c): the known CameraInfo, IMU and JointState values. Their 640x480 rgb8
     Image holds only 30 bytes of data: decoding it is a one-line LogError naming the topic and time."""
     from uamtool.errors import LogError
-    from uamtool.replay import CameraInfo, topic_map_from_dict
+    from uamtool.io.logs import CameraInfo, topic_map_from_dict
 
     for bag in ("test_bag_mcap", "test_bag_sqlite3"):
         tm = topic_map_from_dict({"camera": {"image": "/test/sensor_msgs/image", "info": "/test/sensor_msgs/camera_info"},
@@ -278,8 +277,8 @@ def test_simulator_association_uses_the_last_pose_received_and_the_gyro_mean_sin
         tmp_path: Path) -> None:
     """Mocap arrives 15 ms after it is sampled: at a frame the simulator's pipeline has the sample taken 20 ms
     before (the last received), while the gyro mean covers the samples *taken* since the previous frame."""
-    from uamtool.record import McapRecorder
-    from uamtool.replay.sources import SIMULATOR_ASSOCIATION
+    from uamtool.io.logs import McapRecorder
+    from uamtool.io.logs import SIMULATOR_ASSOCIATION
 
     p = tmp_path / "sim.mcap"
     with McapRecorder(p) as rec:

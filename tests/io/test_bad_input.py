@@ -11,8 +11,7 @@ from typer.testing import CliRunner
 
 from uamtool.cli.app import app
 from uamtool.errors import ConfigError, LogError
-from uamtool.record import McapRecorder, convert_log, ros_typestore, topics
-from uamtool.replay import open_log, topic_map_from_dict
+from uamtool.io.logs import McapRecorder, convert_log, open_log, ros_typestore, topic_map_from_dict, topics
 
 
 def _replay(path: Path, topic_map: object = None, **kw: object) -> int:

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from rosbags.highlevel import AnyReader
-from synth import K, T0_NS, T_world_body, Written, joints, omega_body
+from synth import T0_NS, K, T_world_body, Written, joints, omega_body
 
-from uamtool.record import McapRecorder, topics
+from uamtool.io.logs import McapRecorder, topics
 
 
 def test_anyreader_reads_every_message_with_the_written_counts_and_stamps(recording: tuple[Path, Written]) -> None:

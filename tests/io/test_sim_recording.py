@@ -14,8 +14,8 @@ import pytest
 from typer.testing import CliRunner
 
 from uamtool.cli.app import app
-from uamtool.replay import open_log
-from uamtool.replay.sources import SIMULATOR_ASSOCIATION
+from uamtool.io.logs import open_log
+from uamtool.io.logs import SIMULATOR_ASSOCIATION
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""The run directory of DESIGN.md: manifest, time series, timing, poses, recording.
+"""Writing the run directory (docs/design.md "Run directory"): manifest, time series, timing, poses, recording.
 
 ::
 
@@ -8,7 +8,7 @@
       poses/estimate.tum   object pose estimates (TUM: t x y z qx qy qz qw)
       poses/groundtruth.tum
       timing.parquet       per-step stage durations
-      recording.mcap       (simulate) every stream, see uamtool.record.topics
+      recording.mcap       (simulate) every stream, see uamtool.io.logs.topics
 
 Example::
 
@@ -23,7 +23,7 @@ Example::
 
 The manifest is written at once with ``"status": "running"`` and rewritten at the end with
 ``"complete"`` or ``"failed"`` (+ ``"reason"``); ``status`` is always its last key. Every file
-is written to a temporary name and renamed (``uamtool.record.files``), so an interrupted run
+is written to a temporary name and renamed (``uamtool.io.files``), so an interrupted run
 never leaves a file that looks whole. Rows are kept in memory and written at close (a 5-minute
 run at 25 Hz is 7500 rows).
 """
@@ -33,6 +33,7 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import importlib.metadata
+import json
 import platform
 import sys
 from collections.abc import Iterable, Mapping, Sequence
@@ -41,13 +42,18 @@ from types import TracebackType
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
 
+from uamtool import __version__
 from uamtool.geometry import matrix_to_quat
-from uamtool.record.files import atomic_path, atomic_write, write_json
+from uamtool.io.files import atomic_path, atomic_write, write_json
+from uamtool.io.logs.recorder import McapRecorder
+from uamtool.io.trajectory import TUM_HEADER, tum_line
 
 __all__ = ["REQUIRED_COLUMNS", "RunWriter", "file_sha256", "input_record", "write_group_manifest", "write_tum"]
 
-#: Columns every ``timeseries.parquet`` has (DESIGN.md); ``cmd_dq1..N`` and ``q1..N`` come on top.
+#: Columns every ``timeseries.parquet`` has (docs/design.md); ``cmd_dq1..N`` and ``q1..N`` come on top.
 REQUIRED_COLUMNS: tuple[str, ...] = (
     "t", "stack", "phase", "active_tasks", "e_p_norm", "e_o_norm", "e_o_deg", "e_s_norm", "e_g_norm",
     "joint_limit_distance", "cmd_vx", "cmd_vy", "cmd_vz", "cmd_wz", "vision_ok", "n_markers",
@@ -63,12 +69,8 @@ def _now() -> str:
 
 
 def versions() -> dict[str, str]:
-    """uamtool (and whether its hot paths run compiled), Python and the main libraries' versions (read
-    from metadata, nothing imported)."""
-    from uamtool import __version__
-    from uamtool.native import summary
-
-    out = {"uamtool": __version__, "uamtool_hot_paths": summary(), "python": platform.python_version()}
+    """uamtool, Python and the main libraries' versions (read from metadata, nothing imported)."""
+    out = {"uamtool": __version__, "python": platform.python_version()}
     for pkg in _VERSION_PACKAGES:
         try:
             out[pkg] = importlib.metadata.version(pkg)
@@ -111,23 +113,19 @@ def write_tum(path: str | Path, rows: Iterable[tuple[float, Any]]) -> None:
     Each row is ``(t_s, pose)`` with ``pose`` a 4x4 transform or ``(position, q_wxyz)``.
     """
     with atomic_write(path, encoding="utf-8") as f:
-        f.write("# t x y z qx qy qz qw\n")
+        f.write(TUM_HEADER)
         for t, pose in rows:
-            p, q = _pose_pq(pose)
-            f.write(f"{float(t):.9f} {p[0]:.9f} {p[1]:.9f} {p[2]:.9f} {q[1]:.9f} {q[2]:.9f} {q[3]:.9f} {q[0]:.9f}\n")
+            f.write(tum_line(t, *_pose_pq(pose)))
 
 
 def _write_parquet(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
     table = pa.Table.from_pylist([dict(r) for r in rows]) if rows else pa.table({})
     with atomic_path(path) as tmp:
         pq.write_table(table, tmp)
 
 
 class RunWriter:
-    """Writes one run directory (DESIGN.md "Run directory").
+    """Writes one run directory (docs/design.md "Run directory").
 
     Args:
         run_dir: The folder (created; existing files in it are replaced).
@@ -152,7 +150,7 @@ class RunWriter:
         self._timing: list[dict[str, Any]] = []
         self._estimate: list[tuple[float, Any]] = []
         self._groundtruth: list[tuple[float, Any]] = []
-        self._recorder: Any = None
+        self._recorder: McapRecorder | None = None
         self._closed = False
         self.manifest: dict[str, Any] = {
             "name": self.dir.name,
@@ -209,10 +207,8 @@ class RunWriter:
         """A ground-truth object pose for ``poses/groundtruth.tum``."""
         self._groundtruth.append((float(t), _pose_pq(pose)))
 
-    def recorder(self, name: str = "recording.mcap", **kwargs: Any) -> Any:
-        """An :class:`~uamtool.record.McapRecorder` on ``<run_dir>/<name>``, closed with the run."""
-        from uamtool.record.mcap_recorder import McapRecorder
-
+    def recorder(self, name: str = "recording.mcap", **kwargs: Any) -> McapRecorder:
+        """An :class:`~uamtool.io.logs.McapRecorder` on ``<run_dir>/<name>``, closed with the run."""
         if self._recorder is not None:
             raise RuntimeError("this run already has a recorder")
         self._recorder = McapRecorder(self.dir / name, **kwargs)
@@ -299,8 +295,6 @@ def write_group_manifest(run_dir: str | Path, runs: Sequence[str | Path], *, kin
 
     Each run is given relative to ``run_dir`` with its own status read from its manifest.
     """
-    import json
-
     root = Path(run_dir)
     listed = []
     for r in runs:

@@ -10,8 +10,8 @@ from scipy.spatial.transform import Rotation
 from typer.testing import CliRunner
 
 from uamtool.cli.app import app
+from uamtool.io.trajectory import read_bag, read_euroc, read_kitti, read_tum, write_tum
 from uamtool.metrics import Trajectory, evaluate
-from uamtool.report.trajectory_io import read_bag, read_euroc, read_kitti, read_tum, write_tum
 
 
 def _traj(n: int = 20) -> Trajectory:

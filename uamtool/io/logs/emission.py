@@ -1,0 +1,444 @@
+"""Emission: camera frames of a ROS log with every other stream associated (:class:`LogFrame`).
+
+``open_log(path, topic_map)`` opens a ROS 1 ``.bag`` (compressed chunks too), a ROS 2 bag folder
+(sqlite3 or mcap storage) or a bare ``.mcap``/``.db3`` file with ``rosbags.highlevel.AnyReader``
+and returns a :class:`LogSource`. :meth:`LogSource.frames` yields one :class:`LogFrame` per
+camera frame, in log order, with the base pose, IMU rate ϖ, joint state, recorded command and
+ground truth already associated to the frame time. The log is read once, front to back, with
+bounded buffers (never the whole log in memory).
+
+Example (what ``uamtool replay`` does)::
+
+    from uamtool.io.logs import open_log, load_topic_map
+
+    with open_log("flight.bag", load_topic_map("flight.toml"), t_max_diff=0.02) as src:
+        for f in src.frames():
+            step = pipeline.step(f.inputs())      # uamtool.pipeline.Pipeline
+            ...
+        print(src.summary.text())          # "N of M frames used, Δt statistics, drops and why"
+
+Each :class:`LogFrame` converts to the shared pipeline's input with :meth:`LogFrame.inputs`
+(``uamtool.pipeline.FrameInputs``: t, T_world_body, q, omega_body, image).
+
+Time: each message has a header stamp and a log (receive) time; both are kept. The time base
+(``time_source``) is ``"header"`` (default; messages without a header use log time) or ``"log"``.
+``t_offset`` (s) is added to camera times before association. ``start``/``end`` (s) are measured
+from the log's first message (log time) and select the camera frames replayed.
+
+Association (``association="interpolate"``, the default): for a frame at t, the base pose and
+the ground-truth poses are interpolated between the samples that bracket t (linear position,
+slerp rotation), the joints linearly; ω_body is the mean of the gyro samples in the frame
+interval (t_prev, t] (the nearest sample when there is none), and ϖ = (R_world_body ω_body)[0:2]
+(:func:`uamtool.pipeline.varpi_from_gyro`, the pipeline's own conversion).
+The nearest sample must be within ``t_max_diff`` or the frame is dropped (and counted with the
+reason). ``association="latest"`` takes the last sample *received* (log time) before the frame
+instead (for the IMU: that one sample). ``association`` may also be a mapping per stream
+(``"base_pose"``, ``"joints"``, ``"imu"``, ``"groundtruth"``; missing ones interpolate).
+Recorded commands and control states are always the nearest within ``t_max_diff``.
+uamtool's simulator feeds its pipeline the last mocap and joint samples received and the mean of
+the gyro samples taken since the previous frame, so its recordings replay exactly with ``time_source="header"`` and
+``association={"base_pose": "latest", "joints": "latest", "imu": "interpolate"}``
+(:data:`~uamtool.io.logs.association.SIMULATOR_ASSOCIATION`). The buffers and the association
+are :mod:`uamtool.io.logs.association`; opening and reading the log :mod:`uamtool.io.logs.reader`.
+
+Errors: every problem with the input is a :class:`~uamtool.errors.LogError` with one line naming
+the file, the topic and the time (truncated or corrupted files, missing topics, a camera without
+CameraInfo or calibration, unknown image encodings, stamps going backwards, an empty log). IMU,
+pose and joint samples with NaN/inf are skipped and counted, never propagated.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter, deque
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+
+from uamtool.errors import ConfigError, LogError
+from uamtool.geometry import quat_to_matrix
+from uamtool.io.logs import messages as M
+from uamtool.io.logs.association import Associator, PendingFrame, RunningStats, association_modes
+from uamtool.io.logs.reader import check_log, format_time, message_time, open_reader, read_messages
+from uamtool.io.logs.topicmap import PoseStream, TopicMap, load_topic_map, propose_topic_map
+from uamtool.pipeline import FrameInputs, varpi_from_gyro
+
+__all__ = ["LogFrame", "LogSource", "ReplaySummary", "open_log"]
+
+
+@dataclass
+class LogFrame:
+    """Everything the pipeline needs for one camera frame, associated to the frame time.
+
+    Attributes:
+        index: Camera message index among the frames in [start, end) (dropped ones included).
+        t: Frame time in s in the chosen time base, ``t_offset`` included; ``t_ns`` the same in ns.
+        t_rel: ``t`` minus the first frame's ``t`` (s).
+        stamp_ns: The image's ``header.stamp``; ``log_ns``: its log (receive) time.
+        image: (H, W) gray or (H, W, 3) BGR array (uint8; uint16/float32 for depth-like encodings).
+        encoding: The message's encoding (``"mono8"``, ``"bayer_rggb8"``, ``"jpeg"``...).
+        camera: Intrinsics (from the CameraInfo topic, else the calibration given).
+        T_body_cam: Camera extrinsics from the topic map (None when the map has none).
+        T_world_body: Base pose (4x4) or None when the map has no base pose stream.
+        omega_body: Gyro ω in B (rad/s), averaged over the frame interval; None without IMU.
+        varpi: ϖ = [ω_x, ω_y] of ω_world = R_world_body ω_body (None without IMU or attitude).
+        n_imu: IMU samples averaged for ``omega_body``.
+        q, dq: Arm joint positions / velocities (rad, rad/s) in the topic map's name order.
+        joint_names: Their names.
+        recorded_command: The recorded v* when present: the Float64MultiArray values (uamtool:
+            ``[vx, vy, vz, wz, dq1..dqN]``) or, without one, ``[vx, vy, vz, wz]`` of the TwistStamped.
+        recorded_command_labels: Component names of ``recorded_command``.
+        recorded_state: The recorded per-step JSON (``/uam/control/state``) nearest the frame.
+        groundtruth: name → 4x4 ground-truth pose (e.g. ``"base"``, ``"target"``).
+        dt: stream → |Δt| (s) between the frame and the nearest sample used.
+    """
+
+    index: int
+    t: float
+    t_ns: int
+    t_rel: float
+    stamp_ns: int
+    log_ns: int
+    image: np.ndarray | None
+    encoding: str
+    camera: M.CameraInfo
+    T_body_cam: np.ndarray | None = None
+    T_world_body: np.ndarray | None = None
+    omega_body: np.ndarray | None = None
+    varpi: np.ndarray | None = None
+    n_imu: int = 0
+    q: np.ndarray | None = None
+    dq: np.ndarray | None = None
+    joint_names: tuple[str, ...] = ()
+    recorded_command: np.ndarray | None = None
+    recorded_command_labels: tuple[str, ...] = ()
+    recorded_state: dict[str, Any] | None = None
+    groundtruth: dict[str, np.ndarray] = field(default_factory=dict)
+    dt: dict[str, float] = field(default_factory=dict)
+
+    def inputs(self) -> FrameInputs:
+        """The shared pipeline's :class:`uamtool.pipeline.FrameInputs` for this frame.
+
+        Raises:
+            LogError: the topic map gave no base pose, joint or IMU stream (the pipeline needs all three).
+        """
+        missing = [n for n, v in (("base pose", self.T_world_body), ("joint state", self.q),
+                                  ("IMU", self.omega_body)) if v is None]
+        if missing:
+            raise LogError(f"frame at {self.t:.6f} s has no {', '.join(missing)}: the topic map must name those streams")
+        return FrameInputs(t=self.t, T_world_body=self.T_world_body, q=self.q, omega_body=self.omega_body,
+                           image=self.image)
+
+
+@dataclass
+class ReplaySummary:
+    """What happened to the frames of a log (filled while :meth:`LogSource.frames` runs)."""
+
+    path: str
+    time_source: str
+    t_max_diff: float
+    frames_total: int = 0
+    frames_used: int = 0
+    dropped: Counter[str] = field(default_factory=Counter)
+    skipped: Counter[str] = field(default_factory=Counter)
+    dt: dict[str, RunningStats] = field(default_factory=dict)
+    frame_interval: RunningStats = field(default_factory=RunningStats)
+    latency: dict[str, RunningStats] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"path": self.path, "time_source": self.time_source, "t_max_diff": self.t_max_diff,
+                "frames_total": self.frames_total, "frames_used": self.frames_used,
+                "dropped": dict(self.dropped), "skipped": dict(self.skipped),
+                "dt_s": {k: v.as_dict() for k, v in self.dt.items()},
+                "frame_interval_s": self.frame_interval.as_dict(),
+                "latency_s": {k: v.as_dict() for k, v in self.latency.items()}}
+
+    def text(self) -> str:
+        """A few lines: "N of M frames used", Δt per stream, drops and skips with their reasons."""
+        fi = self.frame_interval
+        lines = [f"{self.frames_used} of {self.frames_total} frames used ({self.time_source} time, "
+                 f"t_max_diff {self.t_max_diff * 1e3:.1f} ms)"]
+        if fi.n:
+            lines.append(f"  frame interval: mean {fi.mean * 1e3:.2f} ms, min {fi.lo * 1e3:.2f}, max {fi.hi * 1e3:.2f}")
+        for k, s in self.dt.items():
+            lines.append(f"  Δt {k}: mean {s.mean * 1e3:.3f} ms, max {s.hi * 1e3:.3f} ms over {s.n} frames")
+        for k, s in self.latency.items():
+            lines.append(f"  latency log-header {k}: mean {s.mean * 1e3:.3f} ms, min {s.lo * 1e3:.3f}, "
+                         f"max {s.hi * 1e3:.3f}")
+        for why, n in self.dropped.most_common():
+            lines.append(f"  dropped {n}: {why}")
+        for why, n in self.skipped.most_common():
+            lines.append(f"  skipped {n} messages: {why}")
+        return "\n".join(lines)
+
+
+class LogSource:
+    """Camera frames of a log with the other streams associated (see the module docstring).
+
+    Create with :func:`open_log`. Iterate :meth:`frames` once; read :attr:`summary` afterwards.
+    ``topics`` maps every topic of the log to ``(msgtype, count)``.
+    """
+
+    def __init__(self, path: str | Path, topic_map: TopicMap, *, time_source: str | None = None,
+                 t_offset: float | None = None, t_max_diff: float | None = None, start: float | None = None,
+                 end: float | None = None, association: str | Mapping[str, str] | None = None,
+                 camera_info: M.CameraInfo | None = None, max_latency: float = 1.0) -> None:
+        self.path = Path(path)
+        self.topic_map = topic_map
+        self.time_source = time_source or topic_map.time_source
+        if self.time_source not in ("header", "log"):
+            raise LogError(f"{self.path}: time source must be 'header' or 'log', got {self.time_source!r}")
+        self.association = association_modes(topic_map.association if association is None else association)
+        self.t_offset_ns = int(round((topic_map.t_offset if t_offset is None else t_offset) * 1e9))
+        self.t_max_diff = float(topic_map.t_max_diff if t_max_diff is None else t_max_diff)
+        if not self.t_max_diff > 0:
+            raise LogError(f"{self.path}: t_max_diff must be > 0, got {self.t_max_diff}")
+        self.max_diff_ns = int(round(self.t_max_diff * 1e9))
+        self.wait_ns = int(round(max_latency * 1e9))
+        self.retention_ns = self.wait_ns + self.max_diff_ns + 1_000_000_000
+        self.calibration = camera_info or topic_map.camera.calibration
+        self.reader = open_reader(self.path)
+        try:
+            span = check_log(self.reader, topic_map, self.path, self.calibration)
+            self.topics: dict[str, tuple[str, int]] = span.topics
+            self.log_start_ns, self.log_end_ns = span.start_ns, span.end_ns
+            self.frame_start_ns = self.log_start_ns + (0 if start is None else int(round(start * 1e9)))
+            self.frame_end_ns = None if end is None else self.log_start_ns + int(round(end * 1e9))
+            if self.frame_end_ns is not None and self.frame_end_ns <= self.frame_start_ns:
+                raise LogError(f"{self.path}: --end ({end} s) must be after --start ({start or 0} s)")
+        except BaseException:
+            self.close()
+            raise
+        self.summary = ReplaySummary(str(self.path), self.time_source, self.t_max_diff)
+        self._iterated = False
+
+    def close(self) -> None:
+        """Close the reader (idempotent)."""
+        if getattr(self, "reader", None) is not None and self.reader.stack is not None:
+            self.reader.close()
+
+    def __enter__(self) -> LogSource:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    # -- iteration ----------------------------------------------------------------------------
+    def _handlers(self) -> dict[str, list[tuple[str, PoseStream | None]]]:
+        """Topic → the stream keys it feeds (``"camera"``, ``"info"``, or an :class:`Associator` key)."""
+        tm = self.topic_map
+        handlers: dict[str, list[tuple[str, PoseStream | None]]] = {}
+        streams: list[tuple[str | None, str, PoseStream | None]] = [
+            (tm.camera.image, "camera", None), (tm.camera.info, "info", None), (tm.imu, "imu", None),
+            (tm.base_pose.topic if tm.base_pose else None, "base_pose", tm.base_pose), (tm.joints, "joints", None),
+            (tm.command_twist, "command.twist", None), (tm.command_array, "command.array", None),
+            (tm.control_state, "control_state", None),
+            *((ps.topic, f"groundtruth.{name}", ps) for name, ps in tm.groundtruth.items())]
+        for topic, key, ps in streams:
+            if topic:
+                handlers.setdefault(topic, []).append((key, ps))
+        return handlers
+
+    def frames(self, *, decode: bool = True) -> Iterator[LogFrame]:
+        """Yield one :class:`LogFrame` per used camera frame, in log order (one pass only).
+
+        Args:
+            decode: Decode images (False leaves ``image`` None: for timing the rest).
+
+        Raises:
+            LogError: unreadable data, unknown image encoding, stamps going backwards, no
+                CameraInfo at all.
+        """
+        if self._iterated:
+            raise RuntimeError("LogSource.frames() can be iterated once; open the log again")
+        self._iterated = True
+        handlers = self._handlers()
+        keys = [k for hs in handlers.values() for k, _ in hs if k not in ("camera", "info")]
+        self._assoc = Associator(self.topic_map, keys, self.association, time_source=self.time_source,
+                                 max_diff_ns=self.max_diff_ns, retention_ns=self.retention_ns,
+                                 skipped=self.summary.skipped, latency=self.summary.latency, path=self.path)
+        self._camera_info: M.CameraInfo | None = None
+        self._first_t: int | None = None
+        self._emitted_prev: int | None = None
+        self._last_cam_t: int | None = None
+        read_start = max(self.log_start_ns, self.frame_start_ns - self.retention_ns)
+        read_stop = None if self.frame_end_ns is None else self.frame_end_ns + self.retention_ns
+        pending: deque[PendingFrame] = deque()
+        messages = read_messages(self.reader, handlers, self.path, start=read_start, stop=read_stop)
+        for nmsg, (topic, msgtype, log_ns, msg) in enumerate(messages, start=1):
+            for key, ps in handlers[topic]:
+                if key == "camera":
+                    self._on_camera(pending, topic, msgtype, log_ns, msg)
+                elif key == "info":
+                    self._camera_info = M.camera_info_from_msg(msg)
+                else:
+                    self._assoc.add(key, ps, topic, msgtype, msg, log_ns)
+            emitted = False
+            while pending and self._ready(pending[0], log_ns):
+                emitted = True
+                if (f := self._emit(pending.popleft(), decode)) is not None:
+                    yield f
+            if emitted or not nmsg & 255:
+                self._prune(pending)
+        while pending:
+            if (f := self._emit(pending.popleft(), decode)) is not None:
+                yield f
+        self.close()
+
+    def _on_camera(self, pending: deque[PendingFrame], topic: str, msgtype: str, log_ns: int, msg: Any) -> None:
+        """Queue a camera message in [start, end) until its streams have caught up."""
+        if log_ns < self.frame_start_ns or (self.frame_end_ns is not None and log_ns >= self.frame_end_ns):
+            return
+        t = message_time(msg, log_ns, self.time_source) + self.t_offset_ns
+        stamp = M.header_stamp_ns(msg)
+        self._assoc.check_monotonic(topic, t)
+        self._assoc.latency(topic, stamp, log_ns)
+        pending.append(PendingFrame(self.summary.frames_total, t, stamp if stamp is not None else log_ns, log_ns, msg,
+                                    msgtype, self._last_cam_t, self._assoc.latest()))
+        self.summary.frames_total += 1
+        if self._last_cam_t is not None:
+            self.summary.frame_interval.add((t - self._last_cam_t) / 1e9)
+        self._last_cam_t = t
+
+    def _ready(self, p: PendingFrame, log_now: int) -> bool:
+        if self._camera_info is None and self.calibration is None:
+            return False  # wait for the first CameraInfo (the log was checked to have one)
+        if log_now <= p.log_ns:
+            return False  # messages logged at the frame's own log time may still come
+        return log_now > p.log_ns + self.wait_ns or self._assoc.caught_up(p.t)
+
+    def _prune(self, pending: deque[PendingFrame]) -> None:
+        marks = [m for m in (pending[0].t_prev if pending else self._emitted_prev,
+                             pending[0].t if pending else None) if m is not None]
+        self._assoc.prune(marks)
+
+    # -- emission -------------------------------------------------------------------------------
+    def _emit(self, p: PendingFrame, decode: bool) -> LogFrame | None:
+        """The :class:`LogFrame` of a pending camera message, or None when a stream it needs has no
+        sample within ``t_max_diff`` (the drop is counted with its reason)."""
+        tm = self.topic_map
+        cam = self._camera_info if tm.camera.info and self._camera_info is not None else self.calibration
+        if cam is None:
+            raise LogError(f"{self.path}: no CameraInfo message on {tm.camera.info} by the end of the log, and no "
+                           "calibration given")
+        if self._first_t is None:
+            self._first_t = p.t
+        self._emitted_prev = p.t
+        encoding = str(getattr(p.msg, "encoding", "") or getattr(p.msg, "format", ""))
+        frame = LogFrame(index=p.index, t=p.t / 1e9, t_ns=p.t, t_rel=(p.t - self._first_t) / 1e9, stamp_ns=p.stamp_ns,
+                         log_ns=p.log_ns, image=None, encoding=encoding, camera=cam, T_body_cam=tm.camera.T_body_cam)
+        why = self._vehicle_state(p, frame)
+        if why is not None:
+            self.summary.dropped[why] += 1
+            return None
+        self._recorded(p, frame)
+        if decode:
+            frame.image = self._decode(p)
+        for k, v in frame.dt.items():
+            self.summary.dt.setdefault(k, RunningStats()).add(v)
+        self.summary.frames_used += 1
+        return frame
+
+    def _vehicle_state(self, p: PendingFrame, frame: LogFrame) -> str | None:
+        """Fill the base pose, joints and IMU rates of ``frame``; the reason to drop it, or None."""
+        tm, a = self.topic_map, self._assoc
+        ms = self.t_max_diff * 1e3
+        if tm.base_pose is not None:
+            got = a.pose_at(p, "base_pose")
+            if got is None:
+                return f"no base pose ({tm.base_pose.topic}) within {ms:g} ms"
+            frame.T_world_body = got[0]
+            frame.dt["base_pose"] = got[1] / 1e9
+        if tm.joints:
+            js = a.joints_at(p)
+            if js is None:
+                return f"no joint state ({tm.joints}) within {ms:g} ms"
+            if js[0] is None:
+                return f"joint state ({tm.joints}) lacks joints {', '.join(tm.joint_names or ())}"
+            frame.q, frame.dq, frame.joint_names = js[0], js[1], js[2]
+            frame.dt["joints"] = js[3] / 1e9
+        if tm.imu:
+            got_imu = a.imu_at(p)
+            if got_imu is None:
+                return f"no IMU sample ({tm.imu}) within {ms:g} ms"
+            omega_imu, frame.n_imu, d, q_imu = got_imu
+            frame.omega_body = tm.R_body_imu @ omega_imu
+            frame.dt["imu"] = d / 1e9
+            R = frame.T_world_body[:3, :3] if frame.T_world_body is not None else (
+                quat_to_matrix(q_imu) @ tm.R_body_imu.T if q_imu is not None else None)
+            frame.varpi = None if R is None else varpi_from_gyro(R, frame.omega_body)
+        return None
+
+    def _recorded(self, p: PendingFrame, frame: LogFrame) -> None:
+        """Fill the ground truth, the recorded command and the recorded control state of ``frame``."""
+        a = self._assoc
+        for name in self.topic_map.groundtruth:
+            got = a.pose_at(p, f"groundtruth.{name}")
+            if got is not None:
+                frame.groundtruth[name] = got[0]
+                frame.dt[f"groundtruth.{name}"] = got[1] / 1e9
+        for key in ("command.array", "command.twist"):
+            got_c = a.nearest_value(p, key) if key in a.buffers else None
+            if got_c is not None:
+                c, d = got_c
+                frame.recorded_command = c.values if key == "command.array" else c.values[[0, 1, 2, 5]]
+                frame.recorded_command_labels = c.labels if key == "command.array" else ("vx", "vy", "vz", "wz")
+                frame.dt["command"] = d / 1e9
+                break
+        got_s = a.nearest_value(p, "control_state") if "control_state" in a.buffers else None
+        if got_s is not None:
+            try:
+                frame.recorded_state = json.loads(got_s[0])
+            except json.JSONDecodeError:
+                self.summary.skipped[f"{self.topic_map.control_state}: not JSON"] += 1
+
+    def _decode(self, p: PendingFrame) -> np.ndarray:
+        try:
+            return M.decode_image(p.msg) if p.msgtype == "sensor_msgs/msg/Image" else M.decode_compressed_image(p.msg)
+        except M.UnsupportedEncoding as exc:
+            raise LogError(f"{self.path}: {self.topic_map.camera.image} at {format_time(p.t)}: {exc}") from None
+
+
+def open_log(path: str | Path, topic_map: TopicMap | str | Path | None = None, **options: Any) -> LogSource:
+    """Open a log for replay: a :class:`LogSource` whose :meth:`~LogSource.frames` yields :class:`LogFrame`.
+
+    Args:
+        path: ``.bag``, ``.mcap``, ``.db3`` or a ROS 2 bag folder.
+        topic_map: A :class:`TopicMap`, a TOML path, or None to propose one from the log
+            (used only when unambiguous).
+        **options: ``time_source`` ("header"|"log"), ``t_offset`` (s), ``t_max_diff`` (s),
+            ``start``/``end`` (s from the log start), ``association`` ("interpolate"|"latest", or a
+            mapping per stream, e.g. :data:`SIMULATOR_ASSOCIATION`; default: the topic map's
+            ``[time] association``),
+            ``camera_info`` (a :class:`~uamtool.io.logs.messages.CameraInfo` calibration),
+            ``max_latency`` (s, how long a frame waits for late samples, in log time).
+
+    Raises:
+        LogError: the log cannot be read or does not fit the topic map.
+        ConfigError: the topic map file is invalid, or none was given and the proposal is ambiguous.
+    """
+    if topic_map is None:
+        reader = open_reader(path)
+        try:
+            types = {t: i.msgtype or "?" for t, i in reader.topics.items()}
+            if reader.message_count == 0:
+                raise LogError(f"{path}: the log is empty (no messages)")
+        finally:
+            reader.close()
+        prop = propose_topic_map(types)
+        if prop.topic_map is None:
+            raise LogError(f"{path}: no camera topic (sensor_msgs/Image or CompressedImage) in the log")
+        if not prop.unambiguous:
+            raise ConfigError(f"{path}: the proposed topic map is ambiguous ({'; '.join(prop.ambiguous)}); "
+                              "write a topic map (uamtool info LOG prints a proposal) and pass it")
+        tm = prop.topic_map
+    elif isinstance(topic_map, TopicMap):
+        tm = topic_map
+    else:
+        tm = load_topic_map(topic_map)
+    return LogSource(path, tm, **options)

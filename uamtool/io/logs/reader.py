@@ -1,0 +1,148 @@
+"""Opening a ROS log, checking it against a topic map, and its message stream.
+
+``open_reader(path)`` opens a ROS 1 ``.bag`` (compressed chunks too), a ROS 2 bag folder (sqlite3
+or mcap storage) or a bare ``.mcap``/``.db3`` file with ``rosbags.highlevel.AnyReader``.
+:func:`check_log` validates a topic map against the log's topics and :func:`read_messages` yields
+the deserialised messages of the topics asked for, in log order. Every problem is a
+:class:`~uamtool.errors.LogError` with one line naming the file, the topic and the time.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Collection, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+
+from uamtool.errors import LogError
+from uamtool.io.logs import messages as M
+from uamtool.io.logs.topicmap import TopicMap
+
+__all__ = ["LogSpan", "check_log", "exception_text", "format_time", "message_time", "open_reader", "read_messages"]
+
+#: The message types each role of a topic map accepts (ground truth: :data:`~M.POSE_TYPES`).
+ROLE_TYPES: dict[str, tuple[str, ...]] = {
+    "camera.image": M.IMAGE_TYPES, "camera.info": M.CAMERA_INFO_TYPES, "imu": M.IMU_TYPES,
+    "base_pose": M.POSE_TYPES, "joints": M.JOINT_TYPES, "command.twist": M.TWIST_TYPES,
+    "command.array": M.ARRAY_TYPES, "control_state": M.STRING_TYPES,
+}
+
+
+def format_time(ns: int | None) -> str:
+    """``"12.345678 s"`` for a time in ns (``"?"`` for None), as the error messages write it."""
+    return "?" if ns is None else f"{ns / 1e9:.6f} s"
+
+
+def exception_text(exc: BaseException) -> str:
+    """An exception's message on one line (its type name when it has none)."""
+    msg = " ".join(str(a) for a in exc.args) if exc.args else type(exc).__name__
+    return msg.replace("\n", " ")
+
+
+def message_time(msg: Any, log_ns: int, time_source: str) -> int:
+    """The time of a message in the chosen base: its header stamp (``"header"``; log time for a
+    message without a header) or its log time (``"log"``), in ns."""
+    if time_source == "header":
+        st = M.header_stamp_ns(msg)
+        if st is not None:
+            return st
+    return log_ns
+
+
+def open_reader(path: str | Path) -> Any:
+    """An opened ``AnyReader`` on ``path`` (``.bag``, bag folder, ``.mcap``, ``.db3``).
+
+    Raises:
+        LogError: the path is missing, unreadable, truncated or not a ROS log.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise LogError(f"{p}: log not found")
+    if p.is_file() and p.stat().st_size == 0:
+        raise LogError(f"{p}: the log is empty (0 bytes)")
+    try:
+        reader = AnyReader([p], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+        reader.open()
+    except Exception as exc:  # rosbags raises several types (AnyReaderError, ReaderError, struct/OS errors)
+        why = exception_text(exc)
+        if "Profile is not ros2" in why:
+            why += " (an MCAP file with ROS 1 messages: rosbags reads ROS 2 MCAP only; record ROS 1 as .bag)"
+        raise LogError(f"{p}: cannot read log: {why}") from None
+    return reader
+
+
+@dataclass(frozen=True)
+class LogSpan:
+    """What :func:`check_log` found: every topic as ``(msgtype, count)`` and the log's time span (ns)."""
+
+    topics: dict[str, tuple[str, int]]
+    start_ns: int
+    end_ns: int
+
+
+def check_log(reader: Any, topic_map: TopicMap, path: Path, calibration: M.CameraInfo | None) -> LogSpan:
+    """Check that the log has every topic of ``topic_map``, with a fitting type, and a camera model.
+
+    Raises:
+        LogError: an empty log, a missing topic, a topic of the wrong type, a TF topic without its
+            frame pair, an empty camera topic, or no CameraInfo and no ``calibration``.
+    """
+    topics = {t: (info.msgtype or "?", info.msgcount) for t, info in reader.topics.items()}
+    if reader.message_count == 0:
+        raise LogError(f"{path}: the log is empty (no messages)")
+    tm = topic_map
+    for role, topic in tm.topics().items():
+        if topic not in topics:
+            raise LogError(f"{path}: topic map {tm.source} names {topic} ({role}), which is not in the log "
+                           f"(topics: {', '.join(sorted(topics))})")
+        msgtype = topics[topic][0]
+        allowed = M.POSE_TYPES if role.startswith("groundtruth.") else ROLE_TYPES[role]
+        if msgtype not in allowed:
+            raise LogError(f"{path}: {topic} ({role}) is {msgtype}; expected {' or '.join(allowed)}")
+    for name, ps in [("base_pose", tm.base_pose), *((f"groundtruth.{k}", v) for k, v in tm.groundtruth.items())]:
+        if ps is not None and topics[ps.topic][0] in M.TF_TYPES and (ps.parent is None or ps.child is None):
+            raise LogError(f"{path}: {ps.topic} ({name}) is a TF topic; the topic map must name its "
+                           "parent and child frames")
+    if topics[tm.camera.image][1] == 0:
+        raise LogError(f"{path}: camera topic {tm.camera.image} has no messages")
+    if calibration is None:
+        if tm.camera.info is None:
+            raise LogError(f"{path}: camera {tm.camera.image} has no CameraInfo topic in the topic map and no "
+                           "calibration was given (set [camera] info, or K/D/width/height, or --calibration)")
+        if topics[tm.camera.info][1] == 0:
+            raise LogError(f"{path}: CameraInfo topic {tm.camera.info} has no messages and no calibration was "
+                           "given")
+    return LogSpan(topics, int(reader.start_time), int(reader.end_time))
+
+
+def read_messages(reader: Any, topics: Collection[str], path: Path, *, start: int | None = None,
+                  stop: int | None = None) -> Iterator[tuple[str, str, int, Any]]:
+    """``(topic, msgtype, log_ns, message)`` of ``topics`` in log order, from ``start`` to ``stop`` (log ns).
+
+    Raises:
+        LogError: the log cannot be read further (naming the last message read) or a message
+            cannot be decoded.
+    """
+    conns = [c for c in reader.connections if c.topic in topics]
+    last_log: int | None = None
+    last_topic = ""
+    it = reader.messages(connections=conns, start=start, stop=stop)
+    while True:
+        try:
+            conn, log_ns, raw = next(it)
+        except StopIteration:
+            return
+        except Exception as exc:
+            where = (f"after {last_topic} at log time {format_time(last_log)}" if last_log is not None
+                     else "at its start")
+            raise LogError(f"{path}: cannot read the log {where}: {exception_text(exc)}") from None
+        last_log, last_topic = log_ns, conn.topic
+        try:
+            msg = reader.deserialize(raw, conn.msgtype)
+        except Exception as exc:
+            raise LogError(f"{path}: {conn.topic} at log time {format_time(log_ns)}: cannot decode "
+                           f"{conn.msgtype}: {exception_text(exc)}") from None
+        yield conn.topic, conn.msgtype, log_ns, msg
