@@ -3,17 +3,17 @@
 Usage::
 
     .venv/bin/python benchmarks/bench_control.py [--steps 10000] [--seed 0]
-    UAMTOOL_NATIVE=0 .venv/bin/python benchmarks/bench_control.py   # the Python references instead of
-                                                                    # the compiled kernel and law
+
+(it needs the ``bench`` extra: ``pip install -e .[bench]`` brings pink, mink and their QP solvers).
 
 Times, per step, over ``--steps`` states (median and 99th percentile, microseconds):
 
 * ``uamtool Controller.step``: the whole per-frame controller (stack 4 of Section VI): the five
   tasks (gripper position and orientation, FoV, CoG, joint limits), the stack state machines,
   the robust hierarchical law with roll/pitch compensation, the (17) transition and the output.
-* ``uamtool tasks + law``: only the five tasks (fused kernel) and the robust law (eqs. 13-16).
-* ``uamtool task classes + solve_priority``: the same through the documented one-task-per-call
-  API (the reference path, for information).
+* ``uamtool task classes + solve_priority``: only the five tasks and the robust law (eqs. 13-16),
+  as a user composes them: one ``evaluate`` per task class, one :class:`Level` per priority level,
+  :func:`solve_priority`.
 * ``pink``: ``Configuration`` (forward kinematics) + ``solve_ik`` with a FrameTask on the
   gripper, a ComTask (horizontal), a PostureTask (mid-range joints) and pink's default
   configuration/velocity limits, QP solver daqp.
@@ -43,8 +43,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from uamtool.control import Controller, ControllerConfig, Level, solve_priority, tasks
-from uamtool.control.kernel import TaskKernel
-from uamtool.control.law import solve_stacked
 from uamtool.geometry import make_transform, skew
 from uamtool.model import UamModel, UamState
 from uamtool.model.kinematics import dh_transform
@@ -186,21 +184,9 @@ def main() -> None:
     centroid = np.zeros(3)
     fns["uamtool Controller.step (stack 4)"] = lambda it: ctl.step(next(clock), it[0], it[1], T_grasp, centroid)
 
-    # uamtool: tasks + law
-    kernel = TaskKernel(model, (0.0, -0.1))
-    q_t = tasks.GripperOrientation(T_grasp[:3, :3]).q_target
-    p_t, v_t = np.array([0.0, 0.0, 0.1]), np.zeros(3)
-    rows = ["position", "orientation", "fov", "cog", "joint_limits"]
+    # uamtool: the five task classes + the law, as a user composes them
+    p_t = np.array([0.0, 0.0, 0.1])
     W = np.r_[np.ones(4), np.full(model.dof, 10.0)]
-
-    def core(it: tuple[UamState, np.ndarray]) -> np.ndarray:
-        kv = kernel.evaluate(it[0], p_t, q_t, v_t, centroid)
-        J, Jb, val, _ = kernel.assemble(kv, rows)
-        rate = -np.array(val)
-        return solve_stacked(J, Jb, rate, [2, 1, 1, 1], it[1], weights=W, names=["main", "fov", "cog", "joint_limits"]).v
-
-    fns["uamtool tasks + law (5 tasks)"] = core
-
     pos, ori = tasks.GripperPosition(p_t), tasks.GripperOrientation(T_grasp[:3, :3])
     fov, cog, lim = tasks.FieldOfView((0.0, -0.1)), tasks.CenterOfGravity(), tasks.JointLimits()
 
@@ -276,10 +262,12 @@ def main() -> None:
               f"{np.percentile(cpu, 99):.1f} |")
     for col, label in ((0, "wall"), (1, "CPU")):
         ours = float(np.median(results["uamtool Controller.step (stack 4)"][col]))
-        core_med = float(np.median(results["uamtool tasks + law (5 tasks)"][col]))
-        peer = min(float(np.median(results[k][col])) for k in results if k.startswith(("pink", "mink")))
-        print(f"{label}: faster peer median {peer:.1f} us; speed-up of Controller.step {peer / ours:.2f}x, "
-              f"of tasks + law {peer / core_med:.2f}x")
+        core_med = float(np.median(results["uamtool task classes + solve_priority"][col]))
+        mink_med = float(np.median(results["mink solve_ik (3 tasks + limits, daqp)"][col]))
+        pink_med = float(np.median(results["pink solve_ik (3 tasks + limits, daqp)"][col]))
+        print(f"{label}: pink median {pink_med:.1f} us, mink median {mink_med:.1f} us; against mink: "
+              f"Controller.step {mink_med / ours:.2f}x faster, task classes + solve_priority "
+              f"{mink_med / core_med:.2f}x faster")
 
 
 if __name__ == "__main__":

@@ -52,8 +52,8 @@ def rotz(a: float) -> Array:
 
 
 def rpy_to_matrix(rpy: ArrayLike) -> Array:
-    """``R = Rz(psi) Ry(theta) Rx(phi)`` for ``rpy = (phi, theta, psi)`` (MATH.md S.1.2)."""
-    phi, theta, psi = (float(v) for v in np.asarray(rpy, dtype=float))
+    """``R = Rz(psi) Ry(theta) Rx(phi)`` for ``rpy = (phi, theta, psi)`` (docs/math.md S.1.2)."""
+    phi, theta, psi = np.asarray(rpy, dtype=float).reshape(3).tolist()
     cf, sf = math.cos(phi), math.sin(phi)
     ct, st = math.cos(theta), math.sin(theta)
     cp, sp = math.cos(psi), math.sin(psi)
@@ -82,8 +82,8 @@ def skew(a: ArrayLike) -> Array:
 
 
 def angular_rate_map(rpy: ArrayLike) -> Array:
-    """``T_w(phi)`` with ``omega_world = T_w @ [roll_dot, pitch_dot, yaw_dot]`` (MATH.md S.1.2)."""
-    _, theta, psi = np.asarray(rpy, dtype=float)
+    """``T_w(phi)`` with ``omega_world = T_w @ [roll_dot, pitch_dot, yaw_dot]`` (docs/math.md S.1.2)."""
+    _, theta, psi = np.asarray(rpy, dtype=float).reshape(3).tolist()
     ct, st = math.cos(theta), math.sin(theta)
     cp, sp = math.cos(psi), math.sin(psi)
     return np.array([[cp * ct, -sp, 0.0], [sp * ct, cp, 0.0], [-st, 0.0, 1.0]])
@@ -102,23 +102,29 @@ def quat_to_matrix(q_wxyz: ArrayLike) -> Array:
 
 
 def matrix_to_quat(R: ArrayLike) -> Array:
-    """Unit scalar-first quaternion of a rotation matrix, with ``w >= 0`` (Shepperd's method)."""
-    R = np.asarray(R, dtype=float)
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    """Unit scalar-first quaternion of a rotation matrix, with ``w >= 0`` (Shepperd's method).
+
+    The one implementation of the conversion in uamtool: Shepperd's branch on the largest of
+    ``(trace, R_00, R_11, R_22)`` keeps the divisor away from zero.
+    """
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).reshape(3, 3).tolist()
+    tr = r00 + r11 + r22
     if tr > 0.0:
         s = 2.0 * math.sqrt(tr + 1.0)
-        q = np.array([0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s])
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = np.array([(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s])
-    elif R[1, 1] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        q = np.array([(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s])
+        w, x, y, z = 0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s
+    elif r00 > r11 and r00 > r22:
+        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
+        w, x, y, z = (r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s
+    elif r11 > r22:
+        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
+        w, x, y, z = (r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s
     else:
-        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        q = np.array([(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s])
-    q /= np.linalg.norm(q)
-    return -q if q[0] < 0.0 else q
+        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
+        w, x, y, z = (r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    if w < 0.0:
+        norm = -norm
+    return np.array([w / norm, x / norm, y / norm, z / norm])
 
 
 def wxyz_to_xyzw(q: ArrayLike) -> Array:

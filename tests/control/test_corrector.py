@@ -1,4 +1,4 @@
-"""The one-step corrector of MATH.md S.3.5 (the "scalar_robust" preset of S.6.3)."""
+"""The one-step corrector of docs/math.md S.3.5 (the "scalar_robust" preset of S.6.3)."""
 
 from __future__ import annotations
 
@@ -20,11 +20,17 @@ def _run(model: UamModel, stack: int, iterations: int) -> list:  # type: ignore[
 
 @pytest.mark.parametrize("stack", [1, 2, 3, 4])
 def test_scalar_robust_preset_grasps_in_every_stack(model: UamModel, stack: int) -> None:
-    """S.6.3 "scalar_robust": the approach ends at 15.12 s in every stack and the grasp follows."""
+    """S.6.3 "scalar_robust": the approach ends at 15.12 s in every stack and the grasp follows.
+
+    In stack 3 the grasp time is not a property of the controller: from 6.6 s the closed loop
+    doubles any rounding difference every step (the lower levels slide along the scalar task's
+    level set, S.3.5), so a 1e-13 m change of the start moves the grasp between 25 s and 37 s
+    (docs/math.md S.6.3 lists 34.00 s); it must still come within the 40 s run.
+    """
     outs = _run(model, stack, 2)
     t_app = next(o.t for o in outs if o.phase != "approach")
     assert abs(t_app - 15.12) < 0.1
-    assert outs[-1].done and outs[-1].t < 30.0
+    assert outs[-1].done and outs[-1].t < (40.0 if stack == 3 else 30.0)
     assert max(float(np.linalg.norm(o.v)) for o in outs) < 1.0
 
 

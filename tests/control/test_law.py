@@ -185,35 +185,32 @@ def test_shape_and_option_errors_are_input_errors() -> None:
         priority_velocity([good], [0, 0], variant="chiaverini")  # type: ignore[arg-type]
 
 
-def test_gram_path_equals_the_per_level_svd_path(cases: list[tuple[list[Level], np.ndarray]]) -> None:
-    """The Cholesky/Gram-Schmidt implementation of the robust law gives the SVD implementation's v*."""
-    from uamtool.control._robust import solve_robust
+def test_robust_mode_without_regularisation_equals_the_exact_oracle(
+        cases: list[tuple[list[Level], np.ndarray]]) -> None:
+    """With no damping, no clamp, no weights and every level compensated, the robust routine (row
+    normalisation, projector basis) gives the v* of the literal eqs. (13)-(16), in both variants."""
+    rng = np.random.default_rng(36)
+    six = [[Level(rng.normal(size=(6, 10)), rng.normal(size=(6, 2)), rng.normal(size=6))]
+           + [Level(rng.normal(size=(1, 10)), rng.normal(size=(1, 2)), rng.normal(size=1)) for _ in range(3)]
+           for _ in range(30)]  # a 6-row main level (the 3-D position and orientation tasks)
+    for levels, varpi in [*cases, *((lv, np.array([0.1, -0.2])) for lv in six)]:
+        for variant in ("paper", "siciliano-slotine"):
+            exact = priority_velocity(levels, varpi, mode="exact", variant=variant)  # type: ignore[arg-type]
+            robust = solve_priority(levels, varpi, variant=variant, comp_levels=len(levels), clamp=None,  # type: ignore[arg-type]
+                                    dls_eps=0.0)
+            np.testing.assert_allclose(robust.v, exact, atol=1e-9)
+            assert all(d.rank == d.rows and not d.damped and not d.clamped for d in robust.levels)
 
-    scale = 1.0 / np.sqrt(np.r_[np.ones(4), np.full(6, 10.0)])
-    for levels, varpi in cases:
-        J = np.vstack([np.asarray(lv.J) for lv in levels])
-        Jb = np.vstack([np.asarray(lv.Jbar) for lv in levels])
-        r = np.concatenate([lv.requested_rate() for lv in levels])
-        for ss in (False, True):
-            for ncomp in (1, 4):
-                kw = {"keep": None, "scale": scale, "ss": ss, "ncomp": ncomp, "clamp": 0.1, "eps": 0.05,
-                      "dmax": 0.05, "rtol": 1e-10}
-                a, ia = solve_robust(J, Jb, r, [2, 1, 1, 1], varpi, **kw)  # type: ignore[arg-type]
-                b, ib = solve_robust(J, Jb, r, [2, 1, 1, 1], varpi, use_gram=False, **kw)  # type: ignore[arg-type]
-                np.testing.assert_allclose(a, b, atol=1e-9)
-                for x, y in zip(ia, ib, strict=True):
-                    assert (x.rank, x.damped, x.clamped) == (y.rank, y.damped, y.clamped)
-                    assert abs(x.sigma_min - y.sigma_min) < 1e-8
-    rng = np.random.default_rng(36)  # a 6-row main level (the 3-D position and orientation tasks)
-    for _ in range(50):
-        J, Jb, r = rng.normal(size=(9, 10)), rng.normal(size=(9, 2)), rng.normal(size=9)
-        kw = {"keep": None, "scale": scale, "ss": False, "ncomp": 1, "clamp": 0.1, "eps": 0.05, "dmax": 0.05,
-              "rtol": 1e-10}
-        a, ia = solve_robust(J, Jb, r, [6, 1, 1, 1], np.array([0.1, -0.2]), **kw)  # type: ignore[arg-type]
-        b, ib = solve_robust(J, Jb, r, [6, 1, 1, 1], np.array([0.1, -0.2]), use_gram=False, **kw)  # type: ignore[arg-type]
-        np.testing.assert_allclose(a, b, atol=1e-9)
-        smin = ia[0].sigma_min() if callable(ia[0].sigma_min) else ia[0].sigma_min
-        assert abs(smin - float(ib[0].sigma_min)) < 1e-8
+
+def test_weighted_robust_mode_is_the_unweighted_law_in_scaled_coordinates(
+        cases: list[tuple[list[Level], np.ndarray]]) -> None:
+    """S.3.6: with W, v* = W^-1/2 u* where u* solves the stack with the columns J W^-1/2."""
+    W = np.r_[np.ones(4), np.full(6, 10.0)]
+    scale = 1.0 / np.sqrt(W)
+    for levels, varpi in cases[:30]:
+        scaled = [Level(np.asarray(lv.J) * scale, lv.Jbar, lv.error, lv.gain, name=lv.name) for lv in levels]
+        np.testing.assert_allclose(priority_velocity(levels, varpi, weights=W),
+                                   scale * priority_velocity(scaled, varpi), atol=1e-12)
 
 
 def test_a_stack_whose_rows_are_all_satisfied_commands_nothing() -> None:

@@ -4,22 +4,20 @@ and the mission phases, behind one :class:`Controller` called once per camera fr
 Pure: arrays and dataclasses in, arrays and dataclasses out (no I/O).
 
 * :mod:`uamtool.control.tasks`: one class per task, ``evaluate(model, state, **measurements) ->
-  TaskValue`` with the corrected Jacobians of MATH.md S.2 (the reference implementation).
+  TaskValue`` with the corrected Jacobians of docs/math.md S.2, on the arm kinematics of Pinocchio.
 * :func:`priority_velocity` / :func:`solve_priority` with :class:`Level`: the law, ``mode="exact"``
-  (eqs. 13-16 literally) or ``"robust"`` (MATH.md S.3.4-S.3.8), ``variant="paper"`` or
+  (eqs. 13-16 literally) or ``"robust"`` (docs/math.md S.3.4-S.3.8), ``variant="paper"`` or
   ``"siciliano-slotine"``; :func:`solve_stacked` takes the levels already stacked.
 * :class:`Hysteresis`, :class:`SmoothTransition` (eq. 17), :class:`TaskStackManager`,
-  :class:`MissionPhases`: the state machines of MATH.md S.4.
+  :class:`MissionPhases`: the state machines of docs/math.md S.4.
 * :class:`Controller` (configured by :class:`ControllerConfig`, returns :class:`ControlOutput`):
-  what the simulator and the replay call; it evaluates the tasks with :class:`TaskKernel`, the
-  fused equivalent of the task classes.
+  what the simulator and the replay call; it evaluates the task classes and stacks their rows.
 """
 
 from uamtool.control import tasks
 from uamtool.control.config import STACK_PRESETS, ControllerConfig
 from uamtool.control.controller import Controller
 from uamtool.control.hysteresis import Hysteresis
-from uamtool.control.kernel import KernelValues, TaskKernel
 from uamtool.control.law import (
     Level,
     LevelDiagnostics,
@@ -39,7 +37,6 @@ __all__ = [
     "Controller",
     "ControllerConfig",
     "Hysteresis",
-    "KernelValues",
     "Level",
     "LevelDiagnostics",
     "MissionPhases",
@@ -47,7 +44,6 @@ __all__ = [
     "PriorityResult",
     "SmoothTransition",
     "StackLayout",
-    "TaskKernel",
     "TaskStackManager",
     "priority_velocity",
     "solve_priority",

@@ -31,17 +31,17 @@ class ControllerConfig:
         gain_position, gain_orientation, gain_fov, gain_cog, gain_joint_limits,
         gain_joint_extract: the gains lambda_i (1/s) of ``sigma_dot = -lambda sigma``.
         tau: time constant (s) of the transitions of eq. (17); must be < 1/max(lambda).
-        v_cruise: cruise speed (m/s) of the gripper, a task-space saturation (MATH.md S.3.8):
+        v_cruise: cruise speed (m/s) of the gripper, a task-space saturation (docs/math.md S.3.8):
             ``d||e_p||/dt = -min(lambda ||e_p||/2, v_cruise)``.
 
-    Tasks and switching (MATH.md S.4.2-S.4.3):
+    Tasks and switching (docs/math.md S.4.2-S.4.3):
         fov_desired: ``s_c*`` on the normalised image plane.
         fov_on, fov_off: FoV hysteresis on ``||e_c||`` (0.22/0.18); None = always on.
         cog_on, cog_off: CoG hysteresis on ``||e_g||`` (m); None = always on (Section VI).
         joint_on, joint_off: joint k is promoted to the top when ``d_k < joint_on`` and restored
             when ``d_k > joint_off`` (0.10/0.15); ``joint_on=None`` disables the promotion.
 
-    Law (MATH.md S.3):
+    Law (docs/math.md S.3):
         mode: ``"robust"`` (default) or ``"exact"``; variant: ``"paper"`` or
         ``"siciliano-slotine"``; comp_levels, clamp, dls_eps, dls_max, rank_rtol: see
         :func:`~uamtool.control.law.solve_priority`.
@@ -57,7 +57,7 @@ class ControllerConfig:
             ahead, correct the main rows' requested rates by what the zero-order hold will miss,
             solve again.
 
-    Scenario (MATH.md S.4.4):
+    Scenario (docs/math.md S.4.4):
         final_phase: ``"grasp"`` (Section VI) or ``"plug"`` (Section VII).
         object_name: the object of the vehicle description whose ``T_obj_grasp`` is the final
             gripper pose, unless ``T_obj_grasp`` is given.
@@ -169,7 +169,7 @@ class ControllerConfig:
             if not getattr(self, g) > 0.0:
                 raise fail(g, "must be > 0 (1/s)")
         if not 0.0 < self.tau < 1.0 / max(getattr(self, g) for g in gains):
-            raise fail("tau", "must be > 0 and < 1/max(gain) (MATH.md S.4.1)")
+            raise fail("tau", "must be > 0 and < 1/max(gain) (docs/math.md S.4.1)")
         for name in ("v_cruise", "trajectory_duration", "max_base_speed", "max_yaw_rate", "joint_weight"):
             if not getattr(self, name) > 0.0:
                 raise fail(name, "must be > 0")

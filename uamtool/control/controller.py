@@ -9,18 +9,29 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from uamtool.control.config import ControllerConfig
 from uamtool.control.hysteresis import Hysteresis
-from uamtool.control.kernel import KernelValues, TaskKernel
 from uamtool.control.law import PriorityResult, solve_stacked
 from uamtool.control.output import ControlOutput
 from uamtool.control.phases import DONE, MissionPhases, PhaseTarget
 from uamtool.control.stack import StackLayout, TaskStackManager
-from uamtool.control.tasks.gripper_orientation import quat_wxyz
+from uamtool.control.tasks import (
+    CenterOfGravity,
+    FieldOfView,
+    GripperOrientation,
+    GripperOrientationVector,
+    GripperPosition,
+    GripperPositionVector,
+    JointLimit,
+    JointLimits,
+    TaskValue,
+    joint_limit_distances,
+)
 from uamtool.control.transition import SmoothTransition
 from uamtool.errors import InputError
 from uamtool.geometry import Array
@@ -32,6 +43,26 @@ _NAN3 = np.full(3, np.nan)
 _NAN3.flags.writeable = False
 _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
+
+
+class _Evaluation(NamedTuple):
+    """The tasks evaluated at one state, and the error norms the output reports (docs/math.md S.2).
+
+    ``position`` and ``orientation`` are None without a target, ``fov`` without a marker
+    centroid; their norms are then NaN. ``e_o_deg`` is ``theta~ = 2 asin(||e_o||)`` (``e_o`` is
+    hemisphere-fixed, ``delta_eta >= 0``).
+    """
+
+    position: TaskValue | None
+    orientation: TaskValue | None
+    fov: TaskValue | None
+    cog: TaskValue
+    d: Array
+    e_p_norm: float
+    e_o_norm: float
+    e_o_deg: float
+    e_s_norm: float
+    e_g_norm: float
 
 
 class Controller:
@@ -64,7 +95,7 @@ class Controller:
       zero-order hold until the next frame. ``out.v = [o_b_dot (m/s, world), omega_z (rad/s,
       about the world vertical), q_dot (rad/s)]``; an autopilot that wants body rates gets
       ``omega_body* = R_b^T [varpi; omega_z]``.
-    * Record ``out.row()``: the control columns of ``timeseries.parquet`` (DESIGN.md) with the
+    * Record ``out.row()``: the control columns of ``timeseries.parquet`` (docs/design.md) with the
       exact names ``t, stack, phase, active_tasks, e_p_norm, e_o_norm, e_o_deg, e_s_norm,
       e_g_norm, joint_limit_distance, cmd_vx..cmd_wz, cmd_dq1..cmd_dqN, vision_ok``.
     * ``out.gripper_close`` (= ``out.done``) turns True on the frame the grasp (plug) is declared;
@@ -104,11 +135,12 @@ class Controller:
             self.T_obj_grasp = np.eye(4)
         self._weights = np.r_[np.ones(4), np.full(model.dof, c.joint_weight)]
         self._qdot_max = model.description.arm.max_joint_rate if c.max_joint_rate is None else c.max_joint_rate
-        self.kernel = TaskKernel(model, c.fov_desired)
         self._gains = {"fov": c.gain_fov, "cog": c.gain_cog, "joint_limits": c.gain_joint_limits}
-        self._q_key: bytes | None = None
-        self._final: tuple[Array, Array, tuple[float, float, float, float]] = (np.zeros(3), np.eye(3),
-                                                                               (1.0, 0.0, 0.0, 0.0))
+        self._fov, self._cog, self._limits = FieldOfView(c.fov_desired), CenterOfGravity(), JointLimits()
+        self._T_key: bytes | None = None
+        self._final: tuple[Array, Array] = (np.zeros(3), np.eye(3))
+        self._orientation = GripperOrientation(np.eye(3))
+        self._orientation_vector = GripperOrientationVector(np.eye(3))
         self.reset()
 
     def reset(self) -> None:
@@ -164,29 +196,32 @@ class Controller:
             self._T_obj = np.asarray(T_world_obj, dtype=float).reshape(4, 4)
             self.phases.advance(dt)
         if self._T_obj is None:
-            kv = self.kernel.evaluate(state, state.position, (1.0, 0.0, 0.0, 0.0), None, p_world_centroid)
-            return self._hold(t, kv, None, "hold: no object pose measured yet; hovering")
-        p_final, R_final, q_target = self._final_pose()
+            ev = self._evaluate(state, None, p_world_centroid, None)
+            return self._hold(t, ev, None, "hold: no object pose measured yet; hovering")
+        p_final, R_final = self._final_pose()
         target = self.phases.target(p_final, R_final)
-        kv = self.kernel.evaluate(state, target.position, q_target, target.velocity, p_world_centroid, T_world_ee)
+        ev = self._evaluate(state, target, p_world_centroid, T_world_ee)
         if not vision_ok:
-            return self._hold(t, kv, target, "hold: object pose not measured (marker lost); hovering")
-        if self.phases.check(dt, kv.e_p_norm, kv.e_o_deg):
+            return self._hold(t, ev, target, "hold: object pose not measured (marker lost); hovering")
+        if self.phases.check(dt, ev.e_p_norm, ev.e_o_deg):
             if self.phases.phase == c.final_phase and c.fov_off_in_final:
                 self.stack.force_off("fov")
             target = self.phases.target(p_final, R_final)
-            kv = self.kernel.evaluate(state, target.position, q_target, target.velocity, p_world_centroid, T_world_ee)
-        e_p = kv.e_p_norm
-        if kv.e_c is None:
-            layout = self.stack.update({"cog": kv.e_g_norm}, kv.d, ("main", "cog", "joint_limits"))
+            ev = self._evaluate(state, target, p_world_centroid, T_world_ee)
+        e_p = ev.e_p_norm
+        if ev.fov is None:
+            layout = self.stack.update({"cog": ev.e_g_norm}, ev.d, ("main", "cog", "joint_limits"))
         else:
-            layout = self.stack.update({"fov": kv.e_s_norm, "cog": kv.e_g_norm}, kv.d)
+            layout = self.stack.update({"fov": ev.e_s_norm, "cog": ev.e_g_norm}, ev.d)
         if c.main_task == "auto":
             self._vector.update(e_p)
         form = "vector" if self._vector.active else "scalar"
-        rows, sizes, level_names, task_names, keep = self._rows(layout, form, kv)
-        J, Jb, value, ff = self.kernel.assemble(kv, rows, layout.joint_mask)
-        rates = self._rates(rows, value, ff, kv, e_p)
+        values, rows, sizes, task_names, keep = self._rows(layout, form, ev, state, target, T_world_ee)
+        J = np.concatenate([tv.J for tv in values])
+        Jb = np.concatenate([tv.Jbar for tv in values])
+        rates = self._rates(rows, np.concatenate([tv.value for tv in values]).tolist(),
+                            np.concatenate([tv.dsigma_dt for tv in values]).tolist(), e_p)
+        level_names = list(layout.levels)
 
         def solve(r: Array) -> PriorityResult:
             return solve_stacked(J, Jb, r, sizes, w, mode=c.mode, variant=c.variant,  # type: ignore[arg-type]
@@ -196,55 +231,88 @@ class Controller:
 
         res = solve(rates)
         if c.corrector_iterations and form == "scalar" and dt > 0.0 and "main" in layout.levels:
-            res = self._corrected(res, solve, rates, rows, keep, state, w, dt, target, q_target, p_world_centroid,
-                                  kv if T_world_ee is None else None)
+            res = self._corrected(res, solve, rates, rows, keep, state, w, dt, target,
+                                  ev if T_world_ee is None else None)
         done = self.phases.phase == DONE
         status = f"{self.phases.phase}: stack {','.join(task_names)}"
-        return self._finish(t, res.v, (*layout.identity, form), layout, form, task_names, res, kv, target,
+        return self._finish(t, res.v, (*layout.identity, form), layout, form, task_names, res, ev, target,
                             True, False, done, status)
 
     # -- internals ---------------------------------------------------------------------------
 
-    def _final_pose(self) -> tuple[Array, Array, tuple[float, float, float, float]]:
-        """``(p, R, quaternion)`` of ``T_world_obj @ T_obj_grasp``, recomputed only when the object moves."""
+    def _final_pose(self) -> tuple[Array, Array]:
+        """``(p, R)`` of ``T_world_obj @ T_obj_grasp``; it and the orientation tasks are rebuilt only when
+        the object moves."""
         assert self._T_obj is not None
         key = self._T_obj.tobytes()
-        if key != self._q_key:
+        if key != self._T_key:
             T = self._T_obj @ self.T_obj_grasp
             R = T[0:3, 0:3].copy()
-            self._q_key, self._final = key, (T[0:3, 3].copy(), R, quat_wxyz(R.tolist()))
+            self._T_key, self._final = key, (T[0:3, 3].copy(), R)
+            self._orientation = GripperOrientation(R)
+            self._orientation_vector = GripperOrientationVector(R)
         return self._final
 
-    def _rows(self, layout: StackLayout, form: str, kv: KernelValues
-              ) -> tuple[list[str], list[int], list[str], list[str], list[bool]]:
-        """Task rows, level sizes, level names, task names and the dead-zone keep flags."""
+    def _evaluate(self, state: UamState, target: PhaseTarget | None, p_world_centroid: ArrayLike | None,
+                  T_world_ee: ArrayLike | None) -> _Evaluation:
+        """The scalar tasks at ``state`` (the gripper ones only with a target, FoV only with a centroid)."""
+        m = self.model
+        fov = None if p_world_centroid is None else self._fov.evaluate(m, state, p_world_centroid=p_world_centroid)
+        cog = self._cog.evaluate(m, state)
+        pos = ori = None
+        e_p = e_o = e_deg = math.nan
+        if target is not None:
+            pos = GripperPosition(target.position, target.velocity).evaluate(m, state, T_world_ee)
+            ori = self._orientation.evaluate(m, state, T_world_ee)
+            e_p, e_o = math.sqrt(pos.sigma), math.sqrt(ori.sigma)
+            e_deg = math.degrees(2.0 * math.asin(min(1.0, e_o)))
+        return _Evaluation(pos, ori, fov, cog, joint_limit_distances(m, state.q), e_p, e_o, e_deg,
+                           math.nan if fov is None else math.sqrt(fov.sigma), math.sqrt(cog.sigma))
+
+    def _rows(self, layout: StackLayout, form: str, ev: _Evaluation, state: UamState, target: PhaseTarget,
+              T_world_ee: ArrayLike | None) -> tuple[list[TaskValue], list[str], list[int], list[str], list[bool]]:
+        """Task values in stack order, their row names, the level sizes, the task names and the
+        dead-zone keep flags (docs/math.md S.3.4 item 2)."""
         c = self.config
-        rows: list[str] = []
+        m = self.model
+        values: list[TaskValue] = []
         sizes: list[int] = []
         task_names: list[str] = []
         keep: list[bool] = []
         for name in layout.levels:
             if name == "main":
                 if form == "scalar":
-                    rows += ["position", "orientation"]
+                    assert ev.position is not None and ev.orientation is not None
+                    values += [ev.position, ev.orientation]
                     sizes.append(2)
-                    moving = kv.v_target != (0.0, 0.0, 0.0)
-                    keep += [moving or kv.e_p_norm >= c.dead_zone_position, kv.e_o_deg >= c.dead_zone_angle_deg]
+                    moving = bool(target.velocity.any())
+                    keep += [moving or ev.e_p_norm >= c.dead_zone_position, ev.e_o_deg >= c.dead_zone_angle_deg]
                 else:
-                    rows += ["position_vector", "orientation_vector"]
+                    values += [GripperPositionVector(target.position, target.velocity).evaluate(m, state, T_world_ee),
+                               self._orientation_vector.evaluate(m, state, T_world_ee)]
                     sizes.append(6)
                     keep += [True] * 6
                 task_names += ["position", "orientation"]
+                continue
+            if name == "fov" and ev.fov is not None:
+                values.append(ev.fov)
+            elif name == "cog":
+                values.append(ev.cog)
+            elif name == "joint_limits":
+                mask = layout.joint_mask
+                values.append((self._limits if mask.all() else JointLimits(mask)).evaluate(m, state))
+            elif name.startswith("joint_limit_") and name[12:].isdigit() and 1 <= int(name[12:]) <= m.dof:
+                values.append(JointLimit(int(name[12:]) - 1).evaluate(m, state))
             else:
-                rows.append(name)
-                sizes.append(1)
-                keep.append(True)
-                task_names.append(name)
-        return rows, sizes, list(layout.levels), task_names, keep
+                raise KeyError(f"unknown task row {name!r}")
+            sizes.append(1)
+            keep.append(True)
+            task_names.append(name)
+        return values, [tv.name for tv in values], sizes, task_names, keep
 
-    def _rates(self, rows: list[str], value: list[float], ff: list[float], kv: KernelValues, e_p: float) -> Array:
+    def _rates(self, rows: list[str], value: list[float], ff: list[float], e_p: float) -> Array:
         """Requested rates: ``-lambda sigma`` (scalar), ``-(lambda/2) e`` (vector), with the cruise
-        saturation and the feed-forward of MATH.md S.3.8."""
+        saturation and the feed-forward of docs/math.md S.3.8."""
         c = self.config
         out: list[float] = []
         i = 0  # index into the stacked rows (vector tasks have 3)
@@ -269,40 +337,43 @@ class Controller:
 
     def _corrected(self, res: PriorityResult, solve: Callable[[Array], PriorityResult], rates: Array,
                    rows: list[str], keep: list[bool], state: UamState, w: ArrayLike, dt: float, target: PhaseTarget,
-                   q_target: tuple[float, float, float, float], p_world_centroid: ArrayLike | None,
-                   kv_now: KernelValues | None) -> PriorityResult:
-        """The one-step corrector of MATH.md S.3.5 on the scalar main rows ``sigma_p``, ``sigma_o``.
+                   ev_now: _Evaluation | None) -> PriorityResult:
+        """The one-step corrector of docs/math.md S.3.5 on the scalar main rows ``sigma_p``, ``sigma_o``.
 
         ``r_0 <- r_0 - (sigma_0(x+, t + dt) - sigma_0(x, t) - dt r_0,desired) / dt`` with
         ``x+ = x + dt x_dot(x, v, varpi)`` (the zero-order hold over one frame), then solve again;
         ``config.corrector_iterations`` times. Both sigmas come from the kinematics (a measured
         gripper pose is for the current frame only).
         """
+        m = self.model
         i_p, i_o = rows.index("position"), rows.index("orientation")
-        if kv_now is None:
-            kv_now = self.kernel.evaluate(state, target.position, q_target, target.velocity, p_world_centroid)
-        now = (kv_now.e_p_norm ** 2, kv_now.e_o_norm ** 2)
+        if ev_now is None:
+            now = (GripperPosition(target.position).evaluate(m, state).sigma,
+                   self._orientation.evaluate(m, state).sigma)
+        else:
+            assert ev_now.position is not None and ev_now.orientation is not None
+            now = (ev_now.position.sigma, ev_now.orientation.sigma)
         desired = (float(rates[i_p]), float(rates[i_o]))
         r = np.array(rates, dtype=float)
-        p_next = target.position + dt * target.velocity
+        position_next = GripperPosition(target.position + dt * target.velocity)
         for _ in range(self.config.corrector_iterations):
             nxt = state.advanced(res.v, w, dt)
-            kv = self.kernel.evaluate(nxt, p_next, q_target, target.velocity, p_world_centroid)
-            for i, sigma_now, sigma_next, want in ((i_p, now[0], kv.e_p_norm ** 2, desired[0]),
-                                                   (i_o, now[1], kv.e_o_norm ** 2, desired[1])):
+            nxt_sigma = (position_next.evaluate(m, nxt).sigma, self._orientation.evaluate(m, nxt).sigma)
+            for i, sigma_now, sigma_next, want in ((i_p, now[0], nxt_sigma[0], desired[0]),
+                                                   (i_o, now[1], nxt_sigma[1], desired[1])):
                 if keep[i]:
                     r[i] -= (sigma_next - sigma_now - dt * want) / dt
             res = solve(r)
         return res
 
-    def _hold(self, t: float, kv: KernelValues, target: PhaseTarget | None, status: str) -> ControlOutput:
+    def _hold(self, t: float, ev: _Evaluation, target: PhaseTarget | None, status: str) -> ControlOutput:
         layout = StackLayout((), (), np.ones(self.model.dof, bool))
         return self._finish(t, np.zeros(self.model.n_controlled), ("hold",), layout,
-                            "vector" if self._vector.active else "scalar", [], None, kv, target, False, True,
+                            "vector" if self._vector.active else "scalar", [], None, ev, target, False, True,
                             self.phases.phase == DONE, status)
 
     def _finish(self, t: float, v_new: Array, identity: tuple[str, ...], layout: StackLayout, form: str,
-                names: list[str], law: PriorityResult | None, kv: KernelValues, target: PhaseTarget | None,
+                names: list[str], law: PriorityResult | None, ev: _Evaluation, target: PhaseTarget | None,
                 vision_ok: bool, hold: bool, done: bool, status: str) -> ControlOutput:
         c = self.config
         if self._identity is not None and identity != self._identity and self._v_applied is not None:
@@ -326,8 +397,8 @@ class Controller:
         if target is None:
             tpos, tvel, e_p, e_o, e_deg = _NAN3, _ZERO3, math.nan, math.nan, math.nan
         else:
-            tpos, tvel, e_p, e_o, e_deg = target.position, target.velocity, kv.e_p_norm, kv.e_o_norm, kv.e_o_deg
-        d = kv.d
-        return ControlOutput(t, v, self.phases.phase, c.stack_label, tuple(names), form, e_p, e_o, e_deg, kv.e_s_norm,
-                             kv.e_g_norm, min(d.tolist()), d, law, vision_ok, hold, status, done, done, weight,
+            tpos, tvel, e_p, e_o, e_deg = target.position, target.velocity, ev.e_p_norm, ev.e_o_norm, ev.e_o_deg
+        d = ev.d
+        return ControlOutput(t, v, self.phases.phase, c.stack_label, tuple(names), form, e_p, e_o, e_deg, ev.e_s_norm,
+                             ev.e_g_norm, min(d.tolist()), d, law, vision_ok, hold, status, done, done, weight,
                              layout.critical_joints, scale < 1.0, tpos, tvel)

@@ -1,8 +1,8 @@
-"""The hierarchical task-priority law with roll/pitch compensation, eqs. (13)-(16) (MATH.md S.3).
+"""The hierarchical task-priority law with roll/pitch compensation, eqs. (13)-(16) (docs/math.md S.3).
 
 Input: a stack of levels, highest priority first, each with ``J_i`` (mu_i, n), ``Jbar_i``
 (mu_i, 2) and a requested rate ``r_i = Lambda_i sigma~_i (+ feed-forward)``, and the measured
-uncontrolled rates ``varpi`` (2,). The algorithm of MATH.md S.3.1::
+uncontrolled rates ``varpi`` (2,). The algorithm of docs/math.md S.3.1::
 
     N <- I_n; v_reg <- 0; Jbar_c <- 0 (n x 2)
     for i = 0..eta:
@@ -14,12 +14,19 @@ uncontrolled rates ``varpi`` (2,). The algorithm of MATH.md S.3.1::
     v* = v_reg - Jbar_c varpi
 
 ``mode="exact"`` is that, with Moore-Penrose inverses (singular-value truncation, rtol 1e-10)
-and no clamp: the properties of MATH.md S.3.2 hold to rounding. ``mode="robust"`` (default)
-adds the regularisation of MATH.md S.3.4/S.3.6/S.3.7: exact row normalisation, dropping rows
-flagged satisfied (dead-zone), no damping on level 0, variable-damping least squares on the
-projected Jacobians of lower levels, a clamp on each lower-level contribution, varpi
-compensation on the first ``comp_levels`` levels only, and optional joint-rate weighting.
-Every regularisation of level i lives in ``range(N_{0..i-1})``, so higher levels stay exact.
+and no clamp: the properties of docs/math.md S.3.2 hold to rounding. It is the oracle, written
+as the formulas read. ``mode="robust"`` (default) adds the regularisation of docs/math.md
+S.3.4/S.3.6/S.3.7: exact row normalisation, dropping rows flagged satisfied (dead-zone), no
+damping on level 0, variable-damping least squares on the projected Jacobians of lower levels, a
+clamp on each lower-level contribution, varpi compensation on the first ``comp_levels`` levels
+only, and optional joint-rate weighting. Every regularisation of level i lives in
+``range(N_{0..i-1})``, so higher levels stay exact.
+
+The robust law is one routine, :func:`_solve_robust`, on the stacked arrays: it keeps the
+augmented projector as an orthonormal basis ``Q`` of the higher levels' row space
+(``N = I - Q^T Q``), takes one SVD of each projected level ``J_i N`` and inverts its singular
+values with :func:`inverse_singular_value`, the one damped inverse of the package. It is compiled
+with numba (the same Python source; ``NUMBA_DISABLE_JIT=1`` runs it interpreted).
 """
 
 from __future__ import annotations
@@ -28,14 +35,15 @@ import math
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
-from uamtool.control._robust import RobustLevelInfo, solve_robust
 from uamtool.errors import InputError
 from uamtool.geometry import Array
 
-__all__ = ["Level", "LevelDiagnostics", "PriorityResult", "priority_velocity", "solve_priority", "solve_stacked"]
+__all__ = ["Level", "LevelDiagnostics", "PriorityResult", "inverse_singular_value", "priority_velocity",
+           "solve_priority", "solve_stacked"]
 
 Mode = Literal["exact", "robust"]
 Variant = Literal["paper", "siciliano-slotine"]
@@ -51,11 +59,11 @@ class Level:
         error: (mu,) ``sigma~ = sigma* - sigma``.
         gain: ``lambda`` (scalar) or ``Lambda`` ((mu,) diagonal or (mu, mu)), 1/s.
         feedforward: (mu,) optional; the requested rate is ``Lambda sigma~ - feedforward``
-            (pass ``dsigma/dt`` of a moving target, MATH.md S.3.8).
+            (pass ``dsigma/dt`` of a moving target, docs/math.md S.3.8).
         rate: (mu,) optional; when given it replaces ``Lambda sigma~ - feedforward`` (e.g. the
             cruise-saturated rate of S.3.8).
         satisfied: (mu,) optional booleans; in robust mode these rows are dropped (the
-            dead-zone of MATH.md S.3.4 item 2).
+            dead-zone of docs/math.md S.3.4 item 2).
         name: label for the diagnostics.
     """
 
@@ -140,16 +148,16 @@ class PriorityResult:
         return f"PriorityResult(v={self.v!r}, levels={self.levels!r})"
 
 
-def _diagnostics(J: Array, Jbar: Array, rate: Array, sizes: list[int], w: Array, v: Array,
-                 infos: list[RobustLevelInfo], names: list[str] | None) -> tuple[LevelDiagnostics, ...]:
+def _diagnostics(J: Array, Jbar: Array, rate: Array, sizes: list[int], w: Array, v: Array, info: Array,
+                 names: list[str] | None) -> tuple[LevelDiagnostics, ...]:
+    """Per-level diagnostics from the law's ``info`` rows ``(rows, rank, sigma_min, damped, clamped, ||c||)``."""
     achieved = J @ v + Jbar @ w
     diags = []
     row = 0
-    for i, (size, info) in enumerate(zip(sizes, infos, strict=True)):
-        smin = info.sigma_min() if callable(info.sigma_min) else info.sigma_min
-        diags.append(LevelDiagnostics("" if names is None else names[i], info.rows, info.rank, smin,
-                                      rate[row:row + size], achieved[row:row + size], info.damped, info.clamped,
-                                      info.contribution_norm))
+    for i, (size, (rows, rank, smin, damped, clamped, cn)) in enumerate(zip(sizes, info.tolist(), strict=True)):
+        diags.append(LevelDiagnostics("" if names is None else names[i], int(rows), int(rank), smin,
+                                      rate[row:row + size], achieved[row:row + size], damped != 0.0, clamped != 0.0,
+                                      cn))
         row += size
     return tuple(diags)
 
@@ -164,20 +172,20 @@ def solve_priority(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mo
                    variant: Variant = "paper", *, comp_levels: int | None = None, clamp: float | None = 0.2,
                    dls_eps: float = 0.05, dls_max: float = 0.05, rank_rtol: float = 1e-10,
                    weights: ArrayLike | None = None, diagnostics: bool = True) -> PriorityResult:
-    """Hierarchical task-priority velocity with varpi compensation (eqs. 13-16, MATH.md S.3.1).
+    """Hierarchical task-priority velocity with varpi compensation (eqs. 13-16, docs/math.md S.3.1).
 
     Args:
         levels: the stack, highest priority first. All J have the same n columns.
         varpi: (2,) measured ``[omega_x, omega_y]`` in the world frame (rad/s).
         mode: ``"exact"``: Moore-Penrose inverses with singular-value truncation (rtol
             ``rank_rtol``), compensation on every level, no normalisation, damping, clamp or
-            weighting (the unit tests of MATH.md S.3.2). ``"robust"``: the regularisation of
-            MATH.md S.3.4 (see the module docstring).
-        variant: ``"paper"`` (eq. 13) or ``"siciliano-slotine"`` (MATH.md S.3.3, which also
+            weighting (the unit tests of docs/math.md S.3.2). ``"robust"``: the regularisation of
+            docs/math.md S.3.4 (see the module docstring).
+        variant: ``"paper"`` (eq. 13) or ``"siciliano-slotine"`` (docs/math.md S.3.3, which also
             removes the higher->lower coupling of independent tasks).
         comp_levels: compensate varpi (recursion 14) on the first ``comp_levels`` levels only.
             None means every level in exact mode and 1 (the main task) in robust mode
-            (MATH.md S.3.7).
+            (docs/math.md S.3.7).
         clamp: robust mode: ``c_i <- c_i min(1, clamp/||c_i||)`` for levels >= 1 (SI units of v);
             None disables it.
         dls_eps: robust mode: singular values of the normalised ``J_i N`` (i >= 1) below this
@@ -185,7 +193,7 @@ def solve_priority(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mo
         dls_max: robust mode: the maximum damping factor.
         rank_rtol: singular values below ``rank_rtol`` (times the largest row norm) count as 0
             for the inverses and the augmented projector.
-        weights: robust mode: (n,) positive diagonal W of ``min v^T W v`` (MATH.md S.3.6),
+        weights: robust mode: (n,) positive diagonal W of ``min v^T W v`` (docs/math.md S.3.6),
             e.g. 10 on the joint rates; None means W = I.
         diagnostics: whether to fill :attr:`PriorityResult.levels`.
 
@@ -219,7 +227,7 @@ def solve_priority(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mo
 
 
 def solve_stacked(J: Array, Jbar: Array, rate: Array, sizes: list[int], varpi: ArrayLike, mode: Mode = "robust",
-                  variant: Variant = "paper", *, names: list[str] | None = None, keep: list[bool] | None = None,
+                  variant: Variant = "paper", *, names: list[str] | None = None, keep: ArrayLike | None = None,
                   comp_levels: int | None = None, clamp: float | None = 0.2, dls_eps: float = 0.05,
                   dls_max: float = 0.05, rank_rtol: float = 1e-10, weights: ArrayLike | None = None,
                   diagnostics: bool = True) -> PriorityResult:
@@ -235,32 +243,35 @@ def solve_stacked(J: Array, Jbar: Array, rate: Array, sizes: list[int], varpi: A
         raise InputError(f"priority law: mode must be 'exact' or 'robust', got {mode!r}")
     if variant not in ("paper", "siciliano-slotine"):
         raise InputError(f"priority law: variant must be 'paper' or 'siciliano-slotine', got {variant!r}")
-    if sum(sizes) != J.shape[0] or not sizes:
+    J = np.ascontiguousarray(J, dtype=float)
+    if not sizes or sum(sizes) != J.shape[0]:
         raise InputError(f"priority law: level sizes {sizes} do not add up to the {J.shape[0]} stacked rows")
-    w = np.asarray(varpi, dtype=float).reshape(2)
+    Jbar = np.ascontiguousarray(Jbar, dtype=float)
+    rate = np.ascontiguousarray(rate, dtype=float)
+    w = np.ascontiguousarray(varpi, dtype=float).reshape(2)
     n = J.shape[1]
-    exact = mode == "exact"
     ss = variant == "siciliano-slotine"
-    if comp_levels is None:
-        ncomp = len(sizes) if exact else 1
+    if mode == "exact":
+        ncomp = len(sizes) if comp_levels is None else int(comp_levels)
+        v, info = _solve_exact(J, Jbar, rate, sizes, w, ss, ncomp, rank_rtol)
     else:
-        ncomp = int(comp_levels)
-    if exact:
-        v, infos = _solve_exact(J, Jbar, rate, sizes, w, ss, ncomp, rank_rtol)
-    else:
-        scale = None if weights is None else _scale_of(weights, n)
-        v, infos = solve_robust(J, Jbar, rate, sizes, w, keep=keep, scale=scale, ss=ss, ncomp=ncomp, clamp=clamp,
-                                eps=dls_eps, dmax=dls_max, rtol=rank_rtol)
+        ncomp = 1 if comp_levels is None else int(comp_levels)
+        keep_a = np.ones(J.shape[0], dtype=np.bool_) if keep is None else np.asarray(keep, dtype=np.bool_)
+        v, info = _solve_robust(J, Jbar, rate, np.asarray(sizes, dtype=np.int64), keep_a, _scale_of(weights, n), w,
+                                ss, ncomp, math.inf if clamp is None else float(clamp), float(dls_eps),
+                                float(dls_max), float(rank_rtol))
     if not diagnostics:
         return PriorityResult(v, ())
-    return PriorityResult(v, None, (J, Jbar, rate, sizes, w, v, infos, names))
+    return PriorityResult(v, None, (J, Jbar, rate, sizes, w, v, info, names))
 
 
 _scale_cache: list[tuple[object, bytes, Array]] = []
 
 
-def _scale_of(weights: ArrayLike, n: int) -> Array:
-    """``W^-1/2`` (n,) of the joint-rate weighting, cached for the last weights array."""
+def _scale_of(weights: ArrayLike | None, n: int) -> Array:
+    """``W^-1/2`` (n,) of the joint-rate weighting (ones for None), cached for the last weights array."""
+    if weights is None:
+        return np.ones(n)
     if isinstance(weights, np.ndarray) and _scale_cache:
         obj, key, scale = _scale_cache[0]
         if obj is weights and key == weights.tobytes():
@@ -274,67 +285,123 @@ def _scale_of(weights: ArrayLike, n: int) -> Array:
     return scale
 
 
+@numba.njit(cache=True)
+def inverse_singular_value(s: float, eps: float, dmax: float) -> tuple[float, bool]:
+    """``(1/s, False)``, or ``(s/(s^2 + d^2), True)`` with ``d^2 = (1 - (s/eps)^2) dmax^2`` for ``s < eps``.
+
+    The variable damping of docs/math.md S.3.4 item 3; ``eps = 0`` gives the plain inverse. The
+    one inverse of a singular value used by both modes of the law.
+    """
+    if s < eps:
+        return s / (s * s + (1.0 - (s / eps) ** 2) * dmax * dmax), True
+    return 1.0 / s, False
+
+
 def _solve_exact(J_all: Array, Jb_all: Array, r_all: Array, sizes: list[int], w: Array, ss: bool, ncomp: int,
-                 rank_rtol: float) -> tuple[Array, list[RobustLevelInfo]]:
+                 rank_rtol: float) -> tuple[Array, Array]:
     """Eqs. (13)-(16) literally: Moore-Penrose inverses with truncation, N from the SVD of J_aug."""
     n = J_all.shape[1]
     N = np.eye(n)
     v = np.zeros(n)
     Jbc = np.zeros((n, 2))
-    infos = []
+    info = np.zeros((len(sizes), 6))
     row = 0
     for i, size in enumerate(sizes):
         J, Jb, r = J_all[row:row + size], Jb_all[row:row + size], r_all[row:row + size]
         row += size
-        A = J @ N
-        Ainv, svals, Vr, _ = _inverse(A, damp=False, eps=0.0, dmax=0.0,
-                                      rtol=rank_rtol * max(1.0, float(np.abs(J).max())))
+        # A^+ of A = J_i N: singular values above rtol inverted, the others dropped
+        U, svals, Vt = np.linalg.svd(J @ N, full_matrices=False)
+        tol = rank_rtol * max(1.0, float(np.abs(J).max()))
+        inv = np.array([inverse_singular_value(s, 0.0, 0.0)[0] if s > tol else 0.0 for s in svals.tolist()])
+        Ainv = (Vt.T * inv) @ U.T
         c = Ainv @ (r - J @ v if ss else r)
         v = v + c
         if i < ncomp:
-            Jbc = Ainv @ Jb + Jbc - (Ainv @ J) @ Jbc
-        Ja = J_all[:row]
-        _, s, Vt = np.linalg.svd(Ja, full_matrices=False)
-        Vk = Vt[s > rank_rtol * max(float(s[0]), 1e-300)]
-        N = np.eye(n) - Vk.T @ Vk
-        infos.append(RobustLevelInfo(size, Vr.shape[1], float(svals.min()), False, False,
-                                     math.sqrt(float(c @ c))))
-    return v - Jbc @ w, infos
+            Jbc = Ainv @ Jb + Jbc - (Ainv @ J) @ Jbc  # (14)
+        _, s, Vt_aug = np.linalg.svd(J_all[:row], full_matrices=False)
+        Vk = Vt_aug[s > rank_rtol * max(float(s[0]), 1e-300)]
+        N = np.eye(n) - Vk.T @ Vk  # (15)-(16)
+        info[i] = (size, np.count_nonzero(inv), svals.min(), 0.0, 0.0, math.sqrt(float(c @ c)))
+    return v - Jbc @ w, info
 
 
-def _inverse(A: Array, damp: bool, eps: float, dmax: float, rtol: float) -> tuple[Array, Array, Array, bool]:
-    """``(A^+, singular values, V_r, damped)``: truncated or variable-damping inverse of A (mu, n).
-
-    ``V_r`` (n, rank) spans the row space of A above the rank threshold; per singular value s
-    the inverse uses ``1/s`` (s > rtol, else 0), or with ``damp`` ``s/(s^2 + d^2)`` with
-    ``d^2 = (1 - (s/eps)^2) dmax^2`` for s < eps (MATH.md S.3.4 item 3).
-    """
+@numba.njit(cache=True)
+def _svd(A: Array) -> tuple[Array, Array, Array]:
+    """Thin SVD ``A = U diag(s) Vt``; of one row ``a``: ``s = ||a||``, ``Vt = a/s`` (no LAPACK call)."""
     if A.shape[0] == 1:
-        a = A[0]
-        s = math.sqrt(float(a @ a))
-        svals = np.array([s])
-        if s <= rtol:
-            return np.zeros((A.shape[1], 1)), svals, np.zeros((A.shape[1], 0)), damp
-        u = a / s
-        inv_s, damped = _inv_sv(s, damp, eps, dmax)
-        return (u * inv_s).reshape(-1, 1), svals, u.reshape(-1, 1), damped
-    U, svals, Vt = np.linalg.svd(A, full_matrices=False)
-    keep = svals > rtol
-    inv = np.zeros_like(svals)
-    damped = False
-    for k, s in enumerate(svals):
-        if keep[k]:
-            inv[k], dk = _inv_sv(float(s), damp, eps, dmax)
-            damped |= dk
-        else:
-            damped |= damp
-    Vr = Vt[keep].T
-    return (Vt.T * inv) @ U.T, svals, Vr, damped
+        s = math.sqrt(np.sum(A * A))
+        return np.ones((1, 1)), np.array([s]), A / s if s > 0.0 else A.copy()
+    U, s, Vt = np.linalg.svd(A, False)
+    return np.ascontiguousarray(U), s, np.ascontiguousarray(Vt)
 
 
-def _inv_sv(s: float, damp: bool, eps: float, dmax: float) -> tuple[float, bool]:
-    """``1/s``, or the variable-damping ``s/(s^2 + d^2)`` (and whether it damped)."""
-    if damp and s < eps:
-        d2 = (1.0 - (s / eps) ** 2) * dmax * dmax
-        return s / (s * s + d2), True
-    return 1.0 / s, False
+@numba.njit(cache=True)
+def _solve_robust(J: Array, Jb: Array, r: Array, sizes: Array, keep: Array, scale: Array, w: Array, ss: bool,
+                  ncomp: int, clamp: float, eps: float, dmax: float, rtol: float) -> tuple[Array, Array]:
+    """The robust law (docs/math.md S.3.4-S.3.7) on stacked levels; returns ``(v*, info)``.
+
+    Args:
+        J: (m, n) stacked Jacobians, highest level first. Jb: (m, 2). r: (m,) requested rates.
+        sizes: (levels,) rows per level. keep: (m,) False drops a row (dead-zone).
+        scale: (n,) ``W^-1/2`` of the joint-rate weighting (S.3.6). w: (2,) varpi.
+        ss: Siciliano-Slotine regulation. ncomp: levels whose varpi is compensated (S.3.7).
+        clamp: lower-level contribution clamp (inf: none). eps, dmax: variable damping.
+        rtol: rank threshold on the normalised rows.
+
+    Returns:
+        ``v*`` (n,) and ``info`` (levels, 6): rows used, rank, smallest singular value of the
+        normalised ``J_i N``, damped, clamped and the contribution norm of each level.
+    """
+    m, n = J.shape
+    info = np.zeros((sizes.shape[0], 6))
+    Q = np.zeros((n, n))  # rows 0..k-1: orthonormal basis of the higher levels' row space, N = I - Q^T Q
+    k = 0
+    v = np.zeros(n)
+    Jbc = np.zeros((n, 2))
+    first = 0
+    for i in range(sizes.shape[0]):
+        # the level's kept rows, in the weighted coordinates and normalised (S.3.4 items 1-2)
+        Jn = np.empty((sizes[i], n))
+        Jbn = np.empty((sizes[i], 2))
+        rn = np.empty(sizes[i])
+        mu = 0
+        for a in range(first, first + sizes[i]):
+            row = J[a] * scale
+            norm = math.sqrt(np.sum(row * row))
+            if keep[a] and norm > 1e-300:
+                Jn[mu] = row / norm
+                Jbn[mu] = Jb[a] / norm
+                rn[mu] = r[a] / norm
+                mu += 1
+        first += sizes[i]
+        if mu == 0:
+            continue
+        Jn, Jbn, rn = Jn[:mu], Jbn[:mu], rn[:mu]
+        A = Jn - (Jn @ Q[:k].T) @ Q[:k] if k else Jn.copy()  # J_i N
+        U, s, Vt = _svd(A)
+        lower = i > 0
+        inv = np.zeros(s.shape[0])
+        damped = False
+        rank = 0
+        for a in range(s.shape[0]):
+            if s[a] > rtol:
+                inv[a], d = inverse_singular_value(s[a], eps if lower else 0.0, dmax)
+                damped |= d
+                Q[k + rank] = Vt[a]
+                rank += 1
+            else:
+                damped |= lower
+        Ainv = (Vt.T * inv) @ U.T
+        c = Ainv @ (rn - Jn @ v) if ss else Ainv @ rn
+        cn = math.sqrt(np.sum(c * c))
+        clamped = lower and cn > clamp  # S.3.4 item 4
+        if clamped:
+            c *= clamp / cn
+            cn = clamp
+        v += c
+        if i < ncomp:
+            Jbc += Ainv @ (Jbn - Jn @ Jbc)  # (14)
+        k += rank
+        info[i, 0], info[i, 1], info[i, 2] = mu, rank, s.min()
+        info[i, 3], info[i, 4], info[i, 5] = damped, clamped, cn
+    return (v - Jbc @ w) * scale, info

@@ -12,7 +12,7 @@ __all__ = ["ControlOutput"]
 
 class ControlOutput(NamedTuple):
     """One control step. Error fields are NaN when they cannot be computed (no object yet, no
-    marker centroid). Names of the error fields are the ``timeseries.parquet`` columns of DESIGN.md.
+    marker centroid). Names of the error fields are the ``timeseries.parquet`` columns of docs/design.md.
 
     Attributes:
         t: time of the step (s).
@@ -24,7 +24,7 @@ class ControlOutput(NamedTuple):
         active_tasks: the tasks in the stack this step, highest priority first, e.g.
             ``("position", "orientation", "fov")``, with promoted joints first
             (``"joint_limit_3"``); empty while holding.
-        main_task: ``"scalar"`` or ``"vector"`` (the form of the main task, MATH.md S.2.6).
+        main_task: ``"scalar"`` or ``"vector"`` (the form of the main task, docs/math.md S.2.6).
         e_p_norm: ``||e_p||`` (m) to the current (moving) target.
         e_o_norm: ``||e_o||`` of the quaternion error (= sin(theta~/2)).
         e_o_deg: rotation angle theta~ (deg).
@@ -80,11 +80,11 @@ class ControlOutput(NamedTuple):
 
     @property
     def active_tasks_label(self) -> str:
-        """``active_tasks`` joined with commas, the ``active_tasks`` column of DESIGN.md."""
+        """``active_tasks`` joined with commas, the ``active_tasks`` column of docs/design.md."""
         return ",".join(self.active_tasks)
 
     def row(self) -> dict[str, object]:
-        """This step as the control columns of ``timeseries.parquet`` (DESIGN.md).
+        """This step as the control columns of ``timeseries.parquet`` (docs/design.md).
 
         Keys: ``t, stack, phase, active_tasks, e_p_norm, e_o_norm, e_o_deg, e_s_norm, e_g_norm,
         joint_limit_distance, cmd_vx, cmd_vy, cmd_vz, cmd_wz, cmd_dq1..cmd_dqN, vision_ok``

@@ -1,4 +1,4 @@
-"""Mission phases: approach to a pre-grasp pose, timed descent, done (MATH.md S.4.4)."""
+"""Mission phases: approach to a pre-grasp pose, timed descent, done (docs/math.md S.4.4)."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ class PhaseTarget(NamedTuple):
 
     Attributes:
         position: (3,) desired gripper position ``o_e*(t)`` in the world (m).
-        velocity: (3,) ``o_e*_dot`` (m/s), the feed-forward of MATH.md S.3.8.
+        velocity: (3,) ``o_e*_dot`` (m/s), the feed-forward of docs/math.md S.3.8.
         rotation: (3, 3) desired gripper orientation ``R_e*``.
         progress: fraction of the timed trajectory done, in [0, 1] (0 in the approach).
     """

@@ -1,6 +1,6 @@
 """Task-stack manager: ordered stack, hysteresis activation, priority changes, joint-limit promotion.
 
-MATH.md S.4.2-S.4.3. The manager decides *which* tasks are in the stack and in which order; it
+docs/math.md S.4.2-S.4.3. The manager decides *which* tasks are in the stack and in which order; it
 does not evaluate them. Every change of the resulting :class:`StackLayout` is a change of stack
 identity, which the controller smooths with eq. (17) (:class:`~uamtool.control.transition.SmoothTransition`).
 """
@@ -95,7 +95,7 @@ class TaskStackManager:
 
         Args:
             monitors: monitored value per hysteresis task name; a missing one holds its state.
-            d: (nu,) joint-limit distances ``d_k`` (MATH.md S.2.5); None holds the joint states.
+            d: (nu,) joint-limit distances ``d_k`` (docs/math.md S.2.5); None holds the joint states.
             available: task names that can be evaluated this step (e.g. no ``"fov"`` without a
                 marker centroid); None means all. Unavailable tasks are left out and keep their
                 hysteresis state.

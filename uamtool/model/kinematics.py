@@ -3,7 +3,7 @@
 The Pinocchio model holds the arm only, rooted at the body frame B (Pinocchio's universe is B),
 so its ``LOCAL_WORLD_ALIGNED`` Jacobians are the body-frame Jacobians ``J_q^b`` of eq. (20) and
 its centre-of-mass Jacobian is the arm CoG Jacobian ``J_g^b`` of eqs. (35)-(37), corrected as in
-MATH.md S.2.4. World-frame quantities compose the base pose ``T_world_body`` of a
+docs/math.md S.2.4. World-frame quantities compose the base pose ``T_world_body`` of a
 :class:`UamState` with them.
 """
 
@@ -67,7 +67,7 @@ class UamState:
         return cls(x[0:3], x[3:6], x[6:])
 
     def derivative(self, v: ArrayLike, varpi: ArrayLike) -> Array:
-        """``x_dot(x, v, varpi)`` (MATH.md S.1.2): ``omega_world = [varpi, v[3]] = T_w(rpy) rpy_dot``."""
+        """``x_dot(x, v, varpi)`` (docs/math.md S.1.2): ``omega_world = [varpi, v[3]] = T_w(rpy) rpy_dot``."""
         v = np.asarray(v, dtype=float)
         omega = np.array([varpi[0], varpi[1], v[3]], dtype=float)
         rpy_dot = np.linalg.solve(angular_rate_map(self.rpy), omega)
@@ -93,7 +93,7 @@ class ArmKinematics(NamedTuple):
         T_body_ee: (4, 4) end-effector pose.
         J_body_ee: (6, nu) geometric Jacobian ``[J_P; J_O]`` of the EE origin (eq. 20).
         p_body_cog: (3,) arm centre of gravity (eq. 33).
-        J_body_cog: (3, nu) its Jacobian (eqs. 35-37 corrected, MATH.md S.2.4).
+        J_body_cog: (3, nu) its Jacobian (eqs. 35-37 corrected, docs/math.md S.2.4).
     """
 
     T_body_ee: Array
@@ -128,7 +128,7 @@ class UamModel:
 
     @classmethod
     def default(cls) -> UamModel:
-        """The Section VI quadrotor of the paper (MATH.md S.1.4 reference geometry)."""
+        """The Section VI quadrotor of the paper (docs/math.md S.1.4 reference geometry)."""
         return cls.from_file(builtin_path("section6-quadrotor"))
 
     @classmethod
@@ -172,12 +172,8 @@ class UamModel:
             J = pin.computeFrameJacobian(m, d, q, self.ee_frame, pin.LOCAL_WORLD_ALIGNED)
             pin.updateFramePlacement(m, d, self.ee_frame)
             Jg = pin.jacobianCenterOfMass(m, d, q, False)
-            self._cache = ArmKinematics(
-                T_body_ee=d.oMf[self.ee_frame].homogeneous.copy(),
-                J_body_ee=J.copy(),
-                p_body_cog=d.com[0].copy(),
-                J_body_cog=Jg.copy(),
-            )
+            # Pinocchio returns the Jacobians and the placement as new arrays, com[0] as a view
+            self._cache = ArmKinematics(d.oMf[self.ee_frame].homogeneous, J, d.com[0].copy(), Jg)
             self._cache_key = key
         return self._cache
 

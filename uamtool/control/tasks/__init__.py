@@ -3,7 +3,7 @@
 Scalar tasks of the paper (``sigma = e^T e``, ``sigma* = 0``): :class:`GripperPosition`,
 :class:`GripperOrientation`, :class:`FieldOfView`, :class:`CenterOfGravity`,
 :class:`JointLimits` and its per-joint extraction :class:`JointLimit`. The 3-D vector variants
-of MATH.md S.2.6: :class:`GripperPositionVector`, :class:`GripperOrientationVector`.
+of docs/math.md S.2.6: :class:`GripperPositionVector`, :class:`GripperOrientationVector`.
 
 Example:
     >>> import numpy as np

@@ -1,6 +1,6 @@
 """What every task returns, and the kinematic quantities tasks share at one state.
 
-A task is a function ``sigma = f(x, t)`` of the state ``x = [o_b, rpy, q]`` (MATH.md S.1.2).
+A task is a function ``sigma = f(x, t)`` of the state ``x = [o_b, rpy, q]`` (docs/math.md S.1.2).
 Its rate splits into the controlled velocities ``v = [o_b_dot (3), omega_z, q_dot (nu)]``
 (n = 4 + nu), the uncontrolled roll/pitch rates ``varpi = [omega_x, omega_y]`` (world frame)
 and the explicit time dependence of a moving target::
@@ -8,18 +8,22 @@ and the explicit time dependence of a moving target::
     sigma_dot = J v + Jbar varpi + dsigma_dt
 
 :class:`TaskValue` carries ``sigma``, ``J`` (mu, n), ``Jbar`` (mu, 2), the raw error vector and
-``dsigma_dt``. Every Jacobian is the corrected one of MATH.md S.2 and is checked against central
-differences of the task function along ``UamState.derivative`` in ``tests/control``.
+``dsigma_dt``. Every task computes its rows as its gradient times a Jacobian of
+:class:`TaskFrame` (the gripper, the camera, the arm CoG), which :func:`task_frame` builds once
+per state from Pinocchio's arm Jacobians (the products are compiled with numba). Every Jacobian is the corrected one of docs/math.md
+S.2 and is checked against central differences of the task function along
+``UamState.derivative`` in ``tests/control``.
 """
 
 from __future__ import annotations
 
-import math
+import weakref
 from typing import NamedTuple, Protocol
 
+import numba
 import numpy as np
 
-from uamtool.geometry import Array
+from uamtool.geometry import Array, rpy_to_matrix
 from uamtool.model import ArmKinematics, UamModel, UamState
 
 __all__ = ["Task", "TaskFrame", "TaskValue", "task_frame"]
@@ -34,13 +38,13 @@ class TaskValue(NamedTuple):
         sigma: the scalar ``e^T e`` (``e^T Lambda_L e`` for joint limits): the task function of
             the paper for scalar tasks, the squared norm of ``value`` for the vector ones.
         value: (mu,) the task function whose rate ``J``/``Jbar`` give: ``[sigma]`` for a scalar
-            task, the error vector itself for a vector (3-D) task (MATH.md S.2.6).
+            task, the error vector itself for a vector (3-D) task (docs/math.md S.2.6).
         J: (mu, n) Jacobian w.r.t. the controlled velocities ``v``.
         Jbar: (mu, 2) Jacobian w.r.t. the uncontrolled rates ``varpi`` (world frame).
         error: the raw error vector ``e`` (e_p (3,) m, e_o (3,), e_c (2,), e_g (3,) m,
             e_q (nu,) rad).
         dsigma_dt: (mu,) explicit time derivative of ``value`` from a moving target (the
-            feed-forward of MATH.md S.3.8); zeros for a static target.
+            feed-forward of docs/math.md S.3.8); zeros for a static target.
     """
 
     name: str
@@ -67,6 +71,12 @@ class TaskValue(NamedTuple):
         return -self.value
 
 
+def task_value(name: str, sigma: float, value: Array, rows: Array, n: int, error: Array,
+               dsigma_dt: Array) -> TaskValue:
+    """A :class:`TaskValue` from the task's rows ``[J | Jbar]`` (mu, n + 2)."""
+    return TaskValue(name, sigma, value, rows[:, :n], rows[:, n:], error, dsigma_dt)
+
+
 class Task(Protocol):
     """A task of Section V: ``evaluate(model, state, **measurements) -> TaskValue``."""
 
@@ -76,77 +86,116 @@ class Task(Protocol):
 
 
 class TaskFrame(NamedTuple):
-    """World-frame quantities shared by all tasks at one state (computed once, see :func:`task_frame`).
+    """World-frame kinematics shared by all tasks at one state (see :func:`task_frame`).
 
-    They come from two products, ``R_b [J_P^b; J_O^b; J_g^b]`` (batched) and
-    ``R_b [R_e^b, o_e^b, p_g^b, t_bc, R_bc]``.
+    The Jacobians map ``[v; varpi]`` (n + 2) to world-frame rates, with the base blocks of
+    docs/math.md S.2.1: a point at ``r`` from O_b moves as ``o_b_dot + omega x r + R_b J^b q_dot``
+    and a body of the arm turns at ``omega + R_b J_O^b q_dot``, ``omega = [varpi; omega_z]``.
 
     Attributes:
         R_world_body: (3, 3) ``R_b``.
-        arm: the arm kinematics in B at q (``model.arm(q)``).
-        J_qP: (3, nu) ``R_b J_P^b`` (eq. 20).
-        J_qO: (3, nu) ``R_b J_O^b``.
-        J_g: (3, nu) ``R_b J_g^b``.
+        arm: the arm kinematics in B at q (``model.arm(q)``, Pinocchio).
         r_e: (3,) ``R_b o_e^b``, the gripper relative to O_b in the world (m).
-        r_g: (3,) ``R_b p_g^b``, the arm CoG relative to O_b in the world (m).
-        t_cam: (3,) ``R_b t_bc``, the camera relative to O_b in the world (m).
         R_world_ee: (3, 3) ``R_b R_e^b`` (kinematic gripper orientation).
+        t_cam: (3,) ``R_b t_bc``, the camera relative to O_b in the world (m).
         R_world_cam: (3, 3) ``R_c = R_b R_bc``.
-        arm_blocks: (9, nu) ``[J_qP; J_qO; J_g]`` stacked (the three above are views of it).
-        vectors: (3, 9) ``[R_world_ee | r_e | r_g | t_cam | R_world_cam]`` (the others are views).
+        r_g: (3,) ``R_b p_g^b``, the arm CoG relative to O_b in the world (m).
+        J_ee: (6, n + 2) ``[o_e_dot; omega_e]`` of the gripper.
+        J_cam: (6, n + 2) ``[o_c_dot; omega_c]`` of the camera (no q_dot columns).
+        J_cog: (3, n + 2) ``r_g_dot``, the arm CoG relative to O_b (no o_b_dot columns).
+        J_qO: (3, nu) ``R_b J_O^b`` (eq. 20), a view of ``J_ee``.
+        jacobians: (15, n + 2) ``[J_ee; J_cam; J_cog]`` (the others are views of it).
     """
 
     R_world_body: Array
     arm: ArmKinematics
-    J_qP: Array
-    J_qO: Array
-    J_g: Array
     r_e: Array
-    r_g: Array
-    t_cam: Array
     R_world_ee: Array
+    t_cam: Array
     R_world_cam: Array
-    arm_blocks: Array
-    vectors: Array
+    r_g: Array
+    J_ee: Array
+    J_cam: Array
+    J_cog: Array
+    J_qO: Array
+    jacobians: Array
 
 
-_cache: dict[int, tuple[bytes, TaskFrame]] = {}
-_camera_block: dict[int, tuple[object, Array]] = {}
+class _Constants(NamedTuple):
+    """Per-model constants of :func:`task_frame`, and its last result."""
+
+    description: object
+    template: Array  # (15, n + 2): the identity blocks of o_b_dot and omega
+    mount: Array  # (3, 4): [t_bc | R_bc]
+    key: bytes | None
+    frame: TaskFrame | None
+
+
+_frames: weakref.WeakKeyDictionary[UamModel, _Constants] = weakref.WeakKeyDictionary()
+
+
+def _constants(model: UamModel) -> _Constants:
+    """The template and camera mount of ``model`` (rebuilt if its description was replaced)."""
+    hit = _frames.get(model)
+    desc = model.description
+    if hit is None or hit.description is not desc:
+        n = model.n_controlled
+        G = np.zeros((15, n + 2))
+        G[0:3, 0:3] = G[6:9, 0:3] = np.eye(3)  # o_b_dot moves the gripper and the camera
+        for a in (3, 9):  # omega = [varpi_x, varpi_y, omega_z] turns the gripper and the camera
+            G[a, n], G[a + 1, n + 1], G[a + 2, 3] = 1.0, 1.0, 1.0
+        T_bc = desc.camera.T_body_cam
+        hit = _Constants(desc, G, np.ascontiguousarray(np.c_[T_bc[0:3, 3:4], T_bc[0:3, 0:3]]), None, None)
+        _frames[model] = hit
+    return hit
 
 
 def task_frame(model: UamModel, state: UamState) -> TaskFrame:
     """The :class:`TaskFrame` at ``state``; the last result per model is cached.
 
-    The cache key is the bytes of the attitude and joints (the only state entries it depends on)
-    and the identity of the model's arm-kinematics result, so a different or mutated state never
-    returns stale values.
+    The cache key is the bytes of the attitude and joints (the only state entries it depends on),
+    so a different or mutated state never returns stale values.
     """
+    const = _constants(model)
     key = state.rpy.tobytes() + state.q.tobytes()
+    if const.key == key and const.frame is not None:
+        return const.frame
     arm = model.arm(state.q)
-    hit = _cache.get(id(model))
-    if hit is not None and hit[0] == key and hit[1].arm is arm:
-        return hit[1]
-    nu = arm.J_body_ee.shape[1]
-    desc = model.description
-    cam_hit = _camera_block.get(id(desc))
-    if cam_hit is None or cam_hit[0] is not desc:
-        T_bc = desc.camera.T_body_cam
-        if len(_camera_block) > 32:
-            _camera_block.clear()
-        cam_hit = _camera_block[id(desc)] = (desc, np.ascontiguousarray(np.c_[T_bc[0:3, 3:4], T_bc[0:3, 0:3]]))
-    cam = cam_hit[1]
-    phi, theta, psi = state.rpy.tolist()
-    cf, sf, ct, st, cp, sp = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
-    R = np.array([[cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf],
-                  [sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf],
-                  [-st, ct * sf, ct * cf]])  # rpy_to_matrix, inlined
-    # arm blocks: R @ [J_P^b; J_O^b; J_g^b] as one batched product, viewed as (9, nu)
-    arm_blocks = (R @ np.concatenate((arm.J_body_ee, arm.J_body_cog)).reshape(3, 3, nu)).reshape(9, nu)
-    # vectors and rotations: R @ [R_e^b, o_e^b | p_g^b | t_bc, R_bc]
-    V = R @ np.concatenate((arm.T_body_ee[0:3], arm.p_body_cog[:, None], cam), axis=1)
-    if len(_cache) > 32:
-        _cache.clear()
-    frame = TaskFrame(R, arm, arm_blocks[0:3], arm_blocks[3:6], arm_blocks[6:9], V[:, 3], V[:, 4], V[:, 5],
-                      V[:, 0:3], V[:, 6:9], arm_blocks, V)
-    _cache[id(model)] = (key, frame)
+    R = rpy_to_matrix(state.rpy)
+    G, V = _compose(R, arm.J_body_ee, arm.J_body_cog, arm.T_body_ee, arm.p_body_cog, const.mount, const.template)
+    n = G.shape[1] - 2
+    frame = TaskFrame(R, arm, V[:, 0], V[:, 3:6], V[:, 1], V[:, 6:9], V[:, 2], G[0:6], G[6:12], G[12:15],
+                      G[3:6, 4:n], G)
+    _frames[model] = const._replace(key=key, frame=frame)
     return frame
+
+
+@numba.njit(cache=True)
+def _compose(R: Array, J_ee: Array, J_cog: Array, T_ee: Array, p_cog: Array, mount: Array,
+             template: Array) -> tuple[Array, Array]:
+    """The world-frame Jacobians (15, n + 2) of :class:`TaskFrame` and ``R_b [o_e^b | t_bc | p_g^b | R_e^b | R_bc]``.
+
+    ``R`` is ``R_b``; the arm quantities are Pinocchio's, in B (``J_ee = [J_P^b; J_O^b]``).
+    """
+    nu = J_ee.shape[1]
+    n = 4 + nu
+    body = np.empty((3, 9))
+    body[:, 0] = T_ee[0:3, 3]
+    body[:, 1] = mount[:, 0]
+    body[:, 2] = p_cog
+    body[:, 3:6] = T_ee[0:3, 0:3]
+    body[:, 6:9] = mount[:, 1:4]
+    V = R @ body
+    G = template.copy()
+    # q_dot columns: R_b J_P^b (gripper), R_b J_O^b (its rotation), R_b J_g^b (arm CoG), eq. (20)
+    G[0:3, 4:n] = R @ np.ascontiguousarray(J_ee[0:3])
+    G[3:6, 4:n] = R @ np.ascontiguousarray(J_ee[3:6])
+    G[12:15, 4:n] = R @ J_cog
+    # omega columns of a point at r from O_b: omega x r, i.e. e_x x r = (0, -r_z, r_y),
+    # e_y x r = (r_z, 0, -r_x), e_z x r = (-r_y, r_x, 0); omega_x is column n, omega_y n+1, omega_z 3
+    for a, p in ((0, 0), (6, 1), (12, 2)):  # the gripper, the camera, the arm CoG
+        rx, ry, rz = V[0, p], V[1, p], V[2, p]
+        G[a + 1, n], G[a + 2, n] = -rz, ry
+        G[a, n + 1], G[a + 2, n + 1] = rz, -rx
+        G[a, 3], G[a + 1, 3] = -ry, rx
+    return G, V

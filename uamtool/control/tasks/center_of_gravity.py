@@ -1,10 +1,10 @@
-"""Arm centre-of-gravity task, eqs. (32)-(39), corrected (MATH.md S.2.4)."""
+"""Arm centre-of-gravity task, eqs. (32)-(39), corrected (docs/math.md S.2.4)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from uamtool.control.tasks.base import TaskValue, task_frame
+from uamtool.control.tasks.base import TaskValue, task_frame, task_value
 from uamtool.model import UamModel, UamState
 
 __all__ = ["CenterOfGravity"]
@@ -24,7 +24,7 @@ class CenterOfGravity:
 
     ``J_g^b`` is the corrected CoG Jacobian of eqs. (35)-(37) (``model.arm(q).J_body_cog``).
 
-    Errata (MATH.md S.2.4, S.7 items 5-6): eq. (34) normalises by m instead of M_j, applying
+    Errata (docs/math.md S.2.4, S.7 items 5-6): eq. (34) normalises by m instead of M_j, applying
     the normalisation twice with the M_j/m of (37), and drops the joint origin; eq. (38) has
     the wrong sign on the q_dot block (ratio -1). The omega blocks and eq. (39) are right.
     """
@@ -34,12 +34,10 @@ class CenterOfGravity:
     def evaluate(self, model: UamModel, state: UamState) -> TaskValue:
         """Evaluate the task; ``error`` is ``e_g`` (3,) in m (z component 0)."""
         frame = task_frame(model, state)
-        rx, ry, rz = frame.r_g.tolist()
-        ex, ey = -rx, -ry
-        # d sigma / d omega = 2 e_g^T S(r_g) = 2 (e_g x r_g)^T; its z entry ex*ry - ey*rx is identically 0
-        gx, gy = 2.0 * ey * rz, -2.0 * ex * rz
-        J = np.zeros((1, 4 + model.dof))
-        J[0, 4:] = frame.J_g[0] * (-2.0 * ex) - frame.J_g[1] * (2.0 * ey)
-        sigma = ex * ex + ey * ey
-        return TaskValue(self.name, sigma, np.array([sigma]), J, np.array([[gx, gy]]), np.array([ex, ey, 0.0]),
-                         np.zeros(1))
+        rx, ry, _ = frame.r_g.tolist()
+        e = np.array([-rx, -ry, 0.0])
+        # sigma_dot = 2 e_g^T e_g_dot = -2 e_g^T r_g_dot (e_g has no z component): the gradient
+        # times [r_g_dot] of the frame; its omega_z entry 2 (r_x r_y - r_y r_x) is identically 0
+        rows = (-2.0 * e) @ frame.J_cog
+        sigma = rx * rx + ry * ry
+        return task_value(self.name, sigma, np.array([sigma]), rows[None], model.n_controlled, e, np.zeros(1))

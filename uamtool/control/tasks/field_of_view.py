@@ -1,11 +1,11 @@
-"""Camera field-of-view task on the normalised image plane, eqs. (26)-(31), corrected (MATH.md S.2.3)."""
+"""Camera field-of-view task on the normalised image plane, eqs. (26)-(31), corrected (docs/math.md S.2.3)."""
 
 from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from uamtool.control.tasks.base import TaskValue, task_frame
+from uamtool.control.tasks.base import TaskValue, task_frame, task_value
 from uamtool.errors import InputError
 from uamtool.model import UamModel, UamState
 
@@ -29,7 +29,7 @@ class FieldOfView:
     * ``J_c = -2 e_c^T [L_p R_c^T, A_w e_z, O_(2 x nu)]`` (1, n),
     * ``Jbar_c = -2 e_c^T A_w [e_x e_y]`` (1, 2).
 
-    Errata (MATH.md S.2.3, S.7 items 4 and 13): eqs. (28) and (31) carry the wrong overall
+    Errata (docs/math.md S.2.3, S.7 items 4 and 13): eqs. (28) and (31) carry the wrong overall
     sign (ratio -1, divergent if used) and omit the lever-arm term
     ``-L_p R_c^T S(R_b t_bc)`` that the simulated 0.5 m camera offset needs. The paper's
     figures call this error e_s.
@@ -64,27 +64,21 @@ class FieldOfView:
         if (p_cam_centroid is None) == (p_world_centroid is None):
             raise InputError("FieldOfView.evaluate needs exactly one of p_cam_centroid or p_world_centroid")
         frame = task_frame(model, state)
-        R_c, t_w = frame.R_world_cam, frame.t_cam
+        R_c = frame.R_world_cam
         if p_cam_centroid is None:
-            px, py, pz = (R_c.T @ (np.asarray(p_world_centroid, dtype=float) - state.position - t_w)).tolist()
+            p = np.asarray(p_world_centroid, dtype=float) - state.position - frame.t_cam
+            px, py, pz = (p @ R_c).tolist()  # R_c^T (p - o_c)
         else:
             px, py, pz = np.asarray(p_cam_centroid, dtype=float).reshape(3).tolist()
-        z = max(pz, MIN_DEPTH)
-        iz = 1.0 / z
+        iz = 1.0 / max(pz, MIN_DEPTH)
         X, Y = px * iz, py * iz
         ex, ey = self._dx - X, self._dy - Y
-        # h_p = -2 e^T L_p and h_o = -2 e^T L_o, rows in the camera frame
-        h_p = [2.0 * ex * iz, 2.0 * ey * iz, -2.0 * iz * (ex * X + ey * Y)]
-        h_o = [-2.0 * (ex * X * Y + ey * (1.0 + Y * Y)), 2.0 * (ex * (1.0 + X * X) + ey * X * Y), -2.0 * (ex * Y - ey * X)]
-        G = R_c @ np.array([h_p, h_o]).T  # columns: g_ob = R_c h_p, R_c h_o
-        ax, ay, az = G[:, 0].tolist()
-        tx, ty, tz = t_w.tolist()
-        # g_w = R_c h_o + t x g_ob  (the lever arm: -a^T S(t) = (t x a)^T)
-        gx = float(G[0, 1]) + ty * az - tz * ay
-        gy = float(G[1, 1]) + tz * ax - tx * az
-        gz = float(G[2, 1]) + tx * ay - ty * ax
-        J = np.zeros((1, 4 + model.dof))
-        J[0, 0:3] = G[:, 0]
-        J[0, 3] = gz
+        # sigma_dot = -2 e_c^T (L_p v_c + L_o omega_c) with the camera's twist in its own frame:
+        # the gradient [-2 e_c^T L_p R_c^T, -2 e_c^T L_o R_c^T] times [o_c_dot; omega_c] of the frame
+        h = np.array([[2.0 * ex * iz, 2.0 * ey * iz, -2.0 * iz * (ex * X + ey * Y)],
+                      [-2.0 * (ex * X * Y + ey * (1.0 + Y * Y)), 2.0 * (ex * (1.0 + X * X) + ey * X * Y),
+                       -2.0 * (ex * Y - ey * X)]])
+        rows = (h @ R_c.T).reshape(6) @ frame.J_cam
         sigma = ex * ex + ey * ey
-        return TaskValue(self.name, sigma, np.array([sigma]), J, np.array([[gx, gy]]), np.array([ex, ey]), np.zeros(1))
+        return task_value(self.name, sigma, np.array([sigma]), rows[None], model.n_controlled, np.array([ex, ey]),
+                          np.zeros(1))

@@ -1,4 +1,4 @@
-"""Gripper orientation task with the quaternion error, eqs. (22)-(25), corrected (MATH.md S.2.2)."""
+"""Gripper orientation task with the quaternion error, eqs. (22)-(25), corrected (docs/math.md S.2.2)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from uamtool.control.tasks.base import TaskValue, task_frame
+from uamtool.control.tasks.base import TaskValue, task_frame, task_value
 from uamtool.geometry import Array, matrix_to_quat
 from uamtool.model import UamModel, UamState
 
@@ -46,38 +46,13 @@ def orientation_error(model: UamModel, state: UamState, q_target: Array,
     """
     frame = task_frame(model, state)
     R_e = frame.R_world_ee if T_world_ee is None else np.asarray(T_world_ee, dtype=float)[0:3, 0:3]
-    we, xe, ye, ze = quat_wxyz(R_e.tolist())
-    wd, xd, yd, zd = q_target.tolist()
+    we, xe, ye, ze = matrix_to_quat(R_e).tolist()
+    wd, xd, yd, zd = np.asarray(q_target, dtype=float).tolist()
     # e_o = eta_e eps* - eta* eps_e - eps* x eps_e
     e_o = np.array([we * xd - wd * xe - (yd * ze - zd * ye),
                     we * yd - wd * ye - (zd * xe - xd * ze),
                     we * zd - wd * ze - (xd * ye - yd * xe)])
     return OrientationError(e_o, we * wd + xe * xd + ye * yd + ze * zd, frame.J_qO)
-
-
-def quat_wxyz(R: list[list[float]]) -> tuple[float, float, float, float]:
-    """Unit scalar-first quaternion (w >= 0) of a rotation matrix given as nested lists (Shepperd).
-
-    The same as :func:`uamtool.geometry.matrix_to_quat`, on floats (the control step's hot path).
-    """
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
-    tr = r00 + r11 + r22
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        q = (0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s)
-    elif r00 > r11 and r00 > r22:
-        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
-        q = ((r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s)
-    elif r11 > r22:
-        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
-        q = ((r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s)
-    else:
-        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
-        q = ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s)
-    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    if q[0] < 0.0:
-        n = -n
-    return q[0] / n, q[1] / n, q[2] / n, q[3] / n
 
 
 class GripperOrientation:
@@ -90,7 +65,7 @@ class GripperOrientation:
     * ``J_o = -delta_eta e_o^T [O_3, e_z, J_qO]`` (1, n),
     * ``Jbar_o = -delta_eta e_o^T [e_x e_y]`` (1, 2).
 
-    Erratum (MATH.md S.2.2, S.7 item 3): the paper's eqs. (24)-(25), ``2 e_o^T [...]``, equal the
+    Erratum (docs/math.md S.2.2, S.7 item 3): the paper's eqs. (24)-(25), ``2 e_o^T [...]``, equal the
     true Jacobian times ``-2/delta_eta`` (wrong sign, factor 2, missing delta_eta); used
     literally they diverge whenever ``delta_eta > 0``. Double cover: ``sigma_o`` and ``J_o``
     contain only ``e_o^T e_o`` and ``delta_eta e_o``, both invariant under
@@ -114,11 +89,8 @@ class GripperOrientation:
             The :class:`TaskValue` (mu = 1); ``error`` is ``e_o`` with ``delta_eta >= 0``.
         """
         err = orientation_error(model, state, self.q_target, T_world_ee)
-        g_w = err.e_o * -err.delta_eta  # d sigma / d omega_e
-        gx, gy, gz = g_w.tolist()
-        J = np.zeros((1, 4 + err.J_qO.shape[1]))
-        J[0, 3] = gz
-        J[0, 4:] = g_w @ err.J_qO
+        # sigma_dot = -delta_eta e_o^T omega_e: the gradient times [omega_e] of the frame
+        rows = (-err.delta_eta * err.e_o) @ task_frame(model, state).J_ee[3:6]
         sigma = float(err.e_o @ err.e_o)
         e = -err.e_o if err.delta_eta < 0.0 else err.e_o
-        return TaskValue(self.name, sigma, np.array([sigma]), J, np.array([[gx, gy]]), e, np.zeros(1))
+        return task_value(self.name, sigma, np.array([sigma]), rows[None], model.n_controlled, e, np.zeros(1))

@@ -1,11 +1,11 @@
-"""Gripper position task, eqs. (18)-(21) of the paper, corrected as in MATH.md S.2.1."""
+"""Gripper position task, eqs. (18)-(21) of the paper, corrected as in docs/math.md S.2.1."""
 
 from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from uamtool.control.tasks.base import TaskValue, task_frame
+from uamtool.control.tasks.base import TaskFrame, TaskValue, task_frame, task_value
 from uamtool.geometry import Array
 from uamtool.model import UamModel, UamState
 
@@ -21,9 +21,9 @@ class GripperPosition:
 
     * ``J_p = -2 e_p^T [I_3, -S(r_e) e_z, J_qP]`` (1, n),
     * ``Jbar_p = 2 e_p^T S(r_e) [e_x e_y]`` (1, 2),
-    * ``dsigma_dt = 2 e_p . o_e*_dot`` for a moving target (MATH.md S.3.8).
+    * ``dsigma_dt = 2 e_p . o_e*_dot`` for a moving target (docs/math.md S.3.8).
 
-    Erratum (MATH.md S.2.1, S.7 item 2): the paper's eq. (19) prints the ``o_b_dot`` and
+    Erratum (docs/math.md S.2.1, S.7 item 2): the paper's eq. (19) prints the ``o_b_dot`` and
     ``q_dot`` blocks with the wrong sign (ratio -1 to the truth); its omega_z column and
     eq. (21) are right. Used literally, (19) makes the position error diverge.
 
@@ -51,28 +51,17 @@ class GripperPosition:
         Returns:
             The :class:`TaskValue` (mu = 1); ``error`` is ``e_p`` (m).
         """
-        e, r_e, J_qP = position_error(model, state, self.target, T_world_ee)
-        ex, ey, ez = e.tolist()
-        rx, ry, rz = r_e.tolist()
-        # d sigma / d omega = 2 e^T S(r_e) = 2 (e x r_e)^T
-        gx, gy, gz = 2.0 * (ey * rz - ez * ry), 2.0 * (ez * rx - ex * rz), 2.0 * (ex * ry - ey * rx)
-        nu = J_qP.shape[1]
-        J = np.empty((1, 4 + nu))
-        J[0, 0:3] = e
-        J[0, 3] = -0.5 * gz
-        J[0, 4:] = e @ J_qP
-        J *= -2.0
+        frame = task_frame(model, state)
+        e = position_error(frame, state, self.target, T_world_ee)
+        sigma = float(e @ e)
+        # sigma_dot = -2 e_p^T o_e_dot (+ 2 e_p^T o_e*_dot): the gradient times [o_e_dot] of the frame
+        rows = (-2.0 * e) @ frame.J_ee[0:3]
         ff = 0.0 if self.target_velocity is None else 2.0 * float(e @ self.target_velocity)
-        sigma = ex * ex + ey * ey + ez * ez
-        return TaskValue(self.name, sigma, np.array([sigma]), J, np.array([[gx, gy]]), e, np.array([ff]))
+        return task_value(self.name, sigma, np.array([sigma]), rows[None], model.n_controlled, e, np.array([ff]))
 
 
-def position_error(model: UamModel, state: UamState, target: Array,
-                   T_world_ee: ArrayLike | None) -> tuple[Array, Array, Array]:
-    """``(e_p, r_e, J_qP)``: the error (3,), ``R_b o_e^b`` (3,) and ``R_b J_P^b`` (3, nu)."""
-    frame = task_frame(model, state)
+def position_error(frame: TaskFrame, state: UamState, target: Array, T_world_ee: ArrayLike | None) -> Array:
+    """``e_p = o_e* - o_e`` (3,) with the measured ``o_e`` if ``T_world_ee`` is given (m)."""
     if T_world_ee is None:
-        e = target - state.position - frame.r_e
-    else:
-        e = target - np.asarray(T_world_ee, dtype=float)[0:3, 3]
-    return e, frame.r_e, frame.J_qP
+        return target - state.position - frame.r_e
+    return target - np.asarray(T_world_ee, dtype=float)[0:3, 3]

@@ -1,11 +1,11 @@
-"""3-D (vector) gripper orientation task, MATH.md S.2.6 (not in the paper)."""
+"""3-D (vector) gripper orientation task, docs/math.md S.2.6 (not in the paper)."""
 
 from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from uamtool.control.tasks.base import TaskValue
+from uamtool.control.tasks.base import TaskValue, task_frame, task_value
 from uamtool.control.tasks.gripper_orientation import orientation_error
 from uamtool.geometry import matrix_to_quat, skew
 from uamtool.model import UamModel, UamState
@@ -16,7 +16,7 @@ __all__ = ["GripperOrientationVector"]
 class GripperOrientationVector:
     r"""Vector orientation task ``sigma = e_o`` (3 rows, hemisphere-fixed: ``delta_eta >= 0``).
 
-    With ``M = -1/2 (delta_eta I_3 + S(e_o))`` (MATH.md S.2.2/S.2.6),
+    With ``M = -1/2 (delta_eta I_3 + S(e_o))`` (docs/math.md S.2.2/S.2.6),
     ``J = [O_3, M e_z, M J_qO]`` (3, n) and ``Jbar = M [e_x e_y]`` (3, 2). Drive it with the
     rate ``-(lambda/2) e_o``. The flip rule "if delta_eta < 0 then (e_o, delta_eta) <-
     (-e_o, -delta_eta)" picks the shortest rotation; M flips with it, so the rate stays exact.
@@ -38,8 +38,5 @@ class GripperOrientationVector:
         M = skew(e)
         M *= -0.5
         M[0, 0] = M[1, 1] = M[2, 2] = -0.5 * d
-        n = 4 + err.J_qO.shape[1]
-        J = np.zeros((3, n))
-        J[:, 3] = M[:, 2]
-        J[:, 4:] = M @ err.J_qO
-        return TaskValue(self.name, float(e @ e), e.copy(), J, M[:, 0:2].copy(), e, np.zeros(3))
+        rows = M @ task_frame(model, state).J_ee[3:6]  # e_o_dot = M omega_e
+        return task_value(self.name, float(e @ e), e.copy(), rows, model.n_controlled, e, np.zeros(3))

@@ -1,13 +1,12 @@
-"""3-D (vector) gripper position task, MATH.md S.2.6 (not in the paper)."""
+"""3-D (vector) gripper position task, docs/math.md S.2.6 (not in the paper)."""
 
 from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from uamtool.control.tasks.base import TaskValue
+from uamtool.control.tasks.base import TaskValue, task_frame, task_value
 from uamtool.control.tasks.gripper_position import position_error
-from uamtool.geometry import skew
 from uamtool.model import UamModel, UamState
 
 __all__ = ["GripperPositionVector"]
@@ -21,7 +20,7 @@ class GripperPositionVector:
     ``dsigma_dt = o_e*_dot``. Drive it with the rate ``-(lambda/2) e_p`` so that ``||e_p||``
     has the time constant of the scalar task ``sigma_dot = -lambda sigma`` of eq. (7). It has no
     direction singularity at ``e_p = 0`` and fixes the tangential freedom of the scalar task
-    (MATH.md S.3.4-S.3.5). Verified in MATH.md S.2.7 to 2e-10.
+    (docs/math.md S.3.4-S.3.5). Verified in docs/math.md S.2.7 to 2e-10.
 
     Args:
         target: (3,) ``o_e*`` in the world (m).
@@ -36,12 +35,8 @@ class GripperPositionVector:
 
     def evaluate(self, model: UamModel, state: UamState, T_world_ee: ArrayLike | None = None) -> TaskValue:
         """Evaluate; ``T_world_ee`` is an optional measured gripper pose (see GripperPosition)."""
-        e, r_e, J_qP = position_error(model, state, self.target, T_world_ee)
-        S = skew(r_e)
-        n = 4 + J_qP.shape[1]
-        J = np.empty((3, n))
-        J[:, 0:3] = -np.eye(3)
-        J[:, 3] = S[:, 2]
-        J[:, 4:] = -J_qP
+        frame = task_frame(model, state)
+        e = position_error(frame, state, self.target, T_world_ee)
+        rows = -frame.J_ee[0:3]  # e_p_dot = -o_e_dot + o_e*_dot
         ff = np.zeros(3) if self.target_velocity is None else self.target_velocity.copy()
-        return TaskValue(self.name, float(e @ e), e.copy(), J, S[:, 0:2].copy(), e, ff)
+        return task_value(self.name, float(e @ e), e.copy(), rows, model.n_controlled, e, ff)
