@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.writer import Writer
+from rosbags.typesys import Stores, get_typestore
 from synth import T0_NS
 from typer.testing import CliRunner
 
@@ -201,9 +203,6 @@ def test_a_frame_without_a_pose_sample_is_dropped_not_fatal(tmp_path: Path) -> N
 
 
 def test_ros1_messages_in_mcap_are_rejected_with_a_hint(tmp_path: Path) -> None:
-    from mcap.writer import Writer
-    from rosbags.typesys import Stores, get_typestore
-
     ts1 = get_typestore(Stores.ROS1_NOETIC)
     p = tmp_path / "ros1.mcap"
     with open(p, "wb") as f:

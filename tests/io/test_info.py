@@ -4,6 +4,7 @@ published contents (../shared/datasets/external/PROVENANCE.md §4) and against s
 from __future__ import annotations
 
 import json
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -11,7 +12,7 @@ from synth import T0_NS, Written
 from typer.testing import CliRunner
 
 from uamtool.cli.app import app
-from uamtool.io.logs import McapRecorder, topics
+from uamtool.io.logs import McapRecorder, topic_map_from_dict, topics
 from uamtool.io.logs.info import log_info
 
 
@@ -93,9 +94,7 @@ def test_uamtool_recording_has_no_problems_and_its_default_topic_map(recording: 
         assert counts[topic][1] == len(times)
     imu = next(t for t in doc["topics"] if t["topic"] == topics.IMU)
     assert imu["rate_mean"] == pytest.approx(200.0, rel=1e-6) and imu["latency_median"] == pytest.approx(0.002)
-    import tomllib
 
-    from uamtool.io.logs import topic_map_from_dict
     tm = topic_map_from_dict(tomllib.loads(doc["proposed_topic_map"]))
     assert (tm.camera.image, tm.camera.info, tm.imu, tm.base_pose.topic, tm.joints) == (
         topics.IMAGE, topics.CAMERA_INFO, topics.IMU, topics.MOCAP_BASE, topics.JOINT_STATES)

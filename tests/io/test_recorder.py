@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import json
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
-from synth import T0_NS, K, T_world_body, Written, joints, omega_body
+from synth import T0_NS, K, T_world_body, Written, joints, omega_body, write_synthetic
 
+from uamtool.geometry import quat_to_matrix
 from uamtool.io.logs import McapRecorder, topics
 
 
@@ -49,7 +53,6 @@ def test_anyreader_decodes_images_poses_joints_commands_and_json_exactly(recordi
                 T = T_world_body(t)
                 np.testing.assert_allclose([m.pose.position.x, m.pose.position.y, m.pose.position.z], T[:3, 3],
                                            rtol=0, atol=0)
-                from uamtool.geometry import quat_to_matrix
                 q = m.pose.orientation
                 np.testing.assert_allclose(quat_to_matrix([q.w, q.x, q.y, q.z]), T[:3, :3], atol=1e-15)
             elif c.topic == topics.JOINT_STATES:
@@ -61,16 +64,12 @@ def test_anyreader_decodes_images_poses_joints_commands_and_json_exactly(recordi
                 assert m.layout.dim[0].label == "vx,vy,vz,wz,dq1,dq2,dq3,dq4,dq5,dq6"
                 np.testing.assert_array_equal(m.data[:4], [0.01 * k, -0.01 * k, 0.001 * k, 0.1])
             elif c.topic == topics.CONTROL_STATE:
-                import json
                 assert json.loads(m.data)["k"] == seen[c.topic]
             seen[c.topic] += 1
     assert seen[topics.IMAGE] == 50 and seen[topics.CMD] == 50
 
 
 def test_mcap_library_reads_the_same_messages_and_values(recording: tuple[Path, Written]) -> None:
-    from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
-
     path, w = recording
     counts: Counter[str] = Counter()
     with open(path, "rb") as f:
@@ -118,8 +117,6 @@ def test_times_must_be_integer_nanoseconds(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("compression", ["lz4", "none"])
 def test_other_chunk_compressions_read_back(tmp_path: Path, compression: str) -> None:
-    from synth import write_synthetic
-
     p = tmp_path / "r.mcap"
     w = write_synthetic(p, 0.4, width=32, height=24, compression=compression)
     with AnyReader([p]) as r:

@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import stat
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from uamtool.geometry import make_transform, rpy_to_matrix
+from uamtool.geometry import make_transform, matrix_to_quat, rpy_to_matrix
 from uamtool.io.rundir import REQUIRED_COLUMNS, RunWriter, write_group_manifest
 
 
@@ -46,7 +48,6 @@ def test_complete_run_writes_every_file_and_status_last(tmp_path: Path) -> None:
     tum = np.loadtxt(run_dir / "poses" / "estimate.tum", comments="#")
     assert tum.shape == (5, 8)
     np.testing.assert_allclose(tum[0, 1:4], [1.0, 2.0, 3.0])
-    from uamtool.geometry import matrix_to_quat
     q = matrix_to_quat(T[:3, :3])  # wxyz; TUM is x y z w
     np.testing.assert_allclose(tum[0, 4:8], [q[1], q[2], q[3], q[0]], atol=1e-9)
     assert not list(run_dir.rglob("*.part"))
@@ -95,9 +96,6 @@ def test_group_manifest_lists_each_stack_with_its_status(tmp_path: Path) -> None
 
 
 def test_outputs_get_the_umask_mode_not_mkstemps_0600(tmp_path: Path) -> None:
-    import os
-    import stat
-
     with RunWriter(tmp_path / "run", kind="replay") as run:
         run.recorder().imu(0, [0.0, 0.0, 0.0])
     mask = os.umask(0)

@@ -14,8 +14,7 @@ import pytest
 from typer.testing import CliRunner
 
 from uamtool.cli.app import app
-from uamtool.io.logs import open_log
-from uamtool.io.logs import SIMULATOR_ASSOCIATION
+from uamtool.io.logs import SIMULATOR_ASSOCIATION, open_log
 
 
 @pytest.fixture(scope="module")

@@ -1,7 +1,7 @@
 """open_log / LogSource.frames: association of each camera frame with pose, IMU, joints, commands.
 
 The expected values are computed independently of uamtool.io.logs.association: scipy's Slerp for
-rotations, numpy.interp for positions and joints, the analytic gyro of tests/logs/synth.py.
+rotations, numpy.interp for positions and joints, the analytic gyro of tests/io/synth.py.
 """
 
 from __future__ import annotations
@@ -13,8 +13,21 @@ import pytest
 from scipy.spatial.transform import Rotation, Slerp
 from synth import T0_NS, T_world_body, Written, joints, omega_body, write_synthetic
 
-from uamtool.io.logs import LogFrame, convert_log, open_log, propose_topic_map, topics
-from uamtool.io.logs import open_reader
+from uamtool.errors import LogError
+from uamtool.io.logs import (
+    SIMULATOR_ASSOCIATION,
+    CameraInfo,
+    LogFrame,
+    McapRecorder,
+    convert_log,
+    open_log,
+    open_reader,
+    propose_topic_map,
+    ros_typestore,
+    topic_map_from_dict,
+    topics,
+)
+from uamtool.pipeline import FrameInputs
 
 
 def _frames(path: Path, **kw) -> tuple[list[LogFrame], object]:
@@ -133,8 +146,6 @@ def test_start_end_select_frames_and_t_max_diff_drops_with_a_reason(tmp_path: Pa
 
 
 def test_nan_imu_samples_are_skipped_and_counted_not_propagated(tmp_path: Path) -> None:
-    from uamtool.io.logs import McapRecorder
-
     p = tmp_path / "nan.mcap"
     with McapRecorder(p) as rec:
         for i in range(40):
@@ -156,7 +167,6 @@ def test_nan_imu_samples_are_skipped_and_counted_not_propagated(tmp_path: Path) 
                                       "bayer_gbrg8", "bayer_grbg8"])
 def test_image_encodings_decode_to_opencv_layout(tmp_path: Path, encoding: str) -> None:
     """Colour comes out BGR; Bayer mosaics of a flat colour demosaic to that colour; padded rows are handled."""
-    from uamtool.io.logs import McapRecorder, ros_typestore
 
     ts = ros_typestore()
     H, W, pad = 8, 10, 6
@@ -233,8 +243,6 @@ def test_raspberry_pi_bag_decodes_its_compressed_frame_and_camera_info(external:
 def test_rosbags_rs_bag_values_decode_as_published(external: Path) -> None:
     """rosbags_rs test bags (PROVENANCE §4c): the known CameraInfo, IMU and JointState values. Their 640x480 rgb8
     Image holds only 30 bytes of data: decoding it is a one-line LogError naming the topic and time."""
-    from uamtool.errors import LogError
-    from uamtool.io.logs import CameraInfo, topic_map_from_dict
 
     for bag in ("test_bag_mcap", "test_bag_sqlite3"):
         tm = topic_map_from_dict({"camera": {"image": "/test/sensor_msgs/image", "info": "/test/sensor_msgs/camera_info"},
@@ -260,8 +268,6 @@ def test_rosbags_rs_bag_values_decode_as_published(external: Path) -> None:
 
 
 def test_frames_convert_to_the_shared_pipeline_inputs(recording: tuple[Path, Written]) -> None:
-    from uamtool.pipeline import FrameInputs
-
     path, _ = recording
     with open_log(path) as src:
         f = next(iter(src.frames()))
@@ -277,8 +283,6 @@ def test_simulator_association_uses_the_last_pose_received_and_the_gyro_mean_sin
         tmp_path: Path) -> None:
     """Mocap arrives 15 ms after it is sampled: at a frame the simulator's pipeline has the sample taken 20 ms
     before (the last received), while the gyro mean covers the samples *taken* since the previous frame."""
-    from uamtool.io.logs import McapRecorder
-    from uamtool.io.logs import SIMULATOR_ASSOCIATION
 
     p = tmp_path / "sim.mcap"
     with McapRecorder(p) as rec:

@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from uamtool.errors import ConfigError
+from uamtool.errors import ConfigError, LogError
 from uamtool.geometry import rpy_to_matrix
-from uamtool.io.logs import load_topic_map, propose_topic_map, topic_map_from_dict
+from uamtool.io.logs import McapRecorder, load_topic_map, open_log, propose_topic_map, topic_map_from_dict
 
 FULL = """
 [camera]
@@ -91,9 +91,6 @@ def test_missing_topic_map_file(tmp_path: Path) -> None:
 
 
 def test_tf_topic_without_frames_is_rejected_when_opening(tmp_path: Path) -> None:
-    from uamtool.errors import LogError
-    from uamtool.io.logs import McapRecorder, open_log
-
     p = tmp_path / "tf.mcap"
     with McapRecorder(p) as rec:
         rec.camera_info(1, np.eye(3), width=2, height=2)

@@ -1,6 +1,6 @@
 """Calibration views from a recorded log: the driver behind ``uamtool calib extrinsics LOG``.
 
-The log is read once with :func:`uamtool.replay.open_log` (rosbags ``AnyReader``: ROS 1 ``.bag``,
+The log is read once with :func:`uamtool.io.logs.open_log` (rosbags ``AnyReader``: ROS 1 ``.bag``,
 ROS 2 bag folders, bare ``.mcap``/``.db3``), so the camera frames come with the mocap body pose
 ``T_world_body`` interpolated to the frame time exactly as in replay. In each frame the target is
 found by the core (:mod:`uamtool.vision`): a chessboard/ChArUco pattern (``solvePnP`` with the
@@ -90,7 +90,7 @@ def collect_views(path: str | Path, topic_map: Any = None, *, target: Calibratio
 
     Args:
         path: the log.
-        topic_map: a :class:`~uamtool.replay.TopicMap`, a TOML path, or None to propose one.
+        topic_map: a :class:`~uamtool.io.logs.TopicMap`, a TOML path, or None to propose one.
             It must name ``[base_pose]`` (mocap body pose); ``[groundtruth] target`` when mocap
             tracks the target.
         target: a calibration pattern or a marker layout.

@@ -1,7 +1,7 @@
 """Direct CDR (ROS 2, little endian, XCDR1) encoders for the messages the recorder writes at high rate.
 
 Building rosbags message objects and serialising them costs ~30 µs per small message; these
-encoders write the same bytes in a few µs (tests/logs/test_cdr.py checks them byte for byte
+encoders write the same bytes in a few µs (tests/io/test_cdr.py checks them byte for byte
 against ``rosbags``' ``serialize_cdr``). Alignment is relative to the byte after the 4-byte
 encapsulation header, as CDR requires.
 """

@@ -1,0 +1,66 @@
+"""The package's layers (docs/design.md "Layers"), read from the import statements of every module.
+
+``io`` owns the on-disk formats and sits on the core and the pipeline contract; the core imports
+neither ``io`` nor a driver; the drivers ``sim`` and ``replay`` are siblings; nothing imports a
+private name from another package.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[2] / "uamtool"
+CORE = {"geometry", "errors", "model", "vision", "control", "metrics", "pipeline"}
+ABOVE_IO = {"sim", "replay", "batch", "cli", "report", "viz"}
+
+
+def _imports() -> list[tuple[str, str, str]]:
+    """``(importing module, imported module, imported name)`` for every uamtool import, local ones too."""
+    out = []
+    for f in sorted(PACKAGE.rglob("*.py")):
+        mod = ".".join(f.relative_to(PACKAGE.parent).with_suffix("").parts).removesuffix(".__init__")
+        for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "uamtool":
+                out += [(mod, node.module, a.name) for a in node.names]
+            elif isinstance(node, ast.Import):
+                out += [(mod, a.name, "") for a in node.names if a.name.split(".")[0] == "uamtool"]
+    return out
+
+
+def _package(module: str) -> str:
+    """``uamtool.io.logs.reader`` → ``io``; ``uamtool`` itself → ``""``."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else ""
+
+
+IMPORTS = _imports()
+
+
+def test_the_scan_sees_the_package() -> None:
+    assert ("uamtool.io.logs.emission", "uamtool.io.logs.association", "Associator") in IMPORTS
+    assert ("uamtool.replay.run", "uamtool.io.rundir", "RunSink") in IMPORTS
+
+
+def test_io_sits_on_the_core_and_imports_no_driver_or_output() -> None:
+    bad = [(m, i) for m, i, _ in IMPORTS if _package(m) == "io" and _package(i) not in CORE | {"io", ""}]
+    assert not bad, bad
+
+
+@pytest.mark.parametrize("layer", sorted(CORE))
+def test_the_core_imports_neither_io_nor_what_sits_above_it(layer: str) -> None:
+    bad = [(m, i) for m, i, _ in IMPORTS if _package(m) == layer and _package(i) in ABOVE_IO | {"io"}]
+    assert not bad, bad
+
+
+def test_sim_and_replay_are_siblings() -> None:
+    bad = [(m, i) for m, i, _ in IMPORTS if {_package(m), _package(i)} == {"sim", "replay"}]
+    assert not bad, bad
+
+
+def test_no_module_imports_another_packages_private_names() -> None:
+    bad = [(m, i, n) for m, i, n in IMPORTS
+           if n.startswith("_") and not n.startswith("__") and _package(i) and _package(i) != _package(m)]
+    assert not bad, bad
