@@ -30,9 +30,11 @@ its own source file changes.
 
 from __future__ import annotations
 
+import ctypes
 import functools
 import math
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -427,14 +429,15 @@ def _on_control(ctx: Array) -> None:
 
 
 @functools.cache
-def _callback():  # noqa: ANN202 - a numba CFunc
-    """The ``mjcb_control`` callback (compiled on first use, then loaded from numba's cache)."""
+def _callback() -> ctypes._CFuncPtr:
+    """The ``mjcb_control`` callback as the ctypes function pointer ``mujoco.set_mjcb_control`` takes
+    (compiled on first use, then loaded from numba's cache)."""
 
     @cfunc(types.void(types.voidptr, types.voidptr), cache=True)
     def on_control(m, d):  # noqa: ANN001, ANN202 - MuJoCo's mjfGeneric(const mjModel*, mjData*)
         _on_control(carray(_pointer(_context_address()), C_SIZE, np.int64))
 
-    return on_control
+    return on_control.ctypes
 
 
 class PhysicsLoop:
@@ -447,7 +450,7 @@ class PhysicsLoop:
     stages (kinematics, centres of mass, sensors of those stages at the current state) and before
     the actuation (with the model's ``implicitfast`` integrator, once per step). It finds the arrays
     through their public numpy views (``d.qpos``, ``d.ctrl``, ...: their ``.ctypes.data``
-    addresses), which live as long as ``d``.
+    addresses), which live as long as ``d``, and through this loop's own buffers.
 
     Args:
         m, d: the model and its data (rotor thrust actuators first in ``ctrl``).
@@ -466,29 +469,61 @@ class PhysicsLoop:
         self._context = np.zeros(C_SIZE, dtype=np.int64)
         self._context[C_QPOS:C_CONSTS + 1] = [a.ctypes.data for a in self._arrays]
         self._context[C_NQ:C_EVERY + 1] = (m.nq, m.nv, m.nsensordata, flight.n_rotors, base_id, velocity_loop_every)
+        self._row = m.nq + m.nv + m.nsensordata
+        self._reserve(16)
 
-    def run(self, step: int, nsteps: int, snap_at: Array, snaps: Array) -> tuple[int, int]:
-        """Physics steps ``step .. step + nsteps - 1``; the rows ``[qpos, qvel, sensordata]`` of
-        ``snaps`` listed in ``snap_at`` (step offsets, increasing, int64) are taken when the
-        callback runs in those steps.
+    def _reserve(self, n: int) -> None:
+        """Snapshot buffers for ``n`` rows (the callback writes into them: their addresses go into the context)."""
+        self._snap_at = np.zeros(n, dtype=np.int64)
+        self._snaps = np.zeros((n, self._row))
+        self._context[C_SNAP_AT], self._context[C_SNAPS] = self._snap_at.ctypes.data, self._snaps.ctypes.data
+
+    def run(self, step: int, nsteps: int, snap_at: Sequence[int]) -> tuple[Array, int]:
+        """Physics steps ``step .. step + nsteps - 1`` and the snapshots ``[qpos, qvel, sensordata]``
+        before the steps at the offsets ``snap_at`` (increasing, within ``0..nsteps``; ``nsteps`` =
+        after the last).
+
+        A snapshot before a step is taken when the callback runs in it, so its ``sensordata``
+        holds the position- and velocity-stage sensors (the gyro) of the current state and the
+        acceleration-stage ones (the accelerometer) of the previous step; a snapshot at ``nsteps``
+        holds ``sensordata`` as the last step left it.
 
         Returns:
-            ``(taken, saturated)``: how many snapshots were taken (the rest are due after the
-            last step) and in how many steps the mixer saturated.
+            ``(snapshots, saturated)``: one row per offset, and in how many steps the mixer saturated.
         """
+        n = len(snap_at)
+        if n > len(self._snap_at):
+            self._reserve(2 * n)
+        offsets = self._snap_at[:n]
+        offsets[:] = snap_at
+        if not _offsets_increase_within(offsets, nsteps):
+            raise ValueError(f"snapshot offsets must increase within 0..{nsteps}, got {offsets.tolist()}")
         with _CONTEXT_LOCK:
             ctx = _CONTEXT
             ctx[:] = self._context
-            ctx[C_SNAP_AT], ctx[C_SNAPS], ctx[C_NSNAP] = snap_at.ctypes.data, snaps.ctypes.data, len(snap_at)
-            ctx[C_NSTEPS], ctx[C_STEP] = nsteps, step
+            ctx[C_NSNAP], ctx[C_NSTEPS], ctx[C_STEP] = n, nsteps, step
             if nsteps > 0:
                 previous = mujoco.get_mjcb_control()
-                mujoco.set_mjcb_control(_callback().ctypes)
+                mujoco.set_mjcb_control(_callback())
                 try:
                     mujoco.mj_step(self.m, self.d, nstep=nsteps)
                 finally:
                     mujoco.set_mjcb_control(previous)
-            done, taken, saturated = int(ctx[C_K]), int(ctx[C_NEXT_SNAP]), int(ctx[C_SATURATED_STEPS])
+            done, taken, saturated = ctx[C_K], ctx[C_NEXT_SNAP], ctx[C_SATURATED_STEPS]
         if done != nsteps:
             raise RuntimeError(f"the control callback ran {done} times in {nsteps} physics steps")
-        return taken, saturated
+        snaps = self._snaps[:n].copy()
+        if taken < n:  # after the last step
+            d, nq, nv = self.d, self.m.nq, self.m.nv
+            snaps[taken:, :nq], snaps[taken:, nq:nq + nv], snaps[taken:, nq + nv:] = d.qpos, d.qvel, d.sensordata
+        return snaps, int(saturated)
+
+
+@njit(cache=True)
+def _offsets_increase_within(offsets: Array, nsteps: int) -> bool:
+    last = 0
+    for k in offsets:
+        if k < last or k > nsteps:
+            return False
+        last = k
+    return True

@@ -14,6 +14,7 @@ in one ``mj_step(m, d, nstep=n)`` call and returns the state snapshots the senso
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import mujoco
 import numpy as np
@@ -114,7 +115,7 @@ class Plant:
 
     def step(self) -> None:
         """One physics step (:meth:`advance` of one step without snapshots)."""
-        self.advance(1, _NO_SNAPSHOTS)
+        self.advance(1, ())
 
     def sync_kinematics(self) -> None:
         """Positions and orientations of bodies, geoms, sites and cameras at the current qpos.
@@ -125,27 +126,14 @@ class Plant:
         mujoco.mj_kinematics(self.m, self.d)
         mujoco.mj_camlight(self.m, self.d)
 
-    def advance(self, nsteps: int, snap_at: Array) -> Array:
+    def advance(self, nsteps: int, snap_at: Sequence[int]) -> Array:
         """``nsteps`` physics steps with the flight loops; returns the snapshots ``[qpos, qvel,
-        sensordata]`` taken before the steps at the offsets ``snap_at`` (increasing int64,
-        ``nsteps`` = after the last).
-
-        A snapshot before a step is taken when the control callback runs in it, so its
-        ``sensordata`` holds the position- and velocity-stage sensors (the gyro) of the current
-        state and the acceleration-stage ones (the accelerometer) of the previous step; a snapshot
-        at ``nsteps`` holds ``sensordata`` as the last step left it.
+        sensordata]`` taken before the steps at the offsets ``snap_at`` (increasing, ``nsteps`` =
+        after the last; what the gyro and accelerometer columns hold: :meth:`PhysicsLoop.run`).
         """
-        snap_at = np.ascontiguousarray(snap_at, dtype=np.int64)
-        if len(snap_at) and (snap_at[0] < 0 or snap_at[-1] > nsteps or np.any(snap_at[1:] < snap_at[:-1])):
-            raise ValueError(f"snapshot offsets must increase within 0..{nsteps}, got {snap_at.tolist()}")
-        d = self.d
-        nq, nv = self.m.nq, self.m.nv
-        snaps = np.empty((len(snap_at), nq + nv + self.m.nsensordata))
-        taken, saturated = self._loop.run(self._steps, nsteps, snap_at, snaps)
+        snaps, saturated = self._loop.run(self._steps, nsteps, snap_at)
         self._steps += nsteps
         self.saturated_steps += saturated
-        for i in range(taken, len(snap_at)):  # after the last step
-            snaps[i, :nq], snaps[i, nq:nq + nv], snaps[i, nq + nv:] = d.qpos, d.qvel, d.sensordata
         return snaps
 
     @property
@@ -157,5 +145,3 @@ class Plant:
         R = quat_to_matrix(self.d.qpos[3:7])
         return math.atan2(R[1, 0], R[0, 0])
 
-
-_NO_SNAPSHOTS = np.zeros(0, dtype=np.int64)

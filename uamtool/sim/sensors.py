@@ -10,8 +10,6 @@ import collections
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
-import numpy as np
-
 __all__ = ["DelayedSensor", "SensorConfig", "SensorSpec"]
 
 T = TypeVar("T")
@@ -71,7 +69,3 @@ class DelayedSensor(Generic[T]):
         while self.queue and self.queue[0][0] + self.spec.latency <= t + 1e-9:
             self.current = self.queue.popleft()
         return self.current
-
-
-def noisy(rng: np.random.Generator, value: np.ndarray, std: float) -> np.ndarray:
-    return value + rng.normal(0.0, std, size=value.shape) if std > 0 else value.copy()

@@ -20,15 +20,19 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
+import cv2
+import mujoco
 import numpy as np
 
 from uamtool.geometry import Array, invert, make_transform, quat_to_matrix
 from uamtool.model import UamModel
-from uamtool.pipeline import FrameInputs, Pipeline, StepResult
+from uamtool.pipeline import FrameInputs, StepResult, build_pipeline
 from uamtool.sim.plant import GroundTruth, Plant
 from uamtool.sim.scenario import InitialConditions, Scenario
 from uamtool.sim.sensors import DelayedSensor
 from uamtool.sim.world import build_world
+from uamtool.vision import MarkerDetections
+from uamtool.vision.synthetic import project_marker_corners
 
 __all__ = ["FrameRecord", "SimSink", "Simulation", "SimulationSummary", "Vision"]
 
@@ -84,9 +88,8 @@ class Simulation:
     """
 
     def __init__(self, scenario: Scenario, stack: str = "1", vision: Vision = "rendered", seed: int = 0) -> None:
-        from uamtool.control import Controller
         from uamtool.errors import ConfigError
-        from uamtool.vision import ObjectModel, ObjectPoseEstimator, PinholeCamera
+        from uamtool.vision import ObjectModel, PinholeCamera
 
         if stack not in scenario.stacks:
             raise ConfigError(f"{scenario.source}: stack {stack!r} is not defined (stacks: {', '.join(scenario.stacks)})")
@@ -106,9 +109,8 @@ class Simulation:
         self.plant.reset(self.ic.state)
         self.camera = PinholeCamera.from_description(desc.camera)
         self.object_model = ObjectModel.from_description(desc.objects[scenario.object])
-        self.estimator = ObjectPoseEstimator(self.camera, self.object_model)
-        self.controller = Controller(self.model, scenario.controller_config(stack))
-        self.pipeline = Pipeline(self.model, self.estimator, self.controller)
+        self.pipeline = build_pipeline(self.model, self.object_model, scenario.controller_config(stack), self.camera)
+        self.estimator, self.controller = self.pipeline.estimator, self.pipeline.controller
         self.rng = np.random.default_rng(seed)
         s = scenario.sensors
         self.imu: DelayedSensor[tuple[Array, Array]] = DelayedSensor(s.imu)
@@ -194,8 +196,6 @@ class Simulation:
                     sink.sensor("joints", tk, (qk, xk[nq:][arm_v]))
 
     def _render(self) -> Any:
-        import mujoco
-
         if self._renderer is None:
             cam = self.model.description.camera
             self._renderer = mujoco.Renderer(self.plant.m, cam.height, cam.width)
@@ -204,8 +204,6 @@ class Simulation:
         r.update_scene(self.plant.d, camera="camera")
         r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
         r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-        import cv2
-
         return cv2.cvtColor(r.render(), cv2.COLOR_RGB2GRAY)  # mono8: what is detected is what is recorded
 
     def close(self) -> None:
@@ -229,9 +227,10 @@ class Simulation:
             while plant.time < duration - 1e-9:
                 steps_to, samples, frame_due = self._plan(plant.time, next_frame, duration)
                 at = sorted({k for k, _, _ in samples} | {steps_to})
-                snaps = plant.advance(steps_to, np.array(at, dtype=np.int64))
+                snaps = plant.advance(steps_to, at)
                 steps += steps_to
-                self._sample_sensors(samples, snaps, [at.index(k) for k, _, _ in samples], sink)
+                row = {k: i for i, k in enumerate(at)}
+                self._sample_sensors(samples, snaps, [row[k] for k, _, _ in samples], sink)
                 if not frame_due:
                     break
                 t = plant.time
@@ -284,9 +283,6 @@ class Simulation:
             if occluded:
                 image = np.full_like(image, 128)
         else:
-            from uamtool.vision import MarkerDetections
-            from uamtool.vision.synthetic import project_marker_corners
-
             T_world_cam = make_transform(truth.R_world_body, truth.position) @ self.model.T_body_cam
             if occluded:
                 detections = MarkerDetections.empty()

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from xml.sax.saxutils import quoteattr
 
 import cv2
+import mujoco
 import numpy as np
 
 from uamtool.geometry import Array, make_transform, matrix_to_quat, rotx
@@ -39,9 +40,7 @@ class World:
     rotor_positions: Array  # (N, 3) in the body frame
     rotor_spin: Array  # (N,) +1 CCW (seen from above), -1 CW
 
-    def compile(self):  # noqa: ANN201 - mujoco types
-        import mujoco
-
+    def compile(self) -> mujoco.MjModel:
         return mujoco.MjModel.from_xml_string(self.xml, assets=self.assets)
 
 
