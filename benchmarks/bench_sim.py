@@ -1,15 +1,18 @@
-"""Simulator speed: real-time factor of the grasp scenario (rendered and ideal vision), physics steps/s.
+"""Simulator speed: the grasp scenario against a bare ``mj_step`` loop of the same model, same run.
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_sim.py [--duration 20] [--repeats 3] [--stack 4]
+    .venv/bin/python benchmarks/bench_sim.py [--duration 20] [--repeats 3] [--stack 4] [--no-rendered]
 
-Each configuration runs ``--repeats`` times (fresh Simulation each time, no recording); the
-median and the spread (min-max) are printed as a markdown table for BENCHMARKS.md, with the
-wall time per camera frame (image or projected corners, the pipeline, the command) and per
-physics step between frames (plant and sensors). Ideal vision also runs with the Python
-reference plant (``Plant.native = False``) for the ratio, and a bare ``mj_step`` loop of the
-same model is the physics floor.
+Each repeat runs, interleaved: the ideal-vision simulation, the rendered one (fresh Simulation
+each, no recording) and the physics floor, a bare ``mujoco.mj_step(m, d)`` loop from Python over
+the same simulated time on the same model (1 s chunks from the scenario's initial state at hover
+thrust, controls frozen, so the vehicle stays airborne; the resets are not timed). Printed as a
+markdown table for BENCHMARKS.md: median and spread (min-max) of the real-time factor and of the
+wall time over the floor's, and the split of the wall time into the camera frames (image or
+projected corners, the pipeline, the command) and the rest, the physics loop: MuJoCo with the
+compiled flight loops in its control callback, plus the sensor samples. The targets: ideal vision
+at most 1.5x the floor's wall time, rendered at least 2x real time on a quiet machine.
 """
 
 from __future__ import annotations
@@ -22,57 +25,77 @@ import time
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
+def _spread(xs: list[float], fmt: str = ".2f") -> str:
+    return f"{statistics.median(xs):{fmt}} ({min(xs):{fmt}}-{max(xs):{fmt}})"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--stack", default="4")
+    ap.add_argument("--no-rendered", action="store_true", help="skip the rendered runs")
     args = ap.parse_args()
 
     import mujoco
+    import numpy as np
 
     from uamtool.sim.scenario import load_scenario
     from uamtool.sim.simulation import Simulation
 
     sc = load_scenario("grasp").with_overrides({"duration": args.duration})
-    rows = []
-    configs = [("rendered", True), ("ideal", True), ("ideal", False)]
-    for vision, compiled in configs:
-        rtf, sps, frame_ms, step_us = [], [], [], []
-        for rep in range(args.repeats):
-            sim = Simulation(sc, stack=args.stack, vision=vision, seed=rep)
-            sim.plant.native = compiled
-            s = sim.run()
-            rtf.append(s.real_time_factor)
-            sps.append(s.physics_steps / s.wall_s)
-            frame_ms.append(1e3 * s.render_s / s.frames)  # the whole frame: image or corners, pipeline, command
-            step_us.append(1e6 * (s.wall_s - s.render_s) / s.physics_steps)  # physics + sensors, per step
-        label = vision if compiled else f"{vision}, Python plant (UAMTOOL_NATIVE=0 reference)"
-        if not sim.plant.native and compiled:
-            label += " (extension not built: Python plant)"
-        rows.append((label, rtf, sps, frame_ms, step_us))
-    sim = Simulation(sc, stack=args.stack, vision="ideal", seed=0)
-    m, d = sim.plant.m, sim.plant.d
-    n = 1000  # 1 s at hover thrust, controls frozen: still airborne, no contacts
-    rates = []
-    for _ in range(5):
-        sim.plant.reset(sim.ic.state)
-        t0 = time.perf_counter()
-        for _ in range(n):
-            mujoco.mj_step(m, d)
-        rates.append(n / (time.perf_counter() - t0))
-    bare = statistics.median(rates)
+    visions = ["ideal"] + ([] if args.no_rendered else ["rendered"])
+    runs: dict[str, list] = {v: [] for v in visions}
+    bare_wall: list[float] = []
+    bare_nstep_wall: list[float] = []
+    warm = Simulation(sc, stack=args.stack, vision="ideal", seed=0).plant
+    t0 = time.perf_counter()
+    warm.advance(1, np.zeros(0, dtype=np.int64))  # the flight loops' first call: numba's cache (or compilation)
+    first_call = time.perf_counter() - t0
+    for rep in range(args.repeats):
+        for vision in visions:
+            runs[vision].append(Simulation(sc, stack=args.stack, vision=vision, seed=rep).run())
+        sim = Simulation(sc, stack=args.stack, vision="ideal", seed=0)
+        m, d = sim.plant.m, sim.plant.d
+        n = round(runs["ideal"][-1].physics_steps)
+        wall = wall_nstep = 0.0
+        for chunk_start in range(0, n, 1000):
+            k = min(1000, n - chunk_start)
+            sim.plant.reset(sim.ic.state)
+            t0 = time.perf_counter()
+            for _ in range(k):
+                mujoco.mj_step(m, d)
+            wall += time.perf_counter() - t0
+            sim.plant.reset(sim.ic.state)
+            t0 = time.perf_counter()
+            mujoco.mj_step(m, d, nstep=k)
+            wall_nstep += time.perf_counter() - t0
+        bare_wall.append(wall)
+        bare_nstep_wall.append(wall_nstep)
+
     print(f"grasp scenario, stack {args.stack}, {args.duration:.0f} s simulated, {args.repeats} repeats, "
-          f"640x480 camera at 25 Hz, physics 1 kHz")
-    print("| vision | real-time factor, median (min-max) | physics steps/s, median (min-max) | "
-          "per camera frame (ms) | per physics step incl. sensors (us) |")
-    print("|---|---|---|---|---|")
-    for label, rtf, sps, frame_ms, step_us in rows:
-        print(f"| {label} | {statistics.median(rtf):.1f}x ({min(rtf):.1f}-{max(rtf):.1f}) | "
-              f"{statistics.median(sps):,.0f} ({min(sps):,.0f}-{max(sps):,.0f}) | {statistics.median(frame_ms):.2f} | "
-              f"{statistics.median(step_us):.1f} |")
-    print(f"| bare mj_step from Python, no control (physics floor) | {bare / 1000:.1f}x | {bare:,.0f} | | "
-          f"{1e6 / bare:.1f} |")
+          f"640x480 camera at 25 Hz, physics 1 kHz; median (min-max)")
+    print()
+    print("| run | real-time factor | wall time / bare mj_step loop | per camera frame (ms) | "
+          "physics loop per step incl. sensors (us) | physics loop / bare mj_step loop |")
+    print("|---|---|---|---|---|---|")
+    bare_us = [1e6 * w / s.physics_steps for w, s in zip(bare_wall, runs["ideal"], strict=True)]
+    for vision in visions:
+        ss = runs[vision]
+        rtf = [s.real_time_factor for s in ss]
+        ratio = [s.wall_s / w for s, w in zip(ss, bare_wall, strict=True)]
+        frame_ms = [1e3 * s.render_s / s.frames for s in ss]
+        loop_us = [1e6 * (s.wall_s - s.render_s) / s.physics_steps for s in ss]
+        loop_ratio = [u / b for u, b in zip(loop_us, bare_us, strict=True)]
+        print(f"| {vision} vision | {_spread(rtf, '.1f')}x | {_spread(ratio)} | {_spread(frame_ms)} | "
+              f"{_spread(loop_us, '.1f')} | {_spread(loop_ratio)} |")
+    rtf = [s.t_end / w for s, w in zip(runs["ideal"], bare_wall, strict=True)]
+    print(f"| bare mj_step loop from Python (the floor) | {_spread(rtf, '.1f')}x | 1 | | {_spread(bare_us, '.1f')} | 1 |")
+    rtf = [s.t_end / w for s, w in zip(runs["ideal"], bare_nstep_wall, strict=True)]
+    us = [1e6 * w / s.physics_steps for w, s in zip(bare_nstep_wall, runs["ideal"], strict=True)]
+    print(f"| bare mj_step(m, d, nstep=1000) (no Python per step) | {_spread(rtf, '.1f')}x | | | {_spread(us, '.1f')} | |")
+    print()
+    print(f"first call of the flight loops in this process (numba cache load, or compilation): {first_call:.2f} s")
 
 
 if __name__ == "__main__":
