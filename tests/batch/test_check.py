@@ -59,6 +59,7 @@ def _run(*args):
     return CliRunner().invoke(app, ["-q", "batch", *map(str, args)])
 
 
+@pytest.mark.slow  # runs a batch
 def test_check_passes_with_every_calibration_in_tolerance_then_fails_on_the_drifted_one(calib):
     out, junit = calib / "out", calib / "junit.xml"
     res = _run(calib / "pass.toml", "--out", out, "--workers", "2", "--check", calib / "thresholds.toml",
@@ -92,6 +93,7 @@ def test_check_passes_with_every_calibration_in_tolerance_then_fails_on_the_drif
         "within the job's own 10 mm tolerance: the CI threshold is what fails it"
 
 
+@pytest.mark.slow  # runs a batch
 def test_job_tolerance_out_of_bounds_fails_the_check_without_thresholds(calib, tmp_path):
     res = _run("--calib", calib / "moved.yaml", "--pattern", "chessboard:9x6:0.025", "--topics",
                calib / "topics.toml", "--tolerance", "trans_mm=3", str(calib / "logs" / "day1"),
@@ -104,6 +106,7 @@ def test_job_tolerance_out_of_bounds_fails_the_check_without_thresholds(calib, t
     assert re.fullmatch(r"calibration out of tolerance: T_body_cam_translation = [56]\.\d+ mm > 3", msg), msg
 
 
+@pytest.mark.slow  # runs a batch
 def test_report_of_a_calibration_batch_compares_the_jobs(calib):
     out = calib / "out"
     res = CliRunner().invoke(app, ["report", str(out)])

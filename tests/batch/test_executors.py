@@ -17,6 +17,8 @@ from uamtool.cli import app
 
 from .helpers import N_FLIGHTS, write
 
+pytestmark = pytest.mark.slow  # batches of replays and simulations on a pool and a Dask cluster
+
 N_SEEDS = 8
 LAB = f"""name = "lab"
 

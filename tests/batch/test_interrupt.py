@@ -16,6 +16,8 @@ import pytest
 
 from .helpers import write
 
+pytestmark = pytest.mark.slow  # batches stopped midway and run again
+
 N_JOBS = 6
 SWEEP = f"""name = "stop"
 [[simulate]]

@@ -6,12 +6,15 @@ from __future__ import annotations
 import re
 
 import pandas as pd
+import pytest
 from typer.testing import CliRunner
 
 from uamtool.batch import load_batch, run_batch
 from uamtool.cli import app
 
 from .helpers import write
+
+pytestmark = pytest.mark.slow  # a batch of four simulations, then its report
 
 SWEEP = """name = "gains"
 [[simulate]]

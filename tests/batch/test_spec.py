@@ -101,17 +101,18 @@ def test_bad_batch_files_are_one_clear_config_error(tmp_path, body, message):
     assert message in str(exc.value) and str(path) in str(exc.value) and "\n" not in str(exc.value)
 
 
-def test_log_globs_give_one_job_per_log_named_by_its_folder(flights):
-    spec = jobs_from_logs([str(flights / "logs" / "flight-0[1-3]"), str(flights / "logs" / "*" / "recording.mcap")])
+def test_log_globs_give_one_job_per_log_named_by_its_folder(flight_folders):
+    logs = flight_folders / "logs"
+    spec = jobs_from_logs([str(logs / "flight-0[1-3]"), str(logs / "*" / "recording.mcap")])
     assert [j.id for j in spec.jobs][:4] == ["replay-flight-01", "replay-flight-02", "replay-flight-03",
                                              "replay-corrupt"]
     assert len(spec.jobs) == 9, "a log matched twice is one job"
-    every_file = jobs_from_logs([str(flights / "logs" / "*" / "*")])
+    every_file = jobs_from_logs([str(logs / "*" / "*")])
     assert len(every_file.jobs) == 9, "a wildcard skips the topics.toml files beside the logs"
-    assert [j.id for j in jobs_from_logs([str(flights / "logs" / "flight-0*") + "/"]).jobs] == [
+    assert [j.id for j in jobs_from_logs([str(logs / "flight-0*") + "/"]).jobs] == [
         f"replay-flight-0{i}" for i in range(1, 9)], "a trailing / matches folders (their recording)"
     with pytest.raises(InputError, match="matches no log"):
-        jobs_from_logs([str(flights / "nothing-*.mcap")])
+        jobs_from_logs([str(flight_folders / "nothing-*.mcap")])
 
 
 def test_cli_errors_are_one_line_and_no_job_runs(tmp_path):

@@ -7,9 +7,11 @@ events to fd 4, each message terminated by a NUL byte.
 from __future__ import annotations
 
 import base64
+import contextlib
 import json
 import os
 import shutil
+import signal
 import subprocess
 import tempfile
 import time
@@ -45,7 +47,7 @@ class Chromium:
         self.proc = subprocess.Popen(
             [binary, *FLAGS, f"--user-data-dir={self.profile}", "about:blank"],
             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=self._log,
-            pass_fds=(3, 4), preexec_fn=_dup_fds(to_chrome_r, from_chrome_w))
+            pass_fds=(3, 4), preexec_fn=_dup_fds(to_chrome_r, from_chrome_w), start_new_session=True)
         os.close(to_chrome_r)
         os.close(from_chrome_w)
         self._buf = b""
@@ -140,6 +142,7 @@ class Chromium:
             return ""
 
     def close(self) -> None:
+        """Close the browser, then end its process group (zygote, renderers: started in its own session)."""
         try:
             self._send({"id": self._id + 1, "method": "Browser.close"})
             self.proc.wait(timeout=10)
@@ -147,6 +150,8 @@ class Chromium:
             self.proc.kill()
             self.proc.wait()
         finally:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(self.proc.pid, signal.SIGKILL)
             for fd in (self._r, self._w):
                 try:
                     os.close(fd)

@@ -1,4 +1,4 @@
-"""Synthetic run directories that follow DESIGN.md's run directory contract exactly.
+"""Synthetic run directories that follow the run directory contract (docs/design.md) exactly.
 
 The simulator and replay write these for real; the report tests build their own so that they
 depend only on the contract: ``manifest.json`` (status last), ``timeseries.parquet`` with the
@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from uamtool.geometry import matrix_to_quat, rpy_to_matrix
-from uamtool.record.files import write_json
+from uamtool.io.files import write_json
 
 DOF = 6
 STAGES = ("decode", "detect", "pose", "control", "write")

@@ -11,8 +11,8 @@ from typer.testing import CliRunner
 from uamtool.cli.app import app
 from uamtool.errors import InputError
 from uamtool.metrics import NoMatchingStampsError, associate
-from uamtool.report.run_dir import RunDirError, load_run
-from uamtool.report.trajectory_io import read_euroc, read_kitti, read_tum
+from uamtool.io.rundir.reader import RunDirError, load_run
+from uamtool.io.trajectory import read_euroc, read_kitti, read_tum
 
 GOOD = "1.0 0 0 0 0 0 0 1\n1.1 0.1 0 0 0 0 0 1\n1.2 0.2 0 0 0 0 0 1\n"
 

@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 from uamtool.cli.app import app
 from uamtool.report.html import build_report
 
-from chromium import ARTIFACTS, Chromium, find_chromium
+from .chromium import ARTIFACTS, Chromium, find_chromium
 
 STACK_ALL_FIGURES = {"section6_task_errors", "object_pose_error", "pose_error_over_time",
                      "trajectory_colored_by_error", "pose_error_distributions", "stage_latency",
@@ -23,6 +23,8 @@ STACK_ALL_FIGURES = {"section6_task_errors", "object_pose_error", "pose_error_ov
 
 
 RERUN = Path(sys.executable).with_name("rerun")
+#: Building a report (figures in PNG and SVG, Rerun recordings) takes seconds: the slow lane.
+SLOW = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
@@ -30,6 +32,7 @@ def stack_all_report(stack_all, tmp_path_factory):
     return build_report([stack_all], tmp_path_factory.mktemp("report"), rerun=True)
 
 
+@SLOW
 def test_report_of_stack_all_folder_shows_the_four_stacks_and_every_figure(stack_all_report):
     rep = stack_all_report
     page = rep.html.read_text(encoding="utf-8")
@@ -48,6 +51,7 @@ def test_report_of_stack_all_folder_shows_the_four_stacks_and_every_figure(stack
     assert "fov" in page and "joint_limits" in page  # activation intervals of the subtasks
 
 
+@SLOW
 def test_report_rerun_writes_one_verified_recording_per_stack(stack_all_report):
     out = stack_all_report.html.parent
     assert [p.relative_to(out).as_posix() for p in stack_all_report.rerun] == [
@@ -58,6 +62,7 @@ def test_report_rerun_writes_one_verified_recording_per_stack(stack_all_report):
     assert "stack-1/scene.rrd" in stack_all_report.html.read_text(encoding="utf-8")
 
 
+@SLOW
 def test_report_is_self_contained(stack_all_report):
     """No external resources: every src/href is inline data or an in-page anchor."""
     page = stack_all_report.html.read_text(encoding="utf-8")
@@ -65,6 +70,7 @@ def test_report_is_self_contained(stack_all_report):
         assert attr.startswith(("data:", "#")), attr[:60]
 
 
+@SLOW
 def test_task_outcomes_in_the_summary_follow_the_run_files(stack_all_report):
     s = stack_all_report.summary["runs"]
     assert s["stack-4"]["task"]["min_joint_limit_distance"] > s["stack-1"]["task"]["min_joint_limit_distance"] - 1e-9
@@ -76,6 +82,7 @@ def test_task_outcomes_in_the_summary_follow_the_run_files(stack_all_report):
     assert s["stack-1"]["timing"]["stages"][1]["deadline_misses"] == 6  # every 50th of 300 steps at 60 ms
 
 
+@SLOW
 def test_several_runs_side_by_side_include_the_plugging_panel(stack_all, plug_run, tmp_path):
     rep = build_report([stack_all, plug_run], tmp_path / "both")
     names = {p.stem for p in rep.figures}
@@ -86,6 +93,7 @@ def test_several_runs_side_by_side_include_the_plugging_panel(stack_all, plug_ru
     assert plug["dropouts"] == 2 and plug["missing_samples"] == 4
 
 
+@SLOW
 def test_report_renders_in_headless_chromium_with_every_figure(stack_all_report):
     """The page loads without console errors, every <img> decodes, and a screenshot is kept."""
     binary = find_chromium()
@@ -108,6 +116,7 @@ def test_report_renders_in_headless_chromium_with_every_figure(stack_all_report)
     assert px.std() > 0.05  # not a blank page
 
 
+@SLOW
 def test_figures_come_from_the_run_files_alone(stack_all, tmp_path):
     """A copied (old) run folder reports without the simulator or MuJoCo being imported."""
     old = tmp_path / "archive" / "grasp"
@@ -125,6 +134,7 @@ def test_figures_come_from_the_run_files_alone(stack_all, tmp_path):
     assert int(out.stdout.split()[-1]) == 2 * len(STACK_ALL_FIGURES)
 
 
+@SLOW
 def test_report_command_writes_into_the_run_folder_by_default(plug_run, tmp_path):
     run = tmp_path / "plug"
     shutil.copytree(plug_run, run)
@@ -141,7 +151,7 @@ def test_activation_bands_and_camera_period_come_from_the_manifest(plug_run, tmp
     import json
 
     from uamtool.report.figures import _task_band
-    from uamtool.report.run_dir import load_run
+    from uamtool.io.rundir.reader import load_run
 
     manifest = {"config": {"scenario": {"vehicle": "arcas-octorotor",
                                         "controller": {"fov_on": 0.22, "fov_off": 0.18, "cog_on": 0.17,
@@ -158,9 +168,10 @@ def test_activation_bands_and_camera_period_come_from_the_manifest(plug_run, tmp
     assert load_run(run).camera_period == pytest.approx(1 / 14)
 
 
+@SLOW
 def test_a_bare_run_without_poses_or_timing_still_reports(tmp_path):
     """A replay of a log without ground truth: only timeseries.parquet with the contract's columns."""
-    import runs_factory
+    from . import runs_factory
 
     run = runs_factory.make_run(tmp_path / "replay", stack="3", duration=4.0)
     (run / "timing.parquet").unlink()
@@ -172,8 +183,9 @@ def test_a_bare_run_without_poses_or_timing_still_reports(tmp_path):
     assert {p.stem for p in rep.figures} == {"section6_task_errors", "sampling_regularity"}
 
 
+@SLOW
 def test_runs_with_the_same_folder_name_keep_separate_columns(tmp_path):
-    import runs_factory
+    from . import runs_factory
 
     a = runs_factory.make_run(tmp_path / "day1" / "run", duration=2.0)
     b = runs_factory.make_run(tmp_path / "day2" / "run", duration=2.0)

@@ -13,7 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from chromium import ARTIFACTS, Chromium, find_chromium
+from .chromium import ARTIFACTS, Chromium, find_chromium
+
+pytestmark = pytest.mark.slow  # simulates four stacks, reports, opens Chromium
 
 RERUN = Path(sys.executable).with_name("rerun")
 

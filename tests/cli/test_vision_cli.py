@@ -15,7 +15,7 @@ from uamtool.cli import app
 from uamtool.geometry import make_transform, rotation_angle
 from uamtool.vision import PinholeCamera
 
-from .bagdata import TOPICS, TRACKED, X_TRUE, write_calibration_log
+from vision.bagdata import TOPICS, TRACKED, X_TRUE, write_calibration_log
 
 LAYOUT = """name = "plate"
 dictionary = "DICT_4X4_50"
@@ -249,7 +249,7 @@ def test_detect_with_camera_and_size_prints_each_marker_pose(tmp_path):
     from uamtool.vision import ObjectModel
     from uamtool.vision.synthetic import render_markers
 
-    from .helpers import CAMERA, pose_error
+    from vision.helpers import CAMERA, pose_error
 
     model = ObjectModel.single_marker(7, 0.1)
     T = make_transform(rpy_to_matrix([np.pi + 0.5, 0.2, 0.4]), [0.05, -0.03, 0.6])

@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
 import re
+import signal
+import socket
 import subprocess
 import sys
+import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
+import psutil
 import pytest
 
 from uamtool.model import UamModel, UamState
@@ -98,16 +105,42 @@ def test_scene_logger_per_step_logs_image_corners_and_poses(tmp_path):
     assert "index_name: log_time" in verbose and "index_name: sim_time" in verbose
 
 
-def test_scene_logger_streams_to_a_grpc_server(tmp_path):
-    """``connect=URL`` (``--rerun-connect``): the steps reach a headless ``rerun --serve-grpc``."""
-    import socket
-    import time
-
+def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+        return s.getsockname()[1]
+
+
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def _end_group(proc: subprocess.Popen, timeout: float = 10.0) -> None:
+    """SIGTERM to the whole process group of ``proc`` (its own session), SIGKILL to what is left after ``timeout``."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, sig)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(timeout=0.1)
+            if proc.returncode is not None and not _group_alive(proc.pid):
+                return
+    raise AssertionError(f"process group {proc.pid} survived SIGKILL")
+
+
+@contextlib.contextmanager
+def grpc_server() -> Iterator[tuple[subprocess.Popen, int]]:
+    """A headless ``rerun --serve-grpc`` listening on a free port, in its own process group: ``rerun`` is a
+    console-script wrapper that starts the viewer binary as its child, so ending the wrapper alone would
+    leave the binary running, re-parented to init. The whole group is ended on exit."""
+    port = _free_port()
     server = subprocess.Popen([str(RERUN), "--serve-grpc", "--port", str(port)], stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)
+                              stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         deadline = time.monotonic() + 20
         while time.monotonic() < deadline:  # wait until it listens
@@ -115,11 +148,34 @@ def test_scene_logger_streams_to_a_grpc_server(tmp_path):
                 if s.connect_ex(("127.0.0.1", port)) == 0:
                     break
             time.sleep(0.1)
+        else:
+            raise AssertionError(f"rerun --serve-grpc did not listen on port {port} within 20 s")
+        yield server, port
+    finally:
+        _end_group(server)
+
+
+def test_scene_logger_streams_to_a_grpc_server():
+    """``connect=URL`` (``--rerun-connect``): the steps reach a headless ``rerun --serve-grpc``."""
+    with grpc_server() as (server, port):
         scene = SceneLogger(None, UamModel.default(), connect=f"rerun+http://127.0.0.1:{port}/proxy")
         for k in range(10):
             scene.log_step(0.04 * k, None, errors={"e_p_norm": 1.0 / (k + 1)}, stack="1")
         assert scene.close() is None  # flushed to the server without error
         assert server.poll() is None
-    finally:
+        viewer = psutil.Process(server.pid).children()
+        assert viewer, "the wrapper runs the viewer binary as a child"
+    assert not _group_alive(server.pid)
+    assert not any(p.is_running() and p.status() != psutil.STATUS_ZOMBIE for p in viewer)
+
+
+def test_ending_only_the_wrapper_orphans_the_viewer_and_the_session_check_finds_it(surviving_processes):
+    """What the suite used to do (``server.terminate()``): the viewer binary outlives its wrapper, re-parented
+    away from the test process; the session-end check of tests/conftest.py must still find it."""
+    with grpc_server() as (server, _):
+        (viewer,) = psutil.Process(server.pid).children()
         server.terminate()
         server.wait(timeout=10)
+        assert viewer.is_running() and viewer.ppid() != os.getpid()
+        assert viewer.pid in {p.pid for p in surviving_processes()}
+    assert viewer.pid not in {p.pid for p in surviving_processes()}

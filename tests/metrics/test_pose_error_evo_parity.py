@@ -1,17 +1,23 @@
-"""APE/RPE equal evo 1.38.1 on the third-party trajectories (PROVENANCE.md §5), to 1e-6.
+"""APE/RPE equal evo 1.38.1 on third-party trajectories (TUM RGB-D fr1/xyz, EuRoC V1), to 1e-6.
 
-The reference values are evo's printed statistics (6 decimals), so the tolerance is the
-rounding: |ours − evo| ≤ 1e-6 in the unit shown (m or deg).
+The trajectories are in the optional third-party data folder (``UAMTOOL_EXTERNAL_DATA``; the tests
+skip without it). The reference values are evo's printed statistics (6 decimals), so the tolerance
+is the rounding: |ours − evo| ≤ 1e-6 in the unit shown (m or deg). The same files run through the
+installed evo package (its own readers, association, alignment and metrics) agree to 1e-9.
 """
 
 from __future__ import annotations
 
 import pytest
+from evo.tools import file_interface
 
+from uamtool.io.trajectory import read_euroc, read_tum
 from uamtool.metrics import evaluate
-from uamtool.report.trajectory_io import read_euroc, read_tum
+
+from .evo_oracle import STATS, evo_pipeline
 
 TOL = 1e-6
+EVO_READER = {read_tum: file_interface.read_tum_trajectory_file, read_euroc: file_interface.read_euroc_csv_trajectory}
 
 # (ground truth, reader, estimate, metric, alignment, relation, delta (m) or None, evo's stats)
 CASES = {
@@ -54,6 +60,21 @@ def test_statistics_equal_evo_published_values(external, case):
     result, _ = evaluate(gt, est, metric=metric, relation=relation, alignment=alignment, **kwargs)
     for stat, value in expected.items():
         assert abs(result.stats[stat] - value) <= TOL, (case, stat, result.stats[stat], value)
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_statistics_equal_the_installed_evo_on_the_same_files(external, case):
+    """Every statistic, not only the printed ones, to 1e-9 of what evo computes from the same files."""
+    gt_name, reader, est_name, metric, alignment, relation, delta, _ = CASES[case]
+    folder = external / "evo"
+    kwargs = {"delta": delta, "delta_unit": "m"} if delta else {}
+    ours, _ = evaluate(reader(folder / gt_name), read_tum(folder / est_name), metric=metric, relation=relation,
+                       alignment=alignment, **kwargs)
+    theirs = evo_pipeline(EVO_READER[reader](str(folder / gt_name)),
+                          file_interface.read_tum_trajectory_file(str(folder / est_name)), metric=metric,
+                          relation=relation, alignment=alignment, **kwargs).get_all_statistics()
+    for stat in STATS:
+        assert abs(ours.stats[stat] - theirs[stat]) <= 1e-12 + 1e-9 * abs(theirs[stat]), (case, stat)
 
 
 def test_sim3_alignment_recovers_monocular_scale(external):
