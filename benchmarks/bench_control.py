@@ -192,11 +192,10 @@ def main() -> None:
 
     def reference(it: tuple[UamState, np.ndarray]) -> np.ndarray:
         s = it[0]
-        tp, to = pos.evaluate(model, s), ori.evaluate(model, s)
-        lv = [Level(np.vstack((tp.J, to.J)), np.vstack((tp.Jbar, to.Jbar)), np.r_[tp.sigma_tilde, to.sigma_tilde])]
-        lv += [Level(t.J, t.Jbar, t.sigma_tilde) for t in (fov.evaluate(model, s, p_world_centroid=centroid),
-                                                           cog.evaluate(model, s), lim.evaluate(model, s))]
-        return solve_priority(lv, it[1], weights=W).v
+        levels = [Level.of(pos.evaluate(model, s), ori.evaluate(model, s), name="main"),
+                  Level.of(fov.evaluate(model, s, p_world_centroid=centroid), name="fov"),
+                  Level.of(cog.evaluate(model, s), name="cog"), Level.of(lim.evaluate(model, s), name="joint_limits")]
+        return solve_priority(levels, it[1], weights=W).v
 
     fns["uamtool task classes + solve_priority"] = reference
 

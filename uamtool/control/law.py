@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal, NamedTuple
+from typing import Literal, NamedTuple, Protocol
 
 import numba
 import numpy as np
@@ -76,20 +76,48 @@ class Level:
     satisfied: ArrayLike | None = None
     name: str = ""
 
+    @classmethod
+    def of(cls, *values: TaskValueLike, gain: float | ArrayLike = 1.0, satisfied: ArrayLike | None = None,
+           name: str = "") -> Level:
+        """The level of one or more evaluated tasks (:class:`~uamtool.control.tasks.TaskValue`), stacked.
+
+        ``J``, ``Jbar`` and ``sigma~ = -value`` are the tasks' rows one after the other, and the
+        feed-forward is their ``dsigma_dt`` (docs/math.md S.3.8).
+        """
+        if len(values) == 1:
+            tv = values[0]
+            J, Jbar, value, ff = tv.J, tv.Jbar, tv.value, tv.dsigma_dt
+        else:
+            J, Jbar = np.concatenate([tv.J for tv in values]), np.concatenate([tv.Jbar for tv in values])
+            value, ff = np.concatenate([tv.value for tv in values]), np.concatenate([tv.dsigma_dt for tv in values])
+        rate = value * -float(gain) - ff if isinstance(gain, (int, float)) else None  # requested_rate(), once
+        return cls(J, Jbar, -value, gain, ff, rate, satisfied, name)
+
     def requested_rate(self) -> Array:
         """``r_i`` (mu,): ``rate`` if given, else ``Lambda sigma~ - feedforward``."""
         if self.rate is not None:
-            return np.asarray(self.rate, dtype=float).reshape(-1)
+            r = self.rate
+            return r if type(r) is np.ndarray and r.ndim == 1 and r.dtype == np.float64 else (
+                np.asarray(r, dtype=float).reshape(-1))
         err = np.asarray(self.error, dtype=float).reshape(-1)
         g = self.gain
         if isinstance(g, (int, float)):
-            r = g * err
+            r = err * g
         else:
             g = np.asarray(g, dtype=float)
             r = g @ err if g.ndim == 2 else g * err
         if self.feedforward is not None:
             r = r - np.asarray(self.feedforward, dtype=float).reshape(-1)
         return r
+
+
+class TaskValueLike(Protocol):
+    """What :meth:`Level.of` reads of a task value (:class:`~uamtool.control.tasks.TaskValue`)."""
+
+    J: Array
+    Jbar: Array
+    value: Array
+    dsigma_dt: Array
 
 
 class LevelDiagnostics(NamedTuple):
@@ -205,22 +233,26 @@ def solve_priority(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mo
     """
     if not levels:
         raise InputError("priority law: the stack is empty")
-    n = np.asarray(levels[0].J).shape[-1]
-    Js, Jbs, rs, sizes, keep, names = [], [], [], [], [], []
+    n = np.shape(levels[0].J)[-1]
+    Js, Jbs, rs, sizes, names = [], [], [], [], []
+    keep: list[bool] | None = None
     for i, lvl in enumerate(levels):
         J = np.asarray(lvl.J, dtype=float).reshape(-1, n)
         Jb = np.asarray(lvl.Jbar, dtype=float).reshape(-1, 2)
         r = lvl.requested_rate()
-        if J.shape[0] != Jb.shape[0] or J.shape[0] != r.shape[0]:
+        mu = J.shape[0]
+        if Jb.shape[0] != mu or r.shape[0] != mu:
             raise InputError(f"priority law: level {i} ({lvl.name}): J {J.shape}, Jbar {Jb.shape} and rate "
                              f"{r.shape} disagree on the number of rows")
+        if lvl.satisfied is not None or keep is not None:
+            keep = ([True] * sum(sizes) if keep is None else keep) + (
+                [True] * mu if lvl.satisfied is None else [not bool(x) for x in np.ravel(lvl.satisfied)])
         Js.append(J)
         Jbs.append(Jb)
         rs.append(r)
-        sizes.append(J.shape[0])
+        sizes.append(mu)
         names.append(lvl.name)
-        keep += [True] * J.shape[0] if lvl.satisfied is None else [not bool(x) for x in np.ravel(lvl.satisfied)]
-    return solve_stacked(np.vstack(Js), np.vstack(Jbs), np.concatenate(rs), sizes, varpi, mode=mode,
+    return solve_stacked(np.concatenate(Js), np.concatenate(Jbs), np.concatenate(rs), sizes, varpi, mode=mode,
                          variant=variant, names=names, keep=keep, comp_levels=comp_levels, clamp=clamp,
                          dls_eps=dls_eps, dls_max=dls_max, rank_rtol=rank_rtol, weights=weights,
                          diagnostics=diagnostics)
@@ -326,6 +358,28 @@ def _solve_exact(J_all: Array, Jb_all: Array, r_all: Array, sizes: list[int], w:
 
 
 @numba.njit(cache=True)
+def _mm(A: Array, B: Array) -> Array:
+    """``A @ B`` for small matrices, without a BLAS call (its overhead exceeds the arithmetic here)."""
+    C = np.zeros((A.shape[0], B.shape[1]))
+    for i in range(A.shape[0]):
+        for k in range(A.shape[1]):
+            a = A[i, k]
+            for j in range(B.shape[1]):
+                C[i, j] += a * B[k, j]
+    return C
+
+
+@numba.njit(cache=True)
+def _mv(A: Array, x: Array) -> Array:
+    """``A @ x`` for a small matrix, without a BLAS call."""
+    y = np.zeros(A.shape[0])
+    for i in range(A.shape[0]):
+        for k in range(A.shape[1]):
+            y[i] += A[i, k] * x[k]
+    return y
+
+
+@numba.njit(cache=True)
 def _svd(A: Array) -> tuple[Array, Array, Array]:
     """Thin SVD ``A = U diag(s) Vt``; of one row ``a``: ``s = ||a||``, ``Vt = a/s`` (no LAPACK call)."""
     if A.shape[0] == 1:
@@ -377,7 +431,7 @@ def _solve_robust(J: Array, Jb: Array, r: Array, sizes: Array, keep: Array, scal
         if mu == 0:
             continue
         Jn, Jbn, rn = Jn[:mu], Jbn[:mu], rn[:mu]
-        A = Jn - (Jn @ Q[:k].T) @ Q[:k] if k else Jn.copy()  # J_i N
+        A = Jn - _mm(_mm(Jn, Q[:k].T), Q[:k]) if k else Jn.copy()  # J_i N
         U, s, Vt = _svd(A)
         lower = i > 0
         inv = np.zeros(s.shape[0])
@@ -391,8 +445,8 @@ def _solve_robust(J: Array, Jb: Array, r: Array, sizes: Array, keep: Array, scal
                 rank += 1
             else:
                 damped |= lower
-        Ainv = (Vt.T * inv) @ U.T
-        c = Ainv @ (rn - Jn @ v) if ss else Ainv @ rn
+        Ainv = _mm(Vt.T * inv, U.T)
+        c = _mv(Ainv, rn - _mv(Jn, v)) if ss else _mv(Ainv, rn)
         cn = math.sqrt(np.sum(c * c))
         clamped = lower and cn > clamp  # S.3.4 item 4
         if clamped:
@@ -400,8 +454,8 @@ def _solve_robust(J: Array, Jb: Array, r: Array, sizes: Array, keep: Array, scal
             cn = clamp
         v += c
         if i < ncomp:
-            Jbc += Ainv @ (Jbn - Jn @ Jbc)  # (14)
+            Jbc += _mm(Ainv, Jbn - _mm(Jn, Jbc))  # (14)
         k += rank
         info[i, 0], info[i, 1], info[i, 2] = mu, rank, s.min()
         info[i, 3], info[i, 4], info[i, 5] = damped, clamped, cn
-    return (v - Jbc @ w) * scale, info
+    return (v - _mv(Jbc, w)) * scale, info

@@ -71,12 +71,6 @@ class TaskValue(NamedTuple):
         return -self.value
 
 
-def task_value(name: str, sigma: float, value: Array, rows: Array, n: int, error: Array,
-               dsigma_dt: Array) -> TaskValue:
-    """A :class:`TaskValue` from the task's rows ``[J | Jbar]`` (mu, n + 2)."""
-    return TaskValue(name, sigma, value, rows[:, :n], rows[:, n:], error, dsigma_dt)
-
-
 class Task(Protocol):
     """A task of Section V: ``evaluate(model, state, **measurements) -> TaskValue``."""
 
@@ -93,8 +87,10 @@ class TaskFrame(NamedTuple):
     and a body of the arm turns at ``omega + R_b J_O^b q_dot``, ``omega = [varpi; omega_z]``.
 
     Attributes:
+        n: the number of controlled velocities, ``4 + nu``.
         R_world_body: (3, 3) ``R_b``.
         arm: the arm kinematics in B at q (``model.arm(q)``, Pinocchio).
+        p_ee: (3,) ``o_e = o_b + r_e``, the gripper in the world (m).
         r_e: (3,) ``R_b o_e^b``, the gripper relative to O_b in the world (m).
         R_world_ee: (3, 3) ``R_b R_e^b`` (kinematic gripper orientation).
         t_cam: (3,) ``R_b t_bc``, the camera relative to O_b in the world (m).
@@ -107,8 +103,10 @@ class TaskFrame(NamedTuple):
         jacobians: (15, n + 2) ``[J_ee; J_cam; J_cog]`` (the others are views of it).
     """
 
+    n: int
     R_world_body: Array
     arm: ArmKinematics
+    p_ee: Array
     r_e: Array
     R_world_ee: Array
     t_cam: Array
@@ -121,14 +119,17 @@ class TaskFrame(NamedTuple):
     jacobians: Array
 
 
-class _Constants(NamedTuple):
-    """Per-model constants of :func:`task_frame`, and its last result."""
+class _Constants:
+    """Per-model constants of :func:`task_frame`, and its last result (``key``, ``frame``)."""
 
-    description: object
-    template: Array  # (15, n + 2): the identity blocks of o_b_dot and omega
-    mount: Array  # (3, 4): [t_bc | R_bc]
-    key: bytes | None
-    frame: TaskFrame | None
+    __slots__ = ("description", "frame", "key", "mount", "template")
+
+    def __init__(self, description: object, template: Array, mount: Array) -> None:
+        self.description = description
+        self.template = template  # (15, n + 2): the identity blocks of o_b_dot and omega
+        self.mount = mount  # (3, 4): [t_bc | R_bc]
+        self.key: bytes | None = None
+        self.frame: TaskFrame | None = None
 
 
 _frames: weakref.WeakKeyDictionary[UamModel, _Constants] = weakref.WeakKeyDictionary()
@@ -145,7 +146,7 @@ def _constants(model: UamModel) -> _Constants:
         for a in (3, 9):  # omega = [varpi_x, varpi_y, omega_z] turns the gripper and the camera
             G[a, n], G[a + 1, n + 1], G[a + 2, 3] = 1.0, 1.0, 1.0
         T_bc = desc.camera.T_body_cam
-        hit = _Constants(desc, G, np.ascontiguousarray(np.c_[T_bc[0:3, 3:4], T_bc[0:3, 0:3]]), None, None)
+        hit = _Constants(desc, G, np.ascontiguousarray(np.c_[T_bc[0:3, 3:4], T_bc[0:3, 0:3]]))
         _frames[model] = hit
     return hit
 
@@ -153,20 +154,21 @@ def _constants(model: UamModel) -> _Constants:
 def task_frame(model: UamModel, state: UamState) -> TaskFrame:
     """The :class:`TaskFrame` at ``state``; the last result per model is cached.
 
-    The cache key is the bytes of the attitude and joints (the only state entries it depends on),
-    so a different or mutated state never returns stale values.
+    The cache key is the bytes of the state, so a different or mutated state never returns stale
+    values.
     """
     const = _constants(model)
-    key = state.rpy.tobytes() + state.q.tobytes()
+    key = state.position.tobytes() + state.rpy.tobytes() + state.q.tobytes()
     if const.key == key and const.frame is not None:
         return const.frame
     arm = model.arm(state.q)
     R = rpy_to_matrix(state.rpy)
     G, V = _compose(R, arm.J_body_ee, arm.J_body_cog, arm.T_body_ee, arm.p_body_cog, const.mount, const.template)
     n = G.shape[1] - 2
-    frame = TaskFrame(R, arm, V[:, 0], V[:, 3:6], V[:, 1], V[:, 6:9], V[:, 2], G[0:6], G[6:12], G[12:15],
-                      G[3:6, 4:n], G)
-    _frames[model] = const._replace(key=key, frame=frame)
+    r_e = V[:, 0]
+    frame = TaskFrame(n, R, arm, state.position + r_e, r_e, V[:, 3:6], V[:, 1], V[:, 6:9], V[:, 2], G[0:6], G[6:12],
+                      G[12:15], G[3:6, 4:n], G)
+    const.key, const.frame = key, frame
     return frame
 
 

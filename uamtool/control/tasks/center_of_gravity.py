@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from uamtool.control.tasks.base import TaskValue, task_frame, task_value
+from uamtool.control.tasks.base import TaskValue, task_frame
 from uamtool.model import UamModel, UamState
 
 __all__ = ["CenterOfGravity"]
@@ -38,6 +38,7 @@ class CenterOfGravity:
         e = np.array([-rx, -ry, 0.0])
         # sigma_dot = 2 e_g^T e_g_dot = -2 e_g^T r_g_dot (e_g has no z component): the gradient
         # times [r_g_dot] of the frame; its omega_z entry 2 (r_x r_y - r_y r_x) is identically 0
-        rows = (-2.0 * e) @ frame.J_cog
+        rows = (e * -2.0) @ frame.J_cog
         sigma = rx * rx + ry * ry
-        return task_value(self.name, sigma, np.array([sigma]), rows[None], model.n_controlled, e, np.zeros(1))
+        n = frame.n
+        return TaskValue(self.name, sigma, np.array([sigma]), rows[None, :n], rows[None, n:], e, np.zeros(1))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from uamtool.control.tasks.base import TaskValue, task_frame, task_value
+from uamtool.control.tasks.base import TaskValue, task_frame
 from uamtool.errors import InputError
 from uamtool.model import UamModel, UamState
 
@@ -80,5 +80,6 @@ class FieldOfView:
                        -2.0 * (ex * Y - ey * X)]])
         rows = (h @ R_c.T).reshape(6) @ frame.J_cam
         sigma = ex * ex + ey * ey
-        return task_value(self.name, sigma, np.array([sigma]), rows[None], model.n_controlled, np.array([ex, ey]),
-                          np.zeros(1))
+        n = frame.n
+        return TaskValue(self.name, sigma, np.array([sigma]), rows[None, :n], rows[None, n:], np.array([ex, ey]),
+                         np.zeros(1))

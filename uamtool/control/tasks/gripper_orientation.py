@@ -8,7 +8,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from uamtool.control.tasks.base import TaskValue, task_frame, task_value
+from uamtool.control.tasks.base import TaskValue, task_frame
 from uamtool.geometry import Array, matrix_to_quat
 from uamtool.model import UamModel, UamState
 
@@ -88,9 +88,11 @@ class GripperOrientation:
         Returns:
             The :class:`TaskValue` (mu = 1); ``error`` is ``e_o`` with ``delta_eta >= 0``.
         """
+        frame = task_frame(model, state)
         err = orientation_error(model, state, self.q_target, T_world_ee)
         # sigma_dot = -delta_eta e_o^T omega_e: the gradient times [omega_e] of the frame
-        rows = (-err.delta_eta * err.e_o) @ task_frame(model, state).J_ee[3:6]
+        rows = (err.e_o * -err.delta_eta) @ frame.J_ee[3:6]
         sigma = float(err.e_o @ err.e_o)
         e = -err.e_o if err.delta_eta < 0.0 else err.e_o
-        return task_value(self.name, sigma, np.array([sigma]), rows[None], model.n_controlled, e, np.zeros(1))
+        n = frame.n
+        return TaskValue(self.name, sigma, np.array([sigma]), rows[None, :n], rows[None, n:], e, np.zeros(1))

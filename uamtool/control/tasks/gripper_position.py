@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from uamtool.control.tasks.base import TaskFrame, TaskValue, task_frame, task_value
+from uamtool.control.tasks.base import TaskFrame, TaskValue, task_frame
 from uamtool.geometry import Array
 from uamtool.model import UamModel, UamState
 
@@ -52,16 +52,17 @@ class GripperPosition:
             The :class:`TaskValue` (mu = 1); ``error`` is ``e_p`` (m).
         """
         frame = task_frame(model, state)
-        e = position_error(frame, state, self.target, T_world_ee)
+        e = position_error(frame, self.target, T_world_ee)
         sigma = float(e @ e)
         # sigma_dot = -2 e_p^T o_e_dot (+ 2 e_p^T o_e*_dot): the gradient times [o_e_dot] of the frame
-        rows = (-2.0 * e) @ frame.J_ee[0:3]
+        rows = (e * -2.0) @ frame.J_ee[0:3]
         ff = 0.0 if self.target_velocity is None else 2.0 * float(e @ self.target_velocity)
-        return task_value(self.name, sigma, np.array([sigma]), rows[None], model.n_controlled, e, np.array([ff]))
+        n = frame.n
+        return TaskValue(self.name, sigma, np.array([sigma]), rows[None, :n], rows[None, n:], e, np.array([ff]))
 
 
-def position_error(frame: TaskFrame, state: UamState, target: Array, T_world_ee: ArrayLike | None) -> Array:
+def position_error(frame: TaskFrame, target: Array, T_world_ee: ArrayLike | None) -> Array:
     """``e_p = o_e* - o_e`` (3,) with the measured ``o_e`` if ``T_world_ee`` is given (m)."""
     if T_world_ee is None:
-        return target - state.position - frame.r_e
+        return target - frame.p_ee
     return target - np.asarray(T_world_ee, dtype=float)[0:3, 3]

@@ -8,7 +8,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from uamtool.control.tasks.base import TaskValue, task_value
+from uamtool.control.tasks.base import TaskValue
 from uamtool.errors import InputError
 from uamtool.geometry import Array
 from uamtool.model import UamModel, UamState
@@ -26,6 +26,8 @@ class _Limits(NamedTuple):
     weights: Array
 
 
+_NO_VARPI = np.zeros((1, 2))  # Jbar_l: the joint limits do not depend on varpi (read-only)
+_NO_VARPI.flags.writeable = False
 _limits: weakref.WeakKeyDictionary[UamModel, _Limits] = weakref.WeakKeyDictionary()
 
 
@@ -76,10 +78,11 @@ class JointLimits:
         e = lim.mid - state.q
         w = lim.weights if self.mask is None else lim.weights * self.mask
         we = w * e
-        rows = np.zeros((1, model.n_controlled + 2))
-        rows[0, 4:4 + model.dof] = -2.0 * we  # sigma_dot = -2 e_q^T Lambda_L q_dot
+        n = 4 + e.shape[0]
+        J = np.zeros((1, n))
+        J[0, 4:] = we * -2.0  # sigma_dot = -2 e_q^T Lambda_L q_dot
         sigma = float(e @ we)
-        return task_value(self.name, sigma, np.array([sigma]), rows, model.n_controlled, e, np.zeros(1))
+        return TaskValue(self.name, sigma, np.array([sigma]), J, _NO_VARPI, e, np.zeros(1))
 
     @staticmethod
     def extract(joint: int) -> JointLimit:
@@ -111,7 +114,7 @@ class JointLimit:
         lim = _limits_of(model)
         e = float(lim.mid[k] - state.q[k])
         w = float(lim.weights[k])
-        rows = np.zeros((1, model.n_controlled + 2))
-        rows[0, 4 + k] = -2.0 * w * e
+        J = np.zeros((1, model.n_controlled))
+        J[0, 4 + k] = -2.0 * w * e
         sigma = w * e * e
-        return task_value(self.name, sigma, np.array([sigma]), rows, model.n_controlled, np.array([e]), np.zeros(1))
+        return TaskValue(self.name, sigma, np.array([sigma]), J, _NO_VARPI, np.array([e]), np.zeros(1))

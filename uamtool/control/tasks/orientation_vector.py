@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from uamtool.control.tasks.base import TaskValue, task_frame, task_value
+from uamtool.control.tasks.base import TaskValue, task_frame
 from uamtool.control.tasks.gripper_orientation import orientation_error
 from uamtool.geometry import matrix_to_quat, skew
 from uamtool.model import UamModel, UamState
@@ -38,5 +38,7 @@ class GripperOrientationVector:
         M = skew(e)
         M *= -0.5
         M[0, 0] = M[1, 1] = M[2, 2] = -0.5 * d
-        rows = M @ task_frame(model, state).J_ee[3:6]  # e_o_dot = M omega_e
-        return task_value(self.name, float(e @ e), e.copy(), rows, model.n_controlled, e, np.zeros(3))
+        frame = task_frame(model, state)
+        rows = M @ frame.J_ee[3:6]  # e_o_dot = M omega_e
+        n = frame.n
+        return TaskValue(self.name, float(e @ e), e.copy(), rows[:, :n], rows[:, n:], e, np.zeros(3))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from uamtool.control.tasks.base import TaskValue, task_frame, task_value
+from uamtool.control.tasks.base import TaskValue, task_frame
 from uamtool.control.tasks.gripper_position import position_error
 from uamtool.model import UamModel, UamState
 
@@ -36,7 +36,8 @@ class GripperPositionVector:
     def evaluate(self, model: UamModel, state: UamState, T_world_ee: ArrayLike | None = None) -> TaskValue:
         """Evaluate; ``T_world_ee`` is an optional measured gripper pose (see GripperPosition)."""
         frame = task_frame(model, state)
-        e = position_error(frame, state, self.target, T_world_ee)
+        e = position_error(frame, self.target, T_world_ee)
         rows = -frame.J_ee[0:3]  # e_p_dot = -o_e_dot + o_e*_dot
         ff = np.zeros(3) if self.target_velocity is None else self.target_velocity.copy()
-        return task_value(self.name, float(e @ e), e.copy(), rows, model.n_controlled, e, ff)
+        n = frame.n
+        return TaskValue(self.name, float(e @ e), e.copy(), rows[:, :n], rows[:, n:], e, ff)
