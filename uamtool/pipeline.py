@@ -189,7 +189,8 @@ class Pipeline:
         if pose.ok:
             self._last = (t, T_world_obj)
             return T_world_obj
-        if pose.reason not in ("ambiguous", "inconsistent_markers") or self._last is None or t - self._last[0] > self.prior_max_age:
+        if (pose.reason not in ("ambiguous", "inconsistent_markers") or self._last is None
+                or t - self._last[0] > self.prior_max_age):
             return None
         T_prev = self._last[1]
         dp = float(np.linalg.norm(T_world_obj[:3, 3] - T_prev[:3, 3]))
