@@ -14,6 +14,8 @@ from uamtool.io.logs import topics as T
 from uamtool.sim.run import simulate
 from uamtool.sim.scenario import load_scenario
 
+pytestmark = pytest.mark.slow  # a closed-loop rendered run with recording (about 2 s)
+
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):

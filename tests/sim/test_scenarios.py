@@ -1,7 +1,9 @@
-"""The paper's scenarios in closed loop, dynamic simulation (issue 5; MATH.md S.6.6).
+"""The paper's scenarios in closed loop, dynamic simulation (docs/math.md S.6.6).
 
 Numbers come from the run's own files: each module-scoped fixture runs ``uamtool.sim.run.simulate``
-once into a temporary folder and the tests read ``timeseries.parquet`` and ``manifest.json``.
+once into a temporary folder and the tests read ``timeseries.parquet`` and ``manifest.json``. The
+tests of the four-stack fixtures are ``slow`` (the rendered grasp needs pixels: with ideal vision's
+corner noise the orientation test's 3 deg bound does not hold); the short fault and seed runs are not.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ def phase_end(ts: pd.DataFrame, phase: str) -> float:
     return float(ts.loc[ts.phase == phase, "t"].max())
 
 
+@pytest.mark.slow  # the shared fixture runs four closed-loop stacks
 def test_grasp_each_stack_reaches_the_final_pose_and_closes_the_gripper(grasp_runs):
     for s in "1234":
         ts = grasp_runs[s]
@@ -41,6 +44,7 @@ def test_grasp_each_stack_reaches_the_final_pose_and_closes_the_gripper(grasp_ru
         assert list(manifest)[-1] == "status"
 
 
+@pytest.mark.slow  # the shared fixture runs four closed-loop stacks
 def test_grasp_approach_takes_distance_over_cruise_speed_and_stacks_agree(grasp_runs):
     """S.6.6 items 1-2, 7: ||e_p||(0) ~ 1.26 m, about 15 s of approach, timings within 1 s across stacks."""
     approach, grasp = [], []
@@ -57,6 +61,7 @@ def test_grasp_approach_takes_distance_over_cruise_speed_and_stacks_agree(grasp_
     assert max(grasp) - min(grasp) < 1.0
 
 
+@pytest.mark.slow  # the shared fixture runs four closed-loop stacks
 def test_grasp_orientation_converges_in_seconds_and_lower_tasks_do_not_degrade_it(grasp_runs):
     """S.6.6 items 6 and 11: a few degrees at the start, below 2 deg within 5 s, and it stays there
     in every stack: the lower tasks do not visibly disturb the main task."""
@@ -68,11 +73,12 @@ def test_grasp_orientation_converges_in_seconds_and_lower_tasks_do_not_degrade_i
         assert ts.loc[ts.t > t2, "e_o_deg"].max() < 3.0, f"stack {s}"
 
 
+@pytest.mark.slow  # the shared fixture runs four closed-loop stacks
 def test_grasp_fov_task_keeps_the_image_error_lower_than_stack_1(grasp_runs):
     """S.6.6 item 8: with the FoV task (stacks 2-4) ||e_s|| is smaller than without it (stack 1).
 
     Stack 1 exceeds the 0.22 activation threshold; after the first activation (and the first
-    2 s, where the vehicle's initial tilt moves the image in every stack, as MATH.md S.6.3 takes
+    2 s, where the vehicle's initial tilt moves the image in every stack, as docs/math.md S.6.3 takes
     the maximum) stacks 2-4 keep the error lower, in the mean and in the maximum of the approach.
     """
     one = grasp_runs["1"]
@@ -88,6 +94,7 @@ def test_grasp_fov_task_keeps_the_image_error_lower_than_stack_1(grasp_runs):
         assert ts.loc[mine, "e_s_norm"].mean() < one.loc[window, "e_s_norm"].mean()
 
 
+@pytest.mark.slow  # the shared fixture runs four closed-loop stacks
 def test_grasp_cog_task_reduces_the_cog_offset_and_joint_limits_task_keeps_more_margin(grasp_runs):
     """S.6.6 items 9-10: initial CoG offset 7.6 cm; stacks 3-4 clearly lower mean; stack 4 more joint margin than 3."""
     means = {s: float(grasp_runs[s].e_g_norm.mean()) for s in "1234"}
@@ -103,6 +110,7 @@ def plug_runs(tmp_path_factory) -> dict[str, pd.DataFrame]:
     return {s: pd.read_parquet(out / f"stack-{s}" / "timeseries.parquet") for s in "1234"}
 
 
+@pytest.mark.slow  # the shared fixture runs four closed-loop stacks
 def test_plug_reaches_1cm_1deg_with_the_joint_margin_above_20_percent(plug_runs):
     """Section VII / S.6.6 item 12: ~40 cm start, 5 cm pre-plug, FoV off while plugging, margin > 0.2."""
     for s in "1234":
@@ -116,8 +124,9 @@ def test_plug_reaches_1cm_1deg_with_the_joint_margin_above_20_percent(plug_runs)
         assert len(plugging) and not plugging.active_tasks.str.contains("fov").any()
 
 
+@pytest.mark.slow  # the shared fixture runs four closed-loop stacks
 def test_plug_cog_error_is_reported_against_the_papers_4cm(plug_runs):
-    """The paper reports a CoG error below 4 cm; MATH.md S.6.4: with this geometry it is larger
+    """The paper reports a CoG error below 4 cm; docs/math.md S.6.4: with this geometry it is larger
     (the figure depends on arm and camera geometry), so this is reported, not enforced."""
     for s in "1234":
         e_g = plug_runs[s].e_g_norm
