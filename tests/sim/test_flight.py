@@ -170,3 +170,15 @@ def test_compiled_loops_equal_their_python_source() -> None:
             sat = fn(step, qpos, qvel, R, com, y, p, dt, 2, f)
             runs.append((y, f, sat))
         assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
+
+
+def test_a_yaw_rate_command_turns_the_vehicle_at_that_rate_about_world_z() -> None:
+    """The yaw reference integrates omega_z; after the transient the heading turns at the commanded rate."""
+    plant = _plant("section6-quadrotor")
+    plant.reset(UamState([0.0, 0.0, 1.5], [0.0, 0.0, 0.1], plant.model.q_initial))
+    plant.command(np.r_[0.0, 0.0, 0.0, 0.2, np.zeros(plant.model.dof)])
+    plant.advance(2000, np.zeros(0, dtype=np.int64))
+    yaw0 = plant.yaw()
+    plant.advance(1000, np.zeros(0, dtype=np.int64))
+    assert plant.yaw() - yaw0 == pytest.approx(0.2, abs=0.005)
+    assert np.linalg.norm(plant.truth().position - [0.0, 0.0, 1.5]) < 0.01
