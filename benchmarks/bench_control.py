@@ -24,7 +24,7 @@ The peers control the same 10 velocities ``[o_b_dot, omega_z, q_dot]``: the arm 
 vehicle (the model's DH table, masses, limits) on a base with 3 prismatic joints and a yaw joint.
 They have no FoV task and no roll/pitch compensation (their solvers cannot express either), so
 they solve a smaller problem. The states come from a kinematic closed-loop run of the reference
-grasp (MATH.md S.6.2) with noise. The methods are timed interleaved (each state through every
+grasp (docs/math.md S.6.2) with noise. The methods are timed interleaved (each state through every
 method in turn) so that a shared machine's drifting load affects them alike; the garbage
 collector is off while timing.
 """

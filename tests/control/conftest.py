@@ -9,5 +9,5 @@ from uamtool.model import UamModel
 
 @pytest.fixture(scope="session")
 def model() -> UamModel:
-    """The Section VI vehicle (MATH.md S.1.4 reference geometry)."""
+    """The Section VI vehicle (docs/math.md S.1.4 reference geometry)."""
     return UamModel.default()

@@ -13,7 +13,7 @@ from uamtool.model import UamModel, UamState
 
 
 def random_state(model: UamModel, rng: np.random.Generator, tilt: float = 0.5) -> UamState:
-    """A base pose with |roll|, |pitch| <= tilt, any yaw, and q inside the joint limits (MATH.md S.2.7)."""
+    """A base pose with |roll|, |pitch| <= tilt, any yaw, and q inside the joint limits (docs/math.md S.2.7)."""
     lo, hi = model.joint_limits
     rpy = [*rng.uniform(-tilt, tilt, 2), rng.uniform(-np.pi, np.pi)]
     return UamState(rng.normal(size=3), rpy, rng.uniform(lo, hi))
@@ -36,7 +36,7 @@ def finite_difference_jacobians(model: UamModel, state: UamState, evaluate: Call
                                 h: float = 1e-6) -> tuple[Array, Array]:
     """Central differences of ``evaluate(x).value`` along ``x_dot(x, e_k, 0)`` and ``x_dot(x, 0, e_j)``.
 
-    Returns the numerical ``(J, Jbar)``, the definition of MATH.md S.2.7.
+    Returns the numerical ``(J, Jbar)``, the definition of docs/math.md S.2.7.
     """
     n = model.n_controlled
     x = state.vector
@@ -74,7 +74,7 @@ def states(model: UamModel, count: int, seed: int) -> list[UamState]:
 
 
 def reference_scenario(model: UamModel) -> tuple[UamState, Array]:
-    """MATH.md S.6.2: initial state (gripper 1.263 m from the pre-grasp) and the grasp pose T_world_grasp.
+    """docs/math.md S.6.2: initial state (gripper 1.263 m from the pre-grasp) and the grasp pose T_world_grasp.
 
     The bar centre (the markers' centroid) is the world origin; the grasp pose is o_e* = 0 with
     ``R_e* = exp(S([0.03, -0.04, 0.08])) R_e(0)`` (5.4 deg).
@@ -90,7 +90,7 @@ def reference_scenario(model: UamModel) -> tuple[UamState, Array]:
 def run_kinematic(model: UamModel, controller: object, state: UamState, T_world_obj: Array, duration: float,
                   rate_hz: float = 25.0, varpi: Callable[[float], Array] | None = None,
                   vision: Callable[[float], bool] | None = None, substeps: int = 4) -> list[object]:
-    """Closed-loop kinematic run (MATH.md S.6.2): control at ``rate_hz`` with a zero-order hold,
+    """Closed-loop kinematic run (docs/math.md S.6.2): control at ``rate_hz`` with a zero-order hold,
     the plant ``x_dot(x, v, varpi)`` integrated with RK4; stops at ``done``. Returns the outputs."""
     dt = 1.0 / rate_hz
     outs = []

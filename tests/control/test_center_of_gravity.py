@@ -1,4 +1,4 @@
-"""Arm centre-of-gravity task, eqs. (32)-(39) corrected (MATH.md S.2.4)."""
+"""Arm centre-of-gravity task, eqs. (32)-(39) corrected (docs/math.md S.2.4)."""
 
 from __future__ import annotations
 

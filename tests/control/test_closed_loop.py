@@ -1,5 +1,5 @@
 """Closed-loop kinematics: the main task follows sigma_0(0) exp(-lambda t) (eq. 7) under roll/pitch
-disturbances, in continuous time (MATH.md S.3.2, S.6.6 item 11), and the controller's continuity
+disturbances, in continuous time (docs/math.md S.3.2, S.6.6 item 11), and the controller's continuity
 across stack changes."""
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ def varpi_of(t: float) -> np.ndarray:
     return 0.3 * np.array([math.sin(2.1 * t + 0.3), math.cos(1.3 * t) * math.sin(0.7 * t + 1.0)])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["exact", "robust"])
 def test_main_task_decays_at_the_gain_rate_under_roll_pitch_disturbance(model: UamModel, mode: str) -> None:
     """Eq. (7): sigma_p(t) = sigma_p(0) e^(-lambda t) and likewise sigma_o, for any varpi(t).
@@ -27,7 +28,7 @@ def test_main_task_decays_at_the_gain_rate_under_roll_pitch_disturbance(model: U
     Stack [p; o], FoV, CoG (mode="exact": Moore-Penrose inverses, every level compensated; these
     lower levels stay well conditioned over the run) and, in robust mode, the joint-limit task too,
     which passes an algorithmic singularity (||J_l N|| ~ 1e-8) where the exact law would command
-    ~1e7 and the damped one keeps the higher levels exact (MATH.md S.3.2, S.3.4)."""
+    ~1e7 and the damped one keeps the higher levels exact (docs/math.md S.3.2, S.3.4)."""
     state0, T_grasp = reference_scenario(model)
     pos = tasks.GripperPosition([0.3, 0.2, 0.6])
     ori = tasks.GripperOrientation(T_grasp[0:3, 0:3])
@@ -60,6 +61,7 @@ def test_main_task_decays_at_the_gain_rate_under_roll_pitch_disturbance(model: U
     assert np.abs(sol.y[3:5]).max() > 0.05  # the disturbance really tilted the base
 
 
+@pytest.mark.slow
 def test_controller_main_task_is_unaffected_by_a_roll_pitch_disturbance(model: UamModel) -> None:
     """S.6.5: with comp_levels = 1 all stacks still grasp under an exogenous varpi of ~0.1 rad/s."""
     state, T_grasp = reference_scenario(model)

@@ -1,5 +1,5 @@
 """The Controller: its contract with the simulator and the replay (inputs, outputs, holding on a
-lost marker, configuration errors) and the Section VII-like plugging run (MATH.md S.6.4)."""
+lost marker, configuration errors) and the Section VII-like plugging run (docs/math.md S.6.4)."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ COLUMNS = ["t", "stack", "phase", "active_tasks", "e_p_norm", "e_o_norm", "e_o_d
 
 
 def test_output_carries_the_design_columns(model: UamModel) -> None:
-    """row() has the timeseries.parquet column names of DESIGN.md with consistent values."""
+    """row() has the timeseries.parquet column names of docs/design.md with consistent values."""
     state, T = reference_scenario(model)
     out = Controller(model, ControllerConfig.section6(stack=2, T_obj_grasp=np.eye(4))).step(0.0, state, [0, 0], T,
                                                                                            np.zeros(3))
@@ -108,7 +108,7 @@ def test_run_time_priority_change_and_custom_order(model: UamModel) -> None:
 
 
 def test_section7_like_plugging_run(model: UamModel) -> None:
-    """MATH.md S.6.4/S.6.6(12): start ~0.41 m and 15.4 deg away, 14 Hz, 5 cm pre-plug; FoV off while
+    """docs/math.md S.6.4/S.6.6(12): start ~0.41 m and 15.4 deg away, 14 Hz, 5 cm pre-plug; FoV off while
     plugging, the CoG task (0.17/0.13 m) never active, min d_k > 0.2, final accuracy 1 cm / 1 deg."""
     q0 = model.q_initial
     offset = np.array([0.25, 0.20, 0.25])

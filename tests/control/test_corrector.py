@@ -18,6 +18,7 @@ def _run(model: UamModel, stack: int, iterations: int) -> list:  # type: ignore[
     return run_kinematic(model, Controller(model, config), state, T_grasp, duration=40.0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stack", [1, 2, 3, 4])
 def test_scalar_robust_preset_grasps_in_every_stack(model: UamModel, stack: int) -> None:
     """S.6.3 "scalar_robust": the approach ends at 15.12 s in every stack and the grasp follows.
@@ -34,6 +35,7 @@ def test_scalar_robust_preset_grasps_in_every_stack(model: UamModel, stack: int)
     assert max(float(np.linalg.norm(o.v)) for o in outs) < 1.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stack", [3, 4])
 def test_without_the_corrector_the_scalar_main_task_stalls(model: UamModel, stack: int) -> None:
     """S.3.5: with the lower levels sliding along the scalar task's level set, the literal scalar main

@@ -1,4 +1,4 @@
-"""Camera field-of-view task, eqs. (26)-(31) corrected, with the 0.5 m / 30 deg camera (MATH.md S.2.3)."""
+"""Camera field-of-view task, eqs. (26)-(31) corrected, with the 0.5 m / 30 deg camera (docs/math.md S.2.3)."""
 
 from __future__ import annotations
 
@@ -50,7 +50,7 @@ def test_paper_jacobian_without_lever_arm_is_wrong_for_the_offset_camera(model: 
 
 
 def test_initial_fov_error_of_the_reference_scenario(model: UamModel) -> None:
-    """MATH.md S.6.2: ||e_c(0)|| = 0.295 with s_c* = (0, -0.1) and the bar centre at the origin."""
+    """docs/math.md S.6.2: ||e_c(0)|| = 0.295 with s_c* = (0, -0.1) and the bar centre at the origin."""
     kin = model.arm(model.q_initial)
     state = UamState(np.array([0.70, 0.45, 1.05]) - kin.T_body_ee[0:3, 3], [0, 0, 0], model.q_initial)
     tv = tasks.FieldOfView((0.0, -0.1)).evaluate(model, state, p_world_centroid=np.zeros(3))

@@ -1,5 +1,5 @@
-"""Kinematic reproduction of the Section VI grasp (MATH.md S.6.2) with the default (robust) mode,
-checked against what a faithful reproduction must show (MATH.md S.6.6), for all four stacks."""
+"""Kinematic reproduction of the Section VI grasp (docs/math.md S.6.2) with the default (robust) mode,
+checked against what a faithful reproduction must show (docs/math.md S.6.6), for all four stacks."""
 
 from __future__ import annotations
 
@@ -9,6 +9,8 @@ from control_helpers import reference_scenario, run_kinematic
 
 from uamtool.control import Controller, ControllerConfig, ControlOutput
 from uamtool.model import UamModel
+
+pytestmark = pytest.mark.slow  # the four stacks of S.6.2 run closed loop once per module (seconds)
 
 
 class Run:

@@ -1,4 +1,4 @@
-"""Gripper orientation task, eqs. (22)-(25) corrected (MATH.md S.2.2)."""
+"""Gripper orientation task, eqs. (22)-(25) corrected (docs/math.md S.2.2)."""
 
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ def test_quaternion_identities_of_s22(model: UamModel) -> None:
 
 
 def test_error_points_towards_the_desired_orientation(model: UamModel) -> None:
-    """For small errors e_o ~ theta/2 k with R* R_e^T = Rot(k, theta) (MATH.md S.2.2)."""
+    """For small errors e_o ~ theta/2 k with R* R_e^T = Rot(k, theta) (docs/math.md S.2.2)."""
     state = UamState([0, 0, 1], [0, 0, 0], model.q_initial)
     R_e = model.end_effector_pose(state)[0:3, 0:3]
     k = np.array([0.03, -0.04, 0.08])

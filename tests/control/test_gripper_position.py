@@ -1,4 +1,4 @@
-"""Gripper position task, eqs. (18)-(21) corrected (MATH.md S.2.1)."""
+"""Gripper position task, eqs. (18)-(21) corrected (docs/math.md S.2.1)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from uamtool.model import UamModel, UamState
 
 
 def test_jacobians_match_finite_differences_on_200_random_states(model: UamModel) -> None:
-    """J_p and Jbar_p (MATH.md S.2.1) against central differences along x_dot(x, v, varpi)."""
+    """J_p and Jbar_p (docs/math.md S.2.1) against central differences along x_dot(x, v, varpi)."""
     rng = np.random.default_rng(11)
     for state in states(model, 200, seed=1):
         task = tasks.GripperPosition(target=rng.normal(size=3))
@@ -47,7 +47,7 @@ def test_measured_gripper_pose_replaces_the_kinematic_position(model: UamModel) 
 
 
 def test_feedforward_is_the_time_derivative_of_sigma_for_a_moving_target(model: UamModel) -> None:
-    """MATH.md S.3.8: d sigma_p / dt = 2 e_p . o_e*_dot."""
+    """docs/math.md S.3.8: d sigma_p / dt = 2 e_p . o_e*_dot."""
     state = states(model, 1, seed=3)[0]
     p0, vel, h = np.array([0.1, 0.2, 0.3]), np.array([0.0, 0.0, -0.01]), 1e-6
     tv = tasks.GripperPosition(p0, target_velocity=vel).evaluate(model, state)

@@ -1,4 +1,4 @@
-"""Double-threshold activation, MATH.md S.4.2-S.4.3."""
+"""Double-threshold activation, docs/math.md S.4.2-S.4.3."""
 
 from __future__ import annotations
 

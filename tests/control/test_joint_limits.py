@@ -1,4 +1,4 @@
-"""Joint-limit task, eqs. (40)-(42) corrected, and its per-joint extraction (MATH.md S.2.5, S.4.3)."""
+"""Joint-limit task, eqs. (40)-(42) corrected, and its per-joint extraction (docs/math.md S.2.5, S.4.3)."""
 
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ def test_extracted_components_sum_to_the_full_task(model: UamModel) -> None:
 
 
 def test_mask_removes_joints_from_the_task(model: UamModel) -> None:
-    """Lambda_L <- Lambda_L diag(mask) (MATH.md S.4.3 item 5)."""
+    """Lambda_L <- Lambda_L diag(mask) (docs/math.md S.4.3 item 5)."""
     state = states(model, 1, seed=20)[0]
     mask = np.ones(model.dof, bool)
     mask[2] = False

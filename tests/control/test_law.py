@@ -1,4 +1,4 @@
-"""The hierarchical law, eqs. (13)-(16): the properties of MATH.md S.3.2 with mode="exact" (< 1e-9)."""
+"""The hierarchical law, eqs. (13)-(16): the properties of docs/math.md S.3.2 with mode="exact" (< 1e-9)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from uamtool.model import UamModel, UamState
 
 
 def five_task_stack(model: UamModel, state: UamState, rng: np.random.Generator) -> list[Level]:
-    """The stack [p; o], c, g, l of MATH.md S.3.2 with random targets and gains."""
+    """The stack [p; o], c, g, l of docs/math.md S.3.2 with random targets and gains."""
     tp = tasks.GripperPosition(rng.normal(size=3)).evaluate(model, state)
     to = tasks.GripperOrientation(random_rotation(rng)).evaluate(model, state)
     tc = tasks.FieldOfView().evaluate(model, state, p_world_centroid=visible_point(model, state, rng))

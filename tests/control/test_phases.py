@@ -1,4 +1,4 @@
-"""Mission phases approach -> grasp/plug -> done (MATH.md S.4.4)."""
+"""Mission phases approach -> grasp/plug -> done (docs/math.md S.4.4)."""
 
 from __future__ import annotations
 

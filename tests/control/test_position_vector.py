@@ -1,4 +1,4 @@
-"""3-D gripper position task (MATH.md S.2.6)."""
+"""3-D gripper position task (docs/math.md S.2.6)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Smooth stack transitions, eq. (17) (MATH.md S.4.1)."""
+"""Smooth stack transitions, eq. (17) (docs/math.md S.4.1)."""
 
 from __future__ import annotations
 

@@ -61,7 +61,7 @@ def test_forward_kinematics_equals_independent_dh_product(name, data):
 
 
 def test_table_one_stretched_arm_lies_along_x0():
-    """MATH.md S.1.4: at q = 0 frame {6} in {0} is at (-L2+L3+L4+L6, 0, 0) with z6 = x0, x6 = z0, y6 = -y0."""
+    """docs/math.md S.1.4: at q = 0 frame {6} in {0} is at (-L2+L3+L4+L6, 0, 0) with z6 = x0, x6 = z0, y6 = -y0."""
     model = MODELS["section6-quadrotor"]
     T_arm_6 = np.linalg.inv(model.description.arm.T_body_arm) @ model.arm(np.zeros(6)).T_body_ee
     np.testing.assert_allclose(T_arm_6[:3, 3], [0.47, 0, 0], atol=1e-12)
@@ -109,7 +109,7 @@ def test_arm_cog_is_mass_weighted_sum_of_link_coms_and_its_jacobian_matches_diff
 
 
 def test_reference_initial_configuration_has_the_papers_cog_offset_and_gripper_down():
-    """Section VI / MATH.md S.1.4: 7.60 cm horizontal CoG offset at q0, gripper pointing down."""
+    """Section VI / docs/math.md S.1.4: 7.60 cm horizontal CoG offset at q0, gripper pointing down."""
     model = MODELS["section6-quadrotor"]
     state = UamState(position=[1, 2, 3], rpy=[0, 0, 0.7], q=model.q_initial)
     cog = model.arm_cog(state)
@@ -141,7 +141,7 @@ def test_camera_pose_is_body_pose_times_mount(rpy, pos):
 @given(rpy=st.tuples(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5), st.floats(-3.1, 3.1)),
        varpi=st.tuples(st.floats(-1, 1), st.floats(-1, 1)), wz=st.floats(-1, 1))
 def test_state_derivative_realises_world_frame_angular_velocity(rpy, varpi, wz):
-    """MATH.md S.1.2: R_b(x + h x_dot) R_b(x)^T = exp(h S(omega)) with omega = [varpi, omega_z] in the world frame."""
+    """docs/math.md S.1.2: R_b(x + h x_dot) R_b(x)^T = exp(h S(omega)) with omega = [varpi, omega_z] in the world frame."""
     model = MODELS["section6-quadrotor"]
     s = UamState([0, 0, 0], rpy, model.q_initial)
     v = np.zeros(model.n_controlled); v[3] = wz
