@@ -8,6 +8,7 @@ fast lane (unit tests of every package, readers, command-line errors).
 
 from __future__ import annotations
 
+import atexit
 import fcntl
 import os
 import shutil
@@ -22,6 +23,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 os.environ.setdefault("MPLBACKEND", "Agg")
 _home = Path(tempfile.mkdtemp(prefix="uamtool-test-home-"))
+atexit.register(shutil.rmtree, _home, ignore_errors=True)
 for _var in ("XDG_CONFIG_HOME", "XDG_DATA_HOME", "XDG_CACHE_HOME", "MPLCONFIGDIR"):
     os.environ.setdefault(_var, str(_home / _var.lower()))
 
