@@ -3,6 +3,11 @@ callback, the state snapshots the sensors read, and the process-global callback 
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import mujoco
 import numpy as np
 import pytest
@@ -100,3 +105,38 @@ def test_mocap_noise_quaternion_is_the_small_rotation_times_the_true_attitude(q:
     ref = matrix_to_quat(R)
     np.testing.assert_allclose(got * np.sign(got @ ref), ref, atol=1e-12)  # w = 0: both signs are w >= 0
     assert got[0] >= 0.0 and abs(np.linalg.norm(got) - 1.0) < 1e-15
+
+
+def _random_flight(plant: Plant) -> list[np.ndarray]:
+    rng = np.random.default_rng(7)
+    snaps = []
+    for i in range(40):  # intervals of 37 steps (not a multiple of the velocity loop's 10), a saturating spell
+        plant.command(np.r_[rng.normal(scale=0.3, size=3), rng.normal(scale=0.2), rng.normal(scale=0.2, size=6)])
+        if i == 20:
+            plant.flight.max_thrust = 1.02 * plant.flight.hover_thrust
+        snaps.append(plant.advance(37, [0, 5, 5, 20, 37]))
+    return [*snaps, plant.flight.x.copy(), np.array([plant.saturated_steps, plant.time])]
+
+
+def test_the_callback_in_mj_step_equals_the_loops_between_mj_step1_and_mj_step2(monkeypatch: pytest.MonkeyPatch) -> None:
+    """MuJoCo calls the control callback where mj_step1 ends: the same bits as running the loops there by hand
+    (the path numba's NUMBA_DISABLE_JIT=1 takes)."""
+    runs = []
+    for disabled in (False, True):
+        monkeypatch.setattr(flight.config, "DISABLE_JIT", disabled)
+        plant = _hovering_plant()
+        runs.append(_random_flight(plant))
+    assert runs[1][-1][0] > 0  # it saturated
+    assert all(np.array_equal(a, b) for a, b in zip(*runs, strict=True))
+
+
+@pytest.mark.slow  # a fresh interpreter
+def test_the_loops_interpreted_by_python_give_the_compiled_bits(tmp_path: Path) -> None:
+    """NUMBA_DISABLE_JIT=1: the flight loops' Python source itself runs, and gives the same bits."""
+    code = ("import numpy as np, sys; sys.path.insert(0, %r); from test_plant import _hovering_plant, _random_flight;"
+            "np.save(sys.argv[1], np.concatenate([np.ravel(a) for a in _random_flight(_hovering_plant())]))")
+    out = tmp_path / "interpreted.npy"
+    subprocess.run([sys.executable, "-c", code % str(Path(__file__).parent), str(out)], check=True,
+                   env={**os.environ, "NUMBA_DISABLE_JIT": "1"})
+    mine = np.concatenate([np.ravel(a) for a in _random_flight(_hovering_plant())])
+    assert np.array_equal(np.load(out), mine)

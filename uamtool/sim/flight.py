@@ -22,10 +22,11 @@ interpreted original), and :class:`PhysicsLoop` runs them at 1 kHz as MuJoCo's c
 (a numba ``@cfunc`` installed as ``mjcb_control`` around ``mj_step(m, d, nstep=n)``).
 
 Compilation: everything is ``cache=True``. The first run after a change of this file compiles
-for about 4 s and writes numba's cache (``__pycache__`` beside this file, or numba's user cache
-directory when that is read-only); every later process loads it in about 0.35 s, on the first
-physics step. All compiled code sits in this one file because numba invalidates a cache only when
-its own source file changes.
+for about 5 s on a 2-core machine (9 s under load) and writes numba's cache (``__pycache__``
+beside this file, or numba's user cache directory when that is read-only); every later process
+loads it in about 0.3 s, on the first physics step. All compiled code sits in this one file because
+numba invalidates a cache only when its own source file changes. With ``NUMBA_DISABLE_JIT=1`` the
+same functions run interpreted between ``mj_step1`` and ``mj_step2`` (slow; same results).
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ import mujoco
 import numpy as np
 from llvmlite import binding as llvm
 from llvmlite import ir
-from numba import carray, cfunc, njit, types
+from numba import carray, cfunc, config, njit, types
 from numba.extending import intrinsic
 
 from uamtool.geometry import Array
@@ -498,25 +499,55 @@ class PhysicsLoop:
         offsets[:] = snap_at
         if not _offsets_increase_within(offsets, nsteps):
             raise ValueError(f"snapshot offsets must increase within 0..{nsteps}, got {offsets.tolist()}")
-        with _CONTEXT_LOCK:
-            ctx = _CONTEXT
-            ctx[:] = self._context
-            ctx[C_NSNAP], ctx[C_NSTEPS], ctx[C_STEP] = n, nsteps, step
-            if nsteps > 0:
-                previous = mujoco.get_mjcb_control()
-                mujoco.set_mjcb_control(_callback())
-                try:
-                    mujoco.mj_step(self.m, self.d, nstep=nsteps)
-                finally:
-                    mujoco.set_mjcb_control(previous)
-            done, taken, saturated = ctx[C_K], ctx[C_NEXT_SNAP], ctx[C_SATURATED_STEPS]
-        if done != nsteps:
-            raise RuntimeError(f"the control callback ran {done} times in {nsteps} physics steps")
+        if config.DISABLE_JIT:
+            taken, saturated = self._run_interpreted(step, nsteps, offsets)
+        else:
+            with _CONTEXT_LOCK:
+                ctx = _CONTEXT
+                ctx[:] = self._context
+                ctx[C_NSNAP], ctx[C_NSTEPS], ctx[C_STEP] = n, nsteps, step
+                if nsteps > 0:
+                    previous = mujoco.get_mjcb_control()
+                    mujoco.set_mjcb_control(_callback())
+                    try:
+                        mujoco.mj_step(self.m, self.d, nstep=nsteps)
+                    finally:
+                        mujoco.set_mjcb_control(previous)
+                done, taken, saturated = ctx[C_K], ctx[C_NEXT_SNAP], ctx[C_SATURATED_STEPS]
+            if done != nsteps:
+                raise RuntimeError(f"the control callback ran {done} times in {nsteps} physics steps")
         snaps = self._snaps[:n].copy()
         if taken < n:  # after the last step
             d, nq, nv = self.d, self.m.nq, self.m.nv
             snaps[taken:, :nq], snaps[taken:, nq:nq + nv], snaps[taken:, nq + nv:] = d.qpos, d.qvel, d.sensordata
         return snaps, int(saturated)
+
+    def _run_interpreted(self, step: int, nsteps: int, offsets: Array) -> tuple[int, int]:
+        """:meth:`run` with numba switched off (``NUMBA_DISABLE_JIT=1``, for debugging): the same
+        functions, interpreted, between ``mj_step1`` and ``mj_step2``, where MuJoCo would call the
+        callback (no callback is installed meanwhile)."""
+        m, d, ctx = self.m, self.d, self._context
+        x, p, dt = self._arrays[6], self._arrays[7], float(self._consts[0])
+        base, every, n_rotors = int(ctx[C_BASE]), int(ctx[C_EVERY]), int(ctx[C_NROTORS])
+        nq, nv = m.nq, m.nv
+        thrusts = np.empty(n_rotors)
+        j = saturated = 0
+        previous = mujoco.get_mjcb_control()
+        mujoco.set_mjcb_control(None)
+        try:
+            for k in range(nsteps):
+                mujoco.mj_step1(m, d)
+                while j < len(offsets) and offsets[j] == k:
+                    row = self._snaps[j]
+                    row[:nq], row[nq:nq + nv], row[nq + nv:] = d.qpos, d.qvel, d.sensordata
+                    j += 1
+                saturated += control_step(step + k, d.qpos, d.qvel, d.xmat[base], d.subtree_com[base], x, p, dt,
+                                          every, thrusts)
+                d.ctrl[:n_rotors] = thrusts
+                mujoco.mj_step2(m, d)
+        finally:
+            mujoco.set_mjcb_control(previous)
+        return j, saturated
 
 
 @njit(cache=True)
