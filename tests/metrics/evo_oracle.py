@@ -43,8 +43,8 @@ def matrices(traj: PoseTrajectory3D) -> np.ndarray:
     return np.asarray(traj.poses_se3)
 
 
-def evo_align(est: PoseTrajectory3D, ref: PoseTrajectory3D, method: str, n: int = -1) -> tuple[np.ndarray, np.ndarray,
-                                                                                                 float]:
+def evo_align(est: PoseTrajectory3D, ref: PoseTrajectory3D, method: str,
+              n: int = -1) -> tuple[np.ndarray, np.ndarray, float]:
     """Align ``est`` in place as ``evo_ape -a / -s / --align_origin`` does; returns (R, t, s) applied."""
     if method == "none":
         return np.eye(3), np.zeros(3), 1.0
@@ -57,9 +57,9 @@ def evo_align(est: PoseTrajectory3D, ref: PoseTrajectory3D, method: str, n: int 
     return r, t, float(s)
 
 
-def evo_pipeline(ref: Trajectory | PoseTrajectory3D, est: Trajectory | PoseTrajectory3D, metric: str = "ape", relation: str = "trans",
-                 alignment: str = "none", n_align: int = -1, max_diff: float = 0.01, offset: float = 0.0,
-                 sync: str = "nearest", delta: float = 1, delta_unit: str = "f",
+def evo_pipeline(ref: Trajectory | PoseTrajectory3D, est: Trajectory | PoseTrajectory3D, metric: str = "ape",
+                 relation: str = "trans", alignment: str = "none", n_align: int = -1, max_diff: float = 0.01,
+                 offset: float = 0.0, sync: str = "nearest", delta: float = 1, delta_unit: str = "f",
                  all_pairs: bool = False) -> evo_metrics.PE:
     """What ``evo_ape`` / ``evo_rpe`` compute for the arguments of :func:`uamtool.metrics.evaluate`; ``ref`` and
     ``est`` are uamtool trajectories or evo's own (e.g. as ``file_interface`` read them)."""
