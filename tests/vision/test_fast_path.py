@@ -137,19 +137,25 @@ def _lm_optimum(obj: np.ndarray, img: np.ndarray, T: np.ndarray) -> np.ndarray:
 
 def _check_against_opencv(model, camera, dets, config=None, T_true=None, noise_px=0.0):
     """The estimate is OpenCV's least-squares optimum on its inlier points, its rms is the reprojection rms there,
-    and, on clean or noisy (uncorrupted) corners, it is the true pose within what the noise allows."""
+    and, on clean or noisy (uncorrupted) corners, it is the true pose within what the noise allows (noisy far frames may
+    be refused as ambiguous, exact ones never)."""
     config = config if config is not None else PoseConfig()
     pose = estimate_object_pose(model, camera, dets, config)
     assert pose.ok == (pose.reason == "")
-    if T_true is not None:
+    if T_true is not None and noise_px == 0.0:  # exact corners of two or more markers: never refused
         assert pose.ok, pose.reason
     if not pose.ok:
         return pose
     npm = 8 if config.use_midpoints else 4
     obj, img = _inlier_points(pose, model, camera, dets, npm)
     assert len(obj) == pose.n_inliers >= config.min_inliers
-    # the pose is the minimum of the reprojection error on its inliers (OpenCV's LM cannot improve it)
-    np.testing.assert_allclose(pose.T_cam_obj[:3], _lm_optimum(obj, img, pose.T_cam_obj), atol=1e-5)
+    # the pose is the minimum of the reprojection error on its inliers: OpenCV's LM, run long from it, cannot
+    # lower the cost by more than 1e-4 (relative: Gauss-Newton stops on its convergence rate; far away the valley
+    # is flat and the poses may differ by 1e-4 while the rms differs by 1e-5 px)
+    def cost(T_: np.ndarray) -> float:
+        return float(((_project(T_, obj) - img) ** 2).sum())
+
+    assert cost(pose.T_cam_obj) <= cost(_lm_optimum(obj, img, pose.T_cam_obj)) * (1 + 1e-4) + 1e-20
     residual = (_project(pose.T_cam_obj, obj) - img) * camera.fx
     assert abs(pose.rms_px - float(np.sqrt((residual ** 2).sum(1).mean()))) <= 1e-3 * max(pose.rms_px, 0.01) + 1e-6
     if T_true is not None:
@@ -236,7 +242,7 @@ def test_projection_equals_opencvs_project_points_and_drops_hidden_markers(seed,
             px = cv2.projectPoints(obj, cv2.Rodrigues(T[:3, :3])[0], T[:3, 3], cam.K, cam.distortion)[0].reshape(4, 2)
             np.testing.assert_allclose(c, px, rtol=1e-12, atol=1e-9)
             if visible:
-                assert ((c >= 0) & (c < [cam.width, cam.height])).all()
+                assert ((c >= -0.5) & (c <= [cam.width - 0.5, cam.height - 0.5])).all()  # pixel centres at integers
         # the noise: 8 draws per marker in id order (all markers when nothing is dropped)
         a = project_marker_corners(cam, model, T, visible_only=False)
         b = project_marker_corners(cam, model, T, noise_px=noise_px, rng=np.random.default_rng(seed),

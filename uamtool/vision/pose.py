@@ -336,28 +336,26 @@ def estimate_object_pose(model: ObjectModel, camera: PinholeCamera, detections: 
                             np.zeros(n_points, dtype=bool), point_ids.copy(), method, t_pose_s=time.perf_counter() - t0)
 
     # Refine on the inliers (Gauss-Newton to the least-squares optimum, OpenCV's LM where it does
-    # not converge), re-select, refine again (MATH.md S.5 step 5).
-    for _ in range(2):
+    # not converge), re-select them at the refined pose and refine again until the set is stable
+    # (docs/math.md S.5 step 5). The pose returned is always the optimum on the inliers reported.
+    for rounds_left in (2, 1, 0):
         if n_inl < 4:
             break
         everyone = n_inl == n_points
         sel = None if everyone else np.repeat(np.array(good_m), npm)
         res = refine_pose(obj_h, img_t, A) if everyone else refine_pose(obj_h[:, sel], img_t[:, sel], A)
         if res is not None and everyone:  # its squared errors are those of all points
-            A_new, r2_new = res
-            good_new = tuple((r2_new.reshape(n_markers, npm).max(axis=1) < th2).tolist())
+            A, r2_cur = res
+            good_new = tuple((r2_cur.reshape(n_markers, npm).max(axis=1) < th2).tolist())
             n_new = npm * sum(good_new)
         else:
-            A_new = res[0] if res is not None else _lm(obj_h[:, sel] if sel is not None else obj_h,
-                                                      img_t[:, sel] if sel is not None else img_t, A)
-            ns, _, goods, r2s, _ = score_poses((A_new[:3] @ obj_h)[None], img_t, n_markers, npm, th)
-            n_new, good_new, r2_new = ns[0], goods[0], r2s[0]
-        if n_new < n_inl:
+            A = res[0] if res is not None else _lm(obj_h[:, sel] if sel is not None else obj_h,
+                                                   img_t[:, sel] if sel is not None else img_t, A)
+            ns, _, goods, r2s, _ = score_poses((A[:3] @ obj_h)[None], img_t, n_markers, npm, th)
+            n_new, good_new, r2_cur = ns[0], goods[0], r2s[0]
+        if good_new == good_m or n_new < 4 or not rounds_left:
             break
-        same = good_new == good_m
-        A, good_m, n_inl, r2_cur = A_new, good_new, n_new, r2_new
-        if same:
-            break
+        good_m, n_inl = good_new, n_new
     if n_inl == n_points:
         inl = np.ones(n_points, dtype=bool)
         rms_px = math.sqrt(float(r2_cur.sum()) / n_points) * f
