@@ -289,9 +289,10 @@ def solve_stacked(J: Array, Jbar: Array, rate: Array, sizes: list[int], varpi: A
     else:
         ncomp = 1 if comp_levels is None else int(comp_levels)
         keep_a = np.ones(J.shape[0], dtype=np.bool_) if keep is None else np.asarray(keep, dtype=np.bool_)
-        v, info = _solve_robust(J, Jbar, rate, np.asarray(sizes, dtype=np.int64), keep_a, _scale_of(weights, n), w,
-                                ss, ncomp, math.inf if clamp is None else float(clamp), float(dls_eps),
-                                float(dls_max), float(rank_rtol))
+        v, info = np.empty(n), np.empty((len(sizes), 6))
+        _solve_robust(J, Jbar, rate, np.asarray(sizes, dtype=np.int64), keep_a, _scale_of(weights, n), w, ss, ncomp,
+                      math.inf if clamp is None else float(clamp), float(dls_eps), float(dls_max), float(rank_rtol), v,
+                      info)
     if not diagnostics:
         return PriorityResult(v, ())
     return PriorityResult(v, None, (J, Jbar, rate, sizes, w, v, info, names))
@@ -391,8 +392,8 @@ def _svd(A: Array) -> tuple[Array, Array, Array]:
 
 @numba.njit(cache=True)
 def _solve_robust(J: Array, Jb: Array, r: Array, sizes: Array, keep: Array, scale: Array, w: Array, ss: bool,
-                  ncomp: int, clamp: float, eps: float, dmax: float, rtol: float) -> tuple[Array, Array]:
-    """The robust law (docs/math.md S.3.4-S.3.7) on stacked levels; returns ``(v*, info)``.
+                  ncomp: int, clamp: float, eps: float, dmax: float, rtol: float, v_out: Array, info: Array) -> None:
+    """The robust law (docs/math.md S.3.4-S.3.7) on stacked levels, into ``v_out`` and ``info``.
 
     Args:
         J: (m, n) stacked Jacobians, highest level first. Jb: (m, 2). r: (m,) requested rates.
@@ -402,12 +403,13 @@ def _solve_robust(J: Array, Jb: Array, r: Array, sizes: Array, keep: Array, scal
         clamp: lower-level contribution clamp (inf: none). eps, dmax: variable damping.
         rtol: rank threshold on the normalised rows.
 
-    Returns:
-        ``v*`` (n,) and ``info`` (levels, 6): rows used, rank, smallest singular value of the
-        normalised ``J_i N``, damped, clamped and the contribution norm of each level.
+    Outputs (arguments, because returning new arrays from compiled code costs more than the work):
+        v_out: (n,) ``v*``.
+        info: (levels, 6) rows used, rank, smallest singular value of the normalised ``J_i N``,
+            damped, clamped and the contribution norm of each level.
     """
     m, n = J.shape
-    info = np.zeros((sizes.shape[0], 6))
+    info[:] = 0.0
     Q = np.zeros((n, n))  # rows 0..k-1: orthonormal basis of the higher levels' row space, N = I - Q^T Q
     k = 0
     v = np.zeros(n)
@@ -458,4 +460,4 @@ def _solve_robust(J: Array, Jb: Array, r: Array, sizes: Array, keep: Array, scal
         k += rank
         info[i, 0], info[i, 1], info[i, 2] = mu, rank, s.min()
         info[i, 3], info[i, 4], info[i, 5] = damped, clamped, cn
-    return (v - _mv(Jbc, w)) * scale, info
+    v_out[:] = (v - _mv(Jbc, w)) * scale

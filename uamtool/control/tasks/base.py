@@ -122,9 +122,10 @@ class TaskFrame(NamedTuple):
 class _Constants:
     """Per-model constants of :func:`task_frame`, and its last result (``key``, ``frame``)."""
 
-    __slots__ = ("description", "frame", "key", "mount", "template")
+    __slots__ = ("description", "frame", "key", "model", "mount", "template")
 
-    def __init__(self, description: object, template: Array, mount: Array) -> None:
+    def __init__(self, model: weakref.ref[UamModel], description: object, template: Array, mount: Array) -> None:
+        self.model = model
         self.description = description
         self.template = template  # (15, n + 2): the identity blocks of o_b_dot and omega
         self.mount = mount  # (3, 4): [t_bc | R_bc]
@@ -132,22 +133,24 @@ class _Constants:
         self.frame: TaskFrame | None = None
 
 
-_frames: weakref.WeakKeyDictionary[UamModel, _Constants] = weakref.WeakKeyDictionary()
+_frames: dict[int, _Constants] = {}  # by id(model); an entry holds a weak reference to its model
 
 
 def _constants(model: UamModel) -> _Constants:
     """The template and camera mount of ``model`` (rebuilt if its description was replaced)."""
-    hit = _frames.get(model)
+    hit = _frames.get(id(model))
     desc = model.description
-    if hit is None or hit.description is not desc:
+    if hit is None or hit.model() is not model or hit.description is not desc:
         n = model.n_controlled
         G = np.zeros((15, n + 2))
         G[0:3, 0:3] = G[6:9, 0:3] = np.eye(3)  # o_b_dot moves the gripper and the camera
         for a in (3, 9):  # omega = [varpi_x, varpi_y, omega_z] turns the gripper and the camera
             G[a, n], G[a + 1, n + 1], G[a + 2, 3] = 1.0, 1.0, 1.0
         T_bc = desc.camera.T_body_cam
-        hit = _Constants(desc, G, np.ascontiguousarray(np.c_[T_bc[0:3, 3:4], T_bc[0:3, 0:3]]))
-        _frames[model] = hit
+        hit = _Constants(weakref.ref(model), desc, G, np.ascontiguousarray(np.c_[T_bc[0:3, 3:4], T_bc[0:3, 0:3]]))
+        for k in [k for k, c in _frames.items() if c.model() is None]:  # vehicles that are gone
+            del _frames[k]
+        _frames[id(model)] = hit
     return hit
 
 
@@ -163,7 +166,8 @@ def task_frame(model: UamModel, state: UamState) -> TaskFrame:
         return const.frame
     arm = model.arm(state.q)
     R = rpy_to_matrix(state.rpy)
-    G, V = _compose(R, arm.J_body_ee, arm.J_body_cog, arm.T_body_ee, arm.p_body_cog, const.mount, const.template)
+    G, V = const.template.copy(), np.empty((3, 9))
+    _compose(R, arm.J_body_ee, arm.J_body_cog, arm.T_body_ee, arm.p_body_cog, const.mount, G, V)
     n = G.shape[1] - 2
     r_e = V[:, 0]
     frame = TaskFrame(n, R, arm, state.position + r_e, r_e, V[:, 3:6], V[:, 1], V[:, 6:9], V[:, 2], G[0:6], G[6:12],
@@ -173,11 +177,13 @@ def task_frame(model: UamModel, state: UamState) -> TaskFrame:
 
 
 @numba.njit(cache=True)
-def _compose(R: Array, J_ee: Array, J_cog: Array, T_ee: Array, p_cog: Array, mount: Array,
-             template: Array) -> tuple[Array, Array]:
-    """The world-frame Jacobians (15, n + 2) of :class:`TaskFrame` and ``R_b [o_e^b | t_bc | p_g^b | R_e^b | R_bc]``.
+def _compose(R: Array, J_ee: Array, J_cog: Array, T_ee: Array, p_cog: Array, mount: Array, G: Array,
+             V: Array) -> None:
+    """Fill ``G`` (15, n + 2), the world-frame Jacobians of :class:`TaskFrame` (it holds the identity
+    blocks already), and ``V = R_b [o_e^b | t_bc | p_g^b | R_e^b | R_bc]`` (3, 9).
 
-    ``R`` is ``R_b``; the arm quantities are Pinocchio's, in B (``J_ee = [J_P^b; J_O^b]``).
+    ``R`` is ``R_b``; the arm quantities are Pinocchio's, in B (``J_ee = [J_P^b; J_O^b]``). The
+    outputs are arguments because returning new arrays from compiled code costs more than the work.
     """
     nu = J_ee.shape[1]
     n = 4 + nu
@@ -187,8 +193,7 @@ def _compose(R: Array, J_ee: Array, J_cog: Array, T_ee: Array, p_cog: Array, mou
     body[:, 2] = p_cog
     body[:, 3:6] = T_ee[0:3, 0:3]
     body[:, 6:9] = mount[:, 1:4]
-    V = R @ body
-    G = template.copy()
+    V[:] = R @ body
     # q_dot columns: R_b J_P^b (gripper), R_b J_O^b (its rotation), R_b J_g^b (arm CoG), eq. (20)
     G[0:3, 4:n] = R @ np.ascontiguousarray(J_ee[0:3])
     G[3:6, 4:n] = R @ np.ascontiguousarray(J_ee[3:6])
@@ -200,4 +205,3 @@ def _compose(R: Array, J_ee: Array, J_cog: Array, T_ee: Array, p_cog: Array, mou
         G[a + 1, n], G[a + 2, n] = -rz, ry
         G[a, n + 1], G[a + 2, n + 1] = rz, -rx
         G[a, 3], G[a + 1, 3] = -ry, rx
-    return G, V

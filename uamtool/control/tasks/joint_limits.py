@@ -17,8 +17,10 @@ __all__ = ["JointLimit", "JointLimits", "joint_limit_distances"]
 
 
 class _Limits(NamedTuple):
-    """``q_L``, ``q_H``, ``q*`` and ``diag Lambda_L`` of a model (eqs. 40-41), with its description."""
+    """``q_L``, ``q_H``, ``q*`` and ``diag Lambda_L`` of a model (eqs. 40-41), with the model (weakly) and
+    its description."""
 
+    model: weakref.ref[UamModel]
     description: object
     low: Array
     high: Array
@@ -28,15 +30,18 @@ class _Limits(NamedTuple):
 
 _NO_VARPI = np.zeros((1, 2))  # Jbar_l: the joint limits do not depend on varpi (read-only)
 _NO_VARPI.flags.writeable = False
-_limits: weakref.WeakKeyDictionary[UamModel, _Limits] = weakref.WeakKeyDictionary()
+_limits: dict[int, _Limits] = {}  # by id(model)
 
 
 def _limits_of(model: UamModel) -> _Limits:
     """The :class:`_Limits` of ``model``, cached (rebuilt if its description was replaced)."""
-    hit = _limits.get(model)
-    if hit is None or hit.description is not model.description:
+    hit = _limits.get(id(model))
+    if hit is None or hit.model() is not model or hit.description is not model.description:
         lo, hi = model.joint_limits
-        hit = _limits[model] = _Limits(model.description, lo, hi, 0.5 * (lo + hi), 1.0 / (hi - lo) ** 2)
+        for k in [k for k, c in _limits.items() if c.model() is None]:  # vehicles that are gone
+            del _limits[k]
+        hit = _limits[id(model)] = _Limits(weakref.ref(model), model.description, lo, hi, 0.5 * (lo + hi),
+                                           1.0 / (hi - lo) ** 2)
     return hit
 
 
