@@ -37,6 +37,7 @@ from uamtool.vision.synthetic import project_marker_corners
 __all__ = ["FrameRecord", "SimSink", "Simulation", "SimulationSummary", "Vision"]
 
 Vision = Literal["rendered", "ideal"]
+Samples = tuple[list[tuple[int, float]], list[tuple[int, float]], list[tuple[int, float]]]  # IMU, mocap, joints
 
 
 @dataclass
@@ -120,6 +121,7 @@ class Simulation:
         # window a replay uses too (topics.toml sets t_max_diff to the frame period): no sample at 0.
         self.imu.next_sample = self.imu.period
         self.gyro_bias = self.rng.normal(0.0, s.imu.bias, 3) if s.imu.bias > 0 else np.zeros(3)
+        self._periods = (self.imu.period, self.mocap.period, self.joints.period)
         self.frame_period = 1.0 / desc.camera.rate_hz
         self._renderer: Any = None
         self._gyro_sum = np.zeros(3)
@@ -131,66 +133,70 @@ class Simulation:
         self._max_thrust = self.plant.flight.max_thrust
 
     # -- sensors ---------------------------------------------------------------------------
-    def _plan(self, t: float, next_frame: float, duration: float) -> tuple[int, list[tuple[int, float, int]], bool]:
+    def _plan(self, t: float, next_frame: float, duration: float) -> tuple[int, Samples, bool]:
         """The physics steps from ``t`` to the next camera frame (or the end of the run).
 
         Returns ``(steps, samples, frame_due)``: after ``steps`` physics steps the frame is due
-        (or the run ends); ``samples`` lists ``(step offset, time, sensor)`` (0 IMU, 1 mocap,
-        2 joints) in the order they are taken. Times advance by exact float additions of the
-        physics step, as MuJoCo's clock does, and a sensor is due at ``t + 1e-9 >= next_sample``.
+        (or the run ends); ``samples`` holds, per sensor (IMU, mocap, joints), the ``(step offset,
+        time)`` of each sample in the order they are taken. Times advance by exact float additions
+        of the physics step, as MuJoCo's clock does, and a sensor is due at ``t + 1e-9 >= next_sample``.
         """
-        dt = self.plant.dt
-        sensors = (self.imu, self.mocap, self.joints)
-        nxt = [s.next_sample for s in sensors]
-        samples: list[tuple[int, float, int]] = []
+        dt, end = self.plant.dt, duration - 1e-9
+        (p0, p1, p2), (n0, n1, n2) = self._periods, (self.imu.next_sample, self.mocap.next_sample,
+                                                      self.joints.next_sample)
+        s0: list[tuple[int, float]] = []
+        s1: list[tuple[int, float]] = []
+        s2: list[tuple[int, float]] = []
         k, tk = 0, t
-        while tk < duration - 1e-9:
-            for i in range(3):
-                if tk + 1e-9 >= nxt[i]:
-                    samples.append((k, tk, i))
-                    nxt[i] += sensors[i].period
-            if tk + 1e-9 >= next_frame:
-                return k, samples, True
+        while tk < end:
+            due = tk + 1e-9
+            if due >= n0:
+                s0.append((k, tk))
+                n0 += p0
+            if due >= n1:
+                s1.append((k, tk))
+                n1 += p1
+            if due >= n2:
+                s2.append((k, tk))
+                n2 += p2
+            if due >= next_frame:
+                return k, (s0, s1, s2), True
             tk += dt
             k += 1
-        return k, samples, False
+        return k, (s0, s1, s2), False
 
-    def _sample_sensors(self, samples: list[tuple[int, float, int]], snaps: Array, rows: list[int],
-                        sink: SimSink | None) -> None:
-        """The IMU, mocap and joint samples of one interval from the plant's snapshots (noise drawn
-        per sensor for the whole interval)."""
+    def _sample_sensors(self, samples: Samples, snaps: Array, row: dict[int, int], sink: SimSink | None) -> None:
+        """The IMU, mocap and joint samples of one interval from the plant's snapshots (``row``: the
+        snapshot of each step offset; noise drawn per sensor for the whole interval)."""
         s = self.scenario.sensors
         nq, nv = self.plant.m.nq, self.plant.m.nv
         arm_q, arm_v = self.plant.arm_qpos, self.plant.arm_qvel
-        by = ([], [], [])  # per sensor: (time, snapshot row)
-        for (_, tk, i), row in zip(samples, rows, strict=True):
-            by[i].append((tk, row))
+        imu, mocap, joints = samples
         rng = self.rng
-        if by[0]:
-            X = snaps[[r for _, r in by[0]]]
+        if imu:
+            X = snaps[[row[k] for k, _ in imu]]
             gyro = X[:, nq + 3:nq + 6] + self.gyro_bias + rng.normal(0.0, s.imu.noise, (len(X), 3))
             accel = X[:, nq + nv + 3:nq + nv + 6] + rng.normal(0.0, s.accel.noise, (len(X), 3))
             self._gyro_sum += gyro.sum(axis=0)
             self._gyro_n += len(X)
-            for _ in by[0]:  # one addition per sample, as _plan counts
+            for _ in imu:  # one addition per sample, as _plan counts
                 self.imu.next_sample += self.imu.period
             if sink is not None:
-                for (tk, _), g, a in zip(by[0], gyro, accel, strict=True):
+                for (_, tk), g, a in zip(imu, gyro, accel, strict=True):
                     sink.sensor("imu", tk, (g, a))
-        if by[1]:
-            X = snaps[[r for _, r in by[1]]]
+        if mocap:
+            X = snaps[[row[k] for k, _ in mocap]]
             p = X[:, 0:3] + rng.normal(0.0, s.mocap.noise, (len(X), 3))
             rotvecs = rng.normal(0.0, s.mocap.angle_noise, (len(X), 3)).tolist()
-            for (tk, _), pk, rv, xk in zip(by[1], p, rotvecs, X, strict=True):
-                q_true = xk[3:7].tolist()
+            for (_, tk), pk, rv, q_true, xk in zip(mocap, p, rotvecs, X[:, 3:7].tolist(), X, strict=True):
                 self.mocap.push(tk, (pk, q_true, rv))  # the quaternion is made when it is read (_frame)
                 if sink is not None:
                     sink.sensor("mocap", tk, (pk, perturbed_quaternion(q_true, rv)))
                     sink.sensor("groundtruth_base", tk, make_transform(quat_to_matrix(q_true), xk[0:3]))
-        if by[2]:
-            X = snaps[[r for _, r in by[2]]]
+        if joints:
+            X = snaps[[row[k] for k, _ in joints]]
             q = X[:, arm_q] + rng.normal(0.0, s.joints.noise, (len(X), self.model.dof))
-            for (tk, _), qk, xk in zip(by[2], q, X, strict=True):
+            for (_, tk), qk, xk in zip(joints, q, X, strict=True):
                 self.joints.push(tk, qk)
                 if sink is not None:
                     sink.sensor("joints", tk, (qk, xk[nq:][arm_v]))
@@ -226,11 +232,10 @@ class Simulation:
         try:
             while plant.time < duration - 1e-9:
                 steps_to, samples, frame_due = self._plan(plant.time, next_frame, duration)
-                at = sorted({k for k, _, _ in samples} | {steps_to})
+                at = sorted({k for sensor in samples for k, _ in sensor} | {steps_to})
                 snaps = plant.advance(steps_to, at)
                 steps += steps_to
-                row = {k: i for i, k in enumerate(at)}
-                self._sample_sensors(samples, snaps, [row[k] for k, _, _ in samples], sink)
+                self._sample_sensors(samples, snaps, {k: i for i, k in enumerate(at)}, sink)
                 if not frame_due:
                     break
                 t = plant.time
