@@ -95,8 +95,6 @@ lengths = st.integers(20, 120)
        swap=st.booleans())
 def test_association_pairs_the_same_poses_as_evo(seed, n, sync, offset, swap):
     """Nearest stamps within max_diff (the sparser trajectory drives), or interpolation of the denser one."""
-    if sync == "interpolate":
-        offset = 0.0  # with an offset: see test_interpolated_association_with_a_time_offset_resamples_as_evo
     ref, est = _case(seed, n, sim3=False, offset=offset)
     a, b = (est, ref) if swap else (ref, est)
     off = -offset if swap else offset
@@ -106,12 +104,9 @@ def test_association_pairs_the_same_poses_as_evo(seed, n, sync, offset, swap):
     for source, mine, evo in zip((a, b), ours, theirs):
         assert len(mine) == evo.num_poses >= 8
         np.testing.assert_allclose(mine.matrices, matrices(evo), rtol=0, atol=1e-9 if sync == "interpolate" else 1e-12)
-        inside = (evo.timestamps >= source.stamps[0]) & (evo.timestamps <= source.stamps[-1])  # past the ends: below
-        np.testing.assert_array_equal(mine.stamps[inside], evo.timestamps[inside])
+        np.testing.assert_array_equal(mine.stamps, evo.timestamps)
 
 
-@pytest.mark.xfail(strict=True, reason="uamtool.metrics.associate(method='interpolate') returns the interpolation "
-                   "stamps clipped to the denser trajectory's range, evo the matched stamps (the poses agree)")
 def test_interpolated_association_keeps_the_matched_stamps_past_the_ends_as_evo():
     """A sparse stamp matched within max_diff but past the last dense stamp: evo holds the last pose at the
     sparse stamp, so both synchronised trajectories carry the same stamps."""
@@ -127,8 +122,6 @@ def test_interpolated_association_keeps_the_matched_stamps_past_the_ends_as_evo(
     np.testing.assert_array_equal(ours[0].stamps, theirs[0].timestamps)
 
 
-@pytest.mark.xfail(strict=True, reason="uamtool.metrics.associate(method='interpolate') resamples the denser "
-                   "trajectory at short.stamps + offset instead of short.stamps - offset (evo: the matched times)")
 @pytest.mark.parametrize("swap", [False, True])
 def test_interpolated_association_with_a_time_offset_resamples_as_evo(swap):
     """An estimate running 0.3 s behind (its stamps + 0.3 s are the reference's): the pose interpolated at the

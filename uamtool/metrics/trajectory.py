@@ -265,9 +265,11 @@ def associate(traj_1: Trajectory, traj_2: Trajectory, max_diff: float = 0.01, of
             "(header stamp vs log time, --time-source)")
     short = short.subset(i_short)
     if method == "interpolate":
-        lo, hi = long_.stamps[0], long_.stamps[-1]
-        target = np.clip(short.stamps + off, lo, hi)
-        long_ = long_.interpolate(target)
+        # the offset only pairs the poses: each keeps its own clock, so the denser one is resampled at the
+        # matched times in its own frame; a match just past its ends (within max_diff) holds the end pose
+        target = short.stamps - off
+        resampled = long_.interpolate(np.clip(target, long_.stamps[0], long_.stamps[-1]))
+        long_ = Trajectory.from_matrices(target, resampled.matrices, name=long_.name)
     else:
         long_ = long_.subset(i_long)
     return (short, long_) if second_longer else (long_, short)
