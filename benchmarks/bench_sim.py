@@ -83,17 +83,19 @@ def main() -> None:
     for vision in visions:
         ss = runs[vision]
         rtf = [s.real_time_factor for s in ss]
-        ratio = [s.wall_s / w for s, w in zip(ss, bare_wall, strict=True)]
+        ratio = [1e6 * s.wall_s / s.physics_steps / b for s, b in zip(ss, bare_us, strict=True)]  # same simulated time
         frame_ms = [1e3 * s.render_s / s.frames for s in ss]
         loop_us = [1e6 * (s.wall_s - s.render_s) / s.physics_steps for s in ss]
         loop_ratio = [u / b for u, b in zip(loop_us, bare_us, strict=True)]
         print(f"| {vision} vision | {_spread(rtf, '.1f')}x | {_spread(ratio)} | {_spread(frame_ms)} | "
               f"{_spread(loop_us, '.1f')} | {_spread(loop_ratio)} |")
     rtf = [s.t_end / w for s, w in zip(runs["ideal"], bare_wall, strict=True)]
-    print(f"| bare mj_step loop from Python (the floor) | {_spread(rtf, '.1f')}x | 1 | | {_spread(bare_us, '.1f')} | 1 |")
+    print(f"| bare mj_step loop from Python (the floor) | {_spread(rtf, '.1f')}x | 1 | | "
+          f"{_spread(bare_us, '.1f')} | 1 |")
     rtf = [s.t_end / w for s, w in zip(runs["ideal"], bare_nstep_wall, strict=True)]
     us = [1e6 * w / s.physics_steps for w, s in zip(bare_nstep_wall, runs["ideal"], strict=True)]
-    print(f"| bare mj_step(m, d, nstep=1000) (no Python per step) | {_spread(rtf, '.1f')}x | | | {_spread(us, '.1f')} | |")
+    print(f"| bare mj_step(m, d, nstep=1000) (no Python per step) | {_spread(rtf, '.1f')}x | | | "
+          f"{_spread(us, '.1f')} | |")
     print()
     print(f"first call of the flight loops in this process (numba cache load, or compilation): {first_call:.2f} s")
 

@@ -16,8 +16,8 @@ from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
 from uamtool.model import UamModel, UamState
-from uamtool.sim.flight import (X_COLLECTIVE, X_INT, X_R_DES, FlightController, FlightGains, attitude_loop, control_step,
-                                velocity_loop)
+from uamtool.sim.flight import (X_COLLECTIVE, X_INT, X_R_DES, FlightController, FlightGains, attitude_loop,
+                                control_step, velocity_loop)
 from uamtool.sim.plant import Plant
 from uamtool.sim.world import build_world
 

@@ -118,7 +118,8 @@ def _random_flight(plant: Plant) -> list[np.ndarray]:
     return [*snaps, plant.flight.x.copy(), np.array([plant.saturated_steps, plant.time])]
 
 
-def test_the_callback_in_mj_step_equals_the_loops_between_mj_step1_and_mj_step2(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_the_callback_in_mj_step_equals_the_loops_between_mj_step1_and_mj_step2(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     """MuJoCo calls the control callback where mj_step1 ends: the same bits as running the loops there by hand
     (the path numba's NUMBA_DISABLE_JIT=1 takes)."""
     runs = []
