@@ -1,8 +1,18 @@
 """The report's figures (matplotlib, headless Agg), one function each, PNG + SVG.
 
-Every function takes run data (see :mod:`uamtool.report.run_dir`) or metric results and an
+Every function takes run data (see :mod:`uamtool.io.rundir.reader`) or metric results and an
 output stem ``figures/<name>``, writes ``<stem>.png`` and ``<stem>.svg`` atomically and returns
 both paths. Nothing here re-simulates: the figures come from the run files alone.
+
+What a reader can rely on in every figure:
+
+* one :class:`RunStyle` per run (:func:`run_styles`): the paper's colour of its stack (magenta,
+  red, green, blue for stacks 1-4, :data:`STACK_COLORS`), another colour for a run without a
+  numbered stack, and a line style of its own when two runs share a stack;
+* no series hides another: curves that coincide with an earlier one are drawn on top of it
+  dashed or dotted with markers at staggered places, and the axes carry a note naming them;
+* a unit on every axis (``[-]`` for a dimensionless value), the same as in the report's tables;
+* a title that names the scenario, stack(s) and seed(s) (``title=`` of each function).
 
 * :func:`plot_section6_panel` — paper Fig. 2 (a)–(e): ‖e_p‖, orientation error, ‖e_s‖ with the
   FoV activation band (20 ± 2 cm), ‖e_g‖, normalised joint-limit distance; the four stacks in
@@ -20,6 +30,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +47,7 @@ from uamtool.io.files import atomic_path  # noqa: E402
 
 __all__ = [
     "STACK_COLORS",
+    "RunStyle",
     "plot_error_distributions",
     "plot_error_over_time",
     "plot_object_pose_error",
@@ -44,12 +56,129 @@ __all__ = [
     "plot_section7_panel",
     "plot_stage_latency_histogram",
     "plot_trajectory_colored_by_error",
+    "run_styles",
     "save_figure",
 ]
 
 #: Fig. 2 colours: case 1) magenta, 2) red, 3) green, 4) blue.
 STACK_COLORS = {"1": "#d62ad6", "2": "#d62728", "3": "#2ca02c", "4": "#1f5fd6"}
-_CYCLE = ["#1f77b4", "#ff7f0e", "#9467bd", "#8c564b", "#17becf", "#7f7f7f", "#bcbd22"]
+#: Colours of runs without a numbered stack (none close to a stack colour), and of pipeline stages.
+_CYCLE = ["#ff7f0e", "#8c564b", "#17becf", "#7f7f7f", "#bcbd22", "#9467bd"]
+#: Line styles of further runs of one stack, and of curves that coincide with an earlier one.
+_STYLES = ["-", "--", ":", "-."]
+_MARKERS = ["o", "s", "^", "v", "D"]
+
+
+@dataclass(frozen=True)
+class RunStyle:
+    """How one run is drawn in every figure: colour, line style, and its stack."""
+
+    color: str
+    ls: str = "-"
+    stack: str = ""
+
+
+def run_styles(runs: Sequence[tuple[str, str]]) -> dict[str, RunStyle]:
+    """One style per run label, the same in every figure of a report.
+
+    Args:
+        runs: ``(label, stack)`` per run, in report order.
+
+    Returns:
+        label -> style: the colour of the stack (:data:`STACK_COLORS`) for stacks 1-4, else the next
+        colour of a fixed cycle; the second, third ... run of one stack gets a dashed, dotted ... line.
+    """
+    out: dict[str, RunStyle] = {}
+    per_stack: dict[str, int] = {}
+    other = 0
+    for label, stack in runs:
+        stack = str(stack)
+        if stack in STACK_COLORS:
+            n = per_stack.get(stack, 0)
+            per_stack[stack] = n + 1
+            out[label] = RunStyle(STACK_COLORS[stack], _STYLES[n % len(_STYLES)], stack)
+        else:
+            out[label] = RunStyle(_CYCLE[other % len(_CYCLE)], "-", stack)
+            other += 1
+    return out
+
+
+def _style(styles: Mapping[str, RunStyle] | None, label: str, stack: str, k: int) -> RunStyle:
+    if styles is not None and label in styles:
+        return styles[label]
+    if str(stack) in STACK_COLORS:
+        return RunStyle(STACK_COLORS[str(stack)], "-", str(stack))
+    return RunStyle(_CYCLE[k % len(_CYCLE)], "-", str(stack))
+
+
+#: Curves closer than this fraction of their range everywhere overlap to the eye.
+OVERLAP = 0.01
+
+
+def _same(a: tuple[Any, Any], b: tuple[Any, Any]) -> int:
+    """How two (t, y) curves coincide: 0 not, 1 within :data:`OVERLAP` of their range, 2 identical (1e-9)."""
+    ta, ya = np.asarray(a[0], dtype=float), np.asarray(a[1], dtype=float)
+    tb, yb = np.asarray(b[0], dtype=float), np.asarray(b[1], dtype=float)
+    if len(ta) != len(tb) or len(ya) == 0 or not np.allclose(ta, tb, rtol=0, atol=1e-9):
+        return 0
+    if not np.array_equal(np.isfinite(ya), np.isfinite(yb)):
+        return 0
+    fin = np.isfinite(ya)
+    if not fin.any():
+        return 2
+    span = max(float(np.ptp(ya[fin])), float(np.ptp(yb[fin])), 1e-12)
+    d = float(np.max(np.abs(ya[fin] - yb[fin])))
+    return 2 if d <= 1e-9 * span else (1 if d <= OVERLAP * span else 0)
+
+
+def draw_curves(ax: Any, curves: Sequence[tuple[str, Any, Any, RunStyle]], lw: float = 1.3,
+                legend: bool = False) -> list[list[str]]:
+    """Draw ``(label, t, y, style)`` curves so that none hides another.
+
+    A curve that coincides with an earlier one (:func:`_same`: identical, or within :data:`OVERLAP` of
+    the range) is drawn above it with the next line style of its group and markers at staggered places,
+    so every colour stays visible; the axes get a note "identical: a = b" (or "overlap within 1 % of
+    the range: a ≈ b"). Earlier curves are drawn above later distinct ones (stack 1 on top).
+
+    Returns:
+        The notes written on the axes, one per group of coinciding curves.
+    """
+    groups: list[list[int]] = []
+    exact: list[bool] = []
+    for i, (_, t, y, _) in enumerate(curves):
+        for g_i, g in enumerate(groups):
+            how = _same((curves[g[0]][1], curves[g[0]][2]), (t, y))
+            if how:
+                g.append(i)
+                exact[g_i] = exact[g_i] and how == 2
+                break
+        else:
+            groups.append([i])
+            exact.append(True)
+    n = len(curves)
+    for g in groups:
+        for pos, i in enumerate(g):
+            label, t, y, st = curves[i]
+            t = np.asarray(t, dtype=float)
+            kw: dict[str, Any] = {}
+            if pos > 0:
+                step = max(1, len(t) // 12)
+                kw = {"marker": _MARKERS[(pos - 1) % len(_MARKERS)], "ms": 4.5, "markevery": (
+                    (pos * step) // len(g), step), "markerfacecolor": "none" if pos % 2 else st.color}
+            ls = st.ls if pos == 0 else _STYLES[pos % len(_STYLES)]
+            ax.plot(t, y, color=st.color, ls=ls, lw=lw, zorder=3 + (n - i) if pos == 0 else 3 + n + pos,
+                    label=label if legend else None, **kw)
+    notes = [("identical: " + " = ".join(curves[i][0] for i in g)) if ex else
+             (f"overlap within {100 * OVERLAP:g} % of the range: " + " \u2248 ".join(curves[i][0] for i in g))
+             for g, ex in zip(groups, exact) if len(g) > 1]
+    if notes:
+        ax.text(0.995, 0.04, "\n".join(notes), transform=ax.transAxes, fontsize=7, ha="right", va="bottom",
+                color="0.25", zorder=10, bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "0.8", "alpha": 0.85})
+    return notes
+
+
+def _title(base: str, title: str | None) -> str:
+    return f"{base}\n{title}" if title else base
 
 
 def save_figure(fig: Figure, stem: str | Path, dpi: int = 110) -> list[Path]:
@@ -70,10 +199,6 @@ def save_figure(fig: Figure, stem: str | Path, dpi: int = 110) -> list[Path]:
 def _metadata(ext: str) -> dict[str, Any]:
     # No creation dates, so the same run gives byte-identical figures.
     return {"Date": None} if ext == "svg" else {"Software": "uamtool"}
-
-
-def _color(label: str, stack: str, k: int) -> str:
-    return STACK_COLORS.get(str(stack), _CYCLE[k % len(_CYCLE)])
 
 
 def _col(df: Any, name: str) -> np.ndarray | None:
@@ -116,80 +241,96 @@ def _task_band(manifest: Mapping[str, Any], task: str, default: tuple[float, flo
     return default
 
 
+#: Task-panel rows: column, axis label (with unit), the unit alone (for the report's tables).
 _PANEL = [
     ("e_p_norm", r"$\|e_p\|$ [m]"),
     ("orientation", "orientation error [deg]"),
-    ("e_s_norm", r"$\|e_s\|$"),
+    ("e_s_norm", r"$\|e_s\|$ [-] (normalised image plane)"),
     ("e_g_norm", r"$\|e_g\|$ [m]"),
-    ("joint_limit_distance", "joint-limit dist. [-]"),
+    ("joint_limit_distance", "joint-limit distance [-] (of range)"),
 ]
 
 
 def _task_panel(runs: Sequence[Any], stem: str | Path, band_row: int, band: tuple[float, float] | None,
-                title: str, vline: str, band_label: str) -> list[Path]:
-    fig, axes = plt.subplots(len(_PANEL), 1, figsize=(8, 10), sharex=True)
-    for k, run in enumerate(runs):
-        df = run.timeseries
-        t = np.asarray(df["t"], dtype=float)
-        color = _color(run.label, run.stack, k)
-        end = approach_end(df)
-        for row, (name, _ylabel) in enumerate(_PANEL):
-            ax = axes[row]
+                title: str, vline: str, band_label: str, styles: Mapping[str, RunStyle] | None) -> list[Path]:
+    fig, axes = plt.subplots(len(_PANEL), 1, figsize=(8, 10.5), sharex=True)
+    styles = styles or run_styles([(r.label, r.stack) for r in runs])
+    for row, (name, _ylabel) in enumerate(_PANEL):
+        curves = []
+        for k, run in enumerate(runs):
+            df = run.timeseries
             y = _col(df, "e_o_deg") if name == "orientation" else _col(df, name)
             if y is None and name == "orientation":
-                y = _col(df, "e_o_norm")
+                y = np.degrees(2.0 * np.arcsin(np.clip(_col(df, "e_o_norm") / 2.0, -1, 1))) \
+                    if _col(df, "e_o_norm") is not None else None
             if y is not None:
-                ax.plot(t, y, color=color, lw=1.3, label=f"stack {run.stack}" if row == 0 else None)
-            if end is not None:
-                ax.axvline(end, color=color, ls=vline, lw=1.0)
+                curves.append((run.label, np.asarray(df["t"], dtype=float), y, _style(styles, run.label,
+                                                                                      run.stack, k)))
+        draw_curves(axes[row], curves, legend=row == 0)
+    for k, run in enumerate(runs):
+        end = approach_end(run.timeseries)
+        if end is not None:
+            st = _style(styles, run.label, run.stack, k)
+            for ax in axes:
+                ax.axvline(end, color=st.color, ls=vline, lw=1.0, zorder=2)
     if band is not None:
         ax = axes[band_row]
-        ax.axhspan(band[0], band[1], color="0.6", alpha=0.3, lw=0, label=band_label)
+        ax.axhspan(band[0], band[1], color="0.6", alpha=0.3, lw=0, label=band_label, zorder=1)
         for b in band:
-            ax.axhline(b, color="0.35", ls="--", lw=0.8)
+            ax.axhline(b, color="0.35", ls="--", lw=0.8, zorder=1)
         ax.legend(loc="upper right", fontsize=8)
     for row, (_name, ylabel) in enumerate(_PANEL):
-        axes[row].set_ylabel(ylabel)
+        axes[row].set_ylabel(ylabel, fontsize=8)
         axes[row].grid(True, alpha=0.3)
         axes[row].text(0.005, 0.92, f"({'abcde'[row]})", transform=axes[row].transAxes, fontsize=9, va="top")
     axes[-1].set_ylim(0, 0.55)
     axes[-1].set_xlabel("t [s]")
     if runs:
         axes[0].legend(loc="upper right", fontsize=8, ncol=min(4, len(runs)))
-    fig.suptitle(title)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return save_figure(fig, stem)
 
 
-def plot_section6_panel(runs: Sequence[Any], stem: str | Path,
-                        fov_band: tuple[float, float] | None = None) -> list[Path]:
-    """Paper Fig. 2 (a)–(e) for the grasping runs (the four stacks overlaid)."""
+def plot_section6_panel(runs: Sequence[Any], stem: str | Path, fov_band: tuple[float, float] | None = None, *,
+                        styles: Mapping[str, RunStyle] | None = None, title: str | None = None) -> list[Path]:
+    """Paper Fig. 2 (a)–(e) for the grasping runs (the four stacks overlaid).
+
+    Args:
+        fov_band: the FoV task's deactivation/activation thresholds (default from the manifest).
+        styles: label -> style (:func:`run_styles`), shared by every figure of a report.
+        title: second title line (scenario, stacks, seed).
+    """
     if fov_band is None:
         fov_band = _task_band(runs[0].manifest, "fov", (0.18, 0.22)) if runs else (0.18, 0.22)
-    return _task_panel(runs, stem, 2, fov_band, "Section VI: grasping, task errors per stack (Fig. 2 a-e)", "--",
-                       f"FoV activation band {fov_band[0]:.2f}-{fov_band[1]:.2f}")
+    return _task_panel(runs, stem, 2, fov_band, _title("Section VI grasping: task errors (paper Fig. 2 a-e)", title),
+                       "--", f"FoV activation band {fov_band[0]:.2f}-{fov_band[1]:.2f} [-]", styles)
 
 
-def plot_section7_panel(runs: Sequence[Any], stem: str | Path,
-                        cog_band: tuple[float, float] | None = None) -> list[Path]:
-    """Paper Fig. 6 (a)–(e) for a plugging run."""
+def plot_section7_panel(runs: Sequence[Any], stem: str | Path, cog_band: tuple[float, float] | None = None, *,
+                        styles: Mapping[str, RunStyle] | None = None, title: str | None = None) -> list[Path]:
+    """Paper Fig. 6 (a)–(e) for plugging runs: the CoG activation band on (d), dotted approach end."""
     if cog_band is None:
         cog_band = _task_band(runs[0].manifest, "cog", (0.13, 0.17)) if runs else (0.13, 0.17)
-    return _task_panel(runs, stem, 3, cog_band, "Section VII: plugging, task errors (Fig. 6 a-e)", ":",
-                       f"CoG activation band {cog_band[0]:.2f}-{cog_band[1]:.2f} m")
+    return _task_panel(runs, stem, 3, cog_band, _title("Section VII plugging: task errors (paper Fig. 6 a-e)", title),
+                       ":", f"CoG activation band {cog_band[0]:.2f}-{cog_band[1]:.2f} m", styles)
 
 
-def plot_object_pose_error(series: Sequence[tuple[str, str, Any, Any, Any]], stem: str | Path) -> list[Path]:
-    """Paper Fig. 5: ‖p_est − p_gt‖ (a) and the rotation angle of ``R_est^T R_gt`` (b) over time.
+def plot_object_pose_error(series: Sequence[tuple[str, str, Any, Any, Any]], stem: str | Path, *,
+                           styles: Mapping[str, RunStyle] | None = None, title: str | None = None) -> list[Path]:
+    """Paper Fig. 5: ‖p_est − p_gt‖ in cm (a) and the rotation angle of ``R_est^T R_gt`` in deg (b).
 
     Args:
         series: ``(label, stack, t, position_error_m, orientation_error_deg)`` per run.
     """
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5.8), sharex=True)
+    pos, ang = [], []
     for k, (label, stack, t, ep, eo) in enumerate(series):
-        c = _color(label, stack, k)
-        axes[0].plot(t, np.asarray(ep) * 100.0, color=c, lw=1.1, label=label)
-        axes[1].plot(t, eo, color=c, lw=1.1)
+        st = _style(styles, label, stack, k)
+        pos.append((label, np.asarray(t, dtype=float), np.asarray(ep, dtype=float) * 100.0, st))
+        ang.append((label, np.asarray(t, dtype=float), np.asarray(eo, dtype=float), st))
+    draw_curves(axes[0], pos, lw=1.1, legend=True)
+    draw_curves(axes[1], ang, lw=1.1)
     axes[0].set_ylabel("position error [cm]")
     axes[1].set_ylabel("orientation error [deg]")
     axes[1].set_xlabel("t [s]")
@@ -198,24 +339,33 @@ def plot_object_pose_error(series: Sequence[tuple[str, str, Any, Any, Any]], ste
         ax.text(0.005, 0.92, f"({tag})", transform=ax.transAxes, fontsize=9, va="top")
     if series:
         axes[0].legend(loc="upper right", fontsize=8, ncol=min(4, len(series)))
-    fig.suptitle("Object pose estimate vs ground truth (Fig. 5)")
+    fig.suptitle(_title("Object pose estimate vs ground truth (paper Fig. 5)", title), fontsize=10)
     fig.tight_layout()
     return save_figure(fig, stem)
 
 
 def plot_error_over_time(series: Sequence[tuple[str, Any, Any, Mapping[str, float]]], stem: str | Path,
-                         ylabel: str = "APE [m]") -> list[Path]:
-    """Error vs time per run with its rmse / median / mean (evo ``plot raw``)."""
-    fig, ax = plt.subplots(figsize=(8, 3.6))
+                         ylabel: str = "position error [cm]", *, scale: float = 100.0, unit: str = "cm",
+                         styles: Mapping[str, RunStyle] | None = None, title: str | None = None) -> list[Path]:
+    """Error vs time per run with its rmse / median (evo ``plot raw``).
+
+    Args:
+        series: ``(label, t, error, stats)`` per run, error and stats in SI units.
+        scale, unit: the plotted values are ``scale * error`` in ``unit`` (default: m -> cm).
+    """
+    fig, ax = plt.subplots(figsize=(8, 3.8))
+    curves = []
     for k, (label, t, err, stats) in enumerate(series):
-        c = _CYCLE[k % len(_CYCLE)]
-        ax.plot(t, err, color=c, lw=1.0, label=f"{label} (rmse {stats['rmse']:.4g})")
-        ax.axhline(stats["rmse"], color=c, ls="--", lw=0.8)
-        ax.axhline(stats["median"], color=c, ls=":", lw=0.8)
+        st = _style(styles, label, "", k)
+        curves.append((f"{label} (rmse {stats['rmse'] * scale:.3g} {unit})", np.asarray(t, dtype=float),
+                       np.asarray(err, dtype=float) * scale, st))
+        ax.axhline(stats["rmse"] * scale, color=st.color, ls="--", lw=0.8, zorder=2)
+        ax.axhline(stats["median"] * scale, color=st.color, ls=":", lw=0.8, zorder=2)
+    draw_curves(ax, curves, lw=1.0, legend=True)
     ax.set_xlabel("t [s]")
     ax.set_ylabel(ylabel)
     ax.grid(True, alpha=0.3)
-    ax.set_title("Pose error over time (dashed: rmse, dotted: median)")
+    ax.set_title(_title("Pose error over time (dashed: rmse, dotted: median)", title), fontsize=10)
     if series:
         ax.legend(fontsize=8)
     fig.tight_layout()
@@ -223,11 +373,16 @@ def plot_error_over_time(series: Sequence[tuple[str, Any, Any, Mapping[str, floa
 
 
 def plot_trajectory_colored_by_error(series: Sequence[tuple[str, Any, Any]], stem: str | Path,
-                                     unit: str = "m") -> list[Path]:
+                                     unit: str = "cm", scale: float = 100.0, *,
+                                     styles: Mapping[str, RunStyle] | None = None,
+                                     title: str | None = None) -> list[Path]:
     """x-y trajectories (m) coloured by their pose error, one subplot per run (evo ``plot map``).
 
+    Only meaningful for an object that moves (the report leaves it out for a static one).
+
     Args:
-        series: ``(label, positions (n, 3), error (n,))`` per run.
+        series: ``(label, positions (n, 3) in m, error (n,) in m)`` per run; the colour bar shows
+            ``scale * error`` in ``unit``.
     """
     n = max(1, len(series))
     cols = min(n, 2)
@@ -236,51 +391,78 @@ def plot_trajectory_colored_by_error(series: Sequence[tuple[str, Any, Any]], ste
     for k, (label, pos, err) in enumerate(series):
         ax = axes[k // cols][k % cols]
         pos = np.asarray(pos)
-        sc = ax.scatter(pos[:, 0], pos[:, 1], c=err, s=6, cmap="viridis", rasterized=True)
-        ax.plot(pos[:, 0], pos[:, 1], color="0.7", lw=0.5, zorder=0)
+        st = _style(styles, label, "", k)
+        sc = ax.scatter(pos[:, 0], pos[:, 1], c=np.asarray(err) * scale, s=6, cmap="viridis", rasterized=True)
+        ax.plot(pos[:, 0], pos[:, 1], color=st.color, lw=0.6, zorder=0)
         fig.colorbar(sc, ax=ax, label=f"error [{unit}]")
-        ax.set_title(label, fontsize=9)
+        ax.set_title(label, fontsize=9, color=st.color)
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
         ax.set_aspect("equal", adjustable="datalim")
         ax.tick_params(axis="x", labelrotation=30)
     for k in range(len(series), rows * cols):
         axes[k // cols][k % cols].axis("off")
-    fig.suptitle("Trajectory coloured by pose error")
+    fig.suptitle(_title("Trajectory coloured by pose error", title), fontsize=10)
     fig.tight_layout()
     return save_figure(fig, stem)
 
 
-def plot_error_distributions(errors: Mapping[str, Any], stem: str | Path, ylabel: str = "APE [m]") -> list[Path]:
-    """Box plot and violin plot of the error of each run side by side (evo_res)."""
+def plot_error_distributions(errors: Mapping[str, Any], stem: str | Path, ylabel: str = "position error [cm]", *,
+                             scale: float = 100.0, styles: Mapping[str, RunStyle] | None = None,
+                             title: str | None = None) -> list[Path]:
+    """Box plot and violin plot of the error of each run side by side (evo_res), each in its run's colour.
+
+    Args:
+        errors: label -> errors in SI units; drawn as ``scale * error`` (default m -> cm).
+    """
     labels = list(errors)
-    data = [np.asarray(errors[k], dtype=float) for k in labels]
-    fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.8), sharey=True)
+    data = [np.asarray(errors[k], dtype=float) * scale for k in labels]
+    colors = [_style(styles, lab, "", k).color for k, lab in enumerate(labels)]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(9, 4.0), sharey=True)
     if data:
-        a.boxplot(data, tick_labels=labels, showfliers=True)
-        b.violinplot(data, showmedians=True)
+        box = a.boxplot(data, tick_labels=labels, showfliers=True, patch_artist=True)
+        for patch, c in zip(box["boxes"], colors):
+            patch.set_facecolor(c)
+            patch.set_alpha(0.45)
+            patch.set_edgecolor(c)
+        for med, c in zip(box["medians"], colors):
+            med.set_color(c)
+        vio = b.violinplot(data, showmedians=True)
+        for body, c in zip(vio["bodies"], colors):
+            body.set_facecolor(c)
+            body.set_edgecolor(c)
+            body.set_alpha(0.5)
         b.set_xticks(range(1, len(labels) + 1), labels)
+        for ax in (a, b):
+            for tick, c in zip(ax.get_xticklabels(), colors):
+                tick.set_color(c)
     a.set_ylabel(ylabel)
+    a.set_xlabel("run")
+    b.set_xlabel("run")
     a.set_title("box")
     b.set_title("violin")
     for ax in (a, b):
         ax.grid(True, alpha=0.3)
         ax.tick_params(axis="x", labelrotation=20)
-    fig.suptitle("Pose error across runs")
+    fig.suptitle(_title("Pose error across runs", title), fontsize=10)
     fig.tight_layout()
     return save_figure(fig, stem)
 
 
 def plot_stage_latency_histogram(stages: Sequence[tuple[str, Mapping[str, Any]]], budget: float,
-                                 stem: str | Path) -> list[Path]:
+                                 stem: str | Path, *, styles: Mapping[str, RunStyle] | None = None,
+                                 title: str | None = None) -> list[Path]:
     """Per-stage latency histograms (ms) against the camera-period budget, one subplot per run.
+
+    The stages have one colour each (the same in every subplot); each subplot's title is in its run's colour.
 
     Args:
         stages: ``(label, {stage: durations_s})`` per run.
         budget: the camera period in s (drawn as a red vertical line).
     """
     n = max(1, len(stages))
-    fig, axes = plt.subplots(n, 1, figsize=(8, 2.6 * n), squeeze=False)
+    fig, axes = plt.subplots(n, 1, figsize=(8, 2.6 * n + 0.4), squeeze=False)
+    names = list(dict.fromkeys(name for _, cols in stages for name in cols))
     for k, (label, cols) in enumerate(stages):
         ax = axes[k][0]
         allv = [np.asarray(v, dtype=float) * 1e3 for v in cols.values()]
@@ -290,47 +472,50 @@ def plot_stage_latency_histogram(stages: Sequence[tuple[str, Mapping[str, Any]]]
             lo = max(finite.min(), 1e-3)
             hi = max(finite.max(), budget * 1e3) * 1.2
             bins = np.geomspace(lo, hi, 40)
-            for j, (name, v) in enumerate(zip(cols, allv)):
+            for name, v in zip(cols, allv):
                 if v.size:
-                    ax.hist(v, bins=bins, histtype="step", lw=1.3, color=_CYCLE[j % len(_CYCLE)], label=name)
+                    ax.hist(v, bins=bins, histtype="step", lw=1.3, color=_CYCLE[names.index(name) % len(_CYCLE)],
+                            label=name)
             ax.set_xscale("log")
         ax.axvline(budget * 1e3, color="red", lw=1.2, label=f"budget {budget * 1e3:.0f} ms")
-        ax.set_ylabel("count")
-        ax.set_title(label, fontsize=9)
+        ax.set_ylabel("count [frames]")
+        ax.set_title(label, fontsize=9, color=_style(styles, label, "", k).color)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7, ncol=3)
-    axes[-1][0].set_xlabel("stage latency [ms]")
-    fig.suptitle("Pipeline stage latency")
+        ax.set_xlabel("stage latency [ms]")
+    fig.suptitle(_title("Pipeline stage latency", title), fontsize=10)
     fig.tight_layout()
     return save_figure(fig, stem)
 
 
 def plot_sampling_regularity(series: Sequence[tuple[str, Any, float]], stem: str | Path,
-                             factor: float = 1.5) -> list[Path]:
-    """Δt between samples over time, dropouts (Δt > factor · period) marked in red (Flight Review).
+                             factor: float = 1.5, *, styles: Mapping[str, RunStyle] | None = None,
+                             title: str | None = None) -> list[Path]:
+    """Δt between samples over time, dropouts (Δt > factor · period) marked by black crosses (Flight Review).
 
     Args:
         series: ``(label, stamps_s, nominal_period_s)`` per run.
     """
     n = max(1, len(series))
-    fig, axes = plt.subplots(n, 1, figsize=(8, 2.3 * n), squeeze=False)
+    fig, axes = plt.subplots(n, 1, figsize=(8, 2.3 * n + 0.4), squeeze=False)
     for k, (label, t, period) in enumerate(series):
         ax = axes[k][0]
+        st = _style(styles, label, "", k)
         t = np.asarray(t, dtype=float)
         if t.size >= 2:
             dt = np.diff(t) * 1e3
-            ax.plot(t[1:], dt, lw=0.8, color=_CYCLE[0])
+            ax.plot(t[1:], dt, lw=0.9, color=st.color, ls=st.ls)
             bad = dt > factor * period * 1e3
-            ax.plot(t[1:][bad], dt[bad], "x", color="red", ms=6, label=f"dropouts ({int(bad.sum())})")
+            ax.plot(t[1:][bad], dt[bad], "x", color="black", ms=6, label=f"dropouts ({int(bad.sum())})")
         ax.axhline(period * 1e3, color="0.3", ls="--", lw=0.8, label=f"period {period * 1e3:.1f} ms")
         top = max(2.0 * period, float(np.max(np.diff(t))) * 1.1 if t.size >= 2 else 0.0) * 1e3
         ax.set_ylim(0.0, top)
         ax.ticklabel_format(axis="y", useOffset=False)
         ax.set_ylabel("Δt [ms]")
-        ax.set_title(label, fontsize=9)
+        ax.set_title(label, fontsize=9, color=st.color)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
-    axes[-1][0].set_xlabel("t [s]")
-    fig.suptitle("Sampling regularity of the control steps")
+        ax.set_xlabel("t [s]")
+    fig.suptitle(_title("Sampling regularity of the control steps", title), fontsize=10)
     fig.tight_layout()
     return save_figure(fig, stem)

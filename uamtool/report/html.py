@@ -27,7 +27,12 @@ from uamtool.metrics.timing import normalize_stage_columns
 from uamtool.io.files import atomic_write
 from uamtool.io.rundir.reader import RunData, expand_runs, load_run
 
-__all__ = ["PAGE_CSS", "Report", "build_report", "figure_html", "html_table", "object_pose_errors"]
+__all__ = ["PAGE_CSS", "STATIC_OBJECT_M", "Report", "build_report", "describe_runs", "figure_html", "html_table",
+           "is_static", "object_pose_errors", "run_description"]
+
+#: An object whose ground-truth position stays within this distance (m) of its mean is static: no
+#: trajectory coloured by error is drawn for it.
+STATIC_OBJECT_M = 0.01
 
 
 @dataclass
@@ -51,6 +56,51 @@ def object_pose_errors(run: RunData) -> tuple[PoseErrorResult, PoseErrorResult, 
         return None
     gt, est = associate(run.groundtruth, run.estimate, max_diff=0.5 * run.camera_period)
     return ape(gt, est, "trans"), ape(gt, est, "angle_deg"), est
+
+
+def is_static(run: RunData, tol: float = STATIC_OBJECT_M) -> bool:
+    """Whether the run's object stays put (ground-truth positions within ``tol`` m of their mean)."""
+    if run.groundtruth is None or len(run.groundtruth) == 0:
+        return True
+    p = np.asarray(run.groundtruth.positions, dtype=float)
+    return bool(np.max(np.linalg.norm(p - p.mean(axis=0), axis=1)) <= tol)
+
+
+def _scenario(run: RunData) -> str:
+    cfg = run.manifest.get("config") or {}
+    sc = cfg.get("scenario") if isinstance(cfg, dict) else None
+    if isinstance(sc, dict):
+        sc = sc.get("name")
+    if sc:
+        return str(sc)
+    kind = run.manifest.get("kind")
+    inputs = run.manifest.get("inputs") or []
+    if kind == "replay" and inputs:
+        first = inputs[0].get("path") if isinstance(inputs[0], dict) else inputs[0]
+        return f"replay of {Path(str(first)).name}"
+    return str(run.manifest.get("name") or run.label)
+
+
+def run_description(run: RunData) -> str:
+    """``scenario <name>, stack <s>, seed <n>`` of one run (for figure titles and captions)."""
+    seed = run.manifest.get("seed")
+    return f"scenario {_scenario(run)}, stack {run.stack}" + ("" if seed is None else f", seed {seed}")
+
+
+def describe_runs(runs: list[RunData]) -> str:
+    """The scenario(s), stack(s) and seed(s) of several runs in one line."""
+    if not runs:
+        return ""
+    if len(runs) == 1:
+        return run_description(runs[0])
+    scen = list(dict.fromkeys(_scenario(r) for r in runs))
+    stacks = list(dict.fromkeys(r.stack for r in runs))
+    seeds = list(dict.fromkeys(str(r.manifest.get("seed")) for r in runs if r.manifest.get("seed") is not None))
+    text = ("scenario " if len(scen) == 1 else "scenarios ") + ", ".join(scen)
+    text += ("; stack " if len(stacks) == 1 else "; stacks ") + ", ".join(stacks)
+    if seeds:
+        text += ("; seed " if len(seeds) == 1 else "; seeds ") + ", ".join(seeds)
+    return text
 
 
 def _is_plugging(run: RunData) -> bool:
@@ -90,7 +140,7 @@ h1{font-size:1.5em}h2{font-size:1.2em;border-bottom:1px solid #ccc;padding-botto
 table{border-collapse:collapse;margin:.6em 0;font-size:.85em}th,td{border:1px solid #ccc;padding:.25em .5em;
 text-align:right}th{background:#f3f3f3}td:first-child,th:first-child{text-align:left}
 figure{margin:1em 0}img.figure{max-width:100%;border:1px solid #eee}figcaption{font-size:.85em;color:#555}
-pre{background:#f7f7f7;padding:.6em;overflow:auto;font-size:.8em;max-height:30em}.warn{color:#a60}
+pre{background:#f7f7f7;padding:.6em;overflow:auto;font-size:.8em;max-height:30em}.warn{color:#a60}.note{color:#555}
 details{margin:.4em 0}
 """
 
@@ -113,6 +163,8 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
     runs = [load_run(p, label) for p, label in _unique_labels(expand_runs([Path(p) for p in paths]))]
 
     from uamtool.report import figures as F  # matplotlib only once the inputs are known to be good
+    styles = F.run_styles([(r.label, r.stack) for r in runs])  # one colour per run in every figure
+    desc = describe_runs(runs)
     fig_dir = out / "figures"
     sections: list[str] = []
     figs: list[Path] = []
@@ -128,7 +180,7 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
                      s.min_joint_limit_distance, s.approach_end, s.time_to_converge.get("e_p_norm"),
                      100.0 * s.vision_ok_fraction if np.isfinite(s.vision_ok_fraction) else None, s.done_at])
     task_table = html_table(["run", "stack", "kind", "duration [s]", "final ‖e_p‖ [m]", "final e_o [deg]",
-                         "final ‖e_s‖", "final ‖e_g‖ [m]", "min joint-limit dist.", "approach end [s]",
+                         "final ‖e_s‖ [-]", "final ‖e_g‖ [m]", "min joint-limit dist. [-]", "approach end [s]",
                          "‖e_p‖<2 cm from [s]", "vision ok [%]", "done at [s]"], rows, "tasks")
     act_rows = []
     for r in runs:
@@ -144,17 +196,21 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
     grasp = [r for r in runs if not _is_plugging(r)]
     plug = [r for r in runs if _is_plugging(r)]
     panel_html = []
+    same_note = "; coinciding curves are drawn dashed or dotted with markers and named in the panel"
     if grasp:
-        p = F.plot_section6_panel(grasp, fig_dir / "section6_task_errors")
+        p = F.plot_section6_panel(grasp, fig_dir / "section6_task_errors", styles=styles, title=describe_runs(grasp))
         figs += p
-        panel_html.append(figure_html(p[0], "Section VI panel (paper Fig. 2 a–e): ‖e_p‖, orientation error, ‖e_s‖ with "
-                                     "its activation band, ‖e_g‖, normalised joint-limit distance; dashed: end of "
-                                     "the approach phase"))
+        panel_html.append(figure_html(p[0], f"Section VI panel (paper Fig. 2 a–e), {describe_runs(grasp)}: ‖e_p‖ [m], "
+                                     "orientation error [deg], ‖e_s‖ [-] with its activation band, ‖e_g‖ [m], "
+                                     "normalised joint-limit distance [-]; dashed: end of the approach phase"
+                                     + same_note))
     if plug:
-        p = F.plot_section7_panel(plug, fig_dir / "section7_task_errors")
+        p = F.plot_section7_panel(plug, fig_dir / "section7_task_errors", styles=styles, title=describe_runs(plug))
         figs += p
-        panel_html.append(figure_html(p[0], "Section VII panel (paper Fig. 6 a–e) for the plugging run(s); dotted: end of "
-                                     "the approach phase"))
+        panel_html.append(figure_html(p[0], f"Section VII panel (paper Fig. 6 a–e), {describe_runs(plug)}: ‖e_p‖ [m], "
+                                     "orientation error [deg], ‖e_s‖ [-], ‖e_g‖ [m] with its activation band, "
+                                     "normalised joint-limit distance [-]; dotted: end of the approach phase"
+                                     + same_note))
     sections.append("<h2 id='panels'>Task errors</h2>" + "".join(panel_html))
 
     # Object pose estimate vs ground truth ---------------------------------------------------
@@ -169,29 +225,41 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
             continue
         tr, an, est_s = res
         summary["runs"][r.label]["object_pose_error"] = {"translation_m": tr.as_dict(), "angle_deg": an.as_dict()}
-        pose_rows.append([r.label, tr.info["n_poses"], *(tr.stats[k] for k in ("rmse", "mean", "median", "std", "min",
-                                                                               "max")),
+        pose_rows.append([r.label, tr.info["n_poses"], *(100.0 * tr.stats[k] for k in ("rmse", "mean", "median", "std",
+                                                                                       "min", "max")),
                           *(an.stats[k] for k in ("rmse", "mean", "median", "max"))])
         fig5.append((r.label, r.stack, tr.stamps, tr.error, an.error))
         traj_err.append((r.label, tr.stamps, tr.error, tr.stats))
-        traj_map.append((r.label, est_s.positions, tr.error))
+        if not is_static(r):
+            traj_map.append((r.label, est_s.positions, tr.error))
         dist[r.label] = tr.error
     pose_html = ""
     if pose_rows:
-        pose_html += html_table(["run", "pairs", "rmse [m]", "mean [m]", "median [m]", "std [m]", "min [m]", "max [m]",
-                             "rmse [deg]", "mean [deg]", "median [deg]", "max [deg]"], pose_rows, "pose")
-        for name, fn, args, cap in (
-            ("object_pose_error", F.plot_object_pose_error, (fig5,),
-             "Object position (a) and orientation (b) error of the vision estimate vs ground truth (paper Fig. 5)"),
-            ("pose_error_over_time", F.plot_error_over_time, (traj_err,), "Object position error over time"),
-            ("trajectory_colored_by_error", F.plot_trajectory_colored_by_error, (traj_map,),
-             "Estimated object positions coloured by their error"),
-            ("pose_error_distributions", F.plot_error_distributions, (dist,),
-             "Distribution of the object position error across runs (box, violin)"),
-        ):
-            p = fn(*args, fig_dir / name)
+        pose_html += html_table(["run", "pairs", "rmse [cm]", "mean [cm]", "median [cm]", "std [cm]", "min [cm]",
+                                 "max [cm]", "rmse [deg]", "mean [deg]", "median [deg]", "max [deg]"], pose_rows, "pose")
+        pose_desc = describe_runs([r for r in runs if r.label in dist])
+        map_desc = describe_runs([r for r in runs if r.label in {m[0] for m in traj_map}])
+        plots = [
+            ("object_pose_error", F.plot_object_pose_error, fig5, pose_desc,
+             "Object position (a, cm) and orientation (b, deg) error of the vision estimate vs ground truth "
+             "(paper Fig. 5)"),
+            ("pose_error_over_time", F.plot_error_over_time, traj_err, pose_desc,
+             "Object position error over time [cm]"),
+            ("trajectory_colored_by_error", F.plot_trajectory_colored_by_error, traj_map, map_desc,
+             "Estimated object positions [m] coloured by their error [cm]"),
+            ("pose_error_distributions", F.plot_error_distributions, dist, pose_desc,
+             "Distribution of the object position error across runs [cm] (box, violin)"),
+        ]
+        for name, fn, data, what, cap in plots:
+            if not data:
+                continue
+            p = fn(data, fig_dir / name, styles=styles, title=what)
             figs += p
-            pose_html += figure_html(p[0], cap)
+            pose_html += figure_html(p[0], f"{cap}, {what}")
+        static = [r.label for r in runs if r.label in dist and is_static(r)]
+        if static:
+            pose_html += (f"<p class='note'>No trajectory coloured by error for {html.escape(', '.join(static))}: "
+                          f"the object is static (its ground truth moves less than {100 * STATIC_OBJECT_M:g} cm).</p>")
     else:
         pose_html = "<p>No run has both poses/estimate.tum and poses/groundtruth.tum with matching stamps.</p>"
     sections.append("<h2 id='pose'>Object pose estimate vs ground truth</h2>" + pose_html)
@@ -232,13 +300,17 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
         tim_html += "<h3>Header-vs-log latency</h3>" + html_table(
             ["run", "n", "median [ms]", "p95 [ms]", "p99 [ms]", "max [ms]"], lat_rows, "latency")
     if hist:
-        p = F.plot_stage_latency_histogram(hist, runs[0].camera_period, fig_dir / "stage_latency")
+        p = F.plot_stage_latency_histogram(hist, runs[0].camera_period, fig_dir / "stage_latency", styles=styles,
+                                           title=describe_runs([r for r in runs if r.label in {h[0] for h in hist}]))
         figs += p
-        tim_html += figure_html(p[0], "Pipeline stage latency against the camera-period budget")
+        tim_html += figure_html(p[0], "Pipeline stage latency [ms] against the camera-period budget, "
+                                + describe_runs([r for r in runs if r.label in {h[0] for h in hist}]))
     if reg:
-        p = F.plot_sampling_regularity(reg, fig_dir / "sampling_regularity")
+        p = F.plot_sampling_regularity(reg, fig_dir / "sampling_regularity", styles=styles,
+                                       title=describe_runs([r for r in runs if r.label in {g[0] for g in reg}]))
         figs += p
-        tim_html += figure_html(p[0], "Δt between steps; red crosses: dropouts (Δt > 1.5 periods)")
+        tim_html += figure_html(p[0], "Δt between steps [ms]; black crosses: dropouts (Δt > 1.5 periods), "
+                                + describe_runs([r for r in runs if r.label in {g[0] for g in reg}]))
     sections.append("<h2 id='timing'>Timing</h2>" + (tim_html or "<p>No timing data.</p>"))
 
     # Rerun ----------------------------------------------------------------------------------
@@ -277,7 +349,7 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
     now = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
     page = (f"<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
             f"<meta name='viewport' content='width=device-width, initial-scale=1'><style>{PAGE_CSS}</style></head><body>"
-            f"<h1>{html.escape(title)}</h1><p>{len(runs)} run(s), generated {now} by uamtool. Figures are made "
+            f"<h1>{html.escape(title)}</h1><p>{html.escape(desc)}: {len(runs)} run(s), generated {now} by uamtool. Figures are made "
             "from the run files alone.</p>" + "".join(sections) + "</body></html>")
     out.mkdir(parents=True, exist_ok=True)
     target = out / "report.html"
