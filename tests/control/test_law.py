@@ -221,3 +221,19 @@ def test_a_stack_whose_rows_are_all_satisfied_commands_nothing() -> None:
     res = solve_priority(levels, [0.1, 0.2])
     np.testing.assert_array_equal(res.v, np.zeros(10))
     assert [d.rows for d in res.levels] == [0, 0]
+
+
+def test_level_of_task_values_stacks_their_rows_rates_and_feedforward(model: UamModel) -> None:
+    """Level.of(tp, to) is the level [J_p; J_o], sigma~ = -sigma, rate Lambda sigma~ - dsigma_dt (S.3.8)."""
+    rng = np.random.default_rng(37)
+    state = states(model, 1, seed=38)[0]
+    tp = tasks.GripperPosition(rng.normal(size=3), rng.normal(scale=0.1, size=3)).evaluate(model, state)
+    to = tasks.GripperOrientation(random_rotation(rng)).evaluate(model, state)
+    lvl = Level.of(tp, to, gain=1.5, name="main")
+    np.testing.assert_array_equal(lvl.J, np.vstack([tp.J, to.J]))
+    np.testing.assert_array_equal(lvl.Jbar, np.vstack([tp.Jbar, to.Jbar]))
+    np.testing.assert_allclose(lvl.requested_rate(), [-1.5 * tp.sigma - tp.dsigma_dt[0], -1.5 * to.sigma], rtol=1e-15)
+    manual = Level(lvl.J, lvl.Jbar, [-tp.sigma, -to.sigma], gain=1.5, feedforward=[tp.dsigma_dt[0], 0.0])
+    np.testing.assert_allclose(manual.requested_rate(), lvl.requested_rate(), rtol=1e-15)
+    diag = Level.of(tp, to, gain=np.array([1.5, 0.5]))
+    np.testing.assert_allclose(diag.requested_rate(), [-1.5 * tp.sigma - tp.dsigma_dt[0], -0.5 * to.sigma], rtol=1e-15)

@@ -237,8 +237,7 @@ def solve_priority(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mo
     Js, Jbs, rs, sizes, names = [], [], [], [], []
     keep: list[bool] | None = None
     for i, lvl in enumerate(levels):
-        J = np.asarray(lvl.J, dtype=float).reshape(-1, n)
-        Jb = np.asarray(lvl.Jbar, dtype=float).reshape(-1, 2)
+        J, Jb = _rows(lvl.J, n), _rows(lvl.Jbar, 2)
         r = lvl.requested_rate()
         mu = J.shape[0]
         if Jb.shape[0] != mu or r.shape[0] != mu:
@@ -256,6 +255,13 @@ def solve_priority(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mo
                          variant=variant, names=names, keep=keep, comp_levels=comp_levels, clamp=clamp,
                          dls_eps=dls_eps, dls_max=dls_max, rank_rtol=rank_rtol, weights=weights,
                          diagnostics=diagnostics)
+
+
+def _rows(x: ArrayLike, n: int) -> Array:
+    """``x`` as a float (rows, n) array (no copy when it is one already)."""
+    if type(x) is np.ndarray and x.ndim == 2 and x.shape[1] == n and x.dtype == np.float64:
+        return x
+    return np.asarray(x, dtype=float).reshape(-1, n)
 
 
 def solve_stacked(J: Array, Jbar: Array, rate: Array, sizes: list[int], varpi: ArrayLike, mode: Mode = "robust",

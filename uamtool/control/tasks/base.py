@@ -94,6 +94,7 @@ class TaskFrame(NamedTuple):
         r_e: (3,) ``R_b o_e^b``, the gripper relative to O_b in the world (m).
         R_world_ee: (3, 3) ``R_b R_e^b`` (kinematic gripper orientation).
         t_cam: (3,) ``R_b t_bc``, the camera relative to O_b in the world (m).
+        p_cam: (3,) ``o_c = o_b + R_b t_bc``, the camera in the world (m).
         R_world_cam: (3, 3) ``R_c = R_b R_bc``.
         r_g: (3,) ``R_b p_g^b``, the arm CoG relative to O_b in the world (m).
         J_ee: (6, n + 2) ``[o_e_dot; omega_e]`` of the gripper.
@@ -110,6 +111,7 @@ class TaskFrame(NamedTuple):
     r_e: Array
     R_world_ee: Array
     t_cam: Array
+    p_cam: Array
     R_world_cam: Array
     r_g: Array
     J_ee: Array
@@ -169,9 +171,9 @@ def task_frame(model: UamModel, state: UamState) -> TaskFrame:
     G, V = const.template.copy(), np.empty((3, 9))
     _compose(R, arm.J_body_ee, arm.J_body_cog, arm.T_body_ee, arm.p_body_cog, const.mount, G, V)
     n = G.shape[1] - 2
-    r_e = V[:, 0]
-    frame = TaskFrame(n, R, arm, state.position + r_e, r_e, V[:, 3:6], V[:, 1], V[:, 6:9], V[:, 2], G[0:6], G[6:12],
-                      G[12:15], G[3:6, 4:n], G)
+    points = V[:, 0:2].T + state.position  # the gripper and the camera in the world
+    frame = TaskFrame(n, R, arm, points[0], V[:, 0], V[:, 3:6], V[:, 1], points[1], V[:, 6:9], V[:, 2], G[0:6],
+                      G[6:12], G[12:15], G[3:6, 4:n], G)
     const.key, const.frame = key, frame
     return frame
 

@@ -38,7 +38,7 @@ class CenterOfGravity:
         e = np.array([-rx, -ry, 0.0])
         # sigma_dot = 2 e_g^T e_g_dot = -2 e_g^T r_g_dot (e_g has no z component): the gradient
         # times [r_g_dot] of the frame; its omega_z entry 2 (r_x r_y - r_y r_x) is identically 0
-        rows = (e * -2.0) @ frame.J_cog
+        rows = np.array([2.0 * rx, 2.0 * ry, 0.0]).dot(frame.J_cog)
         sigma = rx * rx + ry * ry
         n = frame.n
         return TaskValue(self.name, sigma, np.array([sigma]), rows[None, :n], rows[None, n:], e, np.zeros(1))

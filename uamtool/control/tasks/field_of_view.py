@@ -66,8 +66,8 @@ class FieldOfView:
         frame = task_frame(model, state)
         R_c = frame.R_world_cam
         if p_cam_centroid is None:
-            p = np.asarray(p_world_centroid, dtype=float) - state.position - frame.t_cam
-            px, py, pz = (p @ R_c).tolist()  # R_c^T (p - o_c)
+            p = np.asarray(p_world_centroid, dtype=float) - frame.p_cam
+            px, py, pz = p.dot(R_c).tolist()  # R_c^T (p - o_c)
         else:
             px, py, pz = np.asarray(p_cam_centroid, dtype=float).reshape(3).tolist()
         iz = 1.0 / max(pz, MIN_DEPTH)
@@ -78,7 +78,7 @@ class FieldOfView:
         h = np.array([[2.0 * ex * iz, 2.0 * ey * iz, -2.0 * iz * (ex * X + ey * Y)],
                       [-2.0 * (ex * X * Y + ey * (1.0 + Y * Y)), 2.0 * (ex * (1.0 + X * X) + ey * X * Y),
                        -2.0 * (ex * Y - ey * X)]])
-        rows = (h @ R_c.T).reshape(6) @ frame.J_cam
+        rows = h.dot(R_c.T).reshape(6).dot(frame.J_cam)
         sigma = ex * ex + ey * ey
         n = frame.n
         return TaskValue(self.name, sigma, np.array([sigma]), rows[None, :n], rows[None, n:], np.array([ex, ey]),

@@ -91,8 +91,10 @@ class GripperOrientation:
         frame = task_frame(model, state)
         err = orientation_error(model, state, self.q_target, T_world_ee)
         # sigma_dot = -delta_eta e_o^T omega_e: the gradient times [omega_e] of the frame
-        rows = (err.e_o * -err.delta_eta) @ frame.J_ee[3:6]
-        sigma = float(err.e_o @ err.e_o)
+        x, y, z = err.e_o.tolist()
+        d = -err.delta_eta
+        rows = np.array([d * x, d * y, d * z]).dot(frame.J_ee[3:6])
+        sigma = x * x + y * y + z * z
         e = -err.e_o if err.delta_eta < 0.0 else err.e_o
         n = frame.n
         return TaskValue(self.name, sigma, np.array([sigma]), rows[None, :n], rows[None, n:], e, np.zeros(1))

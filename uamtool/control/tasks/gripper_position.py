@@ -53,10 +53,11 @@ class GripperPosition:
         """
         frame = task_frame(model, state)
         e = position_error(frame, self.target, T_world_ee)
-        sigma = float(e @ e)
+        x, y, z = e.tolist()
+        sigma = x * x + y * y + z * z
         # sigma_dot = -2 e_p^T o_e_dot (+ 2 e_p^T o_e*_dot): the gradient times [o_e_dot] of the frame
-        rows = (e * -2.0) @ frame.J_ee[0:3]
-        ff = 0.0 if self.target_velocity is None else 2.0 * float(e @ self.target_velocity)
+        rows = np.array([-2.0 * x, -2.0 * y, -2.0 * z]).dot(frame.J_ee[0:3])
+        ff = 0.0 if self.target_velocity is None else 2.0 * float(e.dot(self.target_velocity))
         n = frame.n
         return TaskValue(self.name, sigma, np.array([sigma]), rows[None, :n], rows[None, n:], e, np.array([ff]))
 

@@ -85,8 +85,9 @@ class JointLimits:
         we = w * e
         n = 4 + e.shape[0]
         J = np.zeros((1, n))
-        J[0, 4:] = we * -2.0  # sigma_dot = -2 e_q^T Lambda_L q_dot
-        sigma = float(e @ we)
+        J[0, 4:] = we
+        J *= -2.0  # sigma_dot = -2 e_q^T Lambda_L q_dot
+        sigma = float(e.dot(we))
         return TaskValue(self.name, sigma, np.array([sigma]), J, _NO_VARPI, e, np.zeros(1))
 
     @staticmethod

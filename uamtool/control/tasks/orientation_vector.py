@@ -39,6 +39,6 @@ class GripperOrientationVector:
         M *= -0.5
         M[0, 0] = M[1, 1] = M[2, 2] = -0.5 * d
         frame = task_frame(model, state)
-        rows = M @ frame.J_ee[3:6]  # e_o_dot = M omega_e
+        rows = M.dot(frame.J_ee[3:6])  # e_o_dot = M omega_e
         n = frame.n
-        return TaskValue(self.name, float(e @ e), e.copy(), rows[:, :n], rows[:, n:], e, np.zeros(3))
+        return TaskValue(self.name, float(e.dot(e)), e.copy(), rows[:, :n], rows[:, n:], e, np.zeros(3))

@@ -40,4 +40,4 @@ class GripperPositionVector:
         rows = -frame.J_ee[0:3]  # e_p_dot = -o_e_dot + o_e*_dot
         ff = np.zeros(3) if self.target_velocity is None else self.target_velocity.copy()
         n = frame.n
-        return TaskValue(self.name, float(e @ e), e.copy(), rows[:, :n], rows[:, n:], e, ff)
+        return TaskValue(self.name, float(e.dot(e)), e.copy(), rows[:, :n], rows[:, n:], e, ff)
