@@ -12,8 +12,8 @@ Times, per step, over ``--steps`` states (median and 99th percentile, microsecon
   tasks (gripper position and orientation, FoV, CoG, joint limits), the stack state machines,
   the robust hierarchical law with roll/pitch compensation, the (17) transition and the output.
 * ``uamtool task classes + solve_priority``: only the five tasks and the robust law (eqs. 13-16),
-  as a user composes them: one ``evaluate`` per task class, one :class:`Level` per priority level,
-  :func:`solve_priority`.
+  as a user composes them: one ``evaluate`` per task class, one ``Level.of(...)`` per priority
+  level, :func:`solve_priority`.
 * ``pink``: ``Configuration`` (forward kinematics) + ``solve_ik`` with a FrameTask on the
   gripper, a ComTask (horizontal), a PostureTask (mid-range joints) and pink's default
   configuration/velocity limits, QP solver daqp.

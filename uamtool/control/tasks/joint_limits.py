@@ -28,8 +28,6 @@ class _Limits(NamedTuple):
     weights: Array
 
 
-_NO_VARPI = np.zeros((1, 2))  # Jbar_l: the joint limits do not depend on varpi (read-only)
-_NO_VARPI.flags.writeable = False
 _limits: dict[int, _Limits] = {}  # by id(model)
 
 
@@ -88,7 +86,7 @@ class JointLimits:
         J[0, 4:] = we
         J *= -2.0  # sigma_dot = -2 e_q^T Lambda_L q_dot
         sigma = float(e.dot(we))
-        return TaskValue(self.name, sigma, np.array([sigma]), J, _NO_VARPI, e, np.zeros(1))
+        return TaskValue(self.name, sigma, np.array([sigma]), J, np.zeros((1, 2)), e, np.zeros(1))
 
     @staticmethod
     def extract(joint: int) -> JointLimit:
@@ -123,4 +121,4 @@ class JointLimit:
         J = np.zeros((1, model.n_controlled))
         J[0, 4 + k] = -2.0 * w * e
         sigma = w * e * e
-        return TaskValue(self.name, sigma, np.array([sigma]), J, _NO_VARPI, np.array([e]), np.zeros(1))
+        return TaskValue(self.name, sigma, np.array([sigma]), J, np.zeros((1, 2)), np.array([e]), np.zeros(1))
