@@ -1,7 +1,7 @@
 """Scenarios: the shipped TOML files (``grasp``, ``plug``) or a user's, validated.
 
 A scenario names the vehicle and the object, the start (as the gripper's offset from the
-pre-grasp pose and the initial orientation error, as in MATH.md S.6.2), the mission thresholds,
+pre-grasp pose and the initial orientation error, as in docs/math.md S.6.2), the mission thresholds,
 the controller settings, the sensors and the task stacks. :meth:`Scenario.initial_conditions`
 turns that into the world pose of the object and the vehicle's initial state.
 """
@@ -9,6 +9,7 @@ turns that into the world pose of the object and the vehicle's initial state.
 from __future__ import annotations
 
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -17,6 +18,8 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from uamtool import config
+from uamtool.control.config import STACK_PRESETS, ControllerConfig
 from uamtool.errors import ConfigError
 from uamtool.geometry import Array, make_transform, rotz
 from uamtool.model import UamModel, UamState
@@ -60,6 +63,7 @@ class Scenario:
     faults: dict[str, Any] = field(default_factory=dict)
     source: str = "<memory>"
     raw: dict[str, Any] = field(default_factory=dict)
+    origins: dict[str, str] = field(default_factory=dict)  # dotted key -> the override that set it
 
     def model(self) -> UamModel:
         return UamModel.from_file(self.vehicle)
@@ -79,33 +83,29 @@ class Scenario:
         return InitialConditions(T_world_obj, T_world_grasp, p_pre,
                                  UamState(p_base0, [0.0, 0.0, self.base_yaw], model.q_initial))
 
-    def controller_config(self, stack: str) -> Any:
+    def controller_config(self, stack: str) -> ControllerConfig:
         """The ``uamtool.control.ControllerConfig`` of one stack: ``[controller]`` and ``[mission]`` fields."""
-        from uamtool.control.config import STACK_PRESETS, ControllerConfig
+        return _controller_config(self.controller, self.mission, self.stacks, stack, self.object,
+                                  config.Context(self.source, self.origins))
 
-        tasks = self.stacks[stack]
-        preset = next((k for k, v in STACK_PRESETS.items() if v == tasks), None)
-        fields = {k: tuple(v) if isinstance(v, list) else v for k, v in {**self.controller, **self.mission}.items()}
-        chosen = {"stack": preset} if preset is not None else {"order": tasks}
-        try:
-            return ControllerConfig(**fields, **chosen, object_name=self.object)
-        except TypeError as exc:
-            raise ConfigError(f"{self.source}: [controller]/[mission]: {exc} (fields of uamtool.control.ControllerConfig)") from exc
-        except ConfigError as exc:
-            raise ConfigError(f"{self.source}: {exc}") from exc
+    def with_overrides(self, overrides: Mapping[str, Any], origins: Mapping[str, str] | None = None) -> Scenario:
+        """A copy with dotted-key overrides applied to the raw document (``controller.gain_position = 2``).
 
-    def with_overrides(self, overrides: dict[str, Any]) -> Scenario:
-        """A copy with dotted-key overrides applied to the raw document (``controller.gain = 2``)."""
+        ``origins`` names what set each key (``{"duration": "--duration"}``; default ``override
+        <key>``): a bad value is reported as that, not as the scenario file's.
+        """
+        labels = {**self.origins, **{k: f"{self.source}: override {k}" for k in overrides}, **(origins or {})}
+        ctx = config.Context(self.source, labels)
         doc = _deep_copy(self.raw)
         for key, value in overrides.items():
             parts = key.split(".")
             node = doc
-            for p in parts[:-1]:
+            for n, p in enumerate(parts[:-1]):
                 node = node.setdefault(p, {})
                 if not isinstance(node, dict):
-                    raise ConfigError(f"{self.source}: override {key!r}: {p!r} is not a table")
+                    raise ctx.fail(key, f"{'.'.join(parts[:n + 1])} is not a table")
             node[parts[-1]] = value
-        return parse_scenario(doc, self.source)
+        return parse_scenario(doc, self.source, labels)
 
 
 def _deep_copy(doc: Any) -> Any:
@@ -132,70 +132,96 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     return parse_scenario(doc, str(path))
 
 
-def parse_scenario(doc: dict[str, Any], source: str = "<memory>") -> Scenario:
-    def fail(where: str, what: str) -> ConfigError:
-        return ConfigError(f"{source}: {where}: {what}")
+#: The ``[controller]`` and ``[mission]`` tables: fields of ControllerConfig, less those the
+#: scenario sets itself (the stack from ``[stacks]``, the object from ``object``).
+_CONTROLLER_SET_BY_SCENARIO = ("stack", "order", "object_name")
 
-    def get(table: dict[str, Any], key: str, where: str, default: Any = ...) -> Any:
-        if key not in table:
-            if default is ...:
-                raise fail(f"{where}{key}", "missing required field")
-            return default
-        return table[key]
 
-    def num(table: dict[str, Any], key: str, where: str, default: Any = ..., positive: bool = False) -> float:
-        v = get(table, key, where, default)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
-            raise fail(f"{where}{key}", f"must be a number, got {v!r}")
-        if positive and v <= 0:
-            raise fail(f"{where}{key}", f"must be > 0, got {v!r}")
-        return float(v)
+def _schema() -> config.Table:
+    number, vec = config.Number, config.vector
+    controller = config.controller_table(exclude=_CONTROLLER_SET_BY_SCENARIO)
+    start = config.Table({"gripper_offset": config.required(vec(3)), "base_yaw_deg": config.optional(number(), 0.0),
+                          "orientation_error_rotvec": config.optional(vec(3), [0.0, 0.0, 0.0])})
+    faults = config.Table({"occlude": config.optional(config.Array(vec(2, ge=0.0)), []),
+                           "weak_motors": config.optional(config.Array(vec(3, ge=0.0)), [])})
+    return config.Table({
+        "name": config.required(config.String()),
+        "description": config.optional(config.String(empty=True), ""),
+        "vehicle": config.required(config.String()),
+        "object": config.required(config.String()),
+        "carried": config.optional(config.String()),
+        "duration": config.required(number(gt=0.0)),
+        "physics_dt": config.optional(number(gt=0.0), 0.001),
+        "floor_height": config.optional(number(), -1.0),
+        "start": config.required(start),
+        "mission": config.optional(controller, {}),
+        "controller": config.optional(controller, {}),
+        "sensors": config.optional(SensorConfig.schema(), {}),
+        "faults": config.optional(faults, {}),
+        "stacks": config.optional(config.Table(extra=config.Array(config.String(), min_length=1)), {"1": ["main"]}),
+    })
 
-    def vec(table: dict[str, Any], key: str, where: str, n: int, default: Any = ...) -> Array:
-        v = get(table, key, where, default)
-        if not isinstance(v, list) or len(v) != n or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
-            raise fail(f"{where}{key}", f"must be a list of {n} numbers, got {v!r}")
-        return np.array(v, dtype=float)
 
-    start = get(doc, "start", "", {})
-    stacks_doc = get(doc, "stacks", "", {"1": ["main"]})
-    stacks: dict[str, tuple[str, ...]] = {}
-    for label, tasks in stacks_doc.items():
-        if not isinstance(tasks, list) or not tasks or any(t not in STACK_TASKS for t in tasks):
-            raise fail(f"stacks.{label}", f"must be a list of task names from {', '.join(STACK_TASKS)}, got {tasks!r}")
-        stacks[str(label)] = tuple(tasks)
-    try:
-        sensors = SensorConfig.from_dict(get(doc, "sensors", "", {}))
-    except TypeError as exc:
-        raise fail("sensors", f"unknown field ({exc})") from exc
-    mission = dict(get(doc, "mission", "", {}))
+def parse_scenario(doc: dict[str, Any], source: str = "<memory>", origins: Mapping[str, str] | None = None
+                   ) -> Scenario:
+    """Validate a parsed scenario document (see ``scenarios/*.toml``); ``origins`` as in
+    :meth:`Scenario.with_overrides`.
+
+    Raises:
+        ConfigError: ``<file>: <dotted.key>: <problem>`` (or ``<override>: <problem>``).
+    """
+    ctx = config.Context(source, dict(origins or {}))
+    v = config.validate(_schema(), doc, ctx)
+    for key in v["mission"].keys() & v["controller"].keys():
+        raise ctx.fail(f"mission.{key}", "is also set in [controller]; set it in one of the two tables")
+    for label, tasks in v["stacks"].items():
+        if any(t not in STACK_TASKS for t in tasks):
+            raise ctx.fail(f"stacks.{label}", f"must be a list of task names from {', '.join(STACK_TASKS)}, "
+                           f"got {config.describe(tasks)}")
+    for name in ("occlude", "weak_motors"):
+        for i, window in enumerate(v["faults"][name]):
+            if not window[0] < window[1]:
+                raise ctx.fail(f"faults.{name}[{i}]", f"the window must end after it starts, got {window[:2]}")
     scenario = Scenario(
-        name=str(get(doc, "name", "")),
-        description=str(doc.get("description", "")),
-        vehicle=str(get(doc, "vehicle", "")),
-        object=str(get(doc, "object", "")),
-        carried=doc.get("carried"),
-        duration=num(doc, "duration", "", positive=True),
-        physics_dt=num(doc, "physics_dt", "", 0.001, positive=True),
-        floor_height=num(doc, "floor_height", "", -1.0),
-        gripper_offset=vec(start, "gripper_offset", "start.", 3),
-        base_yaw=np.radians(num(start, "base_yaw_deg", "start.", 0.0)),
-        orientation_error_rotvec=vec(start, "orientation_error_rotvec", "start.", 3, [0.0, 0.0, 0.0]),
-        mission=mission,
-        controller=dict(get(doc, "controller", "", {})),
-        sensors=sensors,
-        stacks=stacks,
-        faults=dict(doc.get("faults", {})),
+        name=v["name"],
+        description=v["description"],
+        vehicle=v["vehicle"],
+        object=v["object"],
+        carried=v.get("carried"),
+        duration=v["duration"],
+        physics_dt=v["physics_dt"],
+        floor_height=v["floor_height"],
+        gripper_offset=np.array(v["start"]["gripper_offset"]),
+        base_yaw=np.radians(v["start"]["base_yaw_deg"]),
+        orientation_error_rotvec=np.array(v["start"]["orientation_error_rotvec"]),
+        mission=v["mission"],
+        controller=v["controller"],
+        sensors=SensorConfig.from_dict(v["sensors"]),
+        stacks={str(k): tuple(t) for k, t in v["stacks"].items()},
+        faults=v["faults"],
         source=source,
         raw=doc,
+        origins=dict(ctx.origins),
     )
     try:
         model = scenario.model()
     except ConfigError as exc:
-        raise fail("vehicle", str(exc)) from exc
+        raise ctx.fail("vehicle", str(exc)) from exc
     for label in scenario.stacks:
-        scenario.controller_config(label)  # validates [controller] and [mission]
-    if scenario.object not in model.description.objects:
-        raise fail("object", f"{scenario.object!r} is not an object of vehicle {model.description.name!r} "
-                   f"({', '.join(model.description.objects)})")
+        scenario.controller_config(label)  # ControllerConfig's own checks between fields
+    for key in ("object", "carried"):
+        name = v.get(key)
+        if name is not None and name not in model.description.objects:
+            raise ctx.fail(key, f"{name!r} is not an object of vehicle {model.description.name!r} "
+                           f"({', '.join(model.description.objects)})")
     return scenario
+
+
+def _controller_config(controller: Mapping[str, Any], mission: Mapping[str, Any], stacks: Mapping[str, tuple[str, ...]],
+                       stack: str, object_name: str, ctx: config.Context) -> ControllerConfig:
+    tasks = stacks[stack]
+    preset = next((k for k, v in STACK_PRESETS.items() if v == tasks), None)
+    chosen: dict[str, Any] = {"stack": preset} if preset is not None else {"order": tasks}
+    keys = {**{k: f"controller.{k}" for k in controller}, **{k: f"mission.{k}" for k in mission},
+            "stack": f"stacks.{stack}", "order": f"stacks.{stack}", "object_name": "object"}
+    return config.controller_config({**controller, **mission, **chosen, "object_name": object_name}, ctx, keys)

@@ -7,8 +7,11 @@ as a real driver would. The numbers come from the scenario's ``[sensors]`` table
 from __future__ import annotations
 
 import collections
+import dataclasses
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
+
+from uamtool import config
 
 __all__ = ["DelayedSensor", "SensorConfig", "SensorSpec"]
 
@@ -38,14 +41,23 @@ class SensorConfig:
     pixel_noise: float = 0.3  # px, ideal-vision corner noise
 
     @classmethod
-    def from_dict(cls, doc: dict[str, Any]) -> SensorConfig:
-        fields = {}
-        for key in ("imu", "accel", "mocap", "joints"):
-            if key in doc:
-                fields[key] = SensorSpec(**{**getattr(cls(), key).__dict__, **doc[key]})
-        for key in ("camera_latency", "pixel_noise"):
-            if key in doc:
-                fields[key] = float(doc[key])
+    def schema(cls) -> config.Table:
+        """The ``[sensors]`` table: a sub-table per :class:`SensorSpec` field (``rate_hz`` > 0, the
+        noises, bias and latency >= 0) and the other fields, all >= 0."""
+        spec = config.Table({f.name: config.optional(config.Number(gt=0) if f.name == "rate_hz" else config.Number(ge=0))
+                             for f in dataclasses.fields(SensorSpec)})
+        return config.Table({f.name: config.optional(spec if isinstance(f.default, SensorSpec) else config.Number(ge=0))
+                             for f in dataclasses.fields(cls)})
+
+    @classmethod
+    def from_dict(cls, doc: dict[str, Any], ctx: config.Context | str = "<memory>", key: str = "sensors"
+                  ) -> SensorConfig:
+        """The suite of a ``[sensors]`` table over the defaults; :class:`~uamtool.errors.ConfigError`
+        naming ``key`` (``sensors.imu.noize: unknown key (did you mean 'noise'?)``)."""
+        values = config.validate(cls.schema(), doc, ctx, key)
+        default = cls()
+        fields = {k: SensorSpec(**{**getattr(default, k).__dict__, **v}) if isinstance(v, dict) else v
+                  for k, v in values.items()}
         return cls(**fields)
 
 
