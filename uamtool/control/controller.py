@@ -285,7 +285,7 @@ class Controller:
                     assert ev.position is not None and ev.orientation is not None
                     values += [ev.position, ev.orientation]
                     sizes.append(2)
-                    moving = bool(target.velocity.any())
+                    moving = any(target.velocity.tolist())
                     keep += [moving or ev.e_p_norm >= c.dead_zone_position, ev.e_o_deg >= c.dead_zone_angle_deg]
                 else:
                     values += [GripperPositionVector(target.position, target.velocity).evaluate(m, state, T_world_ee),
@@ -299,8 +299,8 @@ class Controller:
             elif name == "cog":
                 values.append(ev.cog)
             elif name == "joint_limits":
-                mask = layout.joint_mask
-                values.append((self._limits if mask.all() else JointLimits(mask)).evaluate(m, state))
+                limits = JointLimits(layout.joint_mask) if layout.critical_joints else self._limits
+                values.append(limits.evaluate(m, state))
             elif name.startswith("joint_limit_") and name[12:].isdigit() and 1 <= int(name[12:]) <= m.dof:
                 values.append(JointLimit(int(name[12:]) - 1).evaluate(m, state))
             else:

@@ -168,21 +168,20 @@ def task_frame(model: UamModel, state: UamState) -> TaskFrame:
         return const.frame
     arm = model.arm(state.q)
     R = rpy_to_matrix(state.rpy)
-    G, V = const.template.copy(), np.empty((3, 9))
-    _compose(R, arm.J_body_ee, arm.J_body_cog, arm.T_body_ee, arm.p_body_cog, const.mount, G, V)
+    G, V = const.template.copy(), np.empty((3, 11))
+    _compose(R, state.position, arm.J_body_ee, arm.J_body_cog, arm.T_body_ee, arm.p_body_cog, const.mount, G, V)
     n = G.shape[1] - 2
-    points = V[:, 0:2].T + state.position  # the gripper and the camera in the world
-    frame = TaskFrame(n, R, arm, points[0], V[:, 0], V[:, 3:6], V[:, 1], points[1], V[:, 6:9], V[:, 2], G[0:6],
-                      G[6:12], G[12:15], G[3:6, 4:n], G)
+    frame = TaskFrame(n, R, arm, V[:, 9], V[:, 0], V[:, 3:6], V[:, 1], V[:, 10], V[:, 6:9], V[:, 2], G[0:6], G[6:12],
+                      G[12:15], G[3:6, 4:n], G)
     const.key, const.frame = key, frame
     return frame
 
 
 @numba.njit(cache=True)
-def _compose(R: Array, J_ee: Array, J_cog: Array, T_ee: Array, p_cog: Array, mount: Array, G: Array,
+def _compose(R: Array, o_b: Array, J_ee: Array, J_cog: Array, T_ee: Array, p_cog: Array, mount: Array, G: Array,
              V: Array) -> None:
     """Fill ``G`` (15, n + 2), the world-frame Jacobians of :class:`TaskFrame` (it holds the identity
-    blocks already), and ``V = R_b [o_e^b | t_bc | p_g^b | R_e^b | R_bc]`` (3, 9).
+    blocks already), and ``V = [R_b [o_e^b | t_bc | p_g^b | R_e^b | R_bc] | o_e | o_c]`` (3, 11).
 
     ``R`` is ``R_b``; the arm quantities are Pinocchio's, in B (``J_ee = [J_P^b; J_O^b]``). The
     outputs are arguments because returning new arrays from compiled code costs more than the work.
@@ -195,7 +194,9 @@ def _compose(R: Array, J_ee: Array, J_cog: Array, T_ee: Array, p_cog: Array, mou
     body[:, 2] = p_cog
     body[:, 3:6] = T_ee[0:3, 0:3]
     body[:, 6:9] = mount[:, 1:4]
-    V[:] = R @ body
+    V[:, 0:9] = R @ body
+    V[:, 9] = o_b + V[:, 0]  # the gripper and the camera in the world
+    V[:, 10] = o_b + V[:, 1]
     # q_dot columns: R_b J_P^b (gripper), R_b J_O^b (its rotation), R_b J_g^b (arm CoG), eq. (20)
     G[0:3, 4:n] = R @ np.ascontiguousarray(J_ee[0:3])
     G[3:6, 4:n] = R @ np.ascontiguousarray(J_ee[3:6])
