@@ -31,7 +31,6 @@ same functions run interpreted between ``mj_step1`` and ``mj_step2`` (slow; same
 
 from __future__ import annotations
 
-import ctypes
 import functools
 import math
 import threading
@@ -430,7 +429,7 @@ def _on_control(ctx: Array) -> None:
 
 
 @functools.cache
-def _callback() -> ctypes._CFuncPtr:
+def _callback() -> object:
     """The ``mjcb_control`` callback as the ctypes function pointer ``mujoco.set_mjcb_control`` takes
     (compiled on first use, then loaded from numba's cache)."""
 
