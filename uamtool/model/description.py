@@ -1,8 +1,10 @@
 """The vehicle description: one TOML file, the single source of truth for Pinocchio and MuJoCo.
 
-:func:`parse_description` validates a parsed TOML document and returns a frozen
-:class:`VehicleDescription`; every error is a :class:`~uamtool.errors.ConfigError` that names
-the file and the offending field (``arm.masses[2]: must be > 0, got -0.1``).
+:func:`parse_description` validates a parsed TOML document against :data:`VEHICLE_TABLE` (the
+strict reader of :mod:`uamtool.config`) and returns a frozen :class:`VehicleDescription`; every
+error is a :class:`~uamtool.errors.ConfigError` that names the file and the offending field
+(``arm.masses[2]: must be > 0, got -0.1``; ``rotors.time_constnt: unknown key (did you mean
+'time_constant'?)``).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from uamtool import config
 from uamtool.errors import ConfigError
 from uamtool.geometry import Array, make_transform, rpy_to_matrix
 
@@ -26,8 +29,10 @@ __all__ = [
     "BaseDescription",
     "CameraDescription",
     "MarkerDescription",
+    "OBJECT_TABLE",
     "ObjectDescription",
     "RotorDescription",
+    "VEHICLE_TABLE",
     "VehicleDescription",
     "builtin_path",
     "load_description",
@@ -160,212 +165,143 @@ def load_description(path: str | Path) -> VehicleDescription:
     return parse_description(doc, source=str(path))
 
 
-class _Reader:
-    """Field access with errors that name the file and the field path."""
-
-    def __init__(self, source: str) -> None:
-        self.source = source
-
-    def fail(self, where: str, what: str) -> ConfigError:
-        return ConfigError(f"{self.source}: {where}: {what}")
-
-    def table(self, doc: dict[str, Any], key: str, where: str) -> dict[str, Any]:
-        value = self.get(doc, key, where)
-        if not isinstance(value, dict):
-            raise self.fail(_join(where, key), f"must be a table, got {type(value).__name__}")
-        return value
-
-    def get(self, doc: dict[str, Any], key: str, where: str, default: Any = ...) -> Any:
-        if key not in doc:
-            if default is ...:
-                raise self.fail(_join(where, key), "missing required field")
-            return default
-        return doc[key]
-
-    def number(self, doc: dict[str, Any], key: str, where: str, *, positive: bool = False,
-               nonneg: bool = False, default: Any = ...) -> float:
-        value = self.get(doc, key, where, default)
-        return self.check_number(value, _join(where, key), positive=positive, nonneg=nonneg)
-
-    def check_number(self, value: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(where, f"must be a number, got {value!r}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise self.fail(where, f"must be finite, got {value!r}")
-        if positive and value <= 0.0:
-            raise self.fail(where, f"must be > 0, got {value!r}")
-        if nonneg and value < 0.0:
-            raise self.fail(where, f"must be >= 0, got {value!r}")
-        return value
-
-    def vector(self, doc: dict[str, Any], key: str, where: str, length: int | None, *,
-               positive: bool = False, default: Any = ...) -> Array:
-        value = self.get(doc, key, where, default)
-        path = _join(where, key)
-        if not isinstance(value, list):
-            raise self.fail(path, f"must be a list of numbers, got {value!r}")
-        if length is not None and len(value) != length:
-            raise self.fail(path, f"must have {length} entries, got {len(value)}")
-        return np.array([self.check_number(v, f"{path}[{i}]", positive=positive) for i, v in enumerate(value)])
-
-    def pose(self, doc: dict[str, Any], prefix: str, where: str) -> Array:
-        t = self.vector(doc, f"{prefix}translation", where, 3, default=[0.0, 0.0, 0.0])
-        rpy = np.radians(self.vector(doc, f"{prefix}rpy_deg", where, 3, default=[0.0, 0.0, 0.0]))
-        return make_transform(rpy_to_matrix(rpy), t)
+def _pose(prefix: str) -> dict[str, config.Field]:
+    """``<prefix>translation`` (m) and ``<prefix>rpy_deg``, both [0, 0, 0] by default."""
+    return {f"{prefix}translation": config.optional(config.vector(3), [0.0, 0.0, 0.0]),
+            f"{prefix}rpy_deg": config.optional(config.vector(3), [0.0, 0.0, 0.0])}
 
 
-def _join(where: str, key: str) -> str:
-    return f"{where}.{key}" if where else key
+_POSITIVE, _ANY = config.Number(gt=0.0), config.Number()
+_NUMBERS = config.Array(_ANY)
+_LENGTH = config.Either((_ANY, config.String()))  # a number (m) or a name from arm.lengths, optionally signed
+_MARKER = config.Table({"id": config.required(config.Integer(ge=0)), "size": config.required(_POSITIVE), **_pose("")})
+#: An object with markers (``[objects.<name>]`` of a description or a topic map, a layout file).
+OBJECT_TABLE = config.Table({
+    "dictionary": config.optional(config.String(), "DICT_4X4_50"),
+    "size": config.optional(config.vector(3, gt=0.0), [0.1, 0.1, 0.1]),
+    "markers": config.required(config.Array(_MARKER, min_length=1)),
+    **_pose("grasp_"),
+})
+#: A vehicle description (see ``vehicles/*.toml``).
+VEHICLE_TABLE = config.Table({
+    "name": config.required(config.String()),
+    "description": config.optional(config.String(empty=True), ""),
+    "base": config.required(config.Table({"mass": config.required(_POSITIVE),
+                                          "inertia": config.required(config.vector(3, gt=0.0)),
+                                          "size": config.required(config.vector(3, gt=0.0))})),
+    "rotors": config.required(config.Table({
+        "layout": config.required(config.String(choices=tuple(ROTOR_LAYOUTS))),
+        "arm_length": config.required(_POSITIVE),
+        "max_thrust": config.required(_POSITIVE),
+        "torque_coefficient": config.required(_POSITIVE),
+        "time_constant": config.optional(config.Number(ge=0.0), 0.0),
+    })),
+    "arm": config.required(config.Table({
+        **_pose("mount_"),
+        "lengths": config.required(config.Table(extra=config.Number(ge=0.0))),
+        "dh": config.required(config.Array(config.Table({
+            "theta_offset_deg": config.required(_ANY), "d": config.required(_LENGTH), "a": config.required(_LENGTH),
+            "alpha_deg": config.required(_ANY)}), min_length=1)),
+        "masses": config.required(config.Array(_POSITIVE)),
+        "coms": config.required(config.Array(config.vector(3))),
+        "q_low_deg": config.required(_NUMBERS),
+        "q_high_deg": config.required(_NUMBERS),
+        "q_initial_deg": config.optional(_NUMBERS),
+        "max_joint_rate": config.optional(_POSITIVE, 2.0),
+        **_pose("tool_"),
+    })),
+    "camera": config.required(config.Table({
+        **_pose("mount_"),
+        "width": config.required(config.Integer(gt=0)),
+        "height": config.required(config.Integer(gt=0)),
+        "fx": config.required(_POSITIVE), "fy": config.required(_POSITIVE),
+        "cx": config.required(_ANY), "cy": config.required(_ANY),
+        "distortion": config.optional(config.vector(5), [0.0] * 5),
+        "rate_hz": config.required(_POSITIVE),
+    })),
+    "objects": config.optional(config.Table(extra=OBJECT_TABLE), {}),
+})
+
+
+def _transform(t: dict[str, Any], prefix: str) -> Array:
+    return make_transform(rpy_to_matrix(np.radians(t[f"{prefix}rpy_deg"])), np.array(t[f"{prefix}translation"]))
 
 
 def parse_description(doc: dict[str, Any], source: str = "<memory>") -> VehicleDescription:
     """Validate a parsed vehicle description document (see ``vehicles/*.toml``)."""
-    r = _Reader(source)
-    name = r.get(doc, "name", "")
-    if not isinstance(name, str) or not name:
-        raise r.fail("name", f"must be a non-empty string, got {name!r}")
+    ctx = config.Context(source)
+    v = config.validate(VEHICLE_TABLE, doc, ctx)
     return VehicleDescription(
-        name=name,
-        description=str(doc.get("description", "")),
-        base=_parse_base(r, r.table(doc, "base", "")),
-        rotors=_parse_rotors(r, r.table(doc, "rotors", "")),
-        arm=_parse_arm(r, r.table(doc, "arm", "")),
-        camera=_parse_camera(r, r.table(doc, "camera", "")),
-        objects={k: _parse_object(r, k, v) for k, v in r.get(doc, "objects", "", {}).items()},
+        name=v["name"],
+        description=v["description"],
+        base=BaseDescription(mass=v["base"]["mass"], inertia=np.array(v["base"]["inertia"]),
+                             size=np.array(v["base"]["size"])),
+        rotors=RotorDescription(**v["rotors"]),
+        arm=_arm(ctx, v["arm"]),
+        camera=_camera(v["camera"]),
+        objects={k: _object(ctx, k, t) for k, t in v["objects"].items()},
         source=source,
     )
 
 
 def parse_objects(doc: dict[str, Any], source: str = "<memory>") -> dict[str, ObjectDescription]:
     """Objects with markers from a ``name = {dictionary, markers, ...}`` table (topic maps use this too)."""
-    r = _Reader(source)
-    return {k: _parse_object(r, k, v) for k, v in doc.items()}
+    ctx = config.Context(source)
+    tables = config.validate(config.Table(extra=OBJECT_TABLE), doc, ctx, "objects")
+    return {k: _object(ctx, k, t) for k, t in tables.items()}
 
 
-def _parse_base(r: _Reader, t: dict[str, Any]) -> BaseDescription:
-    return BaseDescription(
-        mass=r.number(t, "mass", "base", positive=True),
-        inertia=r.vector(t, "inertia", "base", 3, positive=True),
-        size=r.vector(t, "size", "base", 3, positive=True),
-    )
-
-
-def _parse_rotors(r: _Reader, t: dict[str, Any]) -> RotorDescription:
-    layout = r.get(t, "layout", "rotors")
-    if layout not in ROTOR_LAYOUTS:
-        raise r.fail("rotors.layout", f"must be one of {', '.join(ROTOR_LAYOUTS)}, got {layout!r}")
-    return RotorDescription(
-        layout=layout,
-        arm_length=r.number(t, "arm_length", "rotors", positive=True),
-        max_thrust=r.number(t, "max_thrust", "rotors", positive=True),
-        torque_coefficient=r.number(t, "torque_coefficient", "rotors", positive=True),
-        time_constant=r.number(t, "time_constant", "rotors", nonneg=True, default=0.0),
-    )
-
-
-def _parse_arm(r: _Reader, t: dict[str, Any]) -> ArmDescription:
-    lengths_doc = r.table(t, "lengths", "arm")
-    lengths = {k: r.check_number(v, f"arm.lengths.{k}", nonneg=True) for k, v in lengths_doc.items()}
-    rows = r.get(t, "dh", "arm")
-    if not isinstance(rows, list) or not rows:
-        raise r.fail("arm.dh", "must be a non-empty list of tables")
-    dh = np.zeros((len(rows), 4))
-    for i, row in enumerate(rows):
-        where = f"arm.dh[{i}]"
-        if not isinstance(row, dict):
-            raise r.fail(where, "must be a table with theta_offset_deg, d, a, alpha_deg")
-        dh[i, 0] = math.radians(r.number(row, "theta_offset_deg", where))
-        dh[i, 1] = _length(r, row, "d", where, lengths)
-        dh[i, 2] = _length(r, row, "a", where, lengths)
-        dh[i, 3] = math.radians(r.number(row, "alpha_deg", where))
-    nu = len(rows)
-    masses = r.vector(t, "masses", "arm", nu, positive=True)
-    coms_doc = r.get(t, "coms", "arm")
-    if not isinstance(coms_doc, list) or len(coms_doc) != nu:
-        raise r.fail("arm.coms", f"must be a list of {nu} [x, y, z] entries")
-    coms = np.array([r.vector({"c": c}, "c", f"arm.coms[{i}]", 3) for i, c in enumerate(coms_doc)])
-    q_low = np.radians(r.vector(t, "q_low_deg", "arm", nu))
-    q_high = np.radians(r.vector(t, "q_high_deg", "arm", nu))
+def _arm(ctx: config.Context, t: dict[str, Any]) -> ArmDescription:
+    lengths = t["lengths"]
+    nu = len(t["dh"])
+    dh = np.array([[math.radians(row["theta_offset_deg"]), _length(ctx, row["d"], f"arm.dh[{i}].d", lengths),
+                    _length(ctx, row["a"], f"arm.dh[{i}].a", lengths), math.radians(row["alpha_deg"])]
+                   for i, row in enumerate(t["dh"])])
+    for key in ("masses", "coms", "q_low_deg", "q_high_deg", "q_initial_deg"):
+        if key in t and len(t[key]) != nu:
+            raise ctx.fail(f"arm.{key}", f"must have {nu} entries, got {len(t[key])} (one per arm.dh row)")
+    q_low, q_high = np.radians(t["q_low_deg"]), np.radians(t["q_high_deg"])
     for i in range(nu):
         if not q_low[i] < q_high[i]:
-            raise r.fail(f"arm.q_low_deg[{i}]",
-                         f"joint {i + 1} limit low {math.degrees(q_low[i]):g} must be below high "
-                         f"{math.degrees(q_high[i]):g} (arm.q_high_deg[{i}])")
-    q_initial = np.radians(r.vector(t, "q_initial_deg", "arm", nu, default=list(np.degrees(0.5 * (q_low + q_high)))))
+            raise ctx.fail(f"arm.q_low_deg[{i}]", f"joint {i + 1} limit low {t['q_low_deg'][i]:g} must be below high "
+                           f"{t['q_high_deg'][i]:g} (arm.q_high_deg[{i}])")
+    q_initial = np.radians(t["q_initial_deg"]) if "q_initial_deg" in t else 0.5 * (q_low + q_high)
     for i in range(nu):
         if not q_low[i] <= q_initial[i] <= q_high[i]:
-            raise r.fail(f"arm.q_initial_deg[{i}]", f"{math.degrees(q_initial[i]):g} is outside the joint limits")
+            raise ctx.fail(f"arm.q_initial_deg[{i}]", f"{math.degrees(q_initial[i]):g} is outside the joint limits")
     return ArmDescription(
-        T_body_arm=r.pose(t, "mount_", "arm"),
+        T_body_arm=_transform(t, "mount_"),
         lengths=lengths,
         dh=dh,
-        masses=masses,
-        coms=coms,
+        masses=np.array(t["masses"]),
+        coms=np.array(t["coms"]),
         q_low=q_low,
         q_high=q_high,
         q_initial=q_initial,
-        max_joint_rate=r.number(t, "max_joint_rate", "arm", positive=True, default=2.0),
-        T_flange_ee=r.pose(t, "tool_", "arm"),
+        max_joint_rate=t["max_joint_rate"],
+        T_flange_ee=_transform(t, "tool_"),
     )
 
 
-def _length(r: _Reader, row: dict[str, Any], key: str, where: str, lengths: dict[str, float]) -> float:
-    value = r.get(row, key, where)
-    if isinstance(value, str):
-        m = _LENGTH_REF.match(value)
-        if m is None or m.group(2) not in lengths:
-            raise r.fail(_join(where, key),
-                         f"{value!r} is not a number or a name from arm.lengths ({', '.join(lengths)})")
-        return -lengths[m.group(2)] if m.group(1) == "-" else lengths[m.group(2)]
-    return r.check_number(value, _join(where, key))
+def _length(ctx: config.Context, value: float | str, key: str, lengths: dict[str, float]) -> float:
+    if not isinstance(value, str):
+        return float(value)
+    m = _LENGTH_REF.match(value)
+    if m is None or m.group(2) not in lengths:
+        raise ctx.fail(key, f"{value!r} is not a number or a name from arm.lengths ({', '.join(lengths)})")
+    return -lengths[m.group(2)] if m.group(1) == "-" else lengths[m.group(2)]
 
 
-def _parse_camera(r: _Reader, t: dict[str, Any]) -> CameraDescription:
-    width = int(r.number(t, "width", "camera", positive=True))
-    height = int(r.number(t, "height", "camera", positive=True))
-    K = np.array([
-        [r.number(t, "fx", "camera", positive=True), 0.0, r.number(t, "cx", "camera")],
-        [0.0, r.number(t, "fy", "camera", positive=True), r.number(t, "cy", "camera")],
-        [0.0, 0.0, 1.0],
-    ])
-    return CameraDescription(
-        T_body_cam=r.pose(t, "mount_", "camera"),
-        width=width,
-        height=height,
-        K=K,
-        distortion=r.vector(t, "distortion", "camera", 5, default=[0.0] * 5),
-        rate_hz=r.number(t, "rate_hz", "camera", positive=True),
-    )
+def _camera(t: dict[str, Any]) -> CameraDescription:
+    K = np.array([[t["fx"], 0.0, t["cx"]], [0.0, t["fy"], t["cy"]], [0.0, 0.0, 1.0]])
+    return CameraDescription(T_body_cam=_transform(t, "mount_"), width=t["width"], height=t["height"], K=K,
+                             distortion=np.array(t["distortion"]), rate_hz=t["rate_hz"])
 
 
-def _parse_object(r: _Reader, name: str, t: Any) -> ObjectDescription:
-    where = f"objects.{name}"
-    if not isinstance(t, dict):
-        raise r.fail(where, "must be a table")
-    markers_doc = r.get(t, "markers", where)
-    if not isinstance(markers_doc, list) or not markers_doc:
-        raise r.fail(f"{where}.markers", "must be a non-empty list of markers")
-    markers = []
-    for i, m in enumerate(markers_doc):
-        mw = f"{where}.markers[{i}]"
-        if not isinstance(m, dict):
-            raise r.fail(mw, "must be a table with id, size, translation, rpy_deg")
-        marker_id = r.get(m, "id", mw)
-        if isinstance(marker_id, bool) or not isinstance(marker_id, int) or marker_id < 0:
-            raise r.fail(f"{mw}.id", f"must be a non-negative integer, got {marker_id!r}")
-        markers.append(MarkerDescription(id=marker_id, size=r.number(m, "size", mw, positive=True),
-                                         T_obj_marker=r.pose(m, "", mw)))
+def _object(ctx: config.Context, name: str, t: dict[str, Any]) -> ObjectDescription:
+    markers = tuple(MarkerDescription(id=m["id"], size=m["size"], T_obj_marker=_transform(m, "")) for m in t["markers"])
     ids = [m.id for m in markers]
     if len(set(ids)) != len(ids):
-        raise r.fail(f"{where}.markers", f"marker ids must be unique, got {ids}")
-    dictionary = r.get(t, "dictionary", where, "DICT_4X4_50")
-    if not isinstance(dictionary, str):
-        raise r.fail(f"{where}.dictionary", f"must be a dictionary name, got {dictionary!r}")
-    return ObjectDescription(
-        name=name,
-        dictionary=dictionary,
-        size=r.vector(t, "size", where, 3, positive=True, default=[0.1, 0.1, 0.1]),
-        markers=tuple(markers),
-        T_obj_grasp=r.pose(t, "grasp_", where),
-    )
+        raise ctx.fail(f"objects.{name}.markers", f"marker ids must be unique, got {ids}")
+    return ObjectDescription(name=name, dictionary=t["dictionary"], size=np.array(t["size"]), markers=markers,
+                             T_obj_grasp=_transform(t, "grasp_"))
