@@ -7,11 +7,15 @@ with :attr:`UamtoolError.exit_code` (a traceback only with ``--debug``).
 
 from __future__ import annotations
 
+import signal
+
 __all__ = [
     "CalibrationError",
     "CheckFailed",
     "ConfigError",
+    "IncompleteInput",
     "InputError",
+    "Interrupted",
     "LogError",
     "SimulationError",
     "UamtoolError",
@@ -55,3 +59,45 @@ class CheckFailed(UamtoolError):
     """A check (``calib check``, ``batch --check``) ran and found values out of tolerance."""
 
     exit_code = 3
+
+
+class IncompleteInput(UamtoolError):
+    """The input was damaged (a truncated or corrupt log) and only its readable part was used.
+
+    What could be read was processed and recorded (the run folder says ``"status": "incomplete"``
+    with the same sentence); the exit status says that the result is partial.
+    """
+
+    exit_code = 3
+
+
+class Interrupted(KeyboardInterrupt):
+    """A run was stopped by a signal (SIGINT, SIGTERM) at a frame boundary.
+
+    A :class:`KeyboardInterrupt`, so that ``except Exception`` never swallows a stop request. The
+    exit status is the shell's ``128 + signal`` (130 for SIGINT, 143 for SIGTERM).
+
+    Args:
+        signum: the signal number.
+        where: what was running when it stopped (e.g. ``"at simulated time 3.20 s"``), if known.
+    """
+
+    def __init__(self, signum: int, where: str | None = None) -> None:
+        self.signum = int(signum)
+        try:
+            self.signal_name = signal.Signals(self.signum).name
+        except ValueError:
+            self.signal_name = f"signal {self.signum}"
+        self.where = where
+        super().__init__(self.reason)
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum
+
+    @property
+    def reason(self) -> str:
+        return f"interrupted by {self.signal_name}" + (f" {self.where}" if self.where else "")
+
+    def __str__(self) -> str:
+        return self.reason

@@ -9,18 +9,41 @@ import cv2
 
 from uamtool.errors import InputError
 
-__all__ = ["IMAGE_SUFFIXES", "read_image", "read_text"]
+__all__ = ["IMAGE_SUFFIXES", "MAX_PIXELS", "check_image_size", "read_image", "read_text"]
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".webp"}
 
+#: The largest image (width x height) uamtool processes by default: 4096 x 4096. Marker detection on
+#: a larger one takes tens of seconds and gigabytes per frame; ``--max-pixels`` raises the limit.
+MAX_PIXELS = 4096 * 4096
 
-def read_image(path: Path) -> Any:
-    """Read an image file as uint8 gray, or raise an InputError naming the file."""
+
+def check_image_size(shape: tuple[int, ...], max_pixels: int | None, where: str) -> None:
+    """Refuse an image of ``shape`` (H, W[, C]) with more than ``max_pixels`` pixels (None: :data:`MAX_PIXELS`).
+
+    Raises:
+        InputError: naming ``where`` the image comes from, its size and the limit.
+    """
+    limit = MAX_PIXELS if max_pixels is None else int(max_pixels)
+    if len(shape) < 2:
+        return
+    h, w = int(shape[0]), int(shape[1])
+    if h * w > limit:
+        raise InputError(f"{where}: image is {w}x{h} = {w * h:,} pixels, more than the limit of {limit:,} "
+                         "(pass --max-pixels to raise it)")
+
+
+def read_image(path: Path, max_pixels: int | None = None) -> Any:
+    """Read an image file as uint8 gray, or raise an InputError naming the file.
+
+    Images with more than ``max_pixels`` pixels (default :data:`MAX_PIXELS`) are refused.
+    """
     if not path.is_file():
         raise InputError(f"{path}: no such image file")
     img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if img is None:
         raise InputError(f"{path}: cannot read the image (not an image file, or a format OpenCV cannot decode)")
+    check_image_size(img.shape, max_pixels, str(path))
     return img
 
 

@@ -36,17 +36,20 @@ from typing import Any
 import numpy as np
 
 from uamtool.control import ControllerConfig
-from uamtool.errors import ConfigError, InputError, LogError
+from uamtool.errors import ConfigError, LogError
 from uamtool.geometry import Array
-from uamtool.io.logs import LogFrame, ReplaySummary, TopicMap, load_topic_map, open_log
-from uamtool.io.rundir import RunSink, RunWriter
+from uamtool.io.inputs import MAX_PIXELS
+from uamtool.io.logs import LogFrame, ReplaySummary, TopicMap, load_topic_map, open_log, open_reader
+from uamtool.io.logs import messages as M
+from uamtool.io.rundir import OutputFolder, RunSink, RunWriter, output_folder
+from uamtool.io.stop import check_stop, frame_loop
 from uamtool.model import UamModel
 from uamtool.model.description import parse_objects
 from uamtool.pipeline import Pipeline, build_pipeline
 from uamtool.vision import ObjectModel, PinholeCamera
 from uamtool.viz import SceneLogger
 
-__all__ = ["ReplayResult", "find_topic_map", "replay"]
+__all__ = ["ReplayResult", "default_out", "find_topic_map", "replay"]
 
 Progress = Callable[[int, int | None], None]  # frames done, frames expected (or None)
 
@@ -54,8 +57,11 @@ Progress = Callable[[int, int | None], None]  # frames done, frames expected (or
 class ReplayResult:
     """What a replay produced: the run folder, the source's summary and frame counts."""
 
-    def __init__(self, run_dir: Path, summary: ReplaySummary, frames: int, with_pose: int, wall_s: float) -> None:
+    def __init__(self, run_dir: Path, summary: ReplaySummary, frames: int, with_pose: int, wall_s: float,
+                 incomplete: str | None = None) -> None:
         self.run_dir, self.summary, self.frames, self.with_pose, self.wall_s = run_dir, summary, frames, with_pose, wall_s
+        #: Where a damaged log stopped being readable (one sentence), None when it was read whole.
+        self.incomplete = incomplete
 
     @property
     def frames_per_s(self) -> float:
@@ -97,16 +103,51 @@ def _camera(frame: LogFrame) -> PinholeCamera:
     return PinholeCamera(K=np.asarray(c.K), distortion=np.asarray(c.D), width=int(c.width), height=int(c.height))
 
 
-def replay(log: str | Path, out: str | Path, *, topic_map: str | Path | None = None, time_source: str | None = None,
-           association: str | dict[str, str] | None = None, t_offset: float | None = None, t_max_diff: float | None = None,
-           start: float | None = None, end: float | None = None, rerun: bool = False,
-           progress: Progress | None = None) -> ReplayResult:
-    """Replay ``log`` into the run directory ``out``; see the module docstring."""
+def default_out(log: str | Path, now: str | None = None) -> Path:
+    """The default run folder of a replay: ``runs/replay-<name>-<time>``.
+
+    ``<name>`` is the log's stem, or its folder's name for a ``recording.mcap``/``recording.bag``
+    (``datasets/grasp-stack4`` → ``runs/replay-grasp-stack4-<time>``).
+    """
+    p = Path(log)
+    if p.is_dir():
+        name = p.resolve().name
+    else:
+        name = p.resolve().parent.name if p.stem == "recording" else p.stem
+    return Path("runs") / f"replay-{name}-{now or time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def _check_images(log: Path) -> None:
+    """Refuse, in one line, a log that holds no camera image at all (e.g. an ideal-vision simulate run)."""
+    reader = open_reader(log)
+    try:
+        images = [t for t, info in reader.topics.items() if info.msgtype in M.IMAGE_TYPES and info.msgcount > 0]
+    finally:
+        reader.close()
+    if not images:
+        raise LogError(f"{log}: holds no camera images (no sensor_msgs/Image or CompressedImage message), so there "
+                       "is nothing to replay; an ideal-vision run records none: record with "
+                       "`uamtool simulate --vision rendered`")
+
+
+def replay(log: str | Path, out: str | Path | OutputFolder, *, topic_map: str | Path | None = None,
+           time_source: str | None = None, association: str | dict[str, str] | None = None,
+           t_offset: float | None = None, t_max_diff: float | None = None, start: float | None = None,
+           end: float | None = None, rerun: bool = False, progress: Progress | None = None,
+           overwrite: bool = False, max_pixels: int | None = None) -> ReplayResult:
+    """Replay ``log`` into the run directory ``out``; see the module docstring.
+
+    ``out`` is written as a transaction (:func:`uamtool.io.rundir.output_folder`): refused when it
+    holds a run unless ``overwrite``; on an exception or a signal the replay stops at the next frame,
+    keeps every frame up to there and says why in the manifest. A damaged log (truncated, a corrupt
+    chunk) is replayed up to the damage: the manifest then says ``"status": "incomplete"`` with
+    where it stopped, and :attr:`ReplayResult.incomplete` holds that sentence. Images larger than
+    ``max_pixels`` (default :data:`uamtool.io.inputs.MAX_PIXELS`) are refused.
+    """
     log = Path(log)
     if not log.exists():
         raise LogError(f"{log}: log not found (an .mcap, .bag or .db3 file, a ROS 2 bag folder or a run folder)")
-    if Path(out).exists() and not Path(out).is_dir():
-        raise InputError(f"{out}: exists and is not a folder; choose another --out")
+    _check_images(log)
     tm_path = Path(topic_map) if topic_map is not None else find_topic_map(log)
     tm = load_topic_map(tm_path) if tm_path is not None else None
     control = dict(tm.control) if tm is not None else {}
@@ -123,10 +164,22 @@ def replay(log: str | Path, out: str | Path, *, topic_map: str | Path | None = N
     inputs = [log] + ([tm_path] if tm_path is not None else [])
     manifest_config = {"log": str(log), "topic_map": str(tm_path) if tm_path else None, "control": control,
                        "options": options}
+    limit = MAX_PIXELS if max_pixels is None else int(max_pixels)
+    run_args = (log, tm, options, model, obj, obj_name, config, stack, inputs, manifest_config, rerun, progress, limit)
+    if isinstance(out, OutputFolder):
+        return _replay_into(out, *run_args)
+    with output_folder(out, kind="replay", overwrite=overwrite) as work:
+        return _replay_into(work, *run_args)
+
+
+def _replay_into(work: OutputFolder, log: Path, tm: TopicMap | None, options: dict[str, Any], model: UamModel,
+                 obj: ObjectModel, obj_name: str, config: ControllerConfig, stack: str, inputs: list[Path],
+                 manifest_config: dict[str, Any], rerun: bool, progress: Progress | None,
+                 max_pixels: int) -> ReplayResult:
     t0 = time.perf_counter()
-    with RunWriter(out, kind="replay", config=manifest_config, inputs=inputs, dof=model.dof) as run, \
-            open_log(log, tm, **options) as src:
-        scene = SceneLogger(Path(out) / "scene.rrd", model, stack=stack) if rerun else None
+    with RunWriter(work.path, kind="replay", config=manifest_config, inputs=inputs, dof=model.dof,
+                   name=work.name) as run, open_log(log, tm, max_pixels=max_pixels, **options) as src, frame_loop():
+        scene = SceneLogger(work.path / "scene.rrd", model, stack=stack) if rerun else None
         sink = RunSink(run, stack, object_name=obj_name, scene=scene)
         pipeline: Pipeline | None = None
         camera_key: bytes | None = None
@@ -155,13 +208,19 @@ def replay(log: str | Path, out: str | Path, *, topic_map: str | Path | None = N
                        log_time=frame.log_ns * 1e-9)
             if progress is not None:
                 progress(sink.frames, None)
+            check_stop(f"at log time {frame.log_ns * 1e-9:.3f} s")
+        damage = src.damage
         if sink.frames == 0:
-            raise LogError(f"{log}: no camera frame could be replayed ({src.summary.text()})")
+            why = damage.text() if damage is not None else src.summary.text()
+            raise LogError(f"{log}: no camera frame could be replayed ({why})")
         if scene is not None:
             scene.close()
-        run.close(extra={"summary": src.summary.as_dict(), "frames_with_pose": sink.frames_with_pose})
+        incomplete = None if damage is None else damage.text()
+        run.close(extra={"summary": src.summary.as_dict(), "frames_with_pose": sink.frames_with_pose},
+                  status="incomplete" if incomplete else "complete", reason=incomplete)
         summary = src.summary
-    return ReplayResult(Path(out), summary, sink.frames, sink.frames_with_pose, time.perf_counter() - t0)
+    return ReplayResult(work.target, summary, sink.frames, sink.frames_with_pose, time.perf_counter() - t0,
+                        incomplete=incomplete)
 
 
 def _recorded(row: dict[str, Any], recorded: Array | None, computed: Array) -> None:

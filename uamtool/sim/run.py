@@ -4,16 +4,17 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from uamtool.errors import InputError
 from uamtool.io.files import atomic_write
 from uamtool.io.logs import topics as T
 from uamtool.io.logs.association import SIMULATOR_ASSOCIATION
 from uamtool.io.logs.topicmap import toml_value, topic_map_from_dict
-from uamtool.io.rundir import RunWriter, write_group_manifest
+from uamtool.io.rundir import OutputFolder, RunWriter, output_folder, write_group_manifest
+from uamtool.io.stop import check_stop, frame_loop
 from uamtool.sim.recording import SimulationSink
 from uamtool.sim.scenario import Scenario
 from uamtool.sim.simulation import Simulation, SimulationSummary, Vision
@@ -24,45 +25,93 @@ __all__ = ["replay_topic_map", "simulate"]
 Progress = Callable[[str, float, float], None]  # stack label, sim time, scenario duration
 
 
-def simulate(scenario: Scenario, stacks: Sequence[str], out: str | Path, *, vision: Vision = "rendered", seed: int = 0,
-             record: bool = True, rerun: bool = False, progress: Progress | None = None) -> list[tuple[Path, SimulationSummary]]:
+def simulate(scenario: Scenario, stacks: Sequence[str], out: str | Path | OutputFolder, *, vision: Vision = "rendered",
+             seed: int = 0, record: bool = True, rerun: bool = False, progress: Progress | None = None,
+             overwrite: bool = False) -> list[tuple[Path, SimulationSummary]]:
     """Run each stack of ``scenario`` and write ``out`` (one run directory, or ``stack-N/`` each).
 
     With more than one stack, ``out/stack-<label>/`` holds each run and ``out/manifest.json``
-    lists them (docs/design.md). Returns each run folder with its summary.
+    lists them with their status (docs/design.md), written also when a stack fails or is
+    interrupted. ``out`` is written as a transaction (:func:`uamtool.io.rundir.output_folder`):
+    an ``out`` holding a run is refused unless ``overwrite``; on an exception or a signal the
+    run stops at the next frame, keeps every frame up to there and says why in its manifest, and
+    the exception goes on. An :class:`~uamtool.io.rundir.OutputFolder` (a batch job's) is written
+    into as it is. Returns each run folder (final path) with its summary.
     """
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: exists and is not a folder; choose another --out")
+    if isinstance(out, OutputFolder):
+        return _simulate_into(out, scenario, stacks, vision=vision, seed=seed, record=record, rerun=rerun,
+                              progress=progress)
+    with output_folder(out, kind="simulate", overwrite=overwrite) as work:
+        return _simulate_into(work, scenario, stacks, vision=vision, seed=seed, record=record, rerun=rerun,
+                              progress=progress)
+
+
+def _simulate_into(work: OutputFolder, scenario: Scenario, stacks: Sequence[str], *, vision: Vision, seed: int,
+                   record: bool, rerun: bool, progress: Progress | None) -> list[tuple[Path, SimulationSummary]]:
     results: list[tuple[Path, SimulationSummary]] = []
     config = {"scenario": scenario.raw, "scenario_source": scenario.source, "vision": vision, "stacks": list(stacks)}
-    for label in stacks:
-        run_dir = out / f"stack-{label}" if len(stacks) > 1 else out
-        sim = Simulation(scenario, stack=label, vision=vision, seed=seed)
-        with RunWriter(run_dir, kind="simulate", config={**config, "stack": label, "tasks": list(scenario.stacks[label])},
-                       seed=seed, inputs=[] if scenario.source.startswith("<") else [scenario.source],
-                       dof=sim.model.dof) as run:
-            rec = run.recorder(metadata={"scenario": scenario.name, "stack": label, "seed": str(seed), "vision": vision}) \
-                if record else None
-            with contextlib.ExitStack() as scene_stack:
-                scene = None
-                if rerun:
-                    scene = scene_stack.enter_context(SceneLogger(run_dir / "scene.rrd", sim.model, stack=label))
-                sink = SimulationSink(sim, run, rec, scene)
-
-                def tick(t: float, _frame_wall_s: float, label: str = label) -> None:
-                    if progress is not None:
-                        progress(label, t, scenario.duration)
-
-                summary = sim.run(sink, tick)  # on an exception the scene is aborted, the run marked failed
-            if record:
-                with atomic_write(run_dir / "topics.toml", encoding="utf-8") as f:
-                    f.write(replay_topic_map(scenario, label))
-            run.close(extra={"summary": _summary_doc(summary, sink)})
-        results.append((run_dir, summary))
-    if len(stacks) > 1:
-        write_group_manifest(out, [p for p, _ in results], kind="simulate", config=config, seed=seed)
+    group = len(stacks) > 1
+    started: list[str] = []
+    try:
+        for label in stacks:
+            run_dir = work.path / f"stack-{label}" if group else work.path
+            started.append(run_dir.name)
+            summary = _simulate_stack(scenario, label, run_dir, work.name if not group else run_dir.name, config,
+                                      vision=vision, seed=seed, record=record, rerun=rerun, progress=progress)
+            results.append((work.target / f"stack-{label}" if group else work.target, summary))
+    finally:
+        if group:
+            _group_manifest(work, started, config, seed, [f"stack-{s}" for s in stacks])
     return results
+
+
+def _group_manifest(work: OutputFolder, started: list[str], config: dict[str, Any], seed: int,
+                    planned: list[str]) -> None:
+    """The top-level manifest of ``--stack all``: each stack with its status, the group's from theirs."""
+    statuses = {}
+    for name in started:
+        doc = (work.path / name / "manifest.json")
+        statuses[name] = json.loads(doc.read_text(encoding="utf-8")).get("status") if doc.is_file() else None
+    bad = {n: st for n, st in statuses.items() if st != "complete"}
+    not_run = [n for n in planned if n not in statuses]
+    if not bad and not not_run:
+        status, reason = "complete", None
+    else:
+        status = "interrupted" if "interrupted" in bad.values() else "failed"
+        parts = [f"{n} {st or 'did not start'}" for n, st in bad.items()] + ([f"not run: {', '.join(not_run)}"]
+                                                                             if not_run else [])
+        reason = "; ".join(parts)
+    write_group_manifest(work.path, [work.path / n for n in started], kind="simulate", config=config, seed=seed,
+                         status=status, reason=reason, extra={"name": work.name})
+
+
+def _simulate_stack(scenario: Scenario, label: str, run_dir: Path, name: str, config: dict[str, Any], *,
+                    vision: Vision, seed: int, record: bool, rerun: bool, progress: Progress | None) -> SimulationSummary:
+    """One stack's run folder; stops at the next frame on a signal (``uamtool.io.stop``)."""
+    sim = Simulation(scenario, stack=label, vision=vision, seed=seed)
+    with RunWriter(run_dir, kind="simulate", config={**config, "stack": label, "tasks": list(scenario.stacks[label])},
+                   seed=seed, inputs=[] if scenario.source.startswith("<") else [scenario.source],
+                   dof=sim.model.dof, name=name) as run:
+        rec = run.recorder(metadata={"scenario": scenario.name, "stack": label, "seed": str(seed), "vision": vision}) \
+            if record else None
+        if record:  # written first, so that a run stopped early can be replayed too
+            with atomic_write(run_dir / "topics.toml", encoding="utf-8") as f:
+                f.write(replay_topic_map(scenario, label, camera=vision == "rendered"))
+        with contextlib.ExitStack() as scene_stack:
+            scene = None
+            if rerun:
+                scene = scene_stack.enter_context(SceneLogger(run_dir / "scene.rrd", sim.model, stack=label))
+            sink = SimulationSink(sim, run, rec, scene)
+
+            def tick(t: float, _frame_wall_s: float) -> None:
+                if progress is not None:
+                    progress(label, t, scenario.duration)
+                check_stop(f"at simulated time {t:.3f} s (stack {label})")
+
+            with frame_loop():
+                summary = sim.run(sink, tick)  # on an exception the scene is aborted, the run marked failed
+        run.close(extra={"summary": _summary_doc(summary, sink)})
+    return summary
 
 
 def _summary_doc(s: SimulationSummary, sink: SimulationSink) -> dict[str, Any]:
@@ -80,11 +129,13 @@ def _summary_doc(s: SimulationSummary, sink: SimulationSink) -> dict[str, Any]:
     }
 
 
-def replay_topic_map(scenario: Scenario, stack: str) -> str:
+def replay_topic_map(scenario: Scenario, stack: str, *, camera: bool = True) -> str:
     """The topic map (TOML) that replays a run's ``recording.mcap`` through the same pipeline.
 
     Log time and the "latest sample received" association rebuild exactly what the simulator's
     pipeline saw; ``[control]`` names the vehicle, the object and the controller configuration.
+    ``camera=False`` (an ideal-vision run, which records no images) leaves the ``[camera]`` table
+    out and says so in a comment: such a recording holds no images to replay.
     """
     tm = topic_map_from_dict({
         "camera": {"image": T.IMAGE, "info": T.CAMERA_INFO},
@@ -99,9 +150,27 @@ def replay_topic_map(scenario: Scenario, stack: str) -> str:
                  "association": dict(SIMULATOR_ASSOCIATION)},
     })
     config = dataclasses.asdict(scenario.controller_config(stack))
-    lines = [tm.to_toml().rstrip("\n"), "", "[control]",
+    text = tm.to_toml().rstrip("\n")
+    if not camera:
+        text = "\n".join(["# ideal-vision run: no camera images were recorded, so this recording cannot be",
+                          "# replayed through the vision pipeline; record with `uamtool simulate --vision rendered`",
+                          *_without_table(text.split("\n"), "camera")])
+    lines = [text, "", "[control]",
              f"vehicle = {toml_value(scenario.vehicle)}", f"object = {toml_value(scenario.object)}",
              f"stack = {toml_value(stack)}",
              "", "[control.config]  # uamtool.control.ControllerConfig"]
     lines += [f"{k} = {toml_value(v)}" for k, v in config.items() if v is not None]
     return "\n".join(lines) + "\n"
+
+
+def _without_table(lines: list[str], table: str) -> list[str]:
+    """TOML lines without the ``[table]`` header and its keys (up to the next header)."""
+    out: list[str] = []
+    skipping = False
+    for ln in lines:
+        header = ln.strip().startswith("[")
+        if header:
+            skipping = ln.strip().split("]")[0].strip("[ ") == table
+        if not skipping:
+            out.append(ln)
+    return out

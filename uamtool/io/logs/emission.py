@@ -61,9 +61,10 @@ import numpy as np
 
 from uamtool.errors import ConfigError, LogError
 from uamtool.geometry import quat_to_matrix
+from uamtool.io.inputs import check_image_size
 from uamtool.io.logs import messages as M
 from uamtool.io.logs.association import Associator, PendingFrame, RunningStats, association_modes
-from uamtool.io.logs.reader import check_log, format_time, message_time, open_reader, read_messages
+from uamtool.io.logs.reader import Damage, check_log, format_time, message_time, open_reader, read_messages
 from uamtool.io.logs.topicmap import PoseStream, TopicMap, load_topic_map, propose_topic_map
 from uamtool.pipeline import FrameInputs, varpi_from_gyro
 
@@ -186,8 +187,10 @@ class LogSource:
     def __init__(self, path: str | Path, topic_map: TopicMap, *, time_source: str | None = None,
                  t_offset: float | None = None, t_max_diff: float | None = None, start: float | None = None,
                  end: float | None = None, association: str | Mapping[str, str] | None = None,
-                 camera_info: M.CameraInfo | None = None, max_latency: float = 1.0) -> None:
+                 camera_info: M.CameraInfo | None = None, max_latency: float = 1.0,
+                 max_pixels: int | None = None) -> None:
         self.path = Path(path)
+        self.max_pixels = max_pixels
         self.topic_map = topic_map
         self.time_source = time_source or topic_map.time_source
         if self.time_source not in ("header", "log"):
@@ -218,8 +221,16 @@ class LogSource:
 
     def close(self) -> None:
         """Close the reader (idempotent)."""
-        if getattr(self, "reader", None) is not None and self.reader.stack is not None:
+        if getattr(self, "reader", None) is not None:
             self.reader.close()
+
+    @property
+    def damage(self) -> Damage | None:
+        """Where the log stopped being readable (a truncated or corrupt log), or None for an intact one.
+
+        Known from the start when the log had to be salvaged, else once :meth:`frames` reached it.
+        """
+        return self.reader.damage
 
     def __enter__(self) -> LogSource:
         return self
@@ -398,10 +409,15 @@ class LogSource:
                 self.summary.skipped[f"{self.topic_map.control_state}: not JSON"] += 1
 
     def _decode(self, p: PendingFrame) -> np.ndarray:
+        where = f"{self.path}: {self.topic_map.camera.image} at log time {format_time(p.log_ns)}"
+        if p.msgtype == "sensor_msgs/msg/Image":  # refused before the pixels are touched
+            check_image_size((int(p.msg.height), int(p.msg.width)), self.max_pixels, where)
         try:
-            return M.decode_image(p.msg) if p.msgtype == "sensor_msgs/msg/Image" else M.decode_compressed_image(p.msg)
+            img = M.decode_image(p.msg) if p.msgtype == "sensor_msgs/msg/Image" else M.decode_compressed_image(p.msg)
         except M.UnsupportedEncoding as exc:
             raise LogError(f"{self.path}: {self.topic_map.camera.image} at {format_time(p.t)}: {exc}") from None
+        check_image_size(img.shape, self.max_pixels, where)
+        return img
 
 
 def open_log(path: str | Path, topic_map: TopicMap | str | Path | None = None, **options: Any) -> LogSource:
@@ -416,7 +432,9 @@ def open_log(path: str | Path, topic_map: TopicMap | str | Path | None = None, *
             mapping per stream, e.g. :data:`SIMULATOR_ASSOCIATION`; default: the topic map's
             ``[time] association``),
             ``camera_info`` (a :class:`~uamtool.io.logs.messages.CameraInfo` calibration),
-            ``max_latency`` (s, how long a frame waits for late samples, in log time).
+            ``max_latency`` (s, how long a frame waits for late samples, in log time),
+            ``max_pixels`` (images larger than this are refused; default
+            :data:`uamtool.io.inputs.MAX_PIXELS`).
 
     Raises:
         LogError: the log cannot be read or does not fit the topic map.

@@ -27,7 +27,7 @@ import numpy as np
 
 from uamtool.errors import LogError
 from uamtool.io.logs import messages as M
-from uamtool.io.logs.reader import exception_text, open_reader
+from uamtool.io.logs.reader import Damage, exception_text, open_reader
 from uamtool.io.logs.topicmap import Proposal, propose_topic_map
 
 __all__ = ["LogInfo", "TopicStats", "log_info"]
@@ -84,6 +84,7 @@ class LogInfo:
     topics: list[TopicStats]
     problems: list[str]
     proposal: Proposal
+    damage: Damage | None = None  # where a damaged log stopped being readable
 
     def as_dict(self) -> dict[str, Any]:
         return {"path": self.path, "storage": self.storage, "message_count": self.message_count,
@@ -91,7 +92,11 @@ class LogInfo:
                 "duration": None if self.start is None or self.end is None else self.end - self.start,
                 "topics": [t.as_dict() for t in self.topics], "problems": list(self.problems),
                 "proposed_topic_map": self.proposal.to_toml() if self.proposal.topic_map else None,
-                "proposal_ambiguous": list(self.proposal.ambiguous)}
+                "proposal_ambiguous": list(self.proposal.ambiguous),
+                "damage": None if self.damage is None else {
+                    "text": self.damage.text(), "kind": self.damage.kind, "byte": self.damage.byte,
+                    "log_time": None if self.damage.log_ns is None else self.damage.log_ns / 1e9,
+                    "messages_readable": self.damage.messages, "topic": self.damage.topic}}
 
     def text(self) -> str:
         dur = 0.0 if self.start is None or self.end is None else self.end - self.start
@@ -99,6 +104,8 @@ class LogInfo:
                  f"{dur:.3f} s" + (f" (log time {self.start:.3f} .. {self.end:.3f} s)" if self.start is not None else "")]
         w = max([len(t.topic) for t in self.topics] + [5])
         wt = max([len(t.msgtype) for t in self.topics] + [4])
+        if self.damage is not None:
+            lines.append(self.damage.text())
         lines.append(f"{'topic':<{w}}  {'type':<{wt}}  {'count':>7}  {'span s':>8}  {'rate Hz min/mean/max':>22}  gaps"
                      "  log-header s")
 
@@ -143,11 +150,19 @@ def _header_first(typestore: Any, msgtype: str) -> bool:
     return bool(fields) and fields[0][0] == "header" and fields[0][1][1] == "std_msgs/msg/Header"
 
 
+def count_so_far(logs: dict[str, array[int]]) -> int:
+    """Messages counted so far over every topic."""
+    return sum(len(a) for a in logs.values())
+
+
 def log_info(path: str | Path, *, gap_factor: float = 3.0, max_skew: float = 1.0) -> LogInfo:
     """Read a log once and summarise it (see the module docstring).
 
+    A damaged log (truncated, a corrupt chunk) is read up to the damage: :attr:`LogInfo.damage`
+    says where, and it is the first of :attr:`LogInfo.problems` (so ``uamtool info`` exits 3).
+
     Raises:
-        LogError: the log cannot be read (missing, truncated, corrupted chunk...).
+        LogError: the log cannot be read at all (missing, not a log, damaged before its first message).
     """
     p = Path(path)
     reader = open_reader(p)
@@ -162,41 +177,39 @@ def log_info(path: str | Path, *, gap_factor: float = 3.0, max_skew: float = 1.0
         stamps: dict[str, array[int]] = {t: array("q") for t in topic_types if header[t]}
         tf: dict[str, dict[str, int]] = {t: {} for t, ty in topic_types.items() if ty in M.TF_TYPES}
         off, fmt = (4, "<iI") if is2 else (4, "<II")
-        last_log: int | None = None
-        last_topic = ""
-        it = reader.messages()
-        while True:
-            try:
-                conn, t, raw = next(it)
-            except StopIteration:
-                break
-            except Exception as exc:
-                where = f"after {last_topic} at log time {last_log / 1e9:.6f} s" if last_log is not None else "at its start"
-                raise LogError(f"{p}: cannot read the log {where}: {exception_text(exc)}") from None
-            last_log, last_topic = t, conn.topic
+        for conn, t, raw in reader.messages():  # ends at the first damage (reader.damage)
             topic = conn.topic
             logs[topic].append(t)
             if header[topic]:
                 try:
                     sec, nsec = struct.unpack_from(fmt, raw, off)
                 except struct.error:
-                    raise LogError(f"{p}: {topic} at log time {t / 1e9:.6f} s: message too short for a header") from None
+                    logs[topic].pop()
+                    reader.mark_damaged("corrupt", t, count_so_far(logs), topic=topic,
+                                        detail="a message too short for its header")
+                    break
                 stamps[topic].append(sec * 1_000_000_000 + nsec)
             elif topic in tf:
                 try:
                     msg = reader.deserialize(raw, conn.msgtype)
-                except Exception as exc:
-                    raise LogError(f"{p}: {topic} at log time {t / 1e9:.6f} s: cannot decode: {exception_text(exc)}") from None
+                except Exception as exc:  # noqa: BLE001 - rosbags raises several types for a damaged message
+                    logs[topic].pop()
+                    reader.mark_damaged("corrupt", t, count_so_far(logs), topic=topic,
+                                        detail=f"a {conn.msgtype} message does not decode ({exception_text(exc)[:80]})")
+                    break
                 d = tf[topic]
                 for tr in msg.transforms:
                     k = f"{str(tr.header.frame_id).lstrip('/')}->{str(tr.child_frame_id).lstrip('/')}"
                     d[k] = d.get(k, 0) + 1
-        count = sum(len(a) for a in logs.values())
+        count = count_so_far(logs)
+        damage = reader.damage
     finally:
         reader.close()
     if count == 0:
+        if damage is not None:
+            raise LogError(f"{p}: cannot read log: {damage.text()}")
         raise LogError(f"{p}: the log is empty (no messages)")
-    problems: list[str] = []
+    problems: list[str] = [f"damaged: {damage.text()}"] if damage is not None else []
     stats: list[TopicStats] = []
     for topic, ty in sorted(topic_types.items()):
         lt = np.frombuffer(logs[topic], dtype=np.int64) if len(logs[topic]) else np.zeros(0, np.int64)
@@ -250,4 +263,4 @@ def log_info(path: str | Path, *, gap_factor: float = 3.0, max_skew: float = 1.0
     return LogInfo(path=str(p), storage=_storage(p), message_count=count,
                    start=min(t.start for t in all_log) if all_log else None,  # type: ignore[type-var]
                    end=max(t.end for t in all_log) if all_log else None,  # type: ignore[type-var]
-                   topics=stats, problems=problems, proposal=proposal)
+                   topics=stats, problems=problems, proposal=proposal, damage=damage)

@@ -19,9 +19,10 @@ from rosbags.typesys import Stores, get_typestore
 
 from uamtool.errors import LogError
 from uamtool.io.logs import messages as M
+from uamtool.io.logs.salvage import Damage, SalvageReader
 from uamtool.io.logs.topicmap import TopicMap
 
-__all__ = ["LogSpan", "check_log", "exception_text", "format_time", "message_time", "open_reader", "read_messages"]
+__all__ = ["Damage", "LogReader", "LogSpan", "check_log", "exception_text", "format_time", "message_time", "open_reader", "read_messages"]
 
 #: The message types each role of a topic map accepts (ground truth: :data:`~M.POSE_TYPES`).
 ROLE_TYPES: dict[str, tuple[str, ...]] = {
@@ -52,11 +53,107 @@ def message_time(msg: Any, log_ns: int, time_source: str) -> int:
     return log_ns
 
 
-def open_reader(path: str | Path) -> Any:
-    """An opened ``AnyReader`` on ``path`` (``.bag``, bag folder, ``.mcap``, ``.db3``).
+class LogReader:
+    """An open log: ``rosbags``' ``AnyReader`` on an intact log, a :class:`SalvageReader` on a damaged one.
+
+    Offers the subset of ``AnyReader`` the readers use (``connections``, ``topics``,
+    ``message_count``, ``start_time``, ``end_time``, ``is2``, ``typestore``, :meth:`deserialize`,
+    :meth:`messages`, :meth:`close`) and :attr:`damage`: where the log stops being readable, found
+    when opening (no summary or index) or while reading (a corrupt chunk in the middle); the
+    messages before it are read, the iteration ends there instead of raising.
+    """
+
+    def __init__(self, path: Path, backend: Any, damage: Damage | None = None) -> None:
+        self.path, self.backend, self.damage = path, backend, damage
+        self.closed = False
+
+    @property
+    def connections(self) -> list[Any]:
+        return list(self.backend.connections)
+
+    @property
+    def topics(self) -> dict[str, Any]:
+        return dict(self.backend.topics)
+
+    @property
+    def message_count(self) -> int:
+        return int(self.backend.message_count)
+
+    @property
+    def start_time(self) -> int:
+        return int(self.backend.start_time)
+
+    @property
+    def end_time(self) -> int:
+        return int(self.backend.end_time)
+
+    @property
+    def is2(self) -> bool:
+        return bool(self.backend.is2)
+
+    @property
+    def typestore(self) -> Any:
+        return self.backend.typestore
+
+    def deserialize(self, raw: bytes, msgtype: str) -> Any:
+        return self.backend.deserialize(raw, msgtype)
+
+    def messages(self, connections: Collection[Any] = (), start: int | None = None,
+                 stop: int | None = None) -> Iterator[tuple[Any, int, bytes]]:
+        """``(connection, log_ns, raw)`` in log order up to the first damage (recorded in :attr:`damage`)."""
+        it = self.backend.messages(connections=list(connections), start=start, stop=stop)
+        n = 0
+        last: int | None = None
+        while True:
+            try:
+                conn, log_ns, raw = next(it)
+            except StopIteration:
+                return
+            except Exception as exc:  # noqa: BLE001 - rosbags raises several types for a damaged chunk
+                self.mark_damaged("corrupt", last, n, detail=exception_text(exc)[:120])
+                return
+            n += 1
+            last = log_ns
+            yield conn, log_ns, raw
+
+    def mark_damaged(self, kind: str, log_ns: int | None, messages: int, *, topic: str | None = None,
+                     detail: str = "") -> None:
+        """Record that the log stops being readable here (the first damage found is kept)."""
+        if self.damage is None:
+            self.damage = Damage(self.path, kind, None, log_ns, messages, topic=topic, detail=detail)
+
+    def close(self) -> None:
+        """Close the log (idempotent)."""
+        if not self.closed:
+            self.closed = True
+            self.backend.close()
+
+
+def _salvage(p: Path) -> SalvageReader | None:
+    """A :class:`SalvageReader` on a damaged ``.mcap``/``.bag`` (or the one MCAP of a ROS 2 bag folder)."""
+    target = p
+    if p.is_dir():
+        mcaps = sorted(p.glob("*.mcap"))
+        if len(mcaps) != 1:
+            return None
+        target = mcaps[0]
+    if target.suffix not in (".mcap", ".bag"):
+        return None
+    try:
+        sal = SalvageReader(target)
+    except LogError:
+        return None
+    return sal if sal.message_count > 0 else None
+
+
+def open_reader(path: str | Path) -> LogReader:
+    """An opened :class:`LogReader` on ``path`` (``.bag``, bag folder, ``.mcap``, ``.db3``).
+
+    A log ``rosbags`` cannot open (a truncated file, a damaged summary or index) is read up to its
+    damage by :class:`~uamtool.io.logs.salvage.SalvageReader`; :attr:`LogReader.damage` says where.
 
     Raises:
-        LogError: the path is missing, unreadable, truncated or not a ROS log.
+        LogError: the path is missing, not a ROS log, or damaged before its first message.
     """
     p = Path(path)
     if not p.exists():
@@ -70,8 +167,11 @@ def open_reader(path: str | Path) -> Any:
         why = exception_text(exc)
         if "Profile is not ros2" in why:
             why += " (an MCAP file with ROS 1 messages: rosbags reads ROS 2 MCAP only; record ROS 1 as .bag)"
+        sal = _salvage(p) if "Profile is not ros2" not in why else None
+        if sal is not None:
+            return LogReader(p, sal, sal.damage)
         raise LogError(f"{p}: cannot read log: {why}") from None
-    return reader
+    return LogReader(p, reader)
 
 
 @dataclass(frozen=True)
@@ -118,31 +218,21 @@ def check_log(reader: Any, topic_map: TopicMap, path: Path, calibration: M.Camer
     return LogSpan(topics, int(reader.start_time), int(reader.end_time))
 
 
-def read_messages(reader: Any, topics: Collection[str], path: Path, *, start: int | None = None,
+def read_messages(reader: LogReader, topics: Collection[str], path: Path, *, start: int | None = None,
                   stop: int | None = None) -> Iterator[tuple[str, str, int, Any]]:
     """``(topic, msgtype, log_ns, message)`` of ``topics`` in log order, from ``start`` to ``stop`` (log ns).
 
-    Raises:
-        LogError: the log cannot be read further (naming the last message read) or a message
-            cannot be decoded.
+    A log that cannot be read further, or a message that cannot be decoded, ends the stream there:
+    :attr:`LogReader.damage` then says where (file, topic, time) and how many messages were read.
     """
     conns = [c for c in reader.connections if c.topic in topics]
-    last_log: int | None = None
-    last_topic = ""
-    it = reader.messages(connections=conns, start=start, stop=stop)
-    while True:
-        try:
-            conn, log_ns, raw = next(it)
-        except StopIteration:
-            return
-        except Exception as exc:
-            where = (f"after {last_topic} at log time {format_time(last_log)}" if last_log is not None
-                     else "at its start")
-            raise LogError(f"{path}: cannot read the log {where}: {exception_text(exc)}") from None
-        last_log, last_topic = log_ns, conn.topic
+    n = 0
+    for conn, log_ns, raw in reader.messages(connections=conns, start=start, stop=stop):
         try:
             msg = reader.deserialize(raw, conn.msgtype)
-        except Exception as exc:
-            raise LogError(f"{path}: {conn.topic} at log time {format_time(log_ns)}: cannot decode "
-                           f"{conn.msgtype}: {exception_text(exc)}") from None
+        except Exception as exc:  # noqa: BLE001 - rosbags raises several types for a damaged message
+            reader.mark_damaged("corrupt", log_ns, n, topic=conn.topic,
+                                detail=f"a {conn.msgtype} message does not decode ({exception_text(exc)[:80]})")
+            return
+        n += 1
         yield conn.topic, conn.msgtype, log_ns, msg

@@ -119,21 +119,49 @@ def read_manifest(path: Path) -> dict[str, Any]:
     return doc
 
 
+def _listed_run(folder: Path, rel: str) -> Path:
+    """The run a multi-run manifest lists as ``rel``: relative to the folder (absolute paths as they are).
+
+    Manifests written before the listing was always folder-relative may hold the path the writer
+    was given (``runs/grasp-x/stack-1``, relative to its working directory): when the folder-relative
+    reading does not exist, the entry is found by its path inside the folder or its last component.
+    """
+    r = Path(rel)
+    if r.is_absolute():
+        return r
+    sub = folder / r
+    if sub.exists():
+        return sub
+    parts = r.parts
+    if folder.name in parts:  # "runs/grasp-x/stack-1" → the part after the folder's own name
+        tail = Path(*parts[len(parts) - parts[::-1].index(folder.name):]) if parts[-1] != folder.name else None
+        if tail is not None and (folder / tail).exists():
+            return folder / tail
+    if (folder / r.name).exists():
+        return folder / r.name
+    return sub
+
+
 def expand_runs(paths: list[Path] | list[str]) -> list[tuple[Path, str]]:
-    """Run directories to read, with labels: a multi-run folder expands to its listed runs."""
+    """Run directories to read, with labels: a multi-run folder expands to its listed runs.
+
+    Folders may be given by relative or absolute paths, with or without a trailing slash, several
+    at once, and single run folders mixed with multi-run ones.
+    """
     out: list[tuple[Path, str]] = []
     for p in map(Path, paths):
         doc = read_manifest(p)
         runs = doc.get("runs")
         if isinstance(runs, list) and runs:
+            name = p.resolve().name
             for r in runs:
                 rel = r.get("path") if isinstance(r, dict) else str(r)
                 if not rel:
                     raise RunDirError(f"{p / 'manifest.json'}: an entry of 'runs' has no path")
-                sub = Path(rel) if Path(rel).is_absolute() else p / rel
-                out.append((sub, f"{p.name}/{Path(rel).name}" if len(paths) > 1 else Path(rel).name))
+                sub = _listed_run(p, str(rel))
+                out.append((sub, f"{name}/{sub.name}" if len(paths) > 1 else sub.name))
         else:
-            out.append((p, p.name))
+            out.append((p, p.resolve().name))
     return out
 
 

@@ -19,13 +19,17 @@ Example::
             run.add_timing({"t": t, "detect_s": 1e-3, ...})
             run.add_estimate(t, T_world_obj_est)
             run.add_groundtruth(t, T_world_obj_true)
-    # on success: status "complete"; on an exception: status "failed" with the reason
+    # on success: status "complete"; on an exception: "failed", on a signal: "interrupted",
+    # with the reason and the last frame's time; the tables and the recording up to that frame
 
 The manifest is written at once with ``"status": "running"`` and rewritten at the end with
-``"complete"`` or ``"failed"`` (+ ``"reason"``); ``status`` is always its last key. Every file
-is written to a temporary name and renamed (``uamtool.io.files``), so an interrupted run
-never leaves a file that looks whole. Rows are kept in memory and written at close (a 5-minute
-run at 25 Hz is 7500 rows).
+``"complete"``, ``"incomplete"`` (a damaged input read up to the damage), ``"interrupted"`` or
+``"failed"`` (+ ``"reason"`` and ``"t_last"``, the last frame's time); ``status`` is always its
+last key. A run that stops early keeps what it computed: the tables up to the last frame and a
+properly closed ``recording.mcap`` (summary and index written). Every file is written to a
+temporary name and renamed (``uamtool.io.files``), so no file looks whole that is not; the
+folder itself is written as a transaction by the drivers (:mod:`uamtool.io.rundir.transaction`).
+Rows are kept in memory and written at close (a 5-minute run at 25 Hz is 7500 rows).
 """
 
 from __future__ import annotations
@@ -46,12 +50,14 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from uamtool import __version__
+from uamtool.errors import Interrupted, UamtoolError
 from uamtool.geometry import matrix_to_quat
 from uamtool.io.files import atomic_path, atomic_write, write_json
 from uamtool.io.logs.recorder import McapRecorder
 from uamtool.io.trajectory import TUM_HEADER, tum_line
 
-__all__ = ["REQUIRED_COLUMNS", "RunWriter", "file_sha256", "input_record", "write_group_manifest", "write_tum"]
+__all__ = ["REQUIRED_COLUMNS", "RunWriter", "exception_reason", "file_sha256", "input_record", "write_group_manifest",
+           "write_tum"]
 
 #: Columns every ``timeseries.parquet`` has (docs/design.md); ``cmd_dq1..N`` and ``q1..N`` come on top.
 REQUIRED_COLUMNS: tuple[str, ...] = (
@@ -66,6 +72,15 @@ _VERSION_PACKAGES = ("numpy", "scipy", "pin", "opencv-python-headless", "mujoco"
 
 def _now() -> str:
     return _dt.datetime.now(_dt.UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+def exception_reason(exc: BaseException) -> str:
+    """An exception as a manifest's one-line reason: a uamtool error's own message, else ``Type: message``."""
+    lines = str(exc).strip().splitlines()
+    msg = lines[0] if lines else ""
+    if isinstance(exc, UamtoolError):
+        return msg or type(exc).__name__
+    return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
 
 
 def versions() -> dict[str, str]:
@@ -129,6 +144,8 @@ class RunWriter:
 
     Args:
         run_dir: The folder (created; existing files in it are replaced).
+        name: The run's name in the manifest (default: the folder's name; a transaction's hidden
+            folder passes the final one).
         kind: ``"simulate"`` or ``"replay"`` (or another driver's name).
         config: The run's configuration (JSON-serialisable; numpy arrays become lists).
         seed: The random seed, if any.
@@ -141,7 +158,7 @@ class RunWriter:
 
     def __init__(self, run_dir: str | Path, *, kind: str, config: Mapping[str, Any] | None = None,
                  seed: int | None = None, inputs: Sequence[str | Path] = (), dof: int | None = None,
-                 strict: bool = True, extra: Mapping[str, Any] | None = None) -> None:
+                 strict: bool = True, extra: Mapping[str, Any] | None = None, name: str | None = None) -> None:
         self.dir = Path(run_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.dof = dof
@@ -153,7 +170,7 @@ class RunWriter:
         self._recorder: McapRecorder | None = None
         self._closed = False
         self.manifest: dict[str, Any] = {
-            "name": self.dir.name,
+            "name": name or self.dir.name,
             "kind": kind,
             "command": " ".join(sys.argv),
             "config": dict(config or {}),
@@ -176,8 +193,11 @@ class RunWriter:
                  tb: TracebackType | None) -> None:
         if exc_type is None:
             self.close()
+        elif isinstance(exc, KeyboardInterrupt):
+            reason = exc.reason if isinstance(exc, Interrupted) else "interrupted by SIGINT"
+            self.fail(reason, keep_partial=True, status="interrupted")
         else:
-            self.fail(f"{type(exc).__name__}: {exc}" if exc is not None else str(exc_type))
+            self.fail(exception_reason(exc) if exc is not None else str(exc_type), keep_partial=True)
 
     @property
     def manifest_path(self) -> Path:
@@ -240,8 +260,22 @@ class RunWriter:
             outputs.append(str(self._recorder.path.relative_to(self.dir)))
         return outputs
 
-    def close(self, extra: Mapping[str, Any] | None = None) -> Path:
+    @property
+    def t_last(self) -> float | None:
+        """The time ``t`` of the last row (s), or None before the first."""
+        if not self._rows or "t" not in self._rows[-1]:
+            return None
+        try:
+            return float(self._rows[-1]["t"])
+        except (TypeError, ValueError):
+            return None
+
+    def close(self, extra: Mapping[str, Any] | None = None, *, status: str = "complete",
+              reason: str | None = None) -> Path:
         """Write every file, then the manifest with ``"status": "complete"``. Returns the run folder.
+
+        ``status="incomplete"`` (with its ``reason``) says that the input was damaged and only its
+        readable part was used.
 
         Raises:
             ValueError: ``strict`` and rows lack required columns (the run is then marked failed).
@@ -261,21 +295,24 @@ class RunWriter:
             raise
         self.manifest["end"] = _now()
         self.manifest["rows"] = len(self._rows)
-        self._write_manifest("complete")
+        self.manifest["t_last"] = self.t_last
+        self._write_manifest(status, reason)
         self._closed = True
         return self.dir
 
-    def fail(self, reason: str, *, keep_partial: bool = False) -> None:
-        """Mark the run failed with ``reason`` (one line: what, where, when).
+    def fail(self, reason: str, *, keep_partial: bool = False, status: str = "failed") -> None:
+        """Mark the run ``status`` (``"failed"`` or ``"interrupted"``) with ``reason`` (one line: what, where).
 
-        By default nothing but the manifest is written and the recording is dropped, so a
-        failed run holds no output that looks whole. ``keep_partial=True`` writes the rows
-        collected so far (and closes the recording) for debugging; the manifest still says
-        ``"failed"``.
+        The reason gets the last frame's time (``"... (last frame at t = 3.200 s)"``), also
+        recorded as ``"t_last"``. ``keep_partial=True`` (what the context manager does) writes
+        the rows collected so far and closes the recording properly; otherwise nothing but the
+        manifest is written and the recording is dropped.
         """
         if self._closed:
             return
         self._closed = True
+        t_last = self.t_last
+        reason = reason + (f" (last frame at t = {t_last:.3f} s)" if t_last is not None else " (before the first frame)")
         if keep_partial:
             try:
                 self.manifest["outputs"] = self._write_outputs()
@@ -284,7 +321,9 @@ class RunWriter:
         elif self._recorder is not None:
             self._recorder.abort()
         self.manifest["end"] = _now()
-        self._write_manifest("failed", reason)
+        self.manifest["rows"] = len(self._rows)
+        self.manifest["t_last"] = t_last
+        self._write_manifest(status, reason)
 
 
 def write_group_manifest(run_dir: str | Path, runs: Sequence[str | Path], *, kind: str,
@@ -293,13 +332,18 @@ def write_group_manifest(run_dir: str | Path, runs: Sequence[str | Path], *, kin
                          extra: Mapping[str, Any] | None = None) -> Path:
     """The top-level ``manifest.json`` of a multi-run folder (e.g. ``--stack all``): lists the runs.
 
-    Each run is given relative to ``run_dir`` with its own status read from its manifest.
+    Each run is listed relative to ``run_dir`` with its own status read from its manifest. A run
+    may be given relative to ``run_dir`` (``"stack-1"``) or as a path (absolute, or relative to the
+    working directory) inside it (``run_dir / "stack-1"``).
     """
     root = Path(run_dir)
     listed = []
     for r in runs:
         rp = Path(r)
-        rp = rp if rp.is_absolute() else root / rp
+        if not rp.is_absolute():
+            inside = rp.resolve().is_relative_to(root.resolve()) and rp.resolve() != root.resolve()
+            rp = rp if inside and not (root / rp).exists() else root / rp
+        rp = root / rp.resolve().relative_to(root.resolve()) if rp.resolve().is_relative_to(root.resolve()) else rp
         st = None
         with_manifest = rp / "manifest.json"
         if with_manifest.is_file():

@@ -1,0 +1,101 @@
+"""Stopping a run on SIGINT or SIGTERM at the next frame, as an exception (standard library only).
+
+One mechanism for every command (docs/design.md "Run directory"):
+
+* :func:`signal_guard` (installed once by the CLI around every command) turns SIGINT and SIGTERM
+  into :class:`~uamtool.errors.Interrupted`, so ``finally`` blocks and context managers run and
+  the exit status is 130 or 143;
+* inside :func:`frame_loop` (the simulate and replay drivers wrap their frame loops in it) the
+  first signal only sets a flag, and the loop's next :func:`check_stop` raises: the run stops at
+  a frame boundary, never inside an MCAP write, so the run folder closes cleanly. A second signal
+  raises at once.
+
+Without the guard (a library caller) SIGINT raises :class:`KeyboardInterrupt` where it lands, as
+Python does by default, and :func:`check_stop` is a no-op.
+
+Example::
+
+    with signal_guard(), frame_loop():
+        for frame in frames:
+            check_stop(f"at log time {frame.t:.2f} s")
+            ...
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from collections.abc import Iterator
+from types import FrameType
+
+from uamtool.errors import Interrupted
+
+__all__ = ["check_stop", "frame_loop", "signal_guard", "stop_requested"]
+
+#: The signals turned into :class:`Interrupted`.
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class _State:
+    deferring = 0  # depth of frame_loop() blocks
+    pending: int | None = None  # the signal received inside a frame loop, not yet acted on
+
+
+def _handler(signum: int, _frame: FrameType | None) -> None:
+    if _State.deferring > 0 and _State.pending is None:
+        _State.pending = signum  # stop at the next frame
+        return
+    _State.pending = None
+    raise Interrupted(signum)
+
+
+@contextlib.contextmanager
+def signal_guard() -> Iterator[None]:
+    """SIGINT and SIGTERM raise :class:`Interrupted` (deferred to the next frame in a :func:`frame_loop`).
+
+    Only the main thread can install signal handlers; elsewhere this does nothing. The previous
+    handlers are restored on exit.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {s: signal.getsignal(s) for s in SIGNALS}
+    for s in SIGNALS:
+        signal.signal(s, _handler)
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+        _State.pending = None
+
+
+@contextlib.contextmanager
+def frame_loop() -> Iterator[None]:
+    """Within this block a first signal waits for the next :func:`check_stop` (see the module docstring).
+
+    A signal that arrived after the last check is raised when the block ends normally.
+    """
+    _State.deferring += 1
+    try:
+        yield
+    except BaseException:
+        _State.deferring -= 1
+        _State.pending = None
+        raise
+    _State.deferring -= 1
+    check_stop()
+
+
+def stop_requested() -> bool:
+    """Whether a signal is waiting for the next :func:`check_stop`."""
+    return _State.pending is not None
+
+
+def check_stop(where: str | None = None) -> None:
+    """Raise :class:`Interrupted` if a signal arrived since the last check (``where`` goes in its reason)."""
+    signum = _State.pending
+    if signum is not None:
+        _State.pending = None
+        raise Interrupted(signum, where)
