@@ -60,12 +60,14 @@ from typing import Any
 
 import numpy as np
 
+from uamtool import config
 from uamtool.errors import ConfigError
 from uamtool.geometry import make_transform, quat_to_matrix, rpy_to_matrix
 from uamtool.io.logs import messages as M
 from uamtool.io.logs import topics as default_topics
+from uamtool.model.description import OBJECT_TABLE, parse_objects
 
-__all__ = ["CameraSpec", "PoseStream", "Proposal", "TopicMap", "load_topic_map", "propose_topic_map",
+__all__ = ["ASSOCIATION", "CameraSpec", "PoseStream", "Proposal", "TopicMap", "load_topic_map", "propose_topic_map",
            "toml_key", "toml_value", "topic_map_from_dict"]
 
 TIME_SOURCES = ("header", "log")
@@ -211,7 +213,8 @@ def load_topic_map(path: str | Path) -> TopicMap:
     """Read and validate a topic map TOML file.
 
     Raises:
-        ConfigError: unreadable file, TOML syntax error, unknown section/key, wrong value type.
+        ConfigError: unreadable file, TOML syntax error, an unknown key (with the nearest valid
+            one), a value of the wrong type or out of range (:mod:`uamtool.config`).
     """
     p = Path(path)
     try:
@@ -225,142 +228,88 @@ def load_topic_map(path: str | Path) -> TopicMap:
     return topic_map_from_dict(doc, source=str(p))
 
 
-_SECTIONS: dict[str, set[str]] = {
-    "camera": {"image", "info", "K", "D", "width", "height", "distortion_model", "frame_id", "T_body_cam",
-               "position", "rpy_deg", "quat_wxyz"},
-    "imu": {"topic", "rpy_deg_body_imu"},
-    "base_pose": {"topic", "parent", "child"},
-    "joints": {"topic", "names"},
-    "command": {"twist", "array"},
-    "control_state": {"topic"},
-    "groundtruth": set(),  # free names
-    "time": {"source", "t_max_diff", "t_offset", "association"},
-    "objects": set(),
-    "control": set(),
-}
+ASSOCIATION_MODES = ("interpolate", "latest")
+ASSOCIATION_STREAMS = ("base_pose", "joints", "imu", "groundtruth")
+#: ``association``: one mode for every stream, or a table of modes per stream.
+ASSOCIATION = config.Either((config.String(choices=ASSOCIATION_MODES), config.Table(
+    {k: config.optional(config.String(choices=ASSOCIATION_MODES)) for k in ASSOCIATION_STREAMS})))
 
 
-def _get(sec: Mapping[str, Any], key: str, typ: type | tuple[type, ...], where: str, default: Any = None) -> Any:
-    if key not in sec:
-        return default
-    v = sec[key]
-    if typ is float and isinstance(v, int) and not isinstance(v, bool):
-        v = float(v)
-    if not isinstance(v, typ) or isinstance(v, bool) and typ is not bool:
-        tn = typ.__name__ if isinstance(typ, type) else "/".join(t.__name__ for t in typ)
-        raise ConfigError(f"{where}: {key} must be a {tn}, got {v!r}")
-    return v
+def _schema() -> config.Table:
+    """The topic map's tables (see the module docstring), for :func:`uamtool.config.validate`."""
+    s, opt, req = config.String(), config.optional, config.required
+    pose = config.Table({"topic": req(s), "parent": opt(s), "child": opt(s)})
+    return config.Table({
+        "camera": req(config.Table({
+            "image": req(s), "info": opt(s), "K": opt(config.matrix(3, 3)), "D": opt(config.Array(config.Number())),
+            "width": opt(config.Integer(gt=0)), "height": opt(config.Integer(gt=0)), "distortion_model": opt(s),
+            "frame_id": opt(config.String(empty=True)), "T_body_cam": opt(config.matrix(4, 4)),
+            "position": opt(config.vector(3)), "rpy_deg": opt(config.vector(3)), "quat_wxyz": opt(config.vector(4)),
+        })),
+        "imu": opt(config.Table({"topic": opt(s), "rpy_deg_body_imu": opt(config.vector(3))})),
+        "base_pose": opt(pose),
+        "joints": opt(config.Table({"topic": opt(s), "names": opt(config.Array(s))})),
+        "command": opt(config.Table({"twist": opt(s), "array": opt(s)})),
+        "control_state": opt(config.Table({"topic": opt(s)})),
+        "groundtruth": opt(config.Table(extra=config.Either((s, pose))), {}),
+        "time": opt(config.Table({
+            "source": opt(config.String(choices=TIME_SOURCES), "header"),
+            "t_max_diff": opt(config.Number(gt=0.0), 0.02),
+            "t_offset": opt(config.Number(), 0.0),
+            "association": opt(ASSOCIATION, "interpolate"),
+        }), {}),
+        "objects": opt(config.Table(extra=OBJECT_TABLE), {}),
+        "control": opt(config.Table({"vehicle": opt(s), "object": opt(s),
+                                     "stack": opt(config.Either((s, config.Integer()))),
+                                     "config": opt(config.controller_table())}), {}),
+    })
 
 
-def _matrix(v: Any, shape: tuple[int, ...], where: str) -> np.ndarray:
-    try:
-        a = np.asarray(v, dtype=float)
-    except (TypeError, ValueError):
-        raise ConfigError(f"{where}: expected numbers of shape {shape}, got {v!r}") from None
-    if a.size != int(np.prod(shape)) or not np.all(np.isfinite(a)):
-        raise ConfigError(f"{where}: expected {int(np.prod(shape))} finite numbers (shape {shape}), got {v!r}")
-    return a.reshape(shape)
-
-
-def _pose_stream(v: Any, where: str) -> PoseStream:
-    if isinstance(v, str):
-        return PoseStream(v)
-    if isinstance(v, Mapping):
-        unknown = set(v) - {"topic", "parent", "child"}
-        if unknown:
-            raise ConfigError(f"{where}: unknown key(s) {', '.join(sorted(unknown))} (topic, parent, child)")
-        topic = _get(v, "topic", str, where)
-        if not topic:
-            raise ConfigError(f"{where}: topic is required")
-        return PoseStream(topic, _get(v, "parent", str, where), _get(v, "child", str, where))
-    raise ConfigError(f"{where}: expected a topic name or a table {{topic, parent, child}}, got {v!r}")
+def _pose_stream(v: str | dict[str, Any]) -> PoseStream:
+    return PoseStream(v) if isinstance(v, str) else PoseStream(v["topic"], v.get("parent"), v.get("child"))
 
 
 def topic_map_from_dict(doc: Mapping[str, Any], *, source: str = "<dict>") -> TopicMap:
     """Validate a parsed topic map (see the module docstring). Raises :class:`ConfigError`."""
-    unknown = set(doc) - set(_SECTIONS)
-    if unknown:
-        raise ConfigError(f"{source}: unknown section(s) {', '.join(sorted(unknown))} "
-                          f"(known: {', '.join(_SECTIONS)})")
-    for name, keys in _SECTIONS.items():
-        sec = doc.get(name)
-        if sec is None:
-            continue
-        if not isinstance(sec, Mapping):
-            raise ConfigError(f"{source}: [{name}] must be a table")
-        if keys and (bad := set(sec) - keys):
-            raise ConfigError(f"{source}: [{name}] unknown key(s) {', '.join(sorted(bad))} "
-                              f"(known: {', '.join(sorted(keys))})")
-    cam = doc.get("camera")
-    if not cam or not cam.get("image"):
-        raise ConfigError(f"{source}: [camera] image = \"<topic>\" is required")
-    w = f"{source}: [camera]"
-    image = _get(cam, "image", str, w)
-    info = _get(cam, "info", str, w)
+    ctx = config.Context(source)
+    v = config.validate(_schema(), doc, ctx)
+    cam = v["camera"]
     calib = None
     if "K" in cam:
-        if "width" not in cam or "height" not in cam:
-            raise ConfigError(f"{w}: K needs width and height")
-        K = _matrix(cam["K"], (3, 3), f"{w} K")
-        D = _matrix(cam.get("D", [0.0] * 5), (len(cam.get("D", [0.0] * 5)),), f"{w} D")
-        calib = M.CameraInfo(K=K, D=D, width=_get(cam, "width", int, w), height=_get(cam, "height", int, w),
-                             distortion_model=_get(cam, "distortion_model", str, w, "plumb_bob"),
-                             frame_id=_get(cam, "frame_id", str, w, ""))
+        for key in ("width", "height"):
+            if key not in cam:
+                raise ctx.fail(f"camera.{key}", "missing required field (camera.K is given)")
+        calib = M.CameraInfo(K=np.array(cam["K"]), D=np.array(cam.get("D", [0.0] * 5)), width=cam["width"],
+                             height=cam["height"], distortion_model=cam.get("distortion_model", "plumb_bob"),
+                             frame_id=cam.get("frame_id", ""))
     T_body_cam = None
     if "T_body_cam" in cam:
-        T_body_cam = _matrix(cam["T_body_cam"], (4, 4), f"{w} T_body_cam")
+        T_body_cam = np.array(cam["T_body_cam"])
     elif "position" in cam:
-        pos = _matrix(cam["position"], (3,), f"{w} position")
         if "quat_wxyz" in cam:
-            R = quat_to_matrix(_matrix(cam["quat_wxyz"], (4,), f"{w} quat_wxyz"))
+            if not np.linalg.norm(cam["quat_wxyz"]) > 0.0:
+                raise ctx.fail("camera.quat_wxyz", "must not be all zeros")
+            R = quat_to_matrix(np.array(cam["quat_wxyz"]))
         else:
-            R = rpy_to_matrix(np.radians(_matrix(cam.get("rpy_deg", [0, 0, 0]), (3,), f"{w} rpy_deg")))
-        T_body_cam = make_transform(R, pos)
-    camera = CameraSpec(image=image, info=info, calibration=calib, T_body_cam=T_body_cam)
-
-    imu_sec = doc.get("imu", {})
-    imu = _get(imu_sec, "topic", str, f"{source}: [imu]")
-    R_body_imu = np.eye(3)
-    if "rpy_deg_body_imu" in imu_sec:
-        R_body_imu = rpy_to_matrix(np.radians(_matrix(imu_sec["rpy_deg_body_imu"], (3,), f"{source}: [imu] rpy_deg_body_imu")))
-    base_pose = _pose_stream(dict(doc["base_pose"]), f"{source}: [base_pose]") if "base_pose" in doc else None
-    j = doc.get("joints", {})
-    names = _get(j, "names", list, f"{source}: [joints]")
-    if names is not None and not all(isinstance(n, str) for n in names):
-        raise ConfigError(f"{source}: [joints] names must be a list of strings")
-    c = doc.get("command", {})
-    t = doc.get("time", {})
-    wt = f"{source}: [time]"
-    time_source = _get(t, "source", str, wt, "header")
-    if time_source not in TIME_SOURCES:
-        raise ConfigError(f"{wt}: source must be one of {TIME_SOURCES}, got {time_source!r}")
-    t_max_diff = _get(t, "t_max_diff", float, wt, 0.02)
-    if not t_max_diff > 0:
-        raise ConfigError(f"{wt}: t_max_diff must be > 0, got {t_max_diff}")
-    gt = {str(k): _pose_stream(v, f"{source}: [groundtruth] {k}") for k, v in doc.get("groundtruth", {}).items()}
-    association = t.get("association", "interpolate")
-    modes = ("interpolate", "latest")
-    streams = ("base_pose", "joints", "imu", "groundtruth")
-    if isinstance(association, str):
-        if association not in modes:
-            raise ConfigError(f"{wt}: association must be one of {modes} or a table per stream, got {association!r}")
-    elif isinstance(association, Mapping):
-        association = dict(association)
-        for k, v in association.items():
-            if k not in streams or v not in modes:
-                raise ConfigError(f"{wt}: association {k} = {v!r}: streams are {', '.join(streams)}, "
-                                  f"modes {', '.join(modes)}")
-    else:
-        raise ConfigError(f"{wt}: association must be a string or a table, got {association!r}")
+            R = rpy_to_matrix(np.radians(cam.get("rpy_deg", [0.0, 0.0, 0.0])))
+        T_body_cam = make_transform(R, np.array(cam["position"]))
+    camera = CameraSpec(image=cam["image"], info=cam.get("info"), calibration=calib, T_body_cam=T_body_cam)
+    imu_sec, j, c, t = v.get("imu", {}), v.get("joints", {}), v.get("command", {}), v["time"]
+    parse_objects(v["objects"], source)  # marker ids unique within each object
+    R_body_imu = rpy_to_matrix(np.radians(imu_sec["rpy_deg_body_imu"])) if "rpy_deg_body_imu" in imu_sec else np.eye(3)
+    control = v["control"]
+    if "config" in control:  # ControllerConfig's own checks between fields, named in this file
+        config.controller_config({"object_name": control.get("object", "target"), **control["config"]}, ctx,
+                                 {k: f"control.config.{k}" for k in control["config"]})
     return TopicMap(
-        camera=camera, imu=imu, R_body_imu=R_body_imu, base_pose=base_pose,
-        joints=_get(j, "topic", str, f"{source}: [joints]"), joint_names=tuple(names) if names else None,
-        command_twist=_get(c, "twist", str, f"{source}: [command]"),
-        command_array=_get(c, "array", str, f"{source}: [command]"),
-        control_state=_get(doc.get("control_state", {}), "topic", str, f"{source}: [control_state]"),
-        groundtruth=gt, time_source=time_source, t_max_diff=float(t_max_diff),
-        t_offset=float(_get(t, "t_offset", float, wt, 0.0)), association=association, objects=dict(doc.get("objects", {})),
-        control=dict(doc.get("control", {})), source=source)
+        camera=camera, imu=imu_sec.get("topic"), R_body_imu=R_body_imu,
+        base_pose=_pose_stream(v["base_pose"]) if "base_pose" in v else None,
+        joints=j.get("topic"), joint_names=tuple(j["names"]) if j.get("names") else None,
+        command_twist=c.get("twist"), command_array=c.get("array"),
+        control_state=v.get("control_state", {}).get("topic"),
+        groundtruth={k: _pose_stream(g) for k, g in v["groundtruth"].items()}, time_source=t["source"],
+        t_max_diff=t["t_max_diff"], t_offset=t["t_offset"], association=t["association"],
+        objects=v["objects"], control=control, source=source)
 
 
 # --------------------------------------------------------------------------------------------
