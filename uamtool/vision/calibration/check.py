@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from uamtool.errors import InputError
+from uamtool import config
+from uamtool.errors import ConfigError, InputError
 from uamtool.geometry import Array, matrix_to_quat
 from uamtool.vision.calibration.handeye import HandEyeResult, transform_difference
 from uamtool.vision.calibration.intrinsics import IntrinsicsResult
@@ -23,6 +24,7 @@ from uamtool.vision.camera import PinholeCamera
 
 __all__ = [
     "DEFAULT_TOLERANCES",
+    "TOLERANCE_TABLE",
     "CheckItem",
     "CheckReport",
     "check_extrinsics",
@@ -30,6 +32,7 @@ __all__ = [
     "extrinsics_from_yaml",
     "extrinsics_to_yaml",
     "parse_tolerances",
+    "tolerances",
 ]
 
 #: Tolerance keys and defaults: reprojection RMS (px), focal length and principal point (px),
@@ -37,26 +40,37 @@ __all__ = [
 DEFAULT_TOLERANCES = {"reproj_px": 1.0, "f_px": 5.0, "c_px": 5.0, "rot_deg": 1.0, "trans_mm": 10.0}
 
 
-def parse_tolerances(specs: list[str]) -> dict[str, float]:
-    """``["reproj_px=0.5", "rot_deg=0.5,trans_mm=5"]`` -> tolerances over the defaults.
+#: The tolerances as a table (a batch file's ``tolerance = { rot_deg = 0.5 }``): each > 0.
+TOLERANCE_TABLE = config.Table({k: config.optional(config.Number(gt=0.0)) for k in DEFAULT_TOLERANCES})
+
+
+def tolerances(table: dict[str, Any], ctx: config.Context | str, key: str = "") -> dict[str, float]:
+    """A tolerance table checked against :data:`TOLERANCE_TABLE`, over the defaults.
 
     Raises:
-        InputError: an unknown key or a value that is not a positive number.
+        ConfigError: an unknown key (with the nearest valid one) or a value that is not a number > 0.
     """
-    tol = dict(DEFAULT_TOLERANCES)
+    return {**DEFAULT_TOLERANCES, **config.validate(TOLERANCE_TABLE, table, ctx, key)}
+
+
+def parse_tolerances(specs: list[str]) -> dict[str, float]:
+    """``["reproj_px=0.5", "rot_deg=0.5,trans_mm=5"]`` (``--tolerance``) -> tolerances over the defaults.
+
+    Raises:
+        ConfigError: ``--tolerance: <key>: <problem>`` for an unknown key, a value that is not a
+            number > 0, or a part without ``=``.
+    """
+    table: dict[str, Any] = {}
     for spec in specs:
         for part in filter(None, (p.strip() for p in spec.split(","))):
-            key, sep, value = part.partition("=")
-            if not sep or key not in tol:
-                raise InputError(f"bad --tolerance {part!r}; use KEY=VALUE with KEY in {', '.join(tol)}")
+            key, sep, value = (t.strip() for t in part.partition("="))
+            if not sep:
+                raise ConfigError(f"--tolerance: {part!r}: use KEY=VALUE with KEY in {', '.join(DEFAULT_TOLERANCES)}")
             try:
-                v = float(value)
+                table[key] = float(value)
             except ValueError:
-                raise InputError(f"bad --tolerance {part!r}: {value!r} is not a number") from None
-            if not v > 0:
-                raise InputError(f"bad --tolerance {part!r}: must be > 0")
-            tol[key] = v
-    return tol
+                table[key] = value  # refused as "must be a number, got '...'"
+    return tolerances(table, "--tolerance")
 
 
 @dataclass(frozen=True)
