@@ -219,7 +219,7 @@ def test_calib_intrinsics_from_the_image_topic_of_a_log(calib_logs):
     """A log's image topic is a source of views too (its CameraInfo is not needed)."""
     root, logs = calib_logs
     res = run("calib", "intrinsics", logs["board"], "--topics", root / "topics.toml", "--pattern",
-              "chessboard:9x6:0.025", "--fix-k3", "--json")
+              "chessboard:9x6:0.025", "--fix", "k3", "--json")
     assert res.exit_code == 0, res.output
     cam = json.loads(res.stdout)["camera"]
     assert abs(cam["fx"] - 525) < 3 and abs(cam["cx"] - 319.5) < 3 and abs(cam["cy"] - 239.5) < 3
@@ -230,7 +230,8 @@ def test_calib_intrinsics_unreadable_image_names_it_and_writes_nothing(external,
     broken = tmp_path / "chessboard-99.jpg"
     broken.write_bytes(b"\xff\xd8\xff\xe0 truncated")
     out = tmp_path / "out" / "camera.yaml"
-    res = run("calib", "intrinsics", *files, broken, "--pattern", "chessboard:7x6:1", "--out", out, "--json")
+    res = run("calib", "intrinsics", *files, broken, "--pattern", "chessboard:7x6:1", "--out", out, "--json",
+              "--strict")  # without --strict an unreadable image is skipped and listed
     assert res.exit_code == 2 and res.stdout == "" and str(broken) in res.stderr
     assert not out.exists()
 

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from uamtool import __version__
-from uamtool.cli._common import Options, setup_logging
+from uamtool.cli._common import Options, readable_help, setup_logging
 
 app = typer.Typer(
     name="uamtool",
@@ -44,6 +44,7 @@ def _main(
 
 for _name in COMMAND_MODULES:
     importlib.import_module(f"uamtool.cli.{_name}").register(app)
+readable_help(app)  # LOG, IMAGES..., --every N: no Python types or braces in --help
 
 
 def main() -> None:

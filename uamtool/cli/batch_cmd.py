@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from uamtool.cli._common import progress_enabled, reports_errors
+from uamtool.cli._common import reports_errors
 
 
 def register(app: typer.Typer) -> None:
@@ -119,27 +119,29 @@ def batch(
 
 
 def _run_with_progress(fn, spec, out, workers, scheduler, force, scheduler_timeout):  # noqa: ANN001, ANN202
-    kw = dict(workers=workers, scheduler=scheduler, force=force, scheduler_timeout=scheduler_timeout)
-    if not progress_enabled():
-        return fn(spec, out, **kw)
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, \
-        TimeRemainingColumn
+    """Run with one progress line on stderr: jobs done of all, ok / skipped / failed; a line per failed job."""
+    import time
 
+    from uamtool.cli._common import ProgressReporter
+
+    kw = dict(workers=workers, scheduler=scheduler, force=force, scheduler_timeout=scheduler_timeout)
     counts = {"ok": 0, "failed": 0, "skipped": 0}
-    with Progress(TextColumn("[bold]batch {task.fields[name]}"), BarColumn(), MofNCompleteColumn(),
-                  TextColumn("{task.fields[ok]} ok, {task.fields[skipped]} skipped, {task.fields[failed]} failed"),
-                  TimeElapsedColumn(), TimeRemainingColumn()) as bar:
-        task = bar.add_task("", total=len(spec.jobs), name=spec.name, **counts)
+    n = len(spec.jobs)
+    t0 = time.perf_counter()
+    with ProgressReporter("batch") as bar:
+        if not bar.enabled:
+            return fn(spec, out, **kw)
+        bar.update(spec.name, f"batch {spec.name}: 0 of {n} jobs", completed=0, total=n)
 
         def progress(job, result) -> None:  # noqa: ANN001
             key = "skipped" if result.get("this_run") == "skipped" else ("ok" if result["status"] == "complete"
                                                                           else "failed")
             counts[key] += 1
-            bar.update(task, advance=1, **counts)
+            done = sum(counts.values())
+            bar.update(spec.name, f"batch {spec.name}: {done} of {n} jobs ({counts['ok']} ok, {counts['skipped']} "
+                                  f"skipped, {counts['failed']} failed), {time.perf_counter() - t0:.0f} s",
+                       completed=done, total=n)
             if result["status"] == "failed":
-                from rich.markup import escape
-
-                bar.console.print(f"[red]failed[/red] {escape(job.id)}: {escape(str(result['reason']))}",
-                                  highlight=False)
+                bar.message(f"failed {job.id}: {result['reason']}")
 
         return fn(spec, out, progress=progress, **kw)

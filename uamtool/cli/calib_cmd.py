@@ -35,31 +35,55 @@ def intrinsics(
     topics: TopicsOpt = None,
     every: Annotated[int, typer.Option("--every", min=1, help="Use every n-th frame of a log.")] = 1,
     drop_outliers: Annotated[bool, typer.Option("--drop-outliers", help="Recalibrate without flagged views.")] = False,
-    fix_k3: Annotated[bool, typer.Option("--fix-k3", help="Keep k3 = 0 (few or central views).")] = False,
+    model: Annotated[str, typer.Option("--model", metavar="plumb_bob|rational", help="Distortion model: plumb_bob "
+                                       "(k1 k2 p1 p2 k3) or rational (k1..k6, p1 p2); fisheye is refused (the "
+                                       "camera model has no equidistant distortion).")] = "plumb_bob",
+    fix: Annotated[list[str] | None, typer.Option("--fix", metavar="PARAM", help="Hold a parameter fixed, "
+                                                  "repeatable or comma separated: k1..k6 (at 0), tangential "
+                                                  "(p1 = p2 = 0), principal_point, aspect; e.g. --fix k3 for few "
+                                                  "or similar views.")] = None,
+    strict: Annotated[bool, typer.Option("--strict", help="An unreadable image or one without the pattern is an "
+                                         "error (default: skipped and listed).")] = False,
     as_json: JsonOpt = False,
 ) -> None:
-    """Camera intrinsics (K, plumb_bob distortion) from pattern views, with per-view errors and outliers."""
+    """Camera intrinsics (K, distortion, the standard deviation of each) from pattern views, with per-view
+    errors, outliers, the images skipped and warnings about poorly determined coefficients."""
     from uamtool.replay.calibration import calibrate_intrinsics, expand_inputs
 
     from uamtool.io.files import atomic_write
     from uamtool.vision.calibration import CalibrationPattern
 
     pat = CalibrationPattern.parse(pattern)
-    res = calibrate_intrinsics(expand_inputs(images), pat, topics, every, drop_outliers, fix_k3)
+    fixed = [p.strip() for item in (fix or []) for p in item.split(",") if p.strip()]
+    res = calibrate_intrinsics(expand_inputs(images), pat, topics, every, drop_outliers, model=model, fix=fixed,
+                               strict=strict)
     if out is not None:
         with atomic_write(out, encoding="utf-8") as f:
             f.write(res.camera.to_yaml())
     if as_json:
-        print(json.dumps({**res.to_dict(), "out": None if out is None else str(out)}, indent=2))
+        print(json.dumps({**res.to_dict(), "fixed": fixed, "out": None if out is None else str(out)}, indent=2))
         return
-    c = res.camera
-    print(f"{res.n_used} of {len(res.views)} views used, rms {res.rms_px:.4f} px ({pat.spec})")
-    print(f"fx {c.fx:.3f}  fy {c.fy:.3f}  cx {c.cx:.3f}  cy {c.cy:.3f}")
-    print("distortion " + " ".join(f"{v:.6g}" for v in c.distortion))
+    print(f"{res.n_used} of {len(res.views)} views used, rms {res.rms_px:.4f} px ({pat.spec}, {res.model}"
+          + (f", fixed: {', '.join(fixed)}" if fixed else "") + ")")
+    for name, (value, std) in res.parameters.items():
+        unit = " px" if name in ("fx", "fy", "cx", "cy") else ""
+        spread = "fixed" if std == 0 else (f"\u00b1 {std:.3g}" if std == std else "\u00b1 ?")
+        print(f"  {name:3s} = {value:12.6g} {spread}{unit}")
+    print("per-view reprojection error (rms):")
     for v in res.views:
-        flag = "  OUTLIER" if v.outlier else ""
-        state = f"{v.rms_px:.4f} px" if v.used or v.outlier else ("no pattern" if not v.found else "not used")
+        if not v.found:
+            continue  # listed under "skipped"
+        flag = "  OUTLIER" + ("" if drop_outliers else " (--drop-outliers leaves it out)") if v.outlier else ""
+        state = f"{v.rms_px:.4f} px" if v.used or v.outlier else "not used"
         print(f"  {v.name}: {state}{flag}")
+    if res.skipped:
+        print(f"skipped {len(res.skipped)} input(s):")
+        for name, reason in res.skipped[:20]:
+            print(f"  {name}: {reason}")
+        if len(res.skipped) > 20:
+            print(f"  ... and {len(res.skipped) - 20} more (all in --json)")
+    for w in res.warnings:
+        print(f"warning: {w}")
     if out is not None:
         print(f"wrote {out}")
 
@@ -112,6 +136,17 @@ def extrinsics(
         print("  " + "  ".join(f"{v: .6f}" for v in row))
     print(f"AX=XB residual rms {r['rot_deg_rms']:.4f} deg / {r['trans_mm_rms']:.3f} mm; "
           f"spread over methods {res.spread_deg:.4f} deg / {res.spread_mm:.3f} mm")
+    print("per method: AX=XB residual rms, and the distance of its solution from the chosen one:")
+    for name, rr in res.residuals.items():
+        d_deg, d_mm = res.method_spread.get(name, (float("nan"), float("nan")))
+        mark = "  (chosen)" if name == res.method else ""
+        print(f"  {name:10s} {rr['rot_deg_rms']:8.4f} deg {rr['trans_mm_rms']:8.3f} mm   "
+              f"from chosen {d_deg:8.4f} deg {d_mm:8.3f} mm{mark}")
+    shown = res.pairs if len(res.pairs) <= 15 else res.worst_pairs(10)
+    print(f"AX=XB residual per pose pair ({'all' if len(shown) == len(res.pairs) else 'the worst 10 of'} "
+          f"{len(res.pairs)}, by the log times of its two views; all in --json):")
+    for i, j, rot, trans in shown:
+        print(f"  t = {views.t[i]:8.3f} s / {views.t[j]:8.3f} s  {rot:8.4f} deg {trans:8.3f} mm")
     if out is not None:
         print(f"wrote {out}")
 

@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from uamtool.cli._common import progress_enabled, reports_errors
+from uamtool.cli._common import ProgressReporter, reports_errors
 
 
 def register(app: typer.Typer) -> None:
@@ -27,6 +27,9 @@ def replay(
     start: Annotated[float | None, typer.Option("--start", help="Seconds from the log start.")] = None,
     end: Annotated[float | None, typer.Option("--end", help="Seconds from the log start.")] = None,
     rerun: Annotated[bool, typer.Option("--rerun", help="Also write scene.rrd (Rerun).")] = False,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an --out folder that holds a run.")] = False,
+    max_pixels: Annotated[int | None, typer.Option("--max-pixels", min=1, help="Refuse larger images "
+                                                   "(default 4096x4096 = 16777216).")] = None,
 ) -> None:
     """Replay camera, IMU, mocap and joint streams through detection, PnP and the task-priority law."""
     from uamtool.errors import InputError
@@ -41,24 +44,26 @@ def replay(
             if (log / name).is_file():
                 log = log / name
                 break
-    out = out or Path("runs") / f"replay-{log.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+    from uamtool.replay.run import default_out
+
+    out = out or default_out(log)
     kwargs = dict(topic_map=topics, time_source=time_source, association=association, t_offset=t_offset,
-                  t_max_diff=t_max_diff, start=start, end=end, rerun=rerun)
-    if progress_enabled():
-        from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+                  t_max_diff=t_max_diff, start=start, end=end, rerun=rerun, overwrite=overwrite, max_pixels=max_pixels)
+    with ProgressReporter("replay") as bar:
+        bar.update(log.name, f"{log.name}: opening the log")
+        t0 = time.perf_counter()
 
-        with Progress(SpinnerColumn(), TextColumn("replay {task.fields[name]}: {task.completed} frames"),
-                      TextColumn("{task.fields[rate]:.0f} frames/s"), TimeElapsedColumn()) as bar:
-            task = bar.add_task("", total=None, name=log.name, rate=0.0)
-            t0 = time.perf_counter()
+        def progress(n: int, total: int | None) -> None:
+            if n % 10 == 0 or n == total:
+                rate = n / max(time.perf_counter() - t0, 1e-9)
+                bar.update(log.name, f"{log.name}: {n}{'' if total is None else f' / {total}'} frames, "
+                                     f"{rate:.0f} frames/s", completed=n, total=total)
 
-            def progress(n: int, _total: int | None) -> None:
-                if n % 10 == 0:
-                    bar.update(task, completed=n, rate=n / max(time.perf_counter() - t0, 1e-9))
-
-            result = run_replay(log, out, progress=progress, **kwargs)
-    else:
-        result = run_replay(log, out, **kwargs)
+        result = run_replay(log, out, progress=progress, **kwargs) if bar.enabled else run_replay(log, out, **kwargs)
     print(result.summary.text())
     print(f"{result.run_dir}: {result.frames} frames replayed, {result.with_pose} with an object pose, "
           f"{result.frames_per_s:.0f} frames/s")
+    if result.incomplete:
+        from uamtool.errors import IncompleteInput
+
+        raise IncompleteInput(f"{result.incomplete}; replayed up to there (manifest status 'incomplete')")

@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from uamtool.cli._common import progress_enabled, reports_errors
+from uamtool.cli._common import reports_errors
 
 
 def register(app: typer.Typer) -> None:
@@ -25,6 +25,7 @@ def simulate(
     rerun: Annotated[bool, typer.Option("--rerun", help="Also write scene.rrd (Rerun) per run.")] = False,
     no_record: Annotated[bool, typer.Option("--no-record", help="Do not write recording.mcap.")] = False,
     duration: Annotated[float | None, typer.Option("--duration", help="Override the scenario's duration (s).")] = None,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an --out folder that holds a run.")] = False,
 ) -> None:
     """Fly a scenario (Section VI grasp / Section VII plug) with each task stack and record everything."""
     from uamtool.errors import InputError
@@ -35,13 +36,16 @@ def simulate(
         raise InputError(f"--vision must be 'rendered' or 'ideal', got {vision!r}")
     sc = load_scenario(scenario)
     if duration is not None:
-        sc = sc.with_overrides({"duration": duration})
+        sc = sc.with_overrides({"duration": duration}, {"duration": "--duration"})
     stacks = list(sc.stacks) if stack == "all" else [stack]
     for s in stacks:
         if s not in sc.stacks:
             raise InputError(f"--stack {s!r}: scenario {sc.name!r} defines stacks {', '.join(sc.stacks)} (or 'all')")
     out = out or Path("runs") / f"{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    results = _run_with_progress(run_simulation, sc, stacks, out, vision, seed, not no_record, rerun)
+    import functools
+
+    results = _run_with_progress(functools.partial(run_simulation, overwrite=overwrite), sc, stacks, out, vision, seed,
+                                 not no_record, rerun)
     for run_dir, summary in results:
         status = "mission done" if summary.done else "mission not finished (scenario duration reached)"
         print(f"{run_dir}: {status} at t = {summary.t_end:.2f} s, {summary.frames} frames, "
@@ -49,24 +53,30 @@ def simulate(
 
 
 def _run_with_progress(fn, sc, stacks, out, vision, seed, record, rerun):  # noqa: ANN001, ANN202
-    if not progress_enabled():
-        return fn(sc, stacks, out, vision=vision, seed=seed, record=record, rerun=rerun)
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    """Run with one progress line per stack on stderr: sim time, camera frames, real-time factor."""
+    from uamtool.cli._common import ProgressReporter
 
-    with Progress(TextColumn("[bold]stack {task.fields[stack]}"), BarColumn(),
-                  TextColumn("t = {task.completed:5.1f} / {task.total:.0f} s"),
-                  TextColumn("{task.fields[rtf]:5.1f}x real time"), TimeElapsedColumn()) as bar:
-        tasks: dict[str, int] = {}
-        starts: dict[str, float] = {}
+    frames: dict[str, int] = {}
+    starts: dict[str, float] = {}
+
+    with ProgressReporter("simulate") as bar:
+        bar.update("setup", f"preparing {sc.name} (model, renderer, first compilation of the flight loops)")
 
         def progress(label: str, t: float, total: float) -> None:
-            if label not in tasks:
-                tasks[label] = bar.add_task("", total=total, stack=label, rtf=0.0)
+            if label not in starts:
                 starts[label] = time.perf_counter()
+                bar.remove("setup")
+            frames[label] = frames.get(label, 0) + 1
             wall = time.perf_counter() - starts[label]
-            bar.update(tasks[label], completed=t, rtf=t / wall if wall > 0 else 0.0)
+            rtf = t / wall if wall > 0 else 0.0
+            bar.update(label, f"stack {label}: t = {t:5.1f} / {total:.0f} s, {frames[label]} frames, "
+                              f"{rtf:.1f}x real time", completed=t, total=total)
 
+        if not bar.enabled:
+            return fn(sc, stacks, out, vision=vision, seed=seed, record=record, rerun=rerun)
         results = fn(sc, stacks, out, vision=vision, seed=seed, record=record, rerun=rerun, progress=progress)
-        for (label, task), (_, summary) in zip(tasks.items(), results):
-            bar.update(task, completed=summary.t_end, total=summary.t_end)  # a done mission ends early
+        for label, (_, summary) in zip(stacks, results):  # a done mission ends early
+            bar.update(label, f"stack {label}: t = {summary.t_end:5.1f} / {summary.t_end:.0f} s, {summary.frames} "
+                              f"frames, {summary.real_time_factor:.1f}x real time, done", completed=summary.t_end,
+                       total=summary.t_end)
         return results

@@ -75,13 +75,23 @@ def detect(
             corners = " ".join(f"({u:.2f},{v:.2f})" for u, v in m["corners"])
             print(f"  id {m['id']:>4}  {corners}")
             if "T_cam_marker" in m:
-                t = m["T_cam_marker"]
+                t, r, a = m["translation_m"], m["rotation_vector_rad"], m["rpy_deg"]
                 flag = "" if m["pose_ok"] else f"  ({m['pose_reason']})"
-                print(f"           t_cam_marker = ({t[0][3]:.4f}, {t[1][3]:.4f}, {t[2][3]:.4f}) m{flag}")
+                print(f"           t_cam_marker = ({t[0]:.4f}, {t[1]:.4f}, {t[2]:.4f}) m, "
+                      f"rvec = ({r[0]:.4f}, {r[1]:.4f}, {r[2]:.4f}) rad, "
+                      f"rpy = ({a[0]:.2f}, {a[1]:.2f}, {a[2]:.2f}) deg{flag}")
 
 
 def _add_poses(markers: list[dict[str, Any]], dets: Any, img: Any, cam: Any, size: float) -> None:
-    """Single-marker pose of every detection (the marker frame is the object frame)."""
+    """Single-marker pose of every detection (the marker frame is the object frame).
+
+    Adds ``T_cam_marker`` (4x4), ``translation_m``, ``rotation_vector_rad`` (OpenCV's rvec, axis times
+    angle) and ``rpy_deg`` (roll, pitch, yaw of ``R = Rz Ry Rx``, docs/math.md S.1.2) to each marker.
+    """
+    import cv2
+    import numpy as np
+
+    from uamtool.geometry import matrix_to_rpy
     from uamtool.vision import ObjectModel
     from uamtool.vision.markers import MarkerDetections
     from uamtool.vision.pose import estimate_object_pose
@@ -89,7 +99,11 @@ def _add_poses(markers: list[dict[str, Any]], dets: Any, img: Any, cam: Any, siz
     for m, marker_id, corners in zip(markers, dets.ids, dets.corners):
         model = ObjectModel.single_marker(int(marker_id), size)
         pose = estimate_object_pose(model, cam, MarkerDetections.from_arrays([marker_id], corners[None]), image=img)
-        m["T_cam_marker"] = [[round(float(v), 6) for v in row] for row in pose.T_cam_obj]
+        T = np.asarray(pose.T_cam_obj, dtype=float)
+        m["T_cam_marker"] = [[round(float(v), 6) for v in row] for row in T]
+        m["translation_m"] = [round(float(v), 6) for v in T[:3, 3]]
+        m["rotation_vector_rad"] = [round(float(v), 6) for v in cv2.Rodrigues(T[:3, :3])[0].reshape(3)]
+        m["rpy_deg"] = [round(float(v), 4) for v in np.degrees(matrix_to_rpy(T[:3, :3]))]
         m["pose_ok"] = pose.ok
         m["pose_reason"] = pose.reason
         m["rms_px"] = None if pose.rms_px != pose.rms_px else round(pose.rms_px, 4)

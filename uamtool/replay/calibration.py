@@ -8,11 +8,12 @@ against motion capture → ``T_body_cam``), and the input helpers they share wit
 
 from __future__ import annotations
 
+import dataclasses
 import tomllib
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import cv2
 
 from uamtool.errors import CalibrationError, ConfigError, InputError
 from uamtool.io.inputs import IMAGE_SUFFIXES, read_image, read_text
@@ -20,6 +21,7 @@ from uamtool.model.description import parse_objects
 from uamtool.replay.calib_log import collect_pattern_views, collect_views
 from uamtool.vision import ObjectModel, PinholeCamera
 from uamtool.vision.calibration import CalibrationPattern, calibrate_from_views, calibrate_hand_eye
+from uamtool.vision.calibration.intrinsics import calibrate_flags
 
 __all__ = ["LOG_SUFFIXES", "calibrate_extrinsics", "calibrate_intrinsics", "expand_inputs", "is_log",
            "load_camera", "load_object_layout", "parse_target"]
@@ -52,35 +54,94 @@ def expand_inputs(inputs: list[Path]) -> list[tuple[str, list[Path] | Path]]:
     return sources
 
 
-def views_for_source(kind: str, src: list[Path] | Path, pattern: Any, topics: Path | None,
-                      every: int) -> tuple[list[Any], list[str], tuple[int, int]]:
+def views_for_source(kind: str, src: list[Path] | Path, pattern: Any, topics: Path | None, every: int,
+                     strict: bool = False) -> tuple[list[Any], list[str], tuple[int, int] | None, list[tuple[str, str]]]:
+    """Pattern views of one source: (views, names, (width, height) or None, unreadable (name, reason)).
+
+    An image file that cannot be read is left out and listed (with ``strict``: an :class:`InputError`).
+    The image size is that of the images in which the pattern was found; an image without the pattern
+    may have any size (a blank or foreign frame), one with it must match.
+
+    Raises:
+        InputError: ``strict`` and an unreadable file.
+        CalibrationError: pattern views of different sizes.
+    """
     if kind == "log":
-        return collect_pattern_views(src, topics, pattern, every=every)  # type: ignore[arg-type]
+        v, n, size = collect_pattern_views(src, topics, pattern, every=every)  # type: ignore[arg-type]
+        return v, n, size, []
     files: list[Path] = src  # type: ignore[assignment]
-    images = [read_image(f) for f in files]  # every file is read (and checked) first
-    size = (images[0].shape[1], images[0].shape[0])
-    for img, f in zip(images, files):
-        if (img.shape[1], img.shape[0]) != size:
-            raise CalibrationError(f"{f}: image is {img.shape[1]}x{img.shape[0]}, {files[0]} is {size[0]}x{size[1]}; "
-                                   "calibrate one camera resolution at a time")
-    return [pattern.detect(img) for img in images], [str(f) for f in files], size
-
-
-def calibrate_intrinsics(sources: list[tuple[str, list[Path] | Path]], pattern: Any, topics: Path | None, every: int,
-                       drop_outliers: bool, fix_k3: bool) -> Any:
+    unreadable: list[tuple[str, str]] = []
     views: list[Any] = []
     names: list[str] = []
     size: tuple[int, int] | None = None
+    first: Path | None = None
+    for f in files:
+        try:
+            img = read_image(f)
+        except InputError as exc:
+            if strict:
+                raise InputError(f"{exc} (--strict: every image must be readable)") from None
+            unreadable.append((str(f), str(exc).removeprefix(f"{f}: ")))
+            continue
+        view = pattern.detect(img)
+        if view is not None:
+            here = (img.shape[1], img.shape[0])
+            if size is None:
+                size, first = here, f
+            elif here != size:
+                raise CalibrationError(f"{f}: image is {here[0]}x{here[1]}, {first} is {size[0]}x{size[1]}; "
+                                       "calibrate one camera resolution at a time")
+        views.append(view)
+        names.append(str(f))
+    return views, names, size, unreadable
+
+
+def calibrate_intrinsics(sources: list[tuple[str, list[Path] | Path]], pattern: Any, topics: Path | None, every: int,
+                         drop_outliers: bool = False, fix_k3: bool = False, *, model: str = "plumb_bob",
+                         fix: Sequence[str] = (), strict: bool = False) -> Any:
+    """Calibrate intrinsics from image files, folders and logs (``uamtool calib intrinsics``).
+
+    Args:
+        sources: from :func:`expand_inputs`.
+        drop_outliers: recalibrate without the flagged views.
+        fix_k3: hold k3 at 0 (the same as ``fix=["k3"]``).
+        model, fix: distortion model and fixed parameters (:func:`uamtool.vision.calibration.calibrate_flags`).
+        strict: an unreadable image or one without the pattern is an error instead of a skipped input.
+
+    Returns:
+        The :class:`~uamtool.vision.calibration.IntrinsicsResult`; its ``skipped`` lists every unused input
+        (unreadable files first, then the images without the pattern).
+
+    Raises:
+        InputError: ``strict`` and an unreadable image.
+        CalibrationError: ``strict`` and an image without the pattern; fewer than 3 views; an unknown
+            model or parameter; pattern views of different sizes.
+    """
+    fixed = list(dict.fromkeys([*fix, *(["k3"] if fix_k3 else [])]))
+    flags = calibrate_flags(model, fixed)  # a bad --model/--fix fails before any image is read
+    views: list[Any] = []
+    names: list[str] = []
+    unreadable: list[tuple[str, str]] = []
+    size: tuple[int, int] | None = None
     for kind, src in sources:
-        v, n, s = views_for_source(kind, src, pattern, topics, every)
-        if size is not None and s != size:
-            raise CalibrationError(f"{src}: images are {s[0]}x{s[1]}, earlier inputs {size[0]}x{size[1]}")
-        size = s
+        v, n, s, bad = views_for_source(kind, src, pattern, topics, every, strict)
+        if s is not None:
+            if size is not None and s != size:
+                raise CalibrationError(f"{src}: images are {s[0]}x{s[1]}, earlier inputs {size[0]}x{size[1]}")
+            size = s
         views += v
         names += n
-    assert size is not None
-    return calibrate_from_views(views, names, size, pattern, drop_outliers=drop_outliers,
-                                flags=cv2.CALIB_FIX_K3 if fix_k3 else 0)
+        unreadable += bad
+    if strict:
+        missing = [n for n, v in zip(names, views) if v is None or len(v.image_points) < pattern.min_points]
+        if missing:
+            raise CalibrationError(f"{missing[0]}: no {pattern.spec} pattern found (--strict)"
+                                   + (f"; nor in {len(missing) - 1} more" if len(missing) > 1 else ""))
+    if not views:
+        raise CalibrationError("no readable image: " + "; ".join(f"{n}: {r}" for n, r in unreadable))
+    # without any pattern view the size is never used: calibrate_from_views reports the missing views first
+    res = calibrate_from_views(views, names, size or (0, 0), pattern, drop_outliers=drop_outliers, flags=flags)
+    return dataclasses.replace(res, skipped=tuple(unreadable) + res.skipped)
 
 
 def load_camera(path: Path) -> Any:
@@ -88,7 +149,7 @@ def load_camera(path: Path) -> Any:
 
 
 def load_object_layout(spec: str) -> Any:
-    """A marker layout from TOML: ``dictionary`` and ``markers = [{id, size, translation, rpy_deg}]``,
+    """A marker layout from TOML: ``name`` (optional), ``dictionary`` and ``markers = [{id, size, translation, rpy_deg}]``,
     or a vehicle description / file with ``[objects.NAME]`` tables (``file.toml#NAME`` picks one)."""
 
     path_s, _, name = spec.partition("#")
@@ -110,7 +171,9 @@ def load_object_layout(spec: str) -> Any:
             raise ConfigError(f"{path}: no object {name!r} (objects: {', '.join(objs)})")
         table = objs[name]
     else:
-        table, name = doc, name or path.stem
+        table = dict(doc)
+        own = table.pop("name", None)  # a bare layout may name its object
+        name = name or (str(own) if own else path.stem)
     return ObjectModel.from_description(parse_objects({name: table}, str(path))[name])
 
 

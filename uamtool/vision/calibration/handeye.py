@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import cv2
@@ -105,6 +105,9 @@ class HandEyeResult:
         T_world_target: the static target in the mocap world implied by the solution (or identity
             when mocap tracks the target).
         n_views, n_used, n_pairs: views given, views used after the rotation filter, pairs.
+        pairs: ``(i, j, rot_deg, trans_mm)`` of every used pair under the chosen solution, ``i`` and
+            ``j`` indexing the views given.
+        method_spread: method name -> ``(rot_deg, trans_mm)`` of its solution from the chosen one.
     """
 
     T_body_cam: Array
@@ -118,6 +121,12 @@ class HandEyeResult:
     n_used: int
     n_pairs: int
     tracked_target: bool = False
+    pairs: tuple[tuple[int, int, float, float], ...] = ()
+    method_spread: dict[str, tuple[float, float]] = field(default_factory=dict)
+
+    def worst_pairs(self, n: int = 5) -> list[tuple[int, int, float, float]]:
+        """The ``n`` pairs of views with the largest AX = XB residual (rotation / 0.1 deg + translation / 1 mm)."""
+        return sorted(self.pairs, key=lambda p: -(p[2] / 0.1 + p[3]))[:n]
 
     def to_dict(self) -> dict[str, Any]:
         q = matrix_to_quat(self.T_body_cam[:3, :3])
@@ -132,6 +141,9 @@ class HandEyeResult:
             "T_world_target": np.round(self.T_world_target, 9).tolist(),
             "n_views": self.n_views, "n_used": self.n_used, "n_pairs": self.n_pairs,
             "tracked_target": self.tracked_target,
+            "method_spread": {k: {"rot_deg": round(d, 5), "trans_mm": round(m, 4)}
+                              for k, (d, m) in self.method_spread.items()},
+            "pairs": [{"i": i, "j": j, "rot_deg": round(r, 5), "trans_mm": round(t, 4)} for i, j, r, t in self.pairs],
         }
 
 
@@ -223,7 +235,11 @@ def calibrate_hand_eye(T_world_body: Sequence[Array], T_cam_target: Sequence[Arr
                                    + ("" if tracked or method != "direct" else " (direct needs a tracked target)"))
         chosen = method
     X = solutions[chosen]
-    diffs = [transform_difference(X, S) for S in solutions.values()]
+    spread = {name: transform_difference(X, S) for name, S in solutions.items()}
     T_world_target = mean_transform([Tg[k] @ X @ Tc[k] for k in range(len(Tg))]) if not tracked else np.eye(4)
-    return HandEyeResult(X, chosen, solutions, residuals, max(d[0] for d in diffs), max(d[1] for d in diffs),
-                         T_world_target, n, len(idx), len(idx) * (len(idx) - 1) // 2, tracked)
+    r, t = ax_xb_residuals(Tg, Tc, X)  # the same pair order: i < j over the used views
+    pairs = tuple((idx[a], idx[b], float(rr), float(tt)) for (a, b), rr, tt in
+                  zip(((a, b) for a in range(len(idx)) for b in range(a + 1, len(idx))), r, t))
+    return HandEyeResult(X, chosen, solutions, residuals, max(d[0] for d in spread.values()),
+                         max(d[1] for d in spread.values()), T_world_target, n, len(idx), len(pairs), tracked,
+                         pairs, spread)

@@ -6,7 +6,12 @@ parameter comes with OpenCV's standard deviation, and a distortion coefficient w
 deviation exceeds its magnitude gets a warning that names the fix (``--fix k3``).
 
 Distortion models: ``plumb_bob`` (k1, k2, p1, p2, k3: OpenCV's default, ROS's ``plumb_bob``) and
-``rational`` (k1..k6 with p1, p2: ``CALIB_RATIONAL_MODEL``, ROS's ``rational_polynomial``).
+``rational`` (k1..k6 with p1, p2: ``CALIB_RATIONAL_MODEL``, ROS's ``rational_polynomial``). The
+fisheye (equidistant) model is refused: :class:`~uamtool.vision.camera.PinholeCamera`, which every
+consumer of the result projects with, has no equidistant distortion.
+
+Views in which the pattern is not found are kept as :class:`ViewResult` with ``found=False`` and
+listed in :attr:`IntrinsicsResult.skipped` with the reason; a driver adds the files it could not read.
 """
 
 from __future__ import annotations
@@ -51,6 +56,9 @@ def calibrate_flags(model: str = "plumb_bob", fix: Sequence[str] = ()) -> int:
     Raises:
         CalibrationError: an unknown model or parameter name (the message lists the valid ones).
     """
+    if model == "fisheye":
+        raise CalibrationError("--model fisheye is not supported: the camera model has no equidistant "
+                               "distortion (calibrate with plumb_bob or rational)")
     if model not in DISTORTION_MODELS:
         raise CalibrationError(f"unknown distortion model {model!r} (use one of: {', '.join(DISTORTION_MODELS)})")
     flags, coeffs = DISTORTION_MODELS[model]
@@ -104,6 +112,9 @@ class IntrinsicsResult:
     parameters: dict[str, tuple[float, float]] = field(default_factory=dict)
     model: str = "plumb_bob"
     warnings: tuple[str, ...] = ()
+    #: (image name, reason) of every input not used: no pattern found, too few corners, or (added by the
+    #: driver) a file that could not be read.
+    skipped: tuple[tuple[str, str], ...] = ()
 
     @property
     def n_used(self) -> int:
@@ -120,6 +131,7 @@ class IntrinsicsResult:
                 "parameters": {n: {"value": v, "std": None if not math.isfinite(sd) else sd}
                                for n, (v, sd) in self.parameters.items()},
                 "warnings": list(self.warnings),
+                "skipped": [{"image": n, "reason": r} for n, r in self.skipped],
                 "n_views": len(self.views), "n_used": self.n_used, "outliers": self.outliers,
                 "views": [v.to_dict() for v in self.views]}
 
@@ -194,6 +206,9 @@ def calibrate_from_views(views: Sequence[PatternView | None], names: Sequence[st
         cam = camera(K, D)
         per_view = {k: view_reprojection(cam, views[k]) for k in usable}  # type: ignore[arg-type]
     results = []
+    skipped = tuple((names[k], "no pattern found" if v is None else
+                     f"only {len(v.image_points)} pattern points (need {pattern.min_points})")
+                    for k, v in enumerate(views) if k not in usable)
     for k, v in enumerate(views):
         if k in per_view:
             e, T = per_view[k]
@@ -213,7 +228,7 @@ def calibrate_from_views(views: Sequence[PatternView | None], names: Sequence[st
             warnings.append(f"{n} = {v:.3g} \u00b1 {sd:.2g}: too few or too similar views to determine it; "
                             f"use --fix {'tangential' if n in ('p1', 'p2') else n}")
     return IntrinsicsResult(cam, rms, tuple(results), pattern.spec, flags, std[:4], tuple(views), parameters, model,
-                            tuple(warnings))
+                            tuple(warnings), skipped)
 
 
 def calibrate_intrinsics(images: Sequence[NDArray[Any]], names: Sequence[str], pattern: CalibrationPattern, *,
