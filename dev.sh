@@ -22,7 +22,7 @@ setup_os() {
 
 setup_venv() {
   local stamp=.venv/.uamtool-installed
-  local want; want=$(cat pyproject.toml constraints.txt setup.py uamtool/_native.c | sha256sum | cut -c1-16)
+  local want; want=$(cat pyproject.toml constraints.txt | sha256sum | cut -c1-16)
   if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then return 0; fi
   [ -x .venv/bin/python ] || "$PY" -m venv .venv
   echo "dev.sh: installing pinned packages into .venv (about 1 minute the first time)" >&2
