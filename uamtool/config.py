@@ -46,6 +46,7 @@ __all__ = [
     "Spec",
     "String",
     "Table",
+    "Value",
     "controller_config",
     "controller_table",
     "dataclass_table",
@@ -102,6 +103,8 @@ class Context:
                 return f"{origin}: {problem}"
             if key.startswith(over + ".") or key.startswith(over + "["):
                 return f"{origin}: {key}: {problem}"
+            if key and over.startswith(key + "."):  # the override made this table (an unknown key)
+                return f"{origin}: {problem}"
         return f"{self.source}: {key}: {problem}" if key else f"{self.source}: {problem}"
 
     def fail(self, key: str, problem: str) -> ConfigError:
@@ -246,6 +249,19 @@ def _plural(what: str) -> str:
             head, _, tail = what[len(article):].partition(" ")
             return f"{head}s {tail}".strip()
     return what
+
+
+@dataclass(frozen=True)
+class Value(Spec):
+    """Any TOML value, for trees whose keys another table checks (a batch's dotted overrides)."""
+
+    what = "a value"
+
+    def accepts(self, value: Any) -> bool:
+        return True
+
+    def check(self, value: Any, key: str, ctx: Context) -> Any:
+        return value
 
 
 @dataclass(frozen=True)

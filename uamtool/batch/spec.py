@@ -60,7 +60,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from uamtool import config
 from uamtool.errors import ConfigError, InputError
+from uamtool.io.logs.topicmap import ASSOCIATION, TIME_SOURCES
+from uamtool.vision.calibration.check import TOLERANCE_TABLE
 
 __all__ = ["KINDS", "BatchSpec", "Job", "jobs_from_logs", "load_batch", "parse_batch", "parse_range"]
 
@@ -69,13 +72,43 @@ KINDS = ("replay", "simulate", "calib_check")
 
 LOG_SUFFIXES = (".mcap", ".bag", ".db3")
 
-#: Top-level keys of a scenario TOML (what a dotted override may start with).
-SCENARIO_KEYS = ("name", "description", "vehicle", "object", "carried", "duration", "physics_dt", "floor_height",
-                 "start", "mission", "controller", "sensors", "stacks", "faults")
 GAIN_TASKS = ("position", "orientation", "fov", "cog", "joint_limits", "joint_extract")
 SIM_SPECIAL = ("seed", "stack", "order", "vision")
 REPLAY_OPTIONS = ("topics", "time_source", "association", "t_offset", "t_max_diff", "start", "end")
 MAX_ID = 100
+VISIONS = ("rendered", "ideal")
+
+
+def _schema() -> config.Table:
+    """The batch file's blocks (see the module docstring); ``set``/``sweep`` keys are checked by
+    applying them to the scenario (:meth:`uamtool.sim.scenario.Scenario.with_overrides`)."""
+    s, opt, req = config.String(), config.optional, config.required
+    logs = config.Either((s, config.Array(s, min_length=1)))
+    free = config.Table(extra=config.Value())
+    replay = config.Table({
+        "name": opt(s, "replay"), "logs": req(logs), "topics": opt(s),
+        "time_source": opt(config.String(choices=TIME_SOURCES)), "association": opt(ASSOCIATION),
+        "t_offset": opt(config.Number()), "t_max_diff": opt(config.Number(gt=0.0)),
+        "start": opt(config.Number(ge=0.0)), "end": opt(config.Number(gt=0.0)),
+    })
+    simulate = config.Table({
+        "name": opt(s, "simulate"), "scenario": opt(s, "grasp"), "stack": opt(SIM_SPECS["stack"], "4"),
+        "vision": opt(SIM_SPECS["vision"], "rendered"), "seed": opt(SIM_SPECS["seed"], 0),
+        "record": opt(config.Bool(), True), "set": opt(free, {}), "sweep": opt(free, {}),
+    })
+    calib = config.Table({
+        "name": opt(s, "calib"), "logs": req(logs), "expected": req(s), "object": opt(s), "pattern": opt(s),
+        "topics": opt(s), "camera": opt(s), "tolerance": opt(TOLERANCE_TABLE, {}), "every": opt(config.Integer(ge=1), 1),
+    })
+    blocks = {"replay": replay, "simulate": simulate, "calib_check": calib}
+    return config.Table({"name": opt(s), **{k: opt(config.Either((config.Array(b), b)), []) for k, b in blocks.items()}})
+
+
+#: The keys of a simulate job that are not scenario keys, as a block, ``set`` or ``sweep`` give them.
+SIM_SPECS: dict[str, config.Spec] = {
+    "seed": config.Integer(ge=0), "stack": config.Either((config.String(), config.Integer())),
+    "order": config.Array(config.String(), min_length=1), "vision": config.String(choices=VISIONS),
+}
 
 
 @dataclass(frozen=True)
@@ -144,14 +177,14 @@ def parse_range(text: str, where: str = "") -> list[int]:
     return values
 
 
-def _sweep_values(value: Any, where: str) -> list[Any]:
+def _sweep_values(value: Any, key: str, ctx: config.Context) -> list[Any]:
     if isinstance(value, str):
-        return parse_range(value, where)
+        return parse_range(value, f"{ctx.source}: {key}")
     if isinstance(value, list):
         if not value:
-            raise ConfigError(f"{where}: an empty list sweeps over nothing")
+            raise ctx.fail(key, "an empty list sweeps over nothing")
         return list(value)
-    raise ConfigError(f"{where}: a sweep value must be a list or \"range(...)\", got {value!r}")
+    raise ctx.fail(key, f"a sweep value must be a list or \"range(...)\", got {config.describe(value)}")
 
 
 def _flatten(doc: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -169,8 +202,11 @@ def _flatten(doc: dict[str, Any], prefix: str = "") -> dict[str, Any]:
 def canonical_key(key: str, where: str) -> str:
     """A sweep/set key as the dotted scenario key (aliases resolved), or a special key.
 
+    A scenario key is checked when the overrides are applied to the scenario
+    (:meth:`uamtool.sim.scenario.Scenario.with_overrides`, unknown keys refused there).
+
     Raises:
-        ConfigError: the key names nothing a scenario or a simulate job has.
+        ConfigError: a ``gains.<task>`` alias of no task.
     """
     if key in SIM_SPECIAL:
         return key
@@ -181,9 +217,6 @@ def canonical_key(key: str, where: str) -> str:
         if len(parts) != 2 or parts[1] not in GAIN_TASKS:
             raise ConfigError(f"{where}: {key!r}: use gains.<task> with <task> in {', '.join(GAIN_TASKS)}")
         return f"controller.gain_{parts[1]}"
-    if parts[0] not in SCENARIO_KEYS:
-        raise ConfigError(f"{where}: {key!r} is neither a scenario key ({', '.join(SCENARIO_KEYS)}) nor one of "
-                          f"{', '.join(SIM_SPECIAL)}, tau, gains.<task>")
     return key
 
 
@@ -213,8 +246,6 @@ def _job_id(parts: list[str]) -> str:
 def _paths(value: Any, base: Path, where: str) -> list[Path]:
     """Globs (a string or a list) relative to ``base`` → sorted existing paths (files or bag folders)."""
     patterns = [value] if isinstance(value, str) else value
-    if not isinstance(patterns, list) or not patterns or not all(isinstance(p, str) for p in patterns):
-        raise ConfigError(f"{where}: logs must be a glob or a list of globs, got {value!r}")
     out: list[Path] = []
     for pat in patterns:
         full = pat if Path(pat).is_absolute() else os.path.join(base, pat)  # keeps a trailing "/" (folders only)
@@ -261,107 +292,79 @@ def _log_labels(logs: list[Path]) -> list[str]:
 def _opt_path(value: Any, base: Path, where: str) -> str | None:
     if value is None:
         return None
-    if not isinstance(value, str):
-        raise ConfigError(f"{where}: must be a path string, got {value!r}")
     p = Path(value) if Path(value).is_absolute() else base / value
     if not p.exists():
         raise InputError(f"{where}: {p}: no such file")
     return str(p.resolve())
 
 
-def _check_keys(block: dict[str, Any], allowed: tuple[str, ...], where: str) -> None:
-    unknown = [k for k in block if k not in allowed]
-    if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(allowed)}")
-
-
-def _replay_jobs(block: dict[str, Any], base: Path, where: str) -> list[Job]:
-    _check_keys(block, ("name", "logs", *REPLAY_OPTIONS), where)
-    name = str(block.get("name", "replay"))
-    logs = _paths(block.get("logs"), base, f"{where}.logs")
+def _replay_jobs(block: dict[str, Any], base: Path, key: str, ctx: config.Context) -> list[Job]:
+    where = f"{ctx.source}: {key}"
+    logs = _paths(block["logs"], base, f"{where}.logs")
     opts: dict[str, Any] = {k: block[k] for k in REPLAY_OPTIONS if k in block and k != "topics"}
-    if "time_source" in opts and opts["time_source"] not in ("header", "log"):
-        raise ConfigError(f"{where}.time_source: must be 'header' or 'log', got {opts['time_source']!r}")
+    if "start" in opts and "end" in opts and not opts["start"] < opts["end"]:
+        raise ctx.fail(f"{key}.end", f"must be after start ({opts['start']:g}), got {opts['end']:g}")
     topics = _opt_path(block.get("topics"), base, f"{where}.topics")
-    return [Job(_job_id([name, label]), "replay", {"log": str(log), "topics": topics, "options": opts})
+    return [Job(_job_id([block["name"], label]), "replay", {"log": str(log), "topics": topics, "options": opts})
             for log, label in zip(logs, _log_labels(logs))]
 
 
-def _calib_jobs(block: dict[str, Any], base: Path, where: str) -> list[Job]:
-    _check_keys(block, ("name", "logs", "expected", "object", "pattern", "topics", "camera", "tolerance", "every"),
-                where)
-    name = str(block.get("name", "calib"))
-    if "expected" not in block:
-        raise ConfigError(f"{where}: missing 'expected' (the stored calibration YAML)")
-    tol = block.get("tolerance", {})
-    if not isinstance(tol, dict):
-        raise ConfigError(f"{where}.tolerance: must be a table like {{ rot_deg = 0.5, trans_mm = 3 }}")
-    from uamtool.vision.calibration import parse_tolerances
+def _calib_jobs(block: dict[str, Any], base: Path, key: str, ctx: config.Context) -> list[Job]:
+    from uamtool.vision.calibration.check import tolerances
 
-    try:
-        tolerances = parse_tolerances([f"{k}={v}" for k, v in tol.items()])
-    except InputError as exc:
-        raise ConfigError(f"{where}.tolerance: {exc}") from None
-    every = block.get("every", 1)
-    if not isinstance(every, int) or isinstance(every, bool) or every < 1:
-        raise ConfigError(f"{where}.every: must be an integer >= 1, got {every!r}")
+    where = f"{ctx.source}: {key}"
     params = {"expected": _opt_path(block["expected"], base, f"{where}.expected"),
               "object": _opt_path(block.get("object"), base, f"{where}.object"),
               "pattern": block.get("pattern"), "topics": _opt_path(block.get("topics"), base, f"{where}.topics"),
-              "camera": _opt_path(block.get("camera"), base, f"{where}.camera"), "tolerance": tolerances,
-              "every": every}
+              "camera": _opt_path(block.get("camera"), base, f"{where}.camera"),
+              "tolerance": tolerances(block["tolerance"], ctx, f"{key}.tolerance"), "every": block["every"]}
     if params["object"] is None and params["pattern"] is None:
-        raise ConfigError(f"{where}: give the target: object = \"layout.toml\" or pattern = \"chessboard:...\"")
+        raise ctx.fail(key, "give the target: object = \"layout.toml\" or pattern = \"chessboard:...\"")
     if params["object"] is not None and params["pattern"] is not None:
-        raise ConfigError(f"{where}: give one target, object or pattern, not both")
-    logs = _paths(block.get("logs"), base, f"{where}.logs")
-    return [Job(_job_id([name, label]), "calib_check", {**params, "log": str(log)})
+        raise ctx.fail(key, "give one target, object or pattern, not both")
+    logs = _paths(block["logs"], base, f"{where}.logs")
+    return [Job(_job_id([block["name"], label]), "calib_check", {**params, "log": str(log)})
             for log, label in zip(logs, _log_labels(logs))]
 
 
-def _simulate_jobs(block: dict[str, Any], base: Path, where: str) -> list[Job]:
-    _check_keys(block, ("name", "scenario", "stack", "vision", "seed", "record", "set", "sweep"), where)
-    name = str(block.get("name", "simulate"))
-    scenario = block.get("scenario", "grasp")
-    if not isinstance(scenario, str):
-        raise ConfigError(f"{where}.scenario: must be a name or a path, got {scenario!r}")
-    from uamtool.sim.scenario import BUILTIN_SCENARIOS
+def _simulate_jobs(block: dict[str, Any], base: Path, key: str, ctx: config.Context) -> list[Job]:
+    """The jobs of a ``[[simulate]]`` block, each job's scenario checked with its overrides applied."""
+    from uamtool.sim.scenario import BUILTIN_SCENARIOS, load_scenario
 
+    scenario = block["scenario"]
     if scenario not in BUILTIN_SCENARIOS:
-        scenario = _opt_path(scenario, base, f"{where}.scenario")
-    fixed: dict[str, Any] = {"stack": str(block.get("stack", "4")), "vision": block.get("vision", "rendered"),
-                             "seed": block.get("seed", 0), "order": None}
-    record = block.get("record", True)
-    if not isinstance(record, bool):
-        raise ConfigError(f"{where}.record: must be true or false")
+        scenario = _opt_path(scenario, base, f"{ctx.source}: {key}.scenario")
+    base_scenario = load_scenario(scenario)
+    fixed: dict[str, Any] = {"stack": block["stack"], "vision": block["vision"], "seed": block["seed"], "order": None}
+    origins = {k: f"{ctx.source}: {key}.{k}" for k in fixed}
     overrides: dict[str, Any] = {}
-    set_doc = block.get("set", {})
-    if not isinstance(set_doc, dict):
-        raise ConfigError(f"{where}.set: must be a table of dotted keys")
-    for key, value in _flatten(set_doc).items():
-        ck = canonical_key(key, f"{where}.set")
+    for written, value in _flatten(block["set"]).items():
+        ck = canonical_key(written, f"{ctx.source}: {key}.set")
+        origins[ck] = f"{ctx.source}: {key}.set.{written}"
         if ck in SIM_SPECIAL:
-            fixed[ck] = value
+            fixed[ck] = SIM_SPECS[ck].check(value, f"{key}.set.{written}", ctx)
         else:
             overrides[ck] = value
-    sweep_doc = block.get("sweep", {})
-    if not isinstance(sweep_doc, dict):
-        raise ConfigError(f"{where}.sweep: must be a table of dotted keys")
     axes: list[tuple[str, str, list[Any]]] = []  # (as written, canonical, values)
-    for key, value in _flatten(sweep_doc).items():
-        if key == "order" and isinstance(value, list) and value and all(isinstance(v, str) for v in value):
+    for written, value in _flatten(block["sweep"]).items():
+        if written == "order" and isinstance(value, list) and value and all(isinstance(v, str) for v in value):
             value = [value]  # one order is not a sweep over task names
-        axes.append((key, canonical_key(key, f"{where}.sweep"), _sweep_values(value, f"{where}.sweep.{key}")))
+        ck = canonical_key(written, f"{ctx.source}: {key}.sweep")
+        values = _sweep_values(value, f"{key}.sweep.{written}", ctx)
+        if ck in SIM_SPECIAL:
+            values = [SIM_SPECS[ck].check(v, f"{key}.sweep.{written}[{i}]", ctx) for i, v in enumerate(values)]
+        axes.append((written, ck, values))
+        origins[ck] = f"{ctx.source}: {key}.sweep.{written}"
     seen = {ck for _, ck, _ in axes}
     if len(seen) != len(axes):
-        raise ConfigError(f"{where}.sweep: a parameter is given twice (aliases count: gains.position is "
-                          "controller.gain_position)")
+        raise ctx.fail(f"{key}.sweep", "a parameter is given twice (aliases count: gains.position is "
+                       "controller.gain_position)")
     jobs = []
     for combo in itertools.product(*(vals for _, _, vals in axes)) if axes else [()]:
         special = dict(fixed)
         ov = dict(overrides)
         swept: dict[str, Any] = {}
-        id_parts = [name]
+        id_parts = [block["name"]]
         for (written, ck, vals), v in zip(axes, combo):
             swept[ck] = v
             (special if ck in SIM_SPECIAL else ov)[ck] = v
@@ -370,16 +373,14 @@ def _simulate_jobs(block: dict[str, Any], base: Path, where: str) -> list[Job]:
             if all(isinstance(x, int) and not isinstance(x, bool) for x in vals) and min(vals) >= 0:
                 text = text.zfill(len(str(max(vals))))
             id_parts.append(f"{label}={text}")
-        seed = special["seed"]
-        if not isinstance(seed, int) or isinstance(seed, bool):
-            raise ConfigError(f"{where}: seed must be an integer, got {seed!r}")
-        if special["vision"] not in ("rendered", "ideal"):
-            raise ConfigError(f"{where}: vision must be 'rendered' or 'ideal', got {special['vision']!r}")
         order = special["order"]
-        if order is not None and (not isinstance(order, list) or not all(isinstance(t, str) for t in order)):
-            raise ConfigError(f"{where}: order must be a list of task names, got {order!r}")
-        params = {"scenario": scenario, "stack": "custom" if order is not None else str(special["stack"]),
-                  "order": order, "vision": special["vision"], "seed": seed, "record": record, "overrides": ov}
+        stack = "custom" if order is not None else str(special["stack"])
+        checked = dict(ov) if order is None else {**ov, "stacks": {"custom": list(order)}}
+        sc = base_scenario.with_overrides(checked, {**origins, **({"stacks": origins["order"]} if order else {})})
+        if stack not in sc.stacks:
+            raise ctx.fail(f"{key}.stack", f"scenario {sc.name!r} defines stacks {', '.join(sc.stacks)}, got {stack!r}")
+        params = {"scenario": scenario, "stack": stack, "order": order, "vision": special["vision"],
+                  "seed": special["seed"], "record": block["record"], "overrides": ov}
         jobs.append(Job(_job_id(id_parts), "simulate", params, swept))
     return jobs
 
@@ -391,22 +392,17 @@ def parse_batch(doc: dict[str, Any], base: Path, source: str = "<batch>", name: 
     """Jobs of a parsed batch document; paths relative to ``base``.
 
     Raises:
-        ConfigError: unknown blocks or keys, bad sweep values, duplicate job ids.
+        ConfigError: unknown blocks or keys (with the nearest valid one), bad values, bad sweep values,
+            an override the scenario refuses (named as the batch file's key), duplicate job ids.
         InputError: a glob that matches nothing, a missing file.
     """
-    unknown = [k for k in doc if k not in ("name", *KINDS)]
-    if unknown:
-        raise ConfigError(f"{source}: unknown key(s) {', '.join(map(repr, unknown))}; a batch file has name and "
-                          f"[[{']], [['.join(KINDS)}]] blocks")
+    ctx = config.Context(source)
+    v = config.validate(_schema(), doc, ctx)
     jobs: list[Job] = []
     for kind in KINDS:
-        blocks = doc.get(kind, [])
-        if isinstance(blocks, dict):
-            blocks = [blocks]
-        if not isinstance(blocks, list):
-            raise ConfigError(f"{source}: {kind} must be [[{kind}]] blocks")
+        blocks = v[kind] if isinstance(v[kind], list) else [v[kind]]
         for i, block in enumerate(blocks):
-            jobs += _BLOCKS[kind](block, base, f"{source}: {kind}[{i}]")
+            jobs += _BLOCKS[kind](block, base, f"{kind}[{i}]", ctx)
     if not jobs:
         raise ConfigError(f"{source}: no jobs; add [[replay]], [[simulate]] or [[calib_check]] blocks")
     ids: dict[str, int] = {}
@@ -417,7 +413,7 @@ def parse_batch(doc: dict[str, Any], base: Path, source: str = "<batch>", name: 
         raise ConfigError(f"{source}: several jobs would be named {', '.join(dups[:5])}; give the blocks different "
                           "'name's")
     jobs = [Job(j.id, j.kind, j.params, j.swept, i) for i, j in enumerate(jobs)]
-    return BatchSpec(str(name or doc.get("name") or Path(source).stem), jobs, source)
+    return BatchSpec(str(name or v.get("name") or Path(source).stem), jobs, source)
 
 
 def load_batch(path: str | Path) -> BatchSpec:
