@@ -34,6 +34,7 @@ from typing import Any
 
 from uamtool.batch.spec import KINDS
 from uamtool.batch.summary import BOOL_COLUMNS, NUMERIC_COLUMNS
+from uamtool import config
 from uamtool.errors import ConfigError, InputError
 
 __all__ = ["JobVerdict", "Threshold", "evaluate", "junit_xml", "load_thresholds"]
@@ -81,10 +82,13 @@ def _is_na(v: Any) -> bool:
         return False
 
 
-def _number(v: Any, where: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ConfigError(f"{where}: must be a finite number, got {v!r}")
-    return float(v)
+def _schema() -> config.Table:
+    """A table per job kind (and ``all``) of summary columns: a bound, ``{ min, max }`` or a boolean."""
+    opt = config.optional
+    bound = config.Either((config.Number(), config.Table({"min": opt(config.Number()), "max": opt(config.Number())})))
+    columns = config.Table({**{c: opt(bound) for c in NUMERIC_COLUMNS},
+                            **{c: opt(config.Bool()) for c in BOOL_COLUMNS}})
+    return config.Table({k: opt(columns) for k in ("all", *KINDS)})
 
 
 def load_thresholds(path: str | Path) -> list[Threshold]:
@@ -92,7 +96,8 @@ def load_thresholds(path: str | Path) -> list[Threshold]:
 
     Raises:
         InputError: the file cannot be read.
-        ConfigError: TOML syntax, an unknown table or column, a bound that is not a number.
+        ConfigError: TOML syntax, an unknown table or column (with the nearest valid one), a bound
+            that is not a finite number (:mod:`uamtool.config`).
     """
     path = Path(path)
     try:
@@ -101,32 +106,21 @@ def load_thresholds(path: str | Path) -> list[Threshold]:
         raise InputError(f"{path}: cannot read the thresholds file ({exc.strerror})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    ctx = config.Context(str(path))
     out: list[Threshold] = []
-    for kind, table in doc.items():
-        if kind not in ("all", *KINDS) or not isinstance(table, dict):
-            raise ConfigError(f"{path}: [{kind}] is not a table of thresholds; use [all], "
-                              + ", ".join(f"[{k}]" for k in KINDS))
+    for kind, table in config.validate(_schema(), doc, ctx).items():
         for col, bound in table.items():
-            where = f"{path}: {kind}.{col}"
-            if col in BOOL_COLUMNS:
-                if not isinstance(bound, bool):
-                    raise ConfigError(f"{where}: {col} is true/false; write {col} = true")
+            if isinstance(bound, bool):
                 out.append(Threshold(kind, col, equal=bound))
-                continue
-            if col not in NUMERIC_COLUMNS:
-                raise ConfigError(f"{where}: unknown summary column; columns: "
-                                  f"{', '.join(NUMERIC_COLUMNS + BOOL_COLUMNS)}")
-            if isinstance(bound, dict):
-                extra = [k for k in bound if k not in ("min", "max")]
-                if extra or not bound:
-                    raise ConfigError(f"{where}: use {{ max = X }}, {{ min = X }} or both")
-                lo = _number(bound["min"], where + ".min") if "min" in bound else None
-                hi = _number(bound["max"], where + ".max") if "max" in bound else None
+            elif isinstance(bound, dict):
+                if not bound:
+                    raise ctx.fail(f"{kind}.{col}", "use { max = X }, { min = X } or both")
+                lo, hi = bound.get("min"), bound.get("max")
                 if lo is not None and hi is not None and lo > hi:
-                    raise ConfigError(f"{where}: min {lo:g} > max {hi:g}")
+                    raise ctx.fail(f"{kind}.{col}", f"min {lo:g} > max {hi:g}")
                 out.append(Threshold(kind, col, lo, hi))
             else:
-                out.append(Threshold(kind, col, max=_number(bound, where)))
+                out.append(Threshold(kind, col, max=bound))
     return out
 
 

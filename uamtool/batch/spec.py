@@ -98,10 +98,12 @@ def _schema() -> config.Table:
     })
     calib = config.Table({
         "name": opt(s, "calib"), "logs": req(logs), "expected": req(s), "object": opt(s), "pattern": opt(s),
-        "topics": opt(s), "camera": opt(s), "tolerance": opt(TOLERANCE_TABLE, {}), "every": opt(config.Integer(ge=1), 1),
+        "topics": opt(s), "camera": opt(s), "tolerance": opt(TOLERANCE_TABLE, {}),
+        "every": opt(config.Integer(ge=1), 1),
     })
     blocks = {"replay": replay, "simulate": simulate, "calib_check": calib}
-    return config.Table({"name": opt(s), **{k: opt(config.Either((config.Array(b), b)), []) for k, b in blocks.items()}})
+    return config.Table({"name": opt(s),
+                         **{k: opt(config.Either((config.Array(b), b)), []) for k, b in blocks.items()}})
 
 
 #: The keys of a simulate job that are not scenario keys, as a block, ``set`` or ``sweep`` give them.
