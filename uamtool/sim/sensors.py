@@ -44,9 +44,10 @@ class SensorConfig:
     def schema(cls) -> config.Table:
         """The ``[sensors]`` table: a sub-table per :class:`SensorSpec` field (``rate_hz`` > 0, the
         noises, bias and latency >= 0) and the other fields, all >= 0."""
-        spec = config.Table({f.name: config.optional(config.Number(gt=0.0) if f.name == "rate_hz"
-                                                     else config.Number(ge=0.0)) for f in dataclasses.fields(SensorSpec)})
-        return config.Table({f.name: config.optional(spec if isinstance(f.default, SensorSpec) else config.Number(ge=0))
+        rate, other = config.Number(gt=0.0), config.Number(ge=0.0)
+        spec = config.Table({f.name: config.optional(rate if f.name == "rate_hz" else other)
+                             for f in dataclasses.fields(SensorSpec)})
+        return config.Table({f.name: config.optional(spec if isinstance(f.default, SensorSpec) else other)
                              for f in dataclasses.fields(cls)})
 
     @classmethod
