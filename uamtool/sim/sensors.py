@@ -13,7 +13,7 @@ from typing import Any, Generic, TypeVar
 
 from uamtool import config
 
-__all__ = ["DelayedSensor", "SensorConfig", "SensorSpec"]
+__all__ = ["UNREAD", "DelayedSensor", "SensorConfig", "SensorSpec"]
 
 T = TypeVar("T")
 
@@ -43,12 +43,16 @@ class SensorConfig:
     @classmethod
     def schema(cls) -> config.Table:
         """The ``[sensors]`` table: a sub-table per :class:`SensorSpec` field (``rate_hz`` > 0, the
-        noises, bias and latency >= 0) and the other fields, all >= 0."""
+        noises, bias and latency >= 0) and the other fields, all >= 0, less what the simulator
+        does not read (:data:`UNREAD`): such a key is refused, never silently ignored."""
         rate, other = config.Number(gt=0.0), config.Number(ge=0.0)
-        spec = config.Table({f.name: config.optional(rate if f.name == "rate_hz" else other)
-                             for f in dataclasses.fields(SensorSpec)})
-        return config.Table({f.name: config.optional(spec if isinstance(f.default, SensorSpec) else other)
-                             for f in dataclasses.fields(cls)})
+
+        def spec(sensor: str) -> config.Table:
+            return config.Table({f.name: config.optional(rate if f.name == "rate_hz" else other)
+                                 for f in dataclasses.fields(SensorSpec) if f.name not in UNREAD.get(sensor, ())})
+
+        return config.Table({f.name: config.optional(spec(f.name) if isinstance(f.default, SensorSpec) else other)
+                             for f in dataclasses.fields(cls) if f.name not in UNREAD.get("", ())})
 
     @classmethod
     def from_dict(cls, doc: dict[str, Any], ctx: config.Context | str = "<memory>", key: str = "sensors"
@@ -60,6 +64,15 @@ class SensorConfig:
         fields = {k: SensorSpec(**{**getattr(default, k).__dict__, **v}) if isinstance(v, dict) else v
                   for k, v in values.items()}
         return cls(**fields)
+
+
+#: What :class:`~uamtool.sim.simulation.Simulation` does not read, per sensor ("" for the top level):
+#: the accelerometer is sampled with the gyro (the IMU's rate and latency) with white noise only;
+#: motion capture and joints have no bias; no camera latency is simulated.
+UNREAD: dict[str, tuple[str, ...]] = {
+    "imu": ("angle_noise",), "accel": ("rate_hz", "bias", "latency", "angle_noise"), "mocap": ("bias",),
+    "joints": ("bias", "angle_noise"), "": ("camera_latency",),
+}
 
 
 class DelayedSensor(Generic[T]):
