@@ -41,38 +41,63 @@ def _many_chunks(path: Path, compression: str = "zstd") -> Path:
     return path
 
 
-def test_truncated_mcap(tmp_path: Path) -> None:
+def _salvaged(path: Path, topic_map: object = None) -> tuple[int, str]:
+    """Frames replayed from a damaged log and the one line that says where it stopped."""
+    with open_log(path, topic_map) as src:
+        n = sum(1 for _ in src.frames())
+        assert src.damage is not None, "the damage must be reported"
+        return n, src.damage.text()
+
+
+def test_truncated_mcap_is_read_up_to_the_damage(tmp_path: Path) -> None:
     src = _many_chunks(tmp_path / "full.mcap")
+    full = _replay(src)
     bad = tmp_path / "truncated.mcap"
     bad.write_bytes(src.read_bytes()[: src.stat().st_size // 2])
-    with pytest.raises(LogError) as err:
-        _replay(bad)
-    _one_line(err, "truncated.mcap", "cannot read log")
+    n, text = _salvaged(bad)
+    assert 0 < n < full
+    assert "\n" not in text and text.startswith(f"{bad}: truncated at byte ") and "messages readable" in text
+    assert "(log time 1." in text  # the recording starts at T0 = 1 s
 
 
 @pytest.mark.parametrize("compression", ["zstd", "none"])
-def test_corrupted_mcap_chunk_names_the_last_good_topic_and_time(tmp_path: Path, compression: str) -> None:
+def test_corrupted_mcap_chunk_keeps_the_frames_before_it(tmp_path: Path, compression: str) -> None:
     src = _many_chunks(tmp_path / "full.mcap", compression)
+    full = _replay(src)
     data = bytearray(src.read_bytes())
     mid = len(data) // 2
     data[mid: mid + 200] = bytes(b ^ 0x5A for b in data[mid: mid + 200])
     bad = tmp_path / "corrupt.mcap"
     bad.write_bytes(bytes(data))
-    with pytest.raises(LogError) as err:
-        _replay(bad)
-    _one_line(err, "corrupt.mcap", "cannot read the log after /", "at log time 1.")
+    n, text = _salvaged(bad)
+    assert 0 < n < full
+    assert "\n" not in text and str(bad) in text and "corrupt" in text and "log time 1." in text
+    assert "(" not in text.split("log time")[0].replace(f"{bad}", "") or "Error" not in text
 
 
-def test_corrupted_bz2_chunk_of_a_ros1_bag(tmp_path: Path) -> None:
-    bag = convert_log(_many_chunks(tmp_path / "full.mcap"), tmp_path / "r.bag", "ros1", compression="bz2")
+def test_corrupted_bz2_chunk_of_a_ros1_bag_keeps_the_frames_before_it(tmp_path: Path) -> None:
+    bag = convert_log(_many_chunks(tmp_path / "full.mcap"), tmp_path / "r.bag", "ros1", compression="bz2",
+                      chunk_bytes=4096)
+    full = _replay(bag)
     data = bytearray(bag.read_bytes())
     mid = len(data) // 2
     data[mid: mid + 64] = bytes(b ^ 0xFF for b in data[mid: mid + 64])
     bad = tmp_path / "corrupt.bag"
     bad.write_bytes(bytes(data))
-    with pytest.raises(LogError) as err:
-        _replay(bad)
-    _one_line(err, "corrupt.bag", "cannot read")
+    n, text = _salvaged(bad)
+    assert 0 < n < full
+    assert "\n" not in text and str(bad) in text and "messages readable" in text
+
+
+def test_truncated_ros1_bag_is_read_chunk_by_chunk(tmp_path: Path) -> None:
+    bag = convert_log(_many_chunks(tmp_path / "full.mcap"), tmp_path / "r.bag", "ros1", compression="lz4",
+                      chunk_bytes=4096)
+    full = _replay(bag)
+    bad = tmp_path / "truncated.bag"
+    bad.write_bytes(bag.read_bytes()[: bag.stat().st_size * 2 // 3])
+    n, text = _salvaged(bad)
+    assert 0 < n < full
+    assert text.startswith(f"{bad}: truncated at byte ")
 
 
 def test_topic_map_naming_a_missing_topic(tmp_path: Path) -> None:
@@ -166,11 +191,15 @@ def test_missing_file_and_not_a_log(tmp_path: Path) -> None:
 def test_no_partial_output_the_cli_reports_one_line(tmp_path: Path) -> None:
     src = _many_chunks(tmp_path / "full.mcap")
     bad = tmp_path / "truncated.mcap"
-    bad.write_bytes(src.read_bytes()[:1000])
+    bad.write_bytes(src.read_bytes()[:40])  # the magic and the header: no message
     res = CliRunner().invoke(app, ["info", str(bad)])
     assert res.exit_code == 2
     lines = [ln for ln in res.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("uamtool: error: ") and "truncated.mcap" in lines[0]
+    bad.write_bytes(src.read_bytes()[:1000])  # a few messages: what was salvaged, exit 3
+    res = CliRunner().invoke(app, ["info", str(bad)])
+    assert res.exit_code == 3 and "Traceback" not in res.output
+    assert f"{bad}: truncated at byte " in res.output and "messages readable" in res.output
 
 
 def test_ambiguous_proposal_asks_for_a_topic_map(tmp_path: Path) -> None:

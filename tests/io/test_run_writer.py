@@ -53,17 +53,35 @@ def test_complete_run_writes_every_file_and_status_last(tmp_path: Path) -> None:
     assert not list(run_dir.rglob("*.part"))
 
 
-def test_exception_marks_the_run_failed_with_the_reason_and_writes_no_tables(tmp_path: Path) -> None:
+def test_exception_marks_the_run_failed_with_the_reason_and_keeps_every_frame(tmp_path: Path) -> None:
+    """Nothing computed is thrown away: the tables up to the last frame, the recording closed properly."""
     run_dir = tmp_path / "run"
-    with pytest.raises(RuntimeError), RunWriter(run_dir, kind="simulate") as run:
+    with pytest.raises(RuntimeError), RunWriter(run_dir, kind="simulate", dof=2) as run:
         rec = run.recorder()
         rec.imu(0, [0.0, 0.0, 0.0])
         run.add_row(_row(0.0))
+        run.add_row(_row(0.04))
         raise RuntimeError("thrust saturated at t=3.2 s")
     m = json.loads((run_dir / "manifest.json").read_text())
     assert list(m)[-2:] == ["reason", "status"] and m["status"] == "failed"
-    assert "thrust saturated at t=3.2 s" in m["reason"]
-    assert sorted(p.name for p in run_dir.iterdir()) == ["manifest.json"]
+    assert "RuntimeError: thrust saturated at t=3.2 s" in m["reason"] and "t = 0.040 s" in m["reason"]
+    assert m["t_last"] == 0.04 and m["rows"] == 2
+    assert pd.read_parquet(run_dir / "timeseries.parquet")["t"].tolist() == [0.0, 0.04]
+    from mcap.reader import make_reader
+
+    with open(run_dir / "recording.mcap", "rb") as f:
+        assert make_reader(f).get_summary().statistics.message_count == 1  # summary written
+    assert not [p for p in run_dir.rglob("*") if p.name.startswith(".")]
+
+
+def test_keyboard_interrupt_marks_the_run_interrupted(tmp_path: Path) -> None:
+    from uamtool.errors import Interrupted
+
+    with pytest.raises(KeyboardInterrupt), RunWriter(tmp_path / "run", kind="replay", dof=2) as run:
+        run.add_row(_row(1.5))
+        raise Interrupted(15, "at log time 1.500 s")
+    m = json.loads((tmp_path / "run" / "manifest.json").read_text())
+    assert m["status"] == "interrupted" and m["reason"].startswith("interrupted by SIGTERM at log time 1.500 s")
 
 
 def test_missing_required_columns_fail_the_run_and_say_which(tmp_path: Path) -> None:

@@ -69,22 +69,27 @@ def test_camera_only_raspberry_pi_bag_replays_its_one_frame_and_finds_marker_1(e
     assert ts.phase.iloc[0] == "vision-only" and np.isnan(ts.cmd_vx.iloc[0])
 
 
-def test_a_truncated_recording_fails_with_one_line_and_a_failed_run_directory(sim_run, tmp_path):
+def test_a_truncated_recording_is_replayed_up_to_the_damage_and_marked_incomplete(sim_run, tmp_path):
+    full = read(replay(sim_run / "recording.mcap", tmp_path / "full").run_dir)
     data = (sim_run / "recording.mcap").read_bytes()
     bad = tmp_path / "truncated.mcap"
     bad.write_bytes(data[: len(data) // 2])
     (tmp_path / "truncated.topics.toml").write_bytes((sim_run / "topics.toml").read_bytes())
-    with pytest.raises(LogError, match=r"truncated\.mcap"):
-        replay(bad, tmp_path / "run")
+    result = replay(bad, tmp_path / "run")
+    assert result.incomplete is not None and result.incomplete.startswith(f"{bad}: truncated at byte ")
     res = subprocess.run([sys.executable, "-m", "uamtool", "-q", "replay", str(bad), "--out", str(tmp_path / "cli")],
                          capture_output=True, text=True)
-    assert res.returncode != 0
+    assert res.returncode == 3, res.stderr
     lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and "truncated.mcap" in lines[0] and "Traceback" not in res.stderr
+    assert len(lines) == 1 and "truncated.mcap: truncated at byte" in lines[0] and "Traceback" not in res.stderr
     for run in (tmp_path / "run", tmp_path / "cli"):
         manifest = json.loads((run / "manifest.json").read_text())
-        assert manifest["status"] == "failed" and manifest["reason"]
-        assert not (run / "timeseries.parquet").exists()
+        assert manifest["status"] == "incomplete" and manifest["reason"] == result.incomplete
+        ts = read(run)
+        assert 0 < len(ts) < len(full)
+        # the frames before the damage are those of the whole log, to the bit
+        np.testing.assert_array_equal(ts.cmd_vx.to_numpy(), full.cmd_vx.to_numpy()[: len(ts)])
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]
 
 
 def test_a_missing_log_is_one_line_and_no_run_directory(tmp_path):

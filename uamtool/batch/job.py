@@ -12,19 +12,24 @@ A job folder ``<out>/jobs/<id>/`` is the run directory of DESIGN.md plus two fil
 
 A job is *complete* when its ``manifest.json`` says ``"status": "complete"`` and ``job.json``
 has the same ``spec_hash``; :func:`run_job` then skips it unless ``force``. Anything else
-(failed, interrupted, changed) is cleared and run again.
+(failed, interrupted, changed) runs again; the new folder is written as a transaction
+(:func:`uamtool.io.rundir.output_folder`) and replaces the old one only when it is whole. A
+batch replaces only folders it wrote itself (a ``job.json`` and a ``manifest.json``): anything
+else at ``jobs/<id>`` is left alone and the job fails saying so. A job stopped by SIGTERM (the
+local pool terminating its workers) stops at the next frame and keeps what it computed.
 """
 
 from __future__ import annotations
 
 import json
-import shutil
 import time
 from pathlib import Path
 from typing import Any
 
 from uamtool.batch.spec import Job
-from uamtool.errors import ConfigError, InputError, UamtoolError
+from uamtool.errors import ConfigError, IncompleteInput, InputError, UamtoolError
+from uamtool.io.rundir.transaction import OutputFolder, output_folder, plain_name
+from uamtool.io.stop import signal_guard
 
 __all__ = ["is_complete", "job_dir", "read_result", "run_job"]
 
@@ -76,21 +81,39 @@ def run_job(job_doc: dict[str, Any], out: str, force: bool = False) -> dict[str,
     if not force and (done := read_result(job, out)) is not None:
         return done
     run_dir = job_dir(out, job.id)
-    if run_dir.exists():
-        shutil.rmtree(run_dir)  # a failed, interrupted or changed run of this job: start clean
-    run_dir.mkdir(parents=True)
-    write_json(run_dir / "job.json", job.to_dict())
     t0 = time.perf_counter()
+    reason: str | None = None
     try:
-        _RUNNERS[job.kind](job, run_dir)
-        row = summarize_run(run_dir, job, wall_s=time.perf_counter() - t0)
-    except Exception as exc:  # noqa: BLE001 - a job's failure is data: recorded, returned, the batch goes on
-        reason = _reason(exc)
-        _mark_failed(run_dir, job, reason)
+        plain_name(job.id, "batch job")
+        if run_dir.exists() and not _written_by_a_batch(run_dir):
+            raise InputError(f"{run_dir}: exists and was not written by a uamtool batch (no job.json and manifest.json); "
+                             "it is left alone: move it away or choose another --out")
+        # a failed, interrupted or changed run of this job is replaced, once the new one is written
+        with signal_guard(), output_folder(run_dir, kind=job.kind, overwrite=True) as work:
+            write_json(work.path / "job.json", job.to_dict())
+            try:
+                _RUNNERS[job.kind](job, work)
+            except Exception as exc:  # noqa: BLE001 - a job's failure is data: recorded, returned, the batch goes on
+                reason = _reason(exc)
+                _mark_failed(work.path, job, reason)
+        if reason is None:
+            row = summarize_run(run_dir, job, wall_s=time.perf_counter() - t0)
+    except Exception as exc:  # noqa: BLE001 - the folder could not be written or summarised
+        reason = reason or _reason(exc)
+        if run_dir.is_dir() and _written_by_a_batch(run_dir):
+            _mark_failed(run_dir, job, reason)
+    if reason is not None:
         return {"job": job.id, "status": "failed", "this_run": "ran", "reason": reason,
                 "row": failure_row(job, reason, time.perf_counter() - t0)}
     write_json(run_dir / "summary.json", row)
     return {"job": job.id, "status": "complete", "this_run": "ran", "reason": None, "row": row}
+
+
+def _written_by_a_batch(run_dir: Path) -> bool:
+    """Whether ``run_dir`` is a job folder a batch wrote (its ``job.json`` and ``manifest.json``): the only
+    folders a batch deletes or replaces."""
+    return isinstance(_read_json(run_dir / "job.json"), dict) and isinstance(_read_json(run_dir / "manifest.json"),
+                                                                               dict)
 
 
 def _reason(exc: BaseException) -> str:
@@ -108,8 +131,10 @@ def _mark_failed(run_dir: Path, job: Job, reason: str) -> None:
     from uamtool.io.files import write_json
 
     doc = _read_json(run_dir / "manifest.json")
+    if isinstance(doc, dict) and doc.get("status") in ("failed", "interrupted", "incomplete"):
+        return  # the driver said why itself (and kept what it computed)
     if not isinstance(doc, dict):
-        doc = {"name": run_dir.name, "kind": job.kind, "config": job.params, "start": None}
+        doc = {"name": job.id, "kind": job.kind, "config": job.params, "start": None}
     doc = {k: v for k, v in doc.items() if k not in ("status", "reason")}
     doc["end"] = doc.get("end") or dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
     doc["reason"] = reason
@@ -118,17 +143,19 @@ def _mark_failed(run_dir: Path, job: Job, reason: str) -> None:
 
 
 # ------------------------------------------------------------------------------------------ kinds
-def _replay(job: Job, run_dir: Path) -> None:
+def _replay(job: Job, work: OutputFolder) -> None:
     from uamtool.replay.run import replay
 
     p = job.params
     log = Path(p["log"])
     if not log.exists():
         raise InputError(f"{log}: no such log")
-    replay(log, run_dir, topic_map=p.get("topics"), **p.get("options", {}))
+    result = replay(log, work, topic_map=p.get("topics"), **p.get("options", {}))
+    if result.incomplete:
+        raise IncompleteInput(result.incomplete)
 
 
-def _simulate(job: Job, run_dir: Path) -> None:
+def _simulate(job: Job, work: OutputFolder) -> None:
     from uamtool.sim.run import simulate
     from uamtool.sim.scenario import load_scenario
 
@@ -142,10 +169,10 @@ def _simulate(job: Job, run_dir: Path) -> None:
     stack = str(p["stack"])
     if stack not in sc.stacks:
         raise ConfigError(f"stack {stack!r}: scenario {sc.name!r} defines stacks {', '.join(sc.stacks)}")
-    simulate(sc, [stack], run_dir, vision=p["vision"], seed=int(p["seed"]), record=bool(p.get("record", True)))
+    simulate(sc, [stack], work, vision=p["vision"], seed=int(p["seed"]), record=bool(p.get("record", True)))
 
 
-def _calib_check(job: Job, run_dir: Path) -> None:
+def _calib_check(job: Job, work: OutputFolder) -> None:
     """What ``uamtool calib check`` does for one log (the same helpers), kept as a run directory."""
     from uamtool.replay.calibration import calibrate_extrinsics, calibrate_intrinsics, parse_target
     from uamtool.io.rundir.writer import RunWriter
@@ -166,7 +193,7 @@ def _calib_check(job: Job, run_dir: Path) -> None:
     mode = "extrinsics" if "T_body_cam" in text else "intrinsics"
     topics = Path(p["topics"]) if p.get("topics") else None
     inputs = [log, expected] + [Path(p[k]) for k in ("object", "topics", "camera") if p.get(k)]
-    with RunWriter(run_dir, kind="calib_check", config={**p, "mode": mode}, inputs=inputs) as run:
+    with RunWriter(work.path, kind="calib_check", config={**p, "mode": mode}, inputs=inputs, name=work.name) as run:
         if mode == "extrinsics":
             T_expected = extrinsics_from_yaml(text, str(expected))
             target = parse_target(p.get("pattern"), p.get("object"))

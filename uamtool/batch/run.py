@@ -9,6 +9,8 @@
       summary.parquet    one row per job (uamtool.batch.summary), also as summary.csv, summary.md
       jobs/<id>/         each job's run directory (DESIGN.md) + job.json + summary.json
 
+The batch name must be a plain name (no separator, no ``..``); a second batch writing the same
+folder is refused (a lock), and so is a folder that holds another kind of run or foreign files.
 Jobs already complete in ``out`` (same spec) are skipped unless ``force``; the rest run on a
 local process pool (``workers``) or on the Dask cluster at ``scheduler``. Ctrl-C stops the
 batch: the summary and manifest are still written (the jobs that did not finish are
@@ -17,6 +19,7 @@ batch: the summary and manifest are still written (the jobs that did not finish 
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -27,6 +30,9 @@ from uamtool.batch.executors import default_workers, run_dask, run_local
 from uamtool.batch.job import job_dir, read_result
 from uamtool.batch.spec import BatchSpec, Job
 from uamtool.batch.summary import failure_row, table, write_table
+from uamtool.errors import InputError
+from uamtool.io.files import write_json
+from uamtool.io.rundir.transaction import FolderLock, plain_name
 
 __all__ = ["BatchResult", "run_batch"]
 
@@ -63,9 +69,29 @@ def run_batch(spec: BatchSpec, out: str | Path, *, workers: int | None = None, s
 
     ``scheduler_timeout`` (s) bounds the wait for the Dask scheduler to answer.
     """
-    from uamtool.io.files import write_json
-
+    plain_name(spec.name, f"{spec.source}: batch name")
     out = Path(out).resolve()
+    with FolderLock(out):  # one batch at a time writes a batch folder
+        held = _manifest_kind(out)
+        if held not in (None, "batch"):
+            raise InputError(f"{out} holds a {held} run, not a batch folder; choose another --out")
+        if out.exists() and held is None and any(p.name != "jobs" for p in out.iterdir()) and \
+                not (out / "batch.json").exists():
+            raise InputError(f"{out} holds files that are not a uamtool batch; choose another --out")
+        return _run_batch(spec, out, workers=workers, scheduler=scheduler, force=force, progress=progress,
+                          scheduler_timeout=scheduler_timeout)
+
+
+def _manifest_kind(out: Path) -> str | None:
+    try:
+        doc = json.loads((out / "manifest.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return str(doc.get("kind")) if isinstance(doc, dict) else "unknown"
+
+
+def _run_batch(spec: BatchSpec, out: Path, *, workers: int | None, scheduler: str | None, force: bool,
+               progress: Progress | None, scheduler_timeout: float) -> BatchResult:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     res = BatchResult(out, spec)

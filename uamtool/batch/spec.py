@@ -63,6 +63,7 @@ from typing import Any
 from uamtool import config
 from uamtool.errors import ConfigError, InputError
 from uamtool.io.logs.topicmap import ASSOCIATION, TIME_SOURCES
+from uamtool.io.rundir.transaction import plain_name
 from uamtool.vision.calibration.check import TOLERANCE_TABLE
 
 __all__ = ["KINDS", "BatchSpec", "Job", "jobs_from_logs", "load_batch", "parse_batch", "parse_range"]
@@ -404,6 +405,8 @@ def parse_batch(doc: dict[str, Any], base: Path, source: str = "<batch>", name: 
     for kind in KINDS:
         blocks = v[kind] if isinstance(v[kind], list) else [v[kind]]
         for i, block in enumerate(blocks):
+            if block.get("name") is not None:  # a job name becomes a folder name under <out>/jobs/
+                plain_name(str(block["name"]), f"{source}: {kind}[{i}].name")
             jobs += _BLOCKS[kind](block, base, f"{kind}[{i}]", ctx)
     if not jobs:
         raise ConfigError(f"{source}: no jobs; add [[replay]], [[simulate]] or [[calib_check]] blocks")
@@ -415,7 +418,9 @@ def parse_batch(doc: dict[str, Any], base: Path, source: str = "<batch>", name: 
         raise ConfigError(f"{source}: several jobs would be named {', '.join(dups[:5])}; give the blocks different "
                           "'name's")
     jobs = [Job(j.id, j.kind, j.params, j.swept, i) for i, j in enumerate(jobs)]
-    return BatchSpec(str(name or v.get("name") or Path(source).stem), jobs, source)
+    batch_name = str(name or v.get("name") or Path(source).stem)
+    plain_name(batch_name, f"{source}: name")  # the default output folder is runs/<name>
+    return BatchSpec(batch_name, jobs, source)
 
 
 def load_batch(path: str | Path) -> BatchSpec:

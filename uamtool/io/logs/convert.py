@@ -23,7 +23,8 @@ __all__ = ["convert_log"]
 FORMATS = ("ros1", "sqlite3", "mcap")
 
 
-def convert_log(src: str | Path, dst: str | Path, fmt: str, *, compression: str = "none") -> Path:
+def convert_log(src: str | Path, dst: str | Path, fmt: str, *, compression: str = "none",
+                chunk_bytes: int | None = None) -> Path:
     """Write every message of the ROS 2 log ``src`` to ``dst`` in format ``fmt``.
 
     Args:
@@ -31,6 +32,7 @@ def convert_log(src: str | Path, dst: str | Path, fmt: str, *, compression: str 
         dst: The ``.bag`` file (``fmt="ros1"``) or the bag folder to create (``"sqlite3"``, ``"mcap"``).
         fmt: ``"ros1"``, ``"sqlite3"`` or ``"mcap"``.
         compression: ROS 1 chunk compression ``"none"``, ``"bz2"`` or ``"lz4"``.
+        chunk_bytes: ROS 1 chunk size threshold (default: rosbags' 1 MiB).
 
     Returns:
         ``dst``.
@@ -55,6 +57,8 @@ def convert_log(src: str | Path, dst: str | Path, fmt: str, *, compression: str 
                 with atomic_path(dst) as tmp:
                     tmp.unlink()
                     w1 = Writer1(tmp)
+                    if chunk_bytes is not None:
+                        w1.chunk_threshold = int(chunk_bytes)
                     if compression != "none":
                         w1.set_compression(getattr(Writer1.CompressionFormat, compression.upper()))
                     with w1:

@@ -27,7 +27,7 @@ import numpy as np
 
 from uamtool.errors import LogError
 from uamtool.io.logs import messages as M
-from uamtool.io.logs.reader import Damage, exception_text, open_reader
+from uamtool.io.logs.reader import Damage, open_reader
 from uamtool.io.logs.topicmap import Proposal, propose_topic_map
 
 __all__ = ["LogInfo", "TopicStats", "log_info"]
@@ -192,10 +192,10 @@ def log_info(path: str | Path, *, gap_factor: float = 3.0, max_skew: float = 1.0
             elif topic in tf:
                 try:
                     msg = reader.deserialize(raw, conn.msgtype)
-                except Exception as exc:  # noqa: BLE001 - rosbags raises several types for a damaged message
+                except Exception:  # noqa: BLE001 - rosbags raises several types for a damaged message
                     logs[topic].pop()
                     reader.mark_damaged("corrupt", t, count_so_far(logs), topic=topic,
-                                        detail=f"a {conn.msgtype} message does not decode ({exception_text(exc)[:80]})")
+                                        detail=f"a {conn.msgtype} message does not decode")
                     break
                 d = tf[topic]
                 for tr in msg.transforms:

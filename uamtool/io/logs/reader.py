@@ -109,8 +109,8 @@ class LogReader:
                 conn, log_ns, raw = next(it)
             except StopIteration:
                 return
-            except Exception as exc:  # noqa: BLE001 - rosbags raises several types for a damaged chunk
-                self.mark_damaged("corrupt", last, n, detail=exception_text(exc)[:120])
+            except Exception:  # noqa: BLE001 - rosbags raises several types for a damaged chunk
+                self.mark_damaged("corrupt", last, n, detail="a chunk after it cannot be read or decompressed")
                 return
             n += 1
             last = log_ns
@@ -129,21 +129,24 @@ class LogReader:
             self.backend.close()
 
 
-def _salvage(p: Path) -> SalvageReader | None:
-    """A :class:`SalvageReader` on a damaged ``.mcap``/``.bag`` (or the one MCAP of a ROS 2 bag folder)."""
+def _salvage(p: Path) -> tuple[SalvageReader | None, str | None]:
+    """A :class:`SalvageReader` on a damaged ``.mcap``/``.bag`` (or the one MCAP of a ROS 2 bag folder), or
+    None with why it cannot be read (None when salvage does not apply)."""
     target = p
     if p.is_dir():
         mcaps = sorted(p.glob("*.mcap"))
         if len(mcaps) != 1:
-            return None
+            return None, None
         target = mcaps[0]
     if target.suffix not in (".mcap", ".bag"):
-        return None
+        return None, None
     try:
         sal = SalvageReader(target)
-    except LogError:
-        return None
-    return sal if sal.message_count > 0 else None
+    except LogError as exc:
+        return None, str(exc).split(": ", 1)[-1]
+    if sal.message_count == 0:
+        return None, (sal.damage.text().split(": ", 1)[-1] if sal.damage is not None else "no messages")
+    return sal, None
 
 
 def open_reader(path: str | Path) -> LogReader:
@@ -167,10 +170,10 @@ def open_reader(path: str | Path) -> LogReader:
         why = exception_text(exc)
         if "Profile is not ros2" in why:
             why += " (an MCAP file with ROS 1 messages: rosbags reads ROS 2 MCAP only; record ROS 1 as .bag)"
-        sal = _salvage(p) if "Profile is not ros2" not in why else None
+        sal, reason = _salvage(p) if "Profile is not ros2" not in why else (None, None)
         if sal is not None:
             return LogReader(p, sal, sal.damage)
-        raise LogError(f"{p}: cannot read log: {why}") from None
+        raise LogError(f"{p}: cannot read log: {reason or why}") from None
     return LogReader(p, reader)
 
 
@@ -230,9 +233,9 @@ def read_messages(reader: LogReader, topics: Collection[str], path: Path, *, sta
     for conn, log_ns, raw in reader.messages(connections=conns, start=start, stop=stop):
         try:
             msg = reader.deserialize(raw, conn.msgtype)
-        except Exception as exc:  # noqa: BLE001 - rosbags raises several types for a damaged message
+        except Exception:  # noqa: BLE001 - rosbags raises several types for a damaged message
             reader.mark_damaged("corrupt", log_ns, n, topic=conn.topic,
-                                detail=f"a {conn.msgtype} message does not decode ({exception_text(exc)[:80]})")
+                                detail=f"a {conn.msgtype} message does not decode")
             return
         n += 1
         yield conn.topic, conn.msgtype, log_ns, msg

@@ -29,9 +29,9 @@ from pathlib import Path
 from typing import IO, Any
 
 import lz4.frame
-from mcap.exceptions import EndOfFile
+from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded, UnsupportedCompressionError
 from mcap.records import Channel, Message, Schema
-from mcap.stream_reader import StreamReader
+from mcap.stream_reader import CRCValidationError, StreamReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from uamtool.errors import LogError
@@ -249,12 +249,10 @@ class SalvageReader:
                 rec = next(records)
             except StopIteration:
                 return
-            except (EndOfFile, EOFError):
-                if f.tell() >= self.size:  # the raw file is read to its end
+            except Exception as exc:  # noqa: BLE001 - the mcap library's errors: EOF, CRC, length, bad opcode...
+                if f.tell() >= self.size:  # the file ends inside this record
                     raise _Truncated(last) from None
-                raise _Corrupt(last, "a record runs past its end") from None
-            except Exception as exc:  # noqa: BLE001 - the mcap library's errors: CRC, length, bad opcode...
-                raise _Corrupt(last, _words(exc)) from None
+                raise _Corrupt(last, _mcap_problem(exc)) from None
             last = buffered.tell()
             if isinstance(rec, Schema):
                 schemas[rec.id] = rec
@@ -297,8 +295,8 @@ class SalvageReader:
                         body = lz4.frame.decompress(data)
                     else:
                         raise _Corrupt(start, f"unknown chunk compression {comp!r}")
-                except (OSError, ValueError, RuntimeError, EOFError) as exc:
-                    raise _Corrupt(start, f"chunk does not decompress ({_words(exc)})") from None
+                except (OSError, ValueError, RuntimeError, EOFError):
+                    raise _Corrupt(start, f"a {comp} chunk does not decompress") from None
                 inner = io.BytesIO(body)
                 msgs: list[tuple[int, int, int, bytes]] = []
                 while inner.tell() < len(body):
@@ -346,9 +344,17 @@ class SalvageReader:
         return at, cid, sec * 1_000_000_000 + nsec, data
 
 
-def _words(exc: BaseException) -> str:
-    msg = " ".join(str(a) for a in exc.args) if exc.args else ""
-    return (msg or type(exc).__name__).replace("\n", " ")[:120]
+def _mcap_problem(exc: BaseException) -> str:
+    """What an mcap library error means, in uamtool's words."""
+    if isinstance(exc, CRCValidationError):
+        return "a chunk fails its CRC check"
+    if isinstance(exc, RecordLengthLimitExceeded):
+        return "a record length runs past the end of the file"
+    if isinstance(exc, (EndOfFile, EOFError)):
+        return "a record runs past its end"
+    if isinstance(exc, UnsupportedCompressionError):
+        return "a chunk has an unknown compression"
+    return "an unreadable record"
 
 
 def _read(f: IO[bytes], n: int, size: int, at: int) -> bytes:
