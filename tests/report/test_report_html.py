@@ -17,9 +17,9 @@ from uamtool.report.html import build_report
 
 from .chromium import ARTIFACTS, Chromium, find_chromium
 
+#: The factory's object is static: no trajectory coloured by error (issue 16).
 STACK_ALL_FIGURES = {"section6_task_errors", "object_pose_error", "pose_error_over_time",
-                     "trajectory_colored_by_error", "pose_error_distributions", "stage_latency",
-                     "sampling_regularity"}
+                     "pose_error_distributions", "stage_latency", "sampling_regularity"}
 
 
 RERUN = Path(sys.executable).with_name("rerun")

@@ -137,7 +137,7 @@ def draw_curves(ax: Any, curves: Sequence[tuple[str, Any, Any, RunStyle]], lw: f
 
     A curve that coincides with an earlier one (:func:`_same`: identical, or within :data:`OVERLAP` of
     the range) is drawn above it with the next line style of its group and markers at staggered places,
-    so every colour stays visible; the axes get a note "identical: a = b" (or "overlap within 1 % of
+    each narrower than the one below it, so every colour stays visible; the axes get a note "identical: a = b" (or "overlap within 1 % of
     the range: a ≈ b"). Earlier curves are drawn above later distinct ones (stack 1 on top).
 
     Returns:
@@ -166,7 +166,8 @@ def draw_curves(ax: Any, curves: Sequence[tuple[str, Any, Any, RunStyle]], lw: f
                 kw = {"marker": _MARKERS[(pos - 1) % len(_MARKERS)], "ms": 4.5, "markevery": (
                     (pos * step) // len(g), step), "markerfacecolor": "none" if pos % 2 else st.color}
             ls = st.ls if pos == 0 else _STYLES[pos % len(_STYLES)]
-            ax.plot(t, y, color=st.color, ls=ls, lw=lw, zorder=3 + (n - i) if pos == 0 else 3 + n + pos,
+            width = lw * (1.0 + 0.6 * (len(g) - 1 - pos))  # the first of a group widest, below: a visible rim
+            ax.plot(t, y, color=st.color, ls=ls, lw=width, zorder=3 + (n - i) if pos == 0 else 3 + n + pos,
                     label=label if legend else None, **kw)
     notes = [("identical: " + " = ".join(curves[i][0] for i in g)) if ex else
              (f"overlap within {100 * OVERLAP:g} % of the range: " + " \u2248 ".join(curves[i][0] for i in g))
@@ -365,7 +366,7 @@ def plot_error_over_time(series: Sequence[tuple[str, Any, Any, Mapping[str, floa
     ax.set_xlabel("t [s]")
     ax.set_ylabel(ylabel)
     ax.grid(True, alpha=0.3)
-    ax.set_title(_title("Pose error over time (dashed: rmse, dotted: median)", title), fontsize=10)
+    fig.suptitle(_title("Pose error over time (dashed: rmse, dotted: median)", title), fontsize=10)
     if series:
         ax.legend(fontsize=8)
     fig.tight_layout()
@@ -436,9 +437,7 @@ def plot_error_distributions(errors: Mapping[str, Any], stem: str | Path, ylabel
         for ax in (a, b):
             for tick, c in zip(ax.get_xticklabels(), colors):
                 tick.set_color(c)
-    a.set_ylabel(ylabel)
-    a.set_xlabel("run")
-    b.set_xlabel("run")
+    a.set_ylabel(ylabel)  # the x axes are categorical: one tick per run, named and coloured as the run
     a.set_title("box")
     b.set_title("violin")
     for ax in (a, b):
