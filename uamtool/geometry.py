@@ -17,6 +17,7 @@ Array = NDArray[np.float64]
 
 __all__ = [
     "angular_rate_map",
+    "fill_rpy_matrix",
     "invert",
     "make_transform",
     "matrix_to_quat",
@@ -27,6 +28,7 @@ __all__ = [
     "roty",
     "rotz",
     "rpy_to_matrix",
+    "shepperd",
     "skew",
     "xyzw_to_wxyz",
     "wxyz_to_xyzw",
@@ -54,16 +56,22 @@ def rotz(a: float) -> Array:
 def rpy_to_matrix(rpy: ArrayLike) -> Array:
     """``R = Rz(psi) Ry(theta) Rx(phi)`` for ``rpy = (phi, theta, psi)`` (docs/math.md S.1.2)."""
     phi, theta, psi = np.asarray(rpy, dtype=float).reshape(3).tolist()
+    R = np.empty((3, 3))
+    fill_rpy_matrix(phi, theta, psi, R)
+    return R
+
+
+def fill_rpy_matrix(phi: float, theta: float, psi: float, R: Array) -> None:
+    """Write :func:`rpy_to_matrix` of ``(phi, theta, psi)`` into ``R`` (3, 3).
+
+    Plain floats and an array in, so that compiled code (numba) calls the same source.
+    """
     cf, sf = math.cos(phi), math.sin(phi)
     ct, st = math.cos(theta), math.sin(theta)
     cp, sp = math.cos(psi), math.sin(psi)
-    return np.array(
-        [
-            [cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf],
-            [sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf],
-            [-st, ct * sf, ct * cf],
-        ]
-    )
+    R[0, 0], R[0, 1], R[0, 2] = cp * ct, cp * st * sf - sp * cf, cp * st * cf + sp * sf
+    R[1, 0], R[1, 1], R[1, 2] = sp * ct, sp * st * sf + cp * cf, sp * st * cf - cp * sf
+    R[2, 0], R[2, 1], R[2, 2] = -st, ct * sf, ct * cf
 
 
 def matrix_to_rpy(R: ArrayLike) -> Array:
@@ -104,10 +112,18 @@ def quat_to_matrix(q_wxyz: ArrayLike) -> Array:
 def matrix_to_quat(R: ArrayLike) -> Array:
     """Unit scalar-first quaternion of a rotation matrix, with ``w >= 0`` (Shepperd's method).
 
-    The one implementation of the conversion in uamtool: Shepperd's branch on the largest of
-    ``(trace, R_00, R_11, R_22)`` keeps the divisor away from zero.
+    The one implementation of the conversion in uamtool is :func:`shepperd`.
     """
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).reshape(3, 3).tolist()
+    return np.array(shepperd(*np.asarray(R, dtype=float).reshape(9).tolist()))
+
+
+def shepperd(r00: float, r01: float, r02: float, r10: float, r11: float, r12: float, r20: float, r21: float,
+             r22: float) -> tuple[float, float, float, float]:
+    """``(w, x, y, z)`` of the rotation matrix with entries ``r_ij``, ``w >= 0`` (Shepperd's method).
+
+    The branch on the largest of ``(trace, R_00, R_11, R_22)`` keeps the divisor away from zero.
+    Plain floats in and out, so that compiled code (numba) calls the same source.
+    """
     tr = r00 + r11 + r22
     if tr > 0.0:
         s = 2.0 * math.sqrt(tr + 1.0)
@@ -124,7 +140,7 @@ def matrix_to_quat(R: ArrayLike) -> Array:
     norm = math.sqrt(w * w + x * x + y * y + z * z)
     if w < 0.0:
         norm = -norm
-    return np.array([w / norm, x / norm, y / norm, z / norm])
+    return w / norm, x / norm, y / norm, z / norm
 
 
 def wxyz_to_xyzw(q: ArrayLike) -> Array:

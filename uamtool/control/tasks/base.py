@@ -23,10 +23,13 @@ from typing import NamedTuple, Protocol
 import numba
 import numpy as np
 
-from uamtool.geometry import Array, rpy_to_matrix
+from uamtool.geometry import Array, fill_rpy_matrix, shepperd
 from uamtool.model import ArmKinematics, UamModel, UamState
 
-__all__ = ["Task", "TaskFrame", "TaskValue", "task_frame"]
+__all__ = ["Task", "TaskFrame", "TaskValue", "quaternion_of", "task_frame"]
+
+#: :func:`uamtool.geometry.shepperd` compiled (numba): ``(w, x, y, z)`` of the nine entries of a rotation.
+quaternion_of = numba.njit(cache=True)(shepperd)
 
 
 class TaskValue(NamedTuple):
@@ -102,6 +105,8 @@ class TaskFrame(NamedTuple):
         J_cog: (3, n + 2) ``r_g_dot``, the arm CoG relative to O_b (no o_b_dot columns).
         J_qO: (3, nu) ``R_b J_O^b`` (eq. 20), a view of ``J_ee``.
         jacobians: (15, n + 2) ``[J_ee; J_cam; J_cog]`` (the others are views of it).
+        points: (3, 11) ``[r_e | t_cam | r_g | R_world_ee | R_world_cam | p_ee | p_cam]`` (the vectors
+            and rotations above are views of it); with ``jacobians``, what the compiled task rows read.
     """
 
     n: int
@@ -119,6 +124,7 @@ class TaskFrame(NamedTuple):
     J_cog: Array
     J_qO: Array
     jacobians: Array
+    points: Array
 
 
 class _Constants:
@@ -163,29 +169,34 @@ def task_frame(model: UamModel, state: UamState) -> TaskFrame:
     values.
     """
     const = _constants(model)
-    key = state.position.tobytes() + state.rpy.tobytes() + state.q.tobytes()
+    position, rpy, q = state.position, state.rpy, state.q
+    key = position.tobytes() + rpy.tobytes() + q.tobytes()
     if const.key == key and const.frame is not None:
         return const.frame
-    arm = model.arm(state.q)
-    R = rpy_to_matrix(state.rpy)
-    G, V = const.template.copy(), np.empty((3, 11))
-    _compose(R, state.position, arm.J_body_ee, arm.J_body_cog, arm.T_body_ee, arm.p_body_cog, const.mount, G, V)
+    arm = model.arm(q)
+    R, G, V = np.empty((3, 3)), const.template.copy(), np.empty((3, 11))
+    _compose(rpy, position, arm.J_body_ee, arm.J_body_cog, arm.T_body_ee, arm.p_body_cog, const.mount, R, G, V)
     n = G.shape[1] - 2
     frame = TaskFrame(n, R, arm, V[:, 9], V[:, 0], V[:, 3:6], V[:, 1], V[:, 10], V[:, 6:9], V[:, 2], G[0:6], G[6:12],
-                      G[12:15], G[3:6, 4:n], G)
+                      G[12:15], G[3:6, 4:n], G, V)
     const.key, const.frame = key, frame
     return frame
 
 
-@numba.njit(cache=True)
-def _compose(R: Array, o_b: Array, J_ee: Array, J_cog: Array, T_ee: Array, p_cog: Array, mount: Array, G: Array,
-             V: Array) -> None:
-    """Fill ``G`` (15, n + 2), the world-frame Jacobians of :class:`TaskFrame` (it holds the identity
-    blocks already), and ``V = [R_b [o_e^b | t_bc | p_g^b | R_e^b | R_bc] | o_e | o_c]`` (3, 11).
+_rpy_matrix = numba.njit(cache=True)(fill_rpy_matrix)  # geometry's source, compiled
 
-    ``R`` is ``R_b``; the arm quantities are Pinocchio's, in B (``J_ee = [J_P^b; J_O^b]``). The
-    outputs are arguments because returning new arrays from compiled code costs more than the work.
+
+@numba.njit(cache=True)
+def _compose(rpy: Array, o_b: Array, J_ee: Array, J_cog: Array, T_ee: Array, p_cog: Array, mount: Array, R: Array,
+             G: Array, V: Array) -> None:
+    """Fill ``R = R_b`` from ``rpy``, ``G`` (15, n + 2), the world-frame Jacobians of :class:`TaskFrame`
+    (it holds the identity blocks already), and ``V = [R_b [o_e^b | t_bc | p_g^b | R_e^b | R_bc] | o_e | o_c]``
+    (3, 11).
+
+    The arm quantities are Pinocchio's, in B (``J_ee = [J_P^b; J_O^b]``). The outputs are arguments
+    because returning new arrays from compiled code costs more than the work.
     """
+    _rpy_matrix(rpy[0], rpy[1], rpy[2], R)
     nu = J_ee.shape[1]
     n = 4 + nu
     body = np.empty((3, 9))

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from uamtool.control.tasks.base import TaskValue, task_frame
+from uamtool.geometry import Array
 from uamtool.model import UamModel, UamState
 
-__all__ = ["CenterOfGravity"]
+__all__ = ["CenterOfGravity", "cog_rows"]
 
 
 class CenterOfGravity:
@@ -34,11 +36,23 @@ class CenterOfGravity:
     def evaluate(self, model: UamModel, state: UamState) -> TaskValue:
         """Evaluate the task; ``error`` is ``e_g`` (3,) in m (z component 0)."""
         frame = task_frame(model, state)
-        rx, ry, _ = frame.r_g.tolist()
-        e = np.array([-rx, -ry, 0.0])
-        # sigma_dot = 2 e_g^T e_g_dot = -2 e_g^T r_g_dot (e_g has no z component): the gradient
-        # times [r_g_dot] of the frame; its omega_z entry 2 (r_x r_y - r_y r_x) is identically 0
-        rows = np.array([2.0 * rx, 2.0 * ry, 0.0]).dot(frame.J_cog)
-        sigma = rx * rx + ry * ry
         n = frame.n
-        return TaskValue(self.name, sigma, np.array([sigma]), rows[None, :n], rows[None, n:], e, np.zeros(1))
+        rows, e = np.empty((1, n + 2)), np.empty(3)
+        sigma = cog_rows(frame.jacobians, frame.points, rows, 0, e)
+        return TaskValue(self.name, sigma, np.array([sigma]), rows[:, :n], rows[:, n:], e, np.zeros(1))
+
+
+@numba.njit(cache=True)
+def cog_rows(G: Array, V: Array, out: Array, i: int, e: Array) -> float:
+    """The CoG task: ``e_g = -P_h r_g`` into ``e`` (3,), its row ``[J_g, Jbar_g]`` into ``out[i]`` and
+    ``sigma_g = e_g^T e_g`` (``G``, ``V``: :attr:`TaskFrame.jacobians`, :attr:`TaskFrame.points`).
+
+    ``sigma_dot = 2 e_g^T e_g_dot = -2 e_g^T r_g_dot`` (e_g has no z component): the gradient times
+    the arm-CoG rows of ``G``; its omega_z entry ``2 (r_x r_y - r_y r_x)`` is identically 0.
+    """
+    rx, ry = V[0, 2], V[1, 2]
+    e[0], e[1], e[2] = -rx, -ry, 0.0
+    gx, gy = 2.0 * rx, 2.0 * ry
+    for j in range(G.shape[1]):
+        out[i, j] = gx * G[12, j] + gy * G[13, j]
+    return rx * rx + ry * ry

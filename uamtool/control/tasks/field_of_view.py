@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
 from uamtool.control.tasks.base import TaskValue, task_frame
 from uamtool.errors import InputError
+from uamtool.geometry import Array
 from uamtool.model import UamModel, UamState
 
-__all__ = ["MIN_DEPTH", "FieldOfView"]
+__all__ = ["MIN_DEPTH", "FieldOfView", "fov_rows"]
 
 #: Depth (m) below which a point is treated as at this depth in the interaction matrix, so
 #: that a point at or behind the image plane never produces inf/NaN.
@@ -64,22 +66,45 @@ class FieldOfView:
         if (p_cam_centroid is None) == (p_world_centroid is None):
             raise InputError("FieldOfView.evaluate needs exactly one of p_cam_centroid or p_world_centroid")
         frame = task_frame(model, state)
-        R_c = frame.R_world_cam
-        if p_cam_centroid is None:
-            p = np.asarray(p_world_centroid, dtype=float) - frame.p_cam
-            px, py, pz = p.dot(R_c).tolist()  # R_c^T (p - o_c)
-        else:
-            px, py, pz = np.asarray(p_cam_centroid, dtype=float).reshape(3).tolist()
-        iz = 1.0 / max(pz, MIN_DEPTH)
-        X, Y = px * iz, py * iz
-        ex, ey = self._dx - X, self._dy - Y
-        # sigma_dot = -2 e_c^T (L_p v_c + L_o omega_c) with the camera's twist in its own frame:
-        # the gradient [-2 e_c^T L_p R_c^T, -2 e_c^T L_o R_c^T] times [o_c_dot; omega_c] of the frame
-        h = np.array([[2.0 * ex * iz, 2.0 * ey * iz, -2.0 * iz * (ex * X + ey * Y)],
-                      [-2.0 * (ex * X * Y + ey * (1.0 + Y * Y)), 2.0 * (ex * (1.0 + X * X) + ey * X * Y),
-                       -2.0 * (ex * Y - ey * X)]])
-        rows = h.dot(R_c.T).reshape(6).dot(frame.J_cam)
-        sigma = ex * ex + ey * ey
+        in_camera = p_cam_centroid is not None
+        point = np.asarray(p_cam_centroid if in_camera else p_world_centroid, dtype=float).reshape(3)
         n = frame.n
-        return TaskValue(self.name, sigma, np.array([sigma]), rows[None, :n], rows[None, n:], np.array([ex, ey]),
-                         np.zeros(1))
+        rows, e = np.empty((1, n + 2)), np.empty(2)
+        sigma = fov_rows(frame.jacobians, frame.points, point, in_camera, self._dx, self._dy, rows, 0, e)
+        return TaskValue(self.name, sigma, np.array([sigma]), rows[:, :n], rows[:, n:], e, np.zeros(1))
+
+
+@numba.njit(cache=True)
+def fov_rows(G: Array, V: Array, point: Array, in_camera: bool, dx: float, dy: float, out: Array, i: int,
+             e: Array) -> float:
+    """The FoV task: ``e_c = s_c* - s_c`` into ``e`` (2,), its row ``[J_c, Jbar_c]`` into ``out[i]`` and
+    ``sigma_c = e_c^T e_c``.
+
+    ``point`` is ``p^c`` in the optical frame if ``in_camera``, else the point in the world;
+    ``G``, ``V`` are :attr:`TaskFrame.jacobians` and :attr:`TaskFrame.points`; ``(dx, dy)`` is ``s_c*``.
+    """
+    if in_camera:
+        px, py, pz = point[0], point[1], point[2]
+    else:  # R_c^T (p - o_c), R_c = V[:, 6:9], o_c = V[:, 10]
+        d0, d1, d2 = point[0] - V[0, 10], point[1] - V[1, 10], point[2] - V[2, 10]
+        px = d0 * V[0, 6] + d1 * V[1, 6] + d2 * V[2, 6]
+        py = d0 * V[0, 7] + d1 * V[1, 7] + d2 * V[2, 7]
+        pz = d0 * V[0, 8] + d1 * V[1, 8] + d2 * V[2, 8]
+    iz = 1.0 / max(pz, MIN_DEPTH)
+    X, Y = px * iz, py * iz
+    ex, ey = dx - X, dy - Y
+    e[0], e[1] = ex, ey
+    # sigma_dot = -2 e_c^T (L_p v_c + L_o omega_c) with the camera's twist in its own frame:
+    # the gradient h = [-2 e_c^T L_p, -2 e_c^T L_o] rotated by R_c^T, times [o_c_dot; omega_c] of G
+    h = (2.0 * ex * iz, 2.0 * ey * iz, -2.0 * iz * (ex * X + ey * Y),
+         -2.0 * (ex * X * Y + ey * (1.0 + Y * Y)), 2.0 * (ex * (1.0 + X * X) + ey * X * Y), -2.0 * (ex * Y - ey * X))
+    g = np.empty(6)
+    for a in range(3):
+        g[a] = h[0] * V[a, 6] + h[1] * V[a, 7] + h[2] * V[a, 8]
+        g[3 + a] = h[3] * V[a, 6] + h[4] * V[a, 7] + h[5] * V[a, 8]
+    for j in range(G.shape[1]):
+        acc = 0.0
+        for a in range(6):
+            acc += g[a] * G[6 + a, j]
+        out[i, j] = acc
+    return ex * ex + ey * ey

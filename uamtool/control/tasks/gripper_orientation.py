@@ -5,14 +5,16 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
-from uamtool.control.tasks.base import TaskValue, task_frame
+from uamtool.control.tasks.base import TaskFrame, TaskValue, quaternion_of, task_frame
 from uamtool.geometry import Array, matrix_to_quat
 from uamtool.model import UamModel, UamState
 
-__all__ = ["GripperOrientation", "OrientationError", "orientation_error"]
+__all__ = ["GripperOrientation", "OrientationError", "gripper_rotation", "orientation_error", "orientation_rows",
+           "quaternion_error"]
 
 
 class OrientationError(NamedTuple):
@@ -45,14 +47,45 @@ def orientation_error(model: UamModel, state: UamState, q_target: Array,
         T_world_ee: optional measured gripper pose; otherwise ``R_e = R_b R_e^b(q)``.
     """
     frame = task_frame(model, state)
-    R_e = frame.R_world_ee if T_world_ee is None else np.asarray(T_world_ee, dtype=float)[0:3, 0:3]
-    we, xe, ye, ze = matrix_to_quat(R_e).tolist()
-    wd, xd, yd, zd = np.asarray(q_target, dtype=float).tolist()
-    # e_o = eta_e eps* - eta* eps_e - eps* x eps_e
-    e_o = np.array([we * xd - wd * xe - (yd * ze - zd * ye),
-                    we * yd - wd * ye - (zd * xe - xd * ze),
-                    we * zd - wd * ze - (xd * ye - yd * xe)])
-    return OrientationError(e_o, we * wd + xe * xd + ye * yd + ze * zd, frame.J_qO)
+    x, y, z, delta_eta = quaternion_error(gripper_rotation(frame, T_world_ee), np.asarray(q_target, dtype=float))
+    return OrientationError(np.array([x, y, z]), delta_eta, frame.J_qO)
+
+
+def gripper_rotation(frame: TaskFrame, T_world_ee: ArrayLike | None) -> Array:
+    """``R_e`` (3, 3): the measured one if ``T_world_ee`` is given, else the kinematic one of ``frame``."""
+    if T_world_ee is None:
+        return frame.R_world_ee
+    return np.asarray(T_world_ee, dtype=float)[0:3, 0:3]
+
+
+@numba.njit(cache=True)
+def quaternion_error(R_e: Array, q_target: Array) -> tuple[float, float, float, float]:
+    """Eq. (22): ``(e_o, delta_eta)`` of the rotation ``R_e`` against the unit quaternion ``q_target``
+    (w, x, y, z), as four floats: ``e_o = eta_e eps* - eta* eps_e - eps* x eps_e``,
+    ``delta_eta = eta_e eta* + eps_e . eps*``."""
+    we, xe, ye, ze = quaternion_of(R_e[0, 0], R_e[0, 1], R_e[0, 2], R_e[1, 0], R_e[1, 1], R_e[1, 2], R_e[2, 0],
+                                   R_e[2, 1], R_e[2, 2])
+    wd, xd, yd, zd = q_target[0], q_target[1], q_target[2], q_target[3]
+    return (we * xd - wd * xe - (yd * ze - zd * ye), we * yd - wd * ye - (zd * xe - xd * ze),
+            we * zd - wd * ze - (xd * ye - yd * xe), we * wd + xe * xd + ye * yd + ze * zd)
+
+
+@numba.njit(cache=True)
+def orientation_rows(G: Array, R_e: Array, q_target: Array, out: Array, i: int, e: Array) -> float:
+    """The scalar orientation task: its row ``[J_o, Jbar_o]`` into ``out[i]``, ``e_o`` hemisphere-fixed
+    (``delta_eta >= 0``) into ``e`` (3,), and ``sigma_o = e_o^T e_o``.
+
+    ``sigma_dot = -delta_eta e_o^T omega_e``: the gradient times the gripper's angular rows of
+    ``G`` (:attr:`TaskFrame.jacobians`).
+    """
+    x, y, z, delta_eta = quaternion_error(R_e, q_target)
+    d = -delta_eta
+    gx, gy, gz = d * x, d * y, d * z
+    for j in range(G.shape[1]):
+        out[i, j] = gx * G[3, j] + gy * G[4, j] + gz * G[5, j]
+    f = -1.0 if delta_eta < 0.0 else 1.0
+    e[0], e[1], e[2] = f * x, f * y, f * z
+    return x * x + y * y + z * z
 
 
 class GripperOrientation:
@@ -89,12 +122,7 @@ class GripperOrientation:
             The :class:`TaskValue` (mu = 1); ``error`` is ``e_o`` with ``delta_eta >= 0``.
         """
         frame = task_frame(model, state)
-        err = orientation_error(model, state, self.q_target, T_world_ee)
-        # sigma_dot = -delta_eta e_o^T omega_e: the gradient times [omega_e] of the frame
-        x, y, z = err.e_o.tolist()
-        d = -err.delta_eta
-        rows = np.array([d * x, d * y, d * z]).dot(frame.J_ee[3:6])
-        sigma = x * x + y * y + z * z
-        e = -err.e_o if err.delta_eta < 0.0 else err.e_o
         n = frame.n
-        return TaskValue(self.name, sigma, np.array([sigma]), rows[None, :n], rows[None, n:], e, np.zeros(1))
+        rows, e = np.empty((1, n + 2)), np.empty(3)
+        sigma = orientation_rows(frame.jacobians, gripper_rotation(frame, T_world_ee), self.q_target, rows, 0, e)
+        return TaskValue(self.name, sigma, np.array([sigma]), rows[:, :n], rows[:, n:], e, np.zeros(1))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -9,7 +10,7 @@ from uamtool.control.tasks.base import TaskFrame, TaskValue, task_frame
 from uamtool.geometry import Array
 from uamtool.model import UamModel, UamState
 
-__all__ = ["GripperPosition"]
+__all__ = ["GripperPosition", "gripper_position", "position_rows"]
 
 
 class GripperPosition:
@@ -52,18 +53,34 @@ class GripperPosition:
             The :class:`TaskValue` (mu = 1); ``error`` is ``e_p`` (m).
         """
         frame = task_frame(model, state)
-        e = position_error(frame, self.target, T_world_ee)
-        x, y, z = e.tolist()
-        sigma = x * x + y * y + z * z
-        # sigma_dot = -2 e_p^T o_e_dot (+ 2 e_p^T o_e*_dot): the gradient times [o_e_dot] of the frame
-        rows = np.array([-2.0 * x, -2.0 * y, -2.0 * z]).dot(frame.J_ee[0:3])
-        ff = 0.0 if self.target_velocity is None else 2.0 * float(e.dot(self.target_velocity))
         n = frame.n
-        return TaskValue(self.name, sigma, np.array([sigma]), rows[None, :n], rows[None, n:], e, np.array([ff]))
+        rows, e = np.empty((1, n + 2)), np.empty(3)
+        moving = self.target_velocity is not None
+        sigma, ff = position_rows(frame.jacobians, gripper_position(frame, T_world_ee), self.target,
+                                  self.target_velocity if moving else self.target, moving, rows, 0, e)
+        return TaskValue(self.name, sigma, np.array([sigma]), rows[:, :n], rows[:, n:], e, np.array([ff]))
 
 
-def position_error(frame: TaskFrame, target: Array, T_world_ee: ArrayLike | None) -> Array:
-    """``e_p = o_e* - o_e`` (3,) with the measured ``o_e`` if ``T_world_ee`` is given (m)."""
+def gripper_position(frame: TaskFrame, T_world_ee: ArrayLike | None) -> Array:
+    """``o_e`` (3,): the measured one if ``T_world_ee`` is given, else the kinematic one of ``frame`` (m)."""
     if T_world_ee is None:
-        return target - frame.p_ee
-    return target - np.asarray(T_world_ee, dtype=float)[0:3, 3]
+        return frame.p_ee
+    return np.asarray(T_world_ee, dtype=float)[0:3, 3]
+
+
+@numba.njit(cache=True)
+def position_rows(G: Array, o_e: Array, target: Array, velocity: Array, moving: bool, out: Array, i: int,
+                  e: Array) -> tuple[float, float]:
+    """The scalar position task: ``e_p = o_e* - o_e`` into ``e`` (3,), its row ``[J_p, Jbar_p]`` into
+    ``out[i]`` and ``(sigma_p, dsigma_dt)``.
+
+    ``sigma_dot = -2 e_p^T o_e_dot (+ 2 e_p^T o_e*_dot)``: the gradient times the gripper rows of
+    ``G`` (:attr:`TaskFrame.jacobians`); ``velocity`` is ``o_e*_dot``, read only if ``moving``.
+    """
+    ex, ey, ez = target[0] - o_e[0], target[1] - o_e[1], target[2] - o_e[2]
+    e[0], e[1], e[2] = ex, ey, ez
+    gx, gy, gz = -2.0 * ex, -2.0 * ey, -2.0 * ez
+    for j in range(G.shape[1]):
+        out[i, j] = gx * G[0, j] + gy * G[1, j] + gz * G[2, j]
+    ff = 2.0 * (ex * velocity[0] + ey * velocity[1] + ez * velocity[2]) if moving else 0.0
+    return ex * ex + ey * ey + ez * ez, ff

@@ -5,6 +5,7 @@ from __future__ import annotations
 import weakref
 from typing import NamedTuple
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -13,7 +14,7 @@ from uamtool.errors import InputError
 from uamtool.geometry import Array
 from uamtool.model import UamModel, UamState
 
-__all__ = ["JointLimit", "JointLimits", "joint_limit_distances"]
+__all__ = ["JointLimit", "JointLimits", "joint_limit_distances", "joint_limits_rows"]
 
 
 class _Limits(NamedTuple):
@@ -78,15 +79,11 @@ class JointLimits:
     def evaluate(self, model: UamModel, state: UamState) -> TaskValue:
         """Evaluate; ``error`` is ``e_q`` (nu,) in rad (masked joints included)."""
         lim = _limits_of(model)
-        e = lim.mid - state.q
-        w = lim.weights if self.mask is None else lim.weights * self.mask
-        we = w * e
-        n = 4 + e.shape[0]
-        J = np.zeros((1, n))
-        J[0, 4:] = we
-        J *= -2.0  # sigma_dot = -2 e_q^T Lambda_L q_dot
-        sigma = float(e.dot(we))
-        return TaskValue(self.name, sigma, np.array([sigma]), J, np.zeros((1, 2)), e, np.zeros(1))
+        q = state.q
+        n = 4 + q.shape[0]
+        rows, e = np.empty((1, n + 2)), np.empty(q.shape[0])
+        sigma = joint_limits_rows(q, lim.mid, lim.weights if self.mask is None else lim.weights * self.mask, rows, 0, e)
+        return TaskValue(self.name, sigma, np.array([sigma]), rows[:, :n], rows[:, n:], e, np.zeros(1))
 
     @staticmethod
     def extract(joint: int) -> JointLimit:
@@ -116,9 +113,33 @@ class JointLimit:
         if k >= model.dof:
             raise InputError(f"JointLimit: joint index {k} out of range for a {model.dof}-joint arm")
         lim = _limits_of(model)
-        e = float(lim.mid[k] - state.q[k])
-        w = float(lim.weights[k])
-        J = np.zeros((1, model.n_controlled))
-        J[0, 4 + k] = -2.0 * w * e
-        sigma = w * e * e
-        return TaskValue(self.name, sigma, np.array([sigma]), J, np.zeros((1, 2)), np.array([e]), np.zeros(1))
+        n = model.n_controlled
+        rows, e = np.empty((1, n + 2)), np.empty(model.dof)
+        sigma = joint_limits_rows(state.q, lim.mid, lim.weights * _one_hot(model.dof, k), rows, 0, e)
+        return TaskValue(self.name, sigma, np.array([sigma]), rows[:, :n], rows[:, n:], e[k:k + 1], np.zeros(1))
+
+
+def _one_hot(size: int, k: int) -> Array:
+    """(size,) zeros with a one at ``k``."""
+    x = np.zeros(size)
+    x[k] = 1.0
+    return x
+
+
+@numba.njit(cache=True)
+def joint_limits_rows(q: Array, mid: Array, weights: Array, out: Array, i: int, e: Array) -> float:
+    """The joint-limit task with ``diag Lambda_L = weights`` (nu,): ``e_q = q* - q`` into ``e`` (nu,), its
+    row ``[J_l, Jbar_l] = [O_(1x4), -2 e_q^T Lambda_L, O_(1x2)]`` into ``out[i]`` and ``e_q^T Lambda_L e_q``.
+
+    A joint's component (:class:`JointLimit`) is the task with the weights of the other joints zeroed.
+    """
+    nu = q.shape[0]
+    out[i, :] = 0.0
+    sigma = 0.0
+    for k in range(nu):
+        ek = mid[k] - q[k]
+        e[k] = ek
+        we = weights[k] * ek
+        out[i, 4 + k] = -2.0 * we  # sigma_dot = -2 e_q^T Lambda_L q_dot
+        sigma += ek * we
+    return sigma

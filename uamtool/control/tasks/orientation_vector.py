@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
 from uamtool.control.tasks.base import TaskValue, task_frame
-from uamtool.control.tasks.gripper_orientation import orientation_error
-from uamtool.geometry import matrix_to_quat, skew
+from uamtool.control.tasks.gripper_orientation import gripper_rotation, quaternion_error
+from uamtool.geometry import Array, matrix_to_quat
 from uamtool.model import UamModel, UamState
 
-__all__ = ["GripperOrientationVector"]
+__all__ = ["GripperOrientationVector", "orientation_vector_rows"]
 
 
 class GripperOrientationVector:
@@ -33,12 +34,29 @@ class GripperOrientationVector:
 
     def evaluate(self, model: UamModel, state: UamState, T_world_ee: ArrayLike | None = None) -> TaskValue:
         """Evaluate; ``T_world_ee`` is an optional measured gripper pose (Section V-A)."""
-        err = orientation_error(model, state, self.q_target, T_world_ee)
-        e, d = (-err.e_o, -err.delta_eta) if err.delta_eta < 0.0 else (err.e_o, err.delta_eta)
-        M = skew(e)
-        M *= -0.5
-        M[0, 0] = M[1, 1] = M[2, 2] = -0.5 * d
         frame = task_frame(model, state)
-        rows = M.dot(frame.J_ee[3:6])  # e_o_dot = M omega_e
         n = frame.n
-        return TaskValue(self.name, float(e.dot(e)), e.copy(), rows[:, :n], rows[:, n:], e, np.zeros(3))
+        rows, e = np.empty((3, n + 2)), np.empty(3)
+        sigma = orientation_vector_rows(frame.jacobians, gripper_rotation(frame, T_world_ee), self.q_target, rows, 0, e)
+        return TaskValue(self.name, sigma, e.copy(), rows[:, :n], rows[:, n:], e, np.zeros(3))
+
+
+@numba.njit(cache=True)
+def orientation_vector_rows(G: Array, R_e: Array, q_target: Array, out: Array, i: int, e: Array) -> float:
+    """The vector orientation task: ``e_o`` hemisphere-fixed into ``e`` (3,), its rows ``[J, Jbar]``
+    into ``out[i:i + 3]`` and ``e_o^T e_o``.
+
+    ``e_o_dot = M omega_e`` with ``M = -1/2 (delta_eta I_3 + S(e_o))``: M times the gripper's
+    angular rows of ``G`` (:attr:`TaskFrame.jacobians`).
+    """
+    x, y, z, d = quaternion_error(R_e, q_target)
+    if d < 0.0:
+        x, y, z, d = -x, -y, -z, -d
+    e[0], e[1], e[2] = x, y, z
+    h = -0.5 * d
+    M = ((h, 0.5 * z, -0.5 * y), (-0.5 * z, h, 0.5 * x), (0.5 * y, -0.5 * x, h))  # -1/2 (d I + S(e_o))
+    for a in range(3):
+        ma, mb, mc = M[a]
+        for j in range(G.shape[1]):
+            out[i + a, j] = ma * G[3, j] + mb * G[4, j] + mc * G[5, j]
+    return x * x + y * y + z * z

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
 from uamtool.control.tasks.base import TaskValue, task_frame
-from uamtool.control.tasks.gripper_position import position_error
+from uamtool.control.tasks.gripper_position import gripper_position
+from uamtool.geometry import Array
 from uamtool.model import UamModel, UamState
 
-__all__ = ["GripperPositionVector"]
+__all__ = ["GripperPositionVector", "position_vector_rows"]
 
 
 class GripperPositionVector:
@@ -36,8 +38,22 @@ class GripperPositionVector:
     def evaluate(self, model: UamModel, state: UamState, T_world_ee: ArrayLike | None = None) -> TaskValue:
         """Evaluate; ``T_world_ee`` is an optional measured gripper pose (see GripperPosition)."""
         frame = task_frame(model, state)
-        e = position_error(frame, self.target, T_world_ee)
-        rows = -frame.J_ee[0:3]  # e_p_dot = -o_e_dot + o_e*_dot
-        ff = np.zeros(3) if self.target_velocity is None else self.target_velocity.copy()
         n = frame.n
-        return TaskValue(self.name, float(e.dot(e)), e.copy(), rows[:, :n], rows[:, n:], e, ff)
+        rows, e = np.empty((3, n + 2)), np.empty(3)
+        sigma = position_vector_rows(frame.jacobians, gripper_position(frame, T_world_ee), self.target, rows, 0, e)
+        ff = np.zeros(3) if self.target_velocity is None else self.target_velocity.copy()
+        return TaskValue(self.name, sigma, e.copy(), rows[:, :n], rows[:, n:], e, ff)
+
+
+@numba.njit(cache=True)
+def position_vector_rows(G: Array, o_e: Array, target: Array, out: Array, i: int, e: Array) -> float:
+    """The vector position task: ``e_p = o_e* - o_e`` into ``e`` (3,), its rows ``[J, Jbar]`` into
+    ``out[i:i + 3]`` and ``e_p^T e_p``.
+
+    ``e_p_dot = -o_e_dot + o_e*_dot``: minus the gripper rows of ``G`` (:attr:`TaskFrame.jacobians`).
+    """
+    for a in range(3):
+        e[a] = target[a] - o_e[a]
+        for j in range(G.shape[1]):
+            out[i + a, j] = -G[a, j]
+    return e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
