@@ -229,8 +229,9 @@ class Array(Spec):
 
     @property
     def what(self) -> str:  # type: ignore[override]
-        count = f"{self.length} " if self.length is not None else ("non-empty " if self.min_length else "")
-        return f"a {count}list of {_plural(self.item.what)}"
+        if self.length is not None:
+            return f"a list of {self.length} {_plural(self.item.what)}"
+        return f"a {'non-empty ' if self.min_length else ''}list of {_plural(self.item.what)}"
 
     def accepts(self, value: Any) -> bool:
         return isinstance(value, list)
