@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import xml.etree.ElementTree as ET
 
 import cv2
@@ -302,5 +303,127 @@ def test_extrinsics_yaml_round_trip_and_bad_files():
         extrinsics_from_yaml("T_body_cam: [[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]\n", "e.yaml")
     with pytest.raises(InputError, match="e.yaml: no T_body_cam"):
         extrinsics_from_yaml("foo: 1\n", "e.yaml")
-    with pytest.raises(InputError, match="bad --tolerance 'speed=3'"):
+    with pytest.raises(InputError, match="--tolerance: speed: unknown key"):  # named by uamtool.config
         parse_tolerances(["speed=3"])
+
+
+# ------------------------------------------------------------------------------------------ the calib command
+def _calib(*args):
+    from typer.testing import CliRunner
+
+    from uamtool.cli import app
+
+    return CliRunner().invoke(app, ["calib", *map(str, args)])
+
+
+@pytest.fixture(scope="module")
+def board_folder(tmp_path_factory):
+    """Eight rendered views of a 9x6 chessboard as PNG files."""
+    folder = tmp_path_factory.mktemp("views")
+    imgs, _ = board_views(CalibrationPattern.parse("chessboard:9x6:0.025"), 8, seed=11)
+    for k, img in enumerate(imgs):
+        cv2.imwrite(str(folder / f"view-{k:02d}.png"), img)
+    return folder
+
+
+def test_calib_intrinsics_skips_a_corrupt_file_and_a_blank_image_and_gives_the_same_result(board_folder, tmp_path):
+    import json
+    import shutil
+
+    mixed = tmp_path / "mixed"
+    shutil.copytree(board_folder, mixed)
+    (mixed / "view-03b.png").write_bytes(b"\x89PNG\r\n\x1a\n truncated")  # a corrupt file among the views
+    cv2.imwrite(str(mixed / "view-05b.png"), np.full((480, 640), 128, np.uint8))  # a blank image
+    args = ["--pattern", "chessboard:9x6:0.025", "--fix", "k3", "--json"]
+    clean = _calib("intrinsics", board_folder, *args)
+    res = _calib("intrinsics", mixed, *args)
+    assert clean.exit_code == 0 and res.exit_code == 0, res.output
+    a, b = json.loads(clean.stdout), json.loads(res.stdout)
+    assert {s["image"]: s["reason"] for s in b["skipped"]} == {
+        str(mixed / "view-03b.png"): "cannot read the image (not an image file, or a format OpenCV cannot decode)",
+        str(mixed / "view-05b.png"): "no pattern found"}
+    assert a["skipped"] == [] and b["n_used"] == a["n_used"] == 8
+    assert b["camera"] == a["camera"] and b["parameters"] == a["parameters"]  # the same result, to the bit
+    for name in ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2"):
+        assert 0 < b["parameters"][name]["std"] < 1e3, name
+    assert b["parameters"]["k3"] == {"value": 0.0, "std": 0.0}
+    text = _calib("intrinsics", mixed, *args[:-1])
+    assert text.exit_code == 0
+    assert "skipped 2 input(s):" in text.stdout and f"{mixed / 'view-05b.png'}: no pattern found" in text.stdout
+    assert re.search(r"fx += +[\d.]+ \u00b1 [\d.]+ px", text.stdout) and re.search(r"k3 += +0 fixed", text.stdout)
+
+
+def test_calib_intrinsics_strict_makes_a_skipped_image_an_error(board_folder, tmp_path):
+    import shutil
+
+    blank_only = tmp_path / "blank"
+    shutil.copytree(board_folder, blank_only)
+    cv2.imwrite(str(blank_only / "view-05b.png"), np.full((480, 640), 128, np.uint8))
+    res = _calib("intrinsics", blank_only, "--pattern", "chessboard:9x6:0.025", "--strict")
+    assert res.exit_code == 1 and "view-05b.png: no chessboard:9x6:0.025 pattern found (--strict)" in res.stderr
+    corrupt = tmp_path / "corrupt"
+    shutil.copytree(board_folder, corrupt)
+    (corrupt / "view-03b.png").write_bytes(b"not an image")
+    res = _calib("intrinsics", corrupt, "--pattern", "chessboard:9x6:0.025", "--strict")
+    assert res.exit_code == 2 and "view-03b.png: cannot read the image" in res.stderr and res.stdout == ""
+
+
+def test_calib_intrinsics_k3_from_three_views_warns_and_names_the_fix(board_folder):
+    import json
+
+    three = sorted(board_folder.glob("*.png"))[:3]
+    res = _calib("intrinsics", *three, "--pattern", "chessboard:9x6:0.025", "--json")
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    k3 = doc["parameters"]["k3"]
+    assert abs(k3["value"]) < 4 * k3["std"]  # the truth (0) is inside the stated uncertainty
+    assert any(w.startswith("k3 = ") and "use --fix k3" in w for w in doc["warnings"]), doc["warnings"]
+    text = _calib("intrinsics", *three, "--pattern", "chessboard:9x6:0.025")
+    assert re.search(r"^warning: k3 = .* \u00b1 .*: too few or too similar views .*use --fix k3$", text.stdout, re.M)
+    fixed = json.loads(_calib("intrinsics", *three, "--pattern", "chessboard:9x6:0.025", "--fix", "k3",
+                              "--json").stdout)
+    assert not any(w.startswith("k3") for w in fixed["warnings"])
+
+
+def test_calib_intrinsics_model_and_fix_options(board_folder):
+    import json
+
+    base = ["intrinsics", board_folder, "--pattern", "chessboard:9x6:0.025", "--json"]
+    comma = json.loads(_calib(*base, "--fix", "k3,tangential").stdout)
+    repeated = json.loads(_calib(*base, "--fix", "k3", "--fix", "tangential").stdout)
+    assert comma["parameters"] == repeated["parameters"] and comma["fixed"] == ["k3", "tangential"]
+    assert comma["parameters"]["p1"] == comma["parameters"]["p2"] == {"value": 0.0, "std": 0.0}
+    rational = json.loads(_calib(*base, "--model", "rational", "--fix", "k3,k4,k5,k6").stdout)
+    assert rational["model"] == "rational" and len(rational["camera"]["distortion"]) == 8
+    res = _calib(*base, "--model", "fisheye")
+    assert res.exit_code == 1 and res.stdout == ""
+    assert res.stderr.strip().splitlines() == ["uamtool: error: --model fisheye is not supported: the camera model "
+                                               "has no equidistant distortion (calibrate with plumb_bob or rational)"]
+    res = _calib(*base, "--fix", "k9")
+    assert res.exit_code == 1 and "cannot fix 'k9'" in res.stderr
+
+
+def test_hand_eye_reports_the_residual_of_each_pose_pair_and_the_spread_of_each_method():
+    """Exact data with one view's mocap pose moved by 5 mm: the pairs with the largest residual are those
+    of that view, every other pair stays small; each method's distance from the chosen solution is given."""
+    T_wb, T_ct, _ = hand_eye_data(10, 3)
+    bad = 4
+    T_wb[bad] = make_transform(T_wb[bad][:3, :3], T_wb[bad][:3, 3] + [0.005, 0.0, 0.0])
+    res = calibrate_hand_eye(T_wb, T_ct)
+    assert len(res.pairs) == res.n_pairs == res.n_used * (res.n_used - 1) // 2
+    assert {(i, j) for i, j, _, _ in res.pairs} == {(i, j) for i in range(10) for j in range(i + 1, 10)}
+    worst = res.worst_pairs(res.n_used - 1)
+    assert all(bad in (i, j) for i, j, _, _ in worst), worst
+    # each pair's residual from its definition: A X against X B for that pair (independent of ax_xb_residuals)
+    X = res.T_body_cam
+    for i, j, rot, trans in res.pairs:
+        A = invert(T_wb[i]) @ T_wb[j]
+        B = T_ct[i] @ invert(T_ct[j])
+        D = invert(A @ X) @ (X @ B)
+        assert rot == pytest.approx(np.degrees(np.linalg.norm(cv2.Rodrigues(D[:3, :3])[0])), abs=1e-6)
+        assert trans == pytest.approx(1000 * np.linalg.norm((A @ X)[:3, 3] - (X @ B)[:3, 3]), abs=1e-6)
+    assert res.method_spread[res.method] == (0.0, 0.0)
+    assert set(res.method_spread) == set(res.solutions)
+    assert res.spread_mm == max(m for _, m in res.method_spread.values()) > 0
+    doc = res.to_dict()
+    assert len(doc["pairs"]) == res.n_pairs and set(doc["method_spread"]) == set(res.solutions)

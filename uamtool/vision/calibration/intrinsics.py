@@ -3,7 +3,8 @@
 Every view gets its own RMS reprojection error; a view whose error exceeds ``outlier_factor``
 times the median is flagged (and left out of a second solve when ``drop_outliers``). Every estimated
 parameter comes with OpenCV's standard deviation, and a distortion coefficient whose standard
-deviation exceeds its magnitude gets a warning that names the fix (``--fix k3``).
+deviation exceeds its magnitude (for k3..k6: whose value is within :data:`SIGNIFICANT_SIGMA`
+standard deviations of 0) gets a warning that names the fix (``--fix k3``).
 
 Distortion models: ``plumb_bob`` (k1, k2, p1, p2, k3: OpenCV's default, ROS's ``plumb_bob``) and
 ``rational`` (k1..k6 with p1, p2: ``CALIB_RATIONAL_MODEL``, ROS's ``rational_polynomial``). The
@@ -34,6 +35,9 @@ __all__ = ["DISTORTION_MODELS", "FIXABLE", "IntrinsicsResult", "ViewResult", "ca
            "calibrate_flags", "calibrate_intrinsics", "view_reprojection"]
 
 MIN_VIEWS = 3
+#: A higher-order coefficient (k3..k6) within this many standard deviations of 0 is not determined by the
+#: views: OpenCV's standard deviation, estimated from the same few views, is itself optimistic.
+SIGNIFICANT_SIGMA = 4.0
 
 #: Distortion model name -> (``cv2.CALIB_*`` flag, coefficient names in OpenCV's order).
 DISTORTION_MODELS: dict[str, tuple[int, tuple[str, ...]]] = {
@@ -224,9 +228,10 @@ def calibrate_from_views(views: Sequence[PatternView | None], names: Sequence[st
     for n, v in zip(coeff_names, cam.distortion.tolist()):
         sd = 0.0 if n in fixed else float(std_coeffs[n])
         parameters[n] = (float(v), sd)
-        if n not in fixed and math.isfinite(sd) and sd > abs(v) and (abs(v) > 1e-3 or sd > 1e-2):
-            warnings.append(f"{n} = {v:.3g} \u00b1 {sd:.2g}: too few or too similar views to determine it; "
-                            f"use --fix {'tangential' if n in ('p1', 'p2') else n}")
+        limit = SIGNIFICANT_SIGMA * sd if n in ("k3", "k4", "k5", "k6") else sd
+        if n not in fixed and math.isfinite(sd) and limit > abs(v) and (abs(v) > 1e-3 or sd > 1e-2):
+            warnings.append(f"{n} = {v:.3g} \u00b1 {sd:.2g}: too few or too similar views to determine it "
+                            f"({len(used)} used); use --fix {'tangential' if n in ('p1', 'p2') else n}")
     return IntrinsicsResult(cam, rms, tuple(results), pattern.spec, flags, std[:4], tuple(views), parameters, model,
                             tuple(warnings), skipped)
 
