@@ -91,6 +91,9 @@ class Interrupted(KeyboardInterrupt):
         self.where = where
         super().__init__(self.reason)
 
+    def __reduce__(self) -> tuple[type[Interrupted], tuple[int, str | None]]:
+        return (Interrupted, (self.signum, self.where))  # picklable: it crosses process pools
+
     @property
     def exit_code(self) -> int:
         return 128 + self.signum

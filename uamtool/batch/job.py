@@ -151,8 +151,8 @@ def _replay(job: Job, work: OutputFolder) -> None:
     if not log.exists():
         raise InputError(f"{log}: no such log")
     result = replay(log, work, topic_map=p.get("topics"), **p.get("options", {}))
-    if result.incomplete:
-        raise IncompleteInput(result.incomplete)
+    if result.incomplete:  # the job's run folder says "incomplete" and keeps the frames before the damage
+        raise IncompleteInput(f"{log}: cannot read log whole, replayed up to the damage ({result.incomplete})")
 
 
 def _simulate(job: Job, work: OutputFolder) -> None:
