@@ -1,0 +1,143 @@
+"""docs/errors.md "Errors and exit codes" is true: each row's command, run as typed in a folder holding the
+inputs the page lists, exits with the row's code and prints the row's message (one line, no traceback)."""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PAGE = ROOT / "docs" / "errors.md"
+GRASP = (ROOT / "uamtool/sim/scenarios/grasp.toml").read_text()
+VEHICLE = (ROOT / "uamtool/model/vehicles/section6_quadrotor.toml").read_text()
+RECORDING = ROOT / "datasets/grasp-stack4/recording.mcap"
+TUM = "".join(f"{0.1 * i:.1f} {i} 0 0 0 0 0 1\n" for i in range(4))
+
+
+def _edit(text: str, old: str, new: str) -> str:
+    assert old in text
+    return text.replace(old, new, 1)
+
+
+#: How each input of the page's list is made (the page says the same in words).
+INPUTS: dict[str, Callable[[Path], None]] = {
+    "recording.mcap": lambda p: p.symlink_to(RECORDING),
+    "truncated.mcap": lambda p: p.write_bytes(RECORDING.read_bytes()[:3_400_000]),
+    "typo-scenario.toml": lambda p: p.write_text(_edit(GRASP, "noise = 0.003, bias", "noize = 0.003, bias")),
+    "nan-rate.toml": lambda p: p.write_text(_edit(GRASP, "imu = { rate_hz = 250.0", "imu = { rate_hz = nan")),
+    "typo-vehicle.toml": lambda p: p.write_text(_edit(VEHICLE, "time_constant =", "time_constnt =")),
+    "text-mass.toml": lambda p: p.write_text(_edit(VEHICLE, "mass = 3.85", 'mass = "heavy"')),
+    "zero-mass.toml": lambda p: p.write_text(_edit(VEHICLE, "mass = 3.85", "mass = 0")),
+    "no-mass.toml": lambda p: p.write_text(_edit(VEHICLE, "mass = 3.85", "")),
+    "typo-topics.toml": lambda p: p.write_text(_edit((ROOT / "datasets/grasp-stack4/topics.toml").read_text(),
+                                                     "[imu]\ntopic", "[imu]\ntopik")),
+    "batch.toml": lambda p: p.write_text("[[simulate]]\n[simulate.set]\nduration = 1.0\n"),
+    "typo-batch.toml": lambda p: p.write_text('[[simulate]]\nscenrio = "grasp"\n'),
+    "bad-set.toml": lambda p: p.write_text("[[simulate]]\n[simulate.set]\nduration = -1\n"),
+    "escape.toml": lambda p: p.write_text('name = "../../x"\n[[simulate]]\n'),
+    "typo-thresholds.toml": lambda p: p.write_text("[simulate]\nfinal_e_p_norms = 0.01\n"),
+    "extrinsics.yaml": lambda p: p.write_text("T_body_cam: [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]\n"),
+    "not-toml.toml": lambda p: p.write_text("name = \n"),
+    "gt.tum": lambda p: p.write_text(TUM),
+    "short.tum": lambda p: p.write_text("0.0 0 0 0\n"),
+    "used": lambda p: (p.mkdir(), (p / "manifest.json").write_text(
+        '{"kind": "simulate", "status": "complete", "start": "2026-12-16T10:00:00"}\n')),
+}
+
+
+def _cells(line: str) -> list[str]:
+    return [c.strip() for c in line.strip().strip("|").split("|")]
+
+
+def rows() -> list[tuple[str, str, str, int]]:
+    """(bad input, command, message, exit code) of each row of the page's tables with a uamtool command."""
+    out = []
+    for line in PAGE.read_text(encoding="utf-8").splitlines():
+        cells = _cells(line) if line.startswith("|") else []
+        if len(cells) == 4 and cells[1].startswith("`uamtool "):
+            out.append((cells[0], cells[1].strip("`"), cells[2].strip("`"), int(cells[3])))
+    return out
+
+
+def listed_inputs() -> set[str]:
+    text = PAGE.read_text(encoding="utf-8").split("The inputs of the examples:", 1)[1]
+    return {name.rstrip("/") for line in text.splitlines() if line.startswith("| `")
+            for name in re.findall(r"`([^`]+)`", _cells(line)[0])}
+
+
+ROWS = rows()
+
+
+def _pattern(message: str) -> re.Pattern[str]:
+    return re.compile(".*".join(re.escape(part) for part in message.split("…")))
+
+
+def _folder(tmp_path: Path) -> Path:
+    for name, make in INPUTS.items():
+        make(tmp_path / name)
+    return tmp_path
+
+
+def _argv(command: str) -> list[str]:
+    words = shlex.split(command)
+    assert words[0] == "uamtool"
+    return [sys.executable, "-m", "uamtool", *words[1:]]
+
+
+def test_the_page_has_the_rows_and_the_inputs_it_promises():
+    assert len(ROWS) >= 20 and {code for *_, code in ROWS} >= {2, 3, 130, 143}
+    assert listed_inputs() == set(INPUTS), "the page's list of inputs and the test's recipes differ"
+    used = {w for _, cmd, _, _ in ROWS for w in shlex.split(cmd) if "." in w or w == "used"}
+    assert {w for w in used if (Path(w).suffix in (".toml", ".mcap", ".tum", ".yaml") or w == "used")
+            and not w.startswith("nope")} <= set(INPUTS)
+
+
+@pytest.mark.parametrize(("what", "command", "message", "code"), [r for r in ROWS if r[3] < 128],
+                         ids=[r[0] for r in ROWS if r[3] < 128])
+def test_each_row_exits_with_its_code_and_message(tmp_path, what, command, message, code):
+    res = subprocess.run(_argv(command), cwd=_folder(tmp_path), capture_output=True, text=True, timeout=300)
+    assert res.returncode == code, (res.stdout[-2000:], res.stderr[-2000:])
+    assert "Traceback" not in res.stderr
+    pattern = _pattern(message)
+    if code == 2:  # refused: exactly one error line, the message
+        errors = [ln for ln in res.stderr.splitlines() if ln.startswith("uamtool: error: ")]
+        assert len(errors) == 1 and pattern.fullmatch(errors[0].removeprefix("uamtool: error: ")), res.stderr
+    else:
+        assert pattern.search(res.stdout + res.stderr), (res.stdout[-2000:], res.stderr[-2000:])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("what", "command", "message", "code"), [r for r in ROWS if r[3] >= 128],
+                         ids=[r[0] for r in ROWS if r[3] >= 128])
+def test_each_interrupt_row_exits_with_its_code_and_message(tmp_path, what, command, message, code):
+    """The signal the row names is sent once the run reports simulated time (its first progress line)."""
+    signum = signal.SIGINT if "SIGINT" in what else signal.SIGTERM
+    assert 128 + signum == code
+    proc = subprocess.Popen(_argv(command), cwd=_folder(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env={**os.environ, "COLUMNS": "200"})
+    try:
+        assert proc.stderr is not None
+        deadline = time.monotonic() + 240
+        seen = []
+        for line in proc.stderr:
+            seen.append(line)
+            if " t = " in line or time.monotonic() > deadline:
+                break
+        proc.send_signal(signum)
+        _, rest = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    stderr = "".join(seen) + rest
+    assert proc.returncode == code, stderr[-2000:]
+    assert _pattern(message).search(stderr) and "Traceback" not in stderr, stderr[-2000:]
