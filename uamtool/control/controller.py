@@ -11,6 +11,7 @@ import math
 from collections.abc import Callable
 from typing import NamedTuple
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -20,18 +21,14 @@ from uamtool.control.law import PriorityResult, solve_stacked
 from uamtool.control.output import ControlOutput
 from uamtool.control.phases import DONE, MissionPhases, PhaseTarget
 from uamtool.control.stack import StackLayout, TaskStackManager
-from uamtool.control.tasks import (
-    CenterOfGravity,
-    FieldOfView,
-    GripperOrientation,
-    GripperOrientationVector,
-    GripperPosition,
-    GripperPositionVector,
-    JointLimit,
-    JointLimits,
-    TaskValue,
-    joint_limit_distances,
-)
+from uamtool.control.tasks import GripperOrientation, GripperOrientationVector, GripperPosition, task_frame
+from uamtool.control.tasks.center_of_gravity import cog_rows
+from uamtool.control.tasks.field_of_view import fov_rows
+from uamtool.control.tasks.gripper_orientation import orientation_rows
+from uamtool.control.tasks.gripper_position import position_rows
+from uamtool.control.tasks.joint_limits import joint_distances, joint_limit_terms, joint_limits_rows
+from uamtool.control.tasks.orientation_vector import orientation_vector_rows
+from uamtool.control.tasks.position_vector import position_vector_rows
 from uamtool.control.transition import SmoothTransition
 from uamtool.errors import InputError
 from uamtool.geometry import Array
@@ -45,24 +42,109 @@ _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
 
 
-class _Evaluation(NamedTuple):
-    """The tasks evaluated at one state, and the error norms the output reports (docs/math.md S.2).
+#: Rows of the controller's task buffer (:func:`_task_rows`): the scalar tasks, the vector forms of
+#: the main task and one joint-limit component per joint (``_JOINT + k``).
+_POSITION, _ORIENTATION, _FOV, _COG, _LIMITS, _POSITION_VECTOR, _ORIENTATION_VECTOR, _JOINT = 0, 1, 2, 3, 4, 5, 8, 11
+#: The buffer row of each scalar level name (the main task and the joint components apart).
+_SLOT = {"fov": _FOV, "cog": _COG, "joint_limits": _LIMITS}
 
-    ``position`` and ``orientation`` are None without a target, ``fov`` without a marker
-    centroid; their norms are then NaN. ``e_o_deg`` is ``theta~ = 2 asin(||e_o||)`` (``e_o`` is
-    hemisphere-fixed, ``delta_eta >= 0``).
+
+class _Evaluation(NamedTuple):
+    """The tasks evaluated at one state (their rows are in the controller's buffers), and the error
+    norms the output reports (docs/math.md S.2).
+
+    The gripper norms are NaN without a target, ``e_s_norm`` without a marker centroid
+    (``has_fov`` False). ``e_o_deg`` is ``theta~ = 2 asin(||e_o||)`` (``e_o`` is hemisphere-fixed,
+    ``delta_eta >= 0``). ``velocity`` is the target's (3,) ``o_e*_dot``; ``sigma_p``, ``sigma_o`` the
+    scalar main-task values.
     """
 
-    position: TaskValue | None
-    orientation: TaskValue | None
-    fov: TaskValue | None
-    cog: TaskValue
+    has_fov: bool
     d: Array
+    velocity: Array
+    sigma_p: float
+    sigma_o: float
     e_p_norm: float
     e_o_norm: float
     e_o_deg: float
     e_s_norm: float
     e_g_norm: float
+
+
+class _Plan(NamedTuple):
+    """How a stack (level names, main-task form) maps to the task buffer: rows ``idx`` in stack order,
+    rows per level, the task names, the row names, the dead-zone keep flags (all True; the scalar
+    main rows are set per step) and the indices of the scalar main rows (-1 in the vector form)."""
+
+    idx: Array
+    sizes: list[int]
+    task_names: list[str]
+    rows: list[str]
+    keep: Array
+    i_p: int
+    i_o: int
+
+
+@numba.njit(cache=True)
+def _task_rows(G: Array, V: Array, q: Array, o_e: Array, R_e: Array, target: Array, velocity: Array,
+               q_target: Array, point: Array, has_fov: bool, dx: float, dy: float, mid: Array, weights: Array,
+               low: Array, high: Array, out: Array, sig: Array, err: Array, d: Array) -> None:
+    """Every task the controller can stack, at one frame (``G``, ``V``: :class:`TaskFrame`), by the
+    task modules' row functions, into the buffer rows of ``_POSITION``.. ``_JOINT + k``: ``out``
+    (rows, n + 2) ``[J, Jbar]``, ``sig`` the scalar values (the position feed-forward in
+    ``sig[_POSITION_VECTOR]``), ``err`` ``[e_p (3), e_o (3), ...]`` and the joint distances ``d``.
+
+    ``weights`` is ``diag Lambda_L`` of the whole joint-limit task (all joints); the joint
+    components are the task with the other joints' weights zeroed.
+    """
+    nu = q.shape[0]
+    sig[_POSITION], sig[_POSITION_VECTOR] = position_rows(G, o_e, target, velocity, True, out, _POSITION, err[0:3])
+    sig[_ORIENTATION] = orientation_rows(G, R_e, q_target, out, _ORIENTATION, err[3:6])
+    scratch = np.empty(max(nu, 3))
+    position_vector_rows(G, o_e, target, out, _POSITION_VECTOR, scratch)
+    orientation_vector_rows(G, R_e, q_target, out, _ORIENTATION_VECTOR, scratch)
+    sig[_FOV] = fov_rows(G, V, point, False, dx, dy, out, _FOV, scratch) if has_fov else math.nan
+    sig[_COG] = cog_rows(G, V, out, _COG, scratch)
+    sig[_LIMITS] = joint_limits_rows(q, mid, weights, out, _LIMITS, scratch)
+    one = np.zeros(nu)
+    for k in range(nu):
+        one[k] = weights[k]
+        sig[_JOINT + k] = joint_limits_rows(q, mid, one, out, _JOINT + k, scratch)
+        one[k] = 0.0
+    joint_distances(q, low, high, d)
+
+
+@numba.njit(cache=True)
+def _gather(out: Array, sig: Array, err: Array, velocity: Array, gains: Array, e_p: float, idx: Array, J: Array,
+            Jb: Array, rate: Array) -> None:
+    """The rows ``idx`` of the task buffer into ``J`` (m, n), ``Jb`` (m, 2) and their requested rates
+    ``rate`` (m,): ``-lambda sigma`` (scalar), ``-(lambda/2) e`` (vector), with the cruise saturation
+    and the feed-forward of docs/math.md S.3.8.
+
+    ``gains`` is ``(lambda_p, lambda_o, lambda_fov, lambda_cog, lambda_joint_limits,
+    lambda_joint_extract, v_cruise)``.
+    """
+    n = J.shape[1]
+    gp, go, vc = gains[0], gains[1], gains[6]
+    k_vec = 0.5 * gp
+    if k_vec * e_p > vc:
+        k_vec = vc / e_p
+    for a in range(idx.shape[0]):
+        i = idx[a]
+        J[a] = out[i, 0:n]
+        Jb[a, 0], Jb[a, 1] = out[i, n], out[i, n + 1]
+        if i == _POSITION:
+            rate[a] = -min(gp * sig[i], 2.0 * vc * e_p) - sig[_POSITION_VECTOR]
+        elif i == _ORIENTATION:
+            rate[a] = -go * sig[i]
+        elif i < _POSITION_VECTOR:  # fov, cog, joint_limits
+            rate[a] = -gains[i] * sig[i]
+        elif i < _ORIENTATION_VECTOR:
+            rate[a] = -k_vec * err[i - _POSITION_VECTOR] - velocity[i - _POSITION_VECTOR]
+        elif i < _JOINT:
+            rate[a] = -0.5 * go * err[3 + i - _ORIENTATION_VECTOR]
+        else:
+            rate[a] = -gains[5] * sig[i]
 
 
 class Controller:
@@ -135,8 +217,15 @@ class Controller:
             self.T_obj_grasp = np.eye(4)
         self._weights = np.r_[np.ones(4), np.full(model.dof, c.joint_weight)]
         self._qdot_max = model.description.arm.max_joint_rate if c.max_joint_rate is None else c.max_joint_rate
-        self._gains = {"fov": c.gain_fov, "cog": c.gain_cog, "joint_limits": c.gain_joint_limits}
-        self._fov, self._cog, self._limits = FieldOfView(c.fov_desired), CenterOfGravity(), JointLimits()
+        self._gains = np.array([c.gain_position, c.gain_orientation, c.gain_fov, c.gain_cog, c.gain_joint_limits,
+                                c.gain_joint_extract, c.v_cruise])
+        self._fov_desired = tuple(float(x) for x in np.asarray(c.fov_desired, dtype=float).reshape(2))
+        nu = model.dof
+        self._out = np.empty((_JOINT + nu, model.n_controlled + 2))  # the task buffer of _task_rows
+        self._sig, self._err = np.empty(_JOINT + nu), np.empty(6)
+        self._plans: dict[tuple[tuple[str, ...], str], _Plan] = {}
+        self._masked: tuple[tuple[int, ...], Array] = ((), np.ones(nu))
+        self._still = np.zeros(3)
         self._T_key: bytes | None = None
         self._final: tuple[Array, Array] = (np.zeros(3), np.eye(3))
         self._orientation = GripperOrientation(np.eye(3))
@@ -209,33 +298,41 @@ class Controller:
             target = self.phases.target(p_final, R_final)
             ev = self._evaluate(state, target, p_world_centroid, T_world_ee)
         e_p = ev.e_p_norm
-        if ev.fov is None:
-            layout = self.stack.update({"cog": ev.e_g_norm}, ev.d, ("main", "cog", "joint_limits"))
-        else:
+        if ev.has_fov:
             layout = self.stack.update({"fov": ev.e_s_norm, "cog": ev.e_g_norm}, ev.d)
+        else:
+            layout = self.stack.update({"cog": ev.e_g_norm}, ev.d, ("main", "cog", "joint_limits"))
         if c.main_task == "auto":
             self._vector.update(e_p)
         form = "vector" if self._vector.active else "scalar"
-        values, rows, sizes, task_names, keep = self._rows(layout, form, ev, state, target, T_world_ee)
-        J = np.concatenate([tv.J for tv in values])
-        Jb = np.concatenate([tv.Jbar for tv in values])
-        rates = self._rates(rows, np.concatenate([tv.value for tv in values]).tolist(),
-                            np.concatenate([tv.dsigma_dt for tv in values]).tolist(), e_p)
+        plan = self._plans.get((layout.levels, form))
+        if plan is None:
+            plan = self._plans[(layout.levels, form)] = self._plan(layout.levels, form)
+        if layout.critical_joints and "joint_limits" in layout.levels:
+            self._sig[_LIMITS] = self._masked_limits(state, layout)
+        keep = plan.keep
+        if plan.i_p >= 0:
+            keep = keep.copy()
+            keep[plan.i_p] = e_p >= c.dead_zone_position or any(target.velocity.tolist())
+            keep[plan.i_o] = ev.e_o_deg >= c.dead_zone_angle_deg
+        m, n = plan.idx.shape[0], self.model.n_controlled
+        J, Jb, rates = np.empty((m, n)), np.empty((m, 2)), np.empty(m)
+        _gather(self._out, self._sig, self._err, ev.velocity, self._gains, e_p, plan.idx, J, Jb, rates)
         level_names = list(layout.levels)
 
         def solve(r: Array) -> PriorityResult:
-            return solve_stacked(J, Jb, r, sizes, w, mode=c.mode, variant=c.variant,  # type: ignore[arg-type]
+            return solve_stacked(J, Jb, r, plan.sizes, w, mode=c.mode, variant=c.variant,  # type: ignore[arg-type]
                                  names=level_names, keep=keep if form == "scalar" else None,
                                  comp_levels=c.comp_levels, clamp=c.clamp, dls_eps=c.dls_eps, dls_max=c.dls_max,
                                  rank_rtol=c.rank_rtol, weights=None if c.mode == "exact" else self._weights)
 
         res = solve(rates)
         if c.corrector_iterations and form == "scalar" and dt > 0.0 and "main" in layout.levels:
-            res = self._corrected(res, solve, rates, rows, keep, state, w, dt, target,
+            res = self._corrected(res, solve, rates, plan, keep, state, w, dt, target,
                                   ev if T_world_ee is None else None)
         done = self.phases.phase == DONE
-        status = f"{self.phases.phase}: stack {','.join(task_names)}"
-        return self._finish(t, res.v, (*layout.identity, form), layout, form, task_names, res, ev, target,
+        status = f"{self.phases.phase}: stack {','.join(plan.task_names)}"
+        return self._finish(t, res.v, (*layout.identity, form), layout, form, plan.task_names, res, ev, target,
                             True, False, done, status)
 
     # -- internals ---------------------------------------------------------------------------
@@ -255,88 +352,81 @@ class Controller:
 
     def _evaluate(self, state: UamState, target: PhaseTarget | None, p_world_centroid: ArrayLike | None,
                   T_world_ee: ArrayLike | None) -> _Evaluation:
-        """The scalar tasks at ``state`` (the gripper ones only with a target, FoV only with a centroid)."""
+        """Every task at ``state`` into the task buffer (:func:`_task_rows`); the gripper norms only with a
+        target, the FoV only with a centroid."""
         m = self.model
-        fov = None if p_world_centroid is None else self._fov.evaluate(m, state, p_world_centroid=p_world_centroid)
-        cog = self._cog.evaluate(m, state)
-        pos = ori = None
+        frame = task_frame(m, state)
+        lim = joint_limit_terms(m)
+        if T_world_ee is None:
+            o_e, R_e = frame.p_ee, frame.R_world_ee
+        else:
+            T = np.asarray(T_world_ee, dtype=float)
+            o_e, R_e = T[0:3, 3], T[0:3, 0:3]
+        has_fov = p_world_centroid is not None
+        point = np.asarray(p_world_centroid, dtype=float).reshape(3) if has_fov else frame.p_cam
+        if target is None:  # no target yet: the gripper rows are computed against a placeholder
+            goal, velocity = self._final[0], self._still
+        else:  # compiled code takes writable arrays (a read-only one is another compiled type)
+            goal, velocity = target.position, target.velocity
+            if not velocity.flags.writeable:
+                velocity = velocity.copy()
+        d = np.empty(m.dof)
+        sig = self._sig
+        _task_rows(frame.jacobians, frame.points, state.q, o_e, R_e, goal, velocity, self._orientation.q_target,
+                   point, has_fov, self._fov_desired[0], self._fov_desired[1], lim.mid, lim.weights, lim.low,
+                   lim.high, self._out, sig, self._err, d)
+        sigma_p, sigma_o, sigma_c, sigma_g = sig[0:4].tolist()
         e_p = e_o = e_deg = math.nan
         if target is not None:
-            pos = GripperPosition(target.position, target.velocity).evaluate(m, state, T_world_ee)
-            ori = self._orientation.evaluate(m, state, T_world_ee)
-            e_p, e_o = math.sqrt(pos.sigma), math.sqrt(ori.sigma)
+            e_p, e_o = math.sqrt(sigma_p), math.sqrt(sigma_o)
             e_deg = math.degrees(2.0 * math.asin(min(1.0, e_o)))
-        return _Evaluation(pos, ori, fov, cog, joint_limit_distances(m, state.q), e_p, e_o, e_deg,
-                           math.nan if fov is None else math.sqrt(fov.sigma), math.sqrt(cog.sigma))
+        return _Evaluation(has_fov, d, velocity, sigma_p, sigma_o, e_p, e_o, e_deg, math.sqrt(sigma_c) if has_fov else math.nan,
+                           math.sqrt(sigma_g))
 
-    def _rows(self, layout: StackLayout, form: str, ev: _Evaluation, state: UamState, target: PhaseTarget,
-              T_world_ee: ArrayLike | None) -> tuple[list[TaskValue], list[str], list[int], list[str], list[bool]]:
-        """Task values in stack order, their row names, the level sizes, the task names and the
-        dead-zone keep flags (docs/math.md S.3.4 item 2)."""
-        c = self.config
-        m = self.model
-        values: list[TaskValue] = []
+    def _masked_limits(self, state: UamState, layout: StackLayout) -> float:
+        """The joint-limit row without the promoted joints (``Lambda_L diag(mask)``) into the task buffer;
+        returns its value."""
+        lim = joint_limit_terms(self.model)
+        if self._masked[0] != layout.critical_joints:
+            self._masked = (layout.critical_joints, layout.joint_mask.astype(float))
+        return joint_limits_rows(state.q, lim.mid, lim.weights * self._masked[1], self._out, _LIMITS,
+                                 np.empty(self.model.dof))
+
+    def _plan(self, levels: tuple[str, ...], form: str) -> _Plan:
+        """The :class:`_Plan` of a stack (built once per stack and form)."""
+        dof = self.model.dof
+        idx: list[int] = []
         sizes: list[int] = []
         task_names: list[str] = []
-        keep: list[bool] = []
-        for name in layout.levels:
+        rows: list[str] = []
+        i_p = i_o = -1
+        for name in levels:
             if name == "main":
                 if form == "scalar":
-                    assert ev.position is not None and ev.orientation is not None
-                    values += [ev.position, ev.orientation]
+                    i_p, i_o = len(idx), len(idx) + 1
+                    idx += [_POSITION, _ORIENTATION]
+                    rows += ["position", "orientation"]
                     sizes.append(2)
-                    moving = any(target.velocity.tolist())
-                    keep += [moving or ev.e_p_norm >= c.dead_zone_position, ev.e_o_deg >= c.dead_zone_angle_deg]
                 else:
-                    values += [GripperPositionVector(target.position, target.velocity).evaluate(m, state, T_world_ee),
-                               self._orientation_vector.evaluate(m, state, T_world_ee)]
+                    idx += [_POSITION_VECTOR + a for a in range(3)] + [_ORIENTATION_VECTOR + a for a in range(3)]
+                    rows += ["position_vector"] * 3 + ["orientation_vector"] * 3
                     sizes.append(6)
-                    keep += [True] * 6
                 task_names += ["position", "orientation"]
                 continue
-            if name == "fov" and ev.fov is not None:
-                values.append(ev.fov)
-            elif name == "cog":
-                values.append(ev.cog)
-            elif name == "joint_limits":
-                limits = JointLimits(layout.joint_mask) if layout.critical_joints else self._limits
-                values.append(limits.evaluate(m, state))
-            elif name.startswith("joint_limit_") and name[12:].isdigit() and 1 <= int(name[12:]) <= m.dof:
-                values.append(JointLimit(int(name[12:]) - 1).evaluate(m, state))
+            if name in _SLOT:
+                idx.append(_SLOT[name])
+            elif name.startswith("joint_limit_") and name[12:].isdigit() and 1 <= int(name[12:]) <= dof:
+                idx.append(_JOINT + int(name[12:]) - 1)
             else:
                 raise KeyError(f"unknown task row {name!r}")
+            rows.append(name)
             sizes.append(1)
-            keep.append(True)
             task_names.append(name)
-        return values, [tv.name for tv in values], sizes, task_names, keep
+        return _Plan(np.array(idx, dtype=np.int64), sizes, task_names, rows, np.ones(len(idx), dtype=np.bool_), i_p,
+                     i_o)
 
-    def _rates(self, rows: list[str], value: list[float], ff: list[float], e_p: float) -> Array:
-        """Requested rates: ``-lambda sigma`` (scalar), ``-(lambda/2) e`` (vector), with the cruise
-        saturation and the feed-forward of docs/math.md S.3.8."""
-        c = self.config
-        out: list[float] = []
-        i = 0  # index into the stacked rows (vector tasks have 3)
-        for name in rows:
-            if name == "position":
-                out.append(-min(c.gain_position * value[i], 2.0 * c.v_cruise * e_p) - ff[i])
-            elif name == "orientation":
-                out.append(-c.gain_orientation * value[i])
-            elif name == "position_vector":
-                k = 0.5 * c.gain_position
-                if k * e_p > c.v_cruise:
-                    k = c.v_cruise / e_p
-                out += [-k * value[i + j] - ff[i + j] for j in range(3)]
-                i += 2
-            elif name == "orientation_vector":
-                out += [-0.5 * c.gain_orientation * value[i + j] for j in range(3)]
-                i += 2
-            else:
-                out.append(-self._gains.get(name, c.gain_joint_extract) * value[i])
-            i += 1
-        return np.array(out)
-
-    def _corrected(self, res: PriorityResult, solve: Callable[[Array], PriorityResult], rates: Array,
-                   rows: list[str], keep: list[bool], state: UamState, w: ArrayLike, dt: float, target: PhaseTarget,
+    def _corrected(self, res: PriorityResult, solve: Callable[[Array], PriorityResult], rates: Array, plan: _Plan,
+                   keep: Array, state: UamState, w: ArrayLike, dt: float, target: PhaseTarget,
                    ev_now: _Evaluation | None) -> PriorityResult:
         """The one-step corrector of docs/math.md S.3.5 on the scalar main rows ``sigma_p``, ``sigma_o``.
 
@@ -346,13 +436,12 @@ class Controller:
         gripper pose is for the current frame only).
         """
         m = self.model
-        i_p, i_o = rows.index("position"), rows.index("orientation")
+        i_p, i_o = plan.i_p, plan.i_o
         if ev_now is None:
             now = (GripperPosition(target.position).evaluate(m, state).sigma,
                    self._orientation.evaluate(m, state).sigma)
         else:
-            assert ev_now.position is not None and ev_now.orientation is not None
-            now = (ev_now.position.sigma, ev_now.orientation.sigma)
+            now = (ev_now.sigma_p, ev_now.sigma_o)
         desired = (float(rates[i_p]), float(rates[i_o]))
         r = np.array(rates, dtype=float)
         position_next = GripperPosition(target.position + dt * target.velocity)

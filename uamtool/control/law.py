@@ -32,7 +32,6 @@ with numba (the same Python source; ``NUMBA_DISABLE_JIT=1`` runs it interpreted)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Literal, NamedTuple, Protocol
 
 import numba
@@ -49,9 +48,8 @@ Mode = Literal["exact", "robust"]
 Variant = Literal["paper", "siciliano-slotine"]
 
 
-@dataclass(frozen=True, slots=True)
-class Level:
-    """One priority level of the stack.
+class Level(NamedTuple):
+    """One priority level of the stack (immutable).
 
     Attributes:
         J: (mu, n) task Jacobian w.r.t. ``v = [o_b_dot, omega_z, q_dot]``.
@@ -90,7 +88,8 @@ class Level:
         else:
             J, Jbar = np.concatenate([tv.J for tv in values]), np.concatenate([tv.Jbar for tv in values])
             value, ff = np.concatenate([tv.value for tv in values]), np.concatenate([tv.dsigma_dt for tv in values])
-        rate = value * -float(gain) - ff if isinstance(gain, (int, float)) else None  # requested_rate(), once
+        g = type(gain)
+        rate = value * -float(gain) - ff if g is float or g is int else None  # requested_rate(), once
         return cls(J, Jbar, -value, gain, ff, rate, satisfied, name)
 
     def requested_rate(self) -> Array:
@@ -237,8 +236,13 @@ def solve_priority(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mo
     Js, Jbs, rs, sizes, names = [], [], [], [], []
     keep: list[bool] | None = None
     for i, lvl in enumerate(levels):
-        J, Jb = _rows(lvl.J, n), _rows(lvl.Jbar, 2)
-        r = lvl.requested_rate()
+        J, Jb, r = lvl.J, lvl.Jbar, lvl.rate
+        if not (type(J) is np.ndarray and J.ndim == 2 and J.shape[1] == n and J.dtype == np.float64):
+            J = np.asarray(J, dtype=float).reshape(-1, n)
+        if not (type(Jb) is np.ndarray and Jb.ndim == 2 and Jb.shape[1] == 2 and Jb.dtype == np.float64):
+            Jb = np.asarray(Jb, dtype=float).reshape(-1, 2)
+        if not (type(r) is np.ndarray and r.ndim == 1 and r.dtype == np.float64):
+            r = lvl.requested_rate()
         mu = J.shape[0]
         if Jb.shape[0] != mu or r.shape[0] != mu:
             raise InputError(f"priority law: level {i} ({lvl.name}): J {J.shape}, Jbar {Jb.shape} and rate "
@@ -257,13 +261,6 @@ def solve_priority(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mo
                          diagnostics=diagnostics)
 
 
-def _rows(x: ArrayLike, n: int) -> Array:
-    """``x`` as a float (rows, n) array (no copy when it is one already)."""
-    if type(x) is np.ndarray and x.ndim == 2 and x.shape[1] == n and x.dtype == np.float64:
-        return x
-    return np.asarray(x, dtype=float).reshape(-1, n)
-
-
 def solve_stacked(J: Array, Jbar: Array, rate: Array, sizes: list[int], varpi: ArrayLike, mode: Mode = "robust",
                   variant: Variant = "paper", *, names: list[str] | None = None, keep: ArrayLike | None = None,
                   comp_levels: int | None = None, clamp: float | None = 0.2, dls_eps: float = 0.05,
@@ -277,32 +274,38 @@ def solve_stacked(J: Array, Jbar: Array, rate: Array, sizes: list[int], varpi: A
         keep: (m,) robust mode: False drops the row (the dead-zone).
         Other arguments: as :func:`solve_priority`.
     """
-    if mode not in ("exact", "robust"):
+    if mode != "robust" and mode != "exact":
         raise InputError(f"priority law: mode must be 'exact' or 'robust', got {mode!r}")
-    if variant not in ("paper", "siciliano-slotine"):
-        raise InputError(f"priority law: variant must be 'paper' or 'siciliano-slotine', got {variant!r}")
-    J = np.ascontiguousarray(J, dtype=float)
-    if not sizes or sum(sizes) != J.shape[0]:
-        raise InputError(f"priority law: level sizes {sizes} do not add up to the {J.shape[0]} stacked rows")
-    Jbar = np.ascontiguousarray(Jbar, dtype=float)
-    rate = np.ascontiguousarray(rate, dtype=float)
-    w = np.ascontiguousarray(varpi, dtype=float).reshape(2)
-    n = J.shape[1]
     ss = variant == "siciliano-slotine"
+    if not ss and variant != "paper":
+        raise InputError(f"priority law: variant must be 'paper' or 'siciliano-slotine', got {variant!r}")
+    if not (type(J) is np.ndarray and J.dtype == np.float64 and J.flags.c_contiguous):
+        J = np.ascontiguousarray(J, dtype=float)
+    m, n = J.shape
+    if not sizes or sum(sizes) != m:
+        raise InputError(f"priority law: level sizes {sizes} do not add up to the {m} stacked rows")
+    if not (type(Jbar) is np.ndarray and Jbar.dtype == np.float64 and Jbar.flags.c_contiguous):
+        Jbar = np.ascontiguousarray(Jbar, dtype=float)
+    if not (type(rate) is np.ndarray and rate.dtype == np.float64 and rate.flags.c_contiguous):
+        rate = np.ascontiguousarray(rate, dtype=float)
+    w = np.array(varpi, dtype=float).reshape(2)
     if mode == "exact":
         ncomp = len(sizes) if comp_levels is None else int(comp_levels)
         v, info = _solve_exact(J, Jbar, rate, sizes, w, ss, ncomp, rank_rtol)
     else:
         ncomp = 1 if comp_levels is None else int(comp_levels)
-        keep_a = np.ones(J.shape[0], dtype=np.bool_) if keep is None else np.asarray(keep, dtype=np.bool_)
+        keep_a = _ALL if keep is None and m <= _ALL.shape[0] else np.ones(m, dtype=np.bool_) if keep is None else (
+            np.asarray(keep, dtype=np.bool_))
         v, info = np.empty(n), np.empty((len(sizes), 6))
-        _solve_robust(J, Jbar, rate, np.asarray(sizes, dtype=np.int64), keep_a, _scale_of(weights, n), w, ss, ncomp,
+        _solve_robust(J, Jbar, rate, np.array(sizes, dtype=np.int64), keep_a, _scale_of(weights, n), w, ss, ncomp,
                       math.inf if clamp is None else float(clamp), float(dls_eps), float(dls_max), float(rank_rtol), v,
                       info)
     if not diagnostics:
         return PriorityResult(v, ())
     return PriorityResult(v, None, (J, Jbar, rate, sizes, w, v, info, names))
 
+
+_ALL = np.ones(64, dtype=np.bool_)  # keep every row (the law reads only the first m; writable: one compiled type)
 
 _scale_cache: list[tuple[object, bytes, Array]] = []
 

@@ -14,10 +14,10 @@ from uamtool.errors import InputError
 from uamtool.geometry import Array
 from uamtool.model import UamModel, UamState
 
-__all__ = ["JointLimit", "JointLimits", "joint_limit_distances", "joint_limits_rows"]
+__all__ = ["JointLimit", "JointLimitTerms", "JointLimits", "joint_distances", "joint_limit_terms", "joint_limit_distances", "joint_limits_rows"]
 
 
-class _Limits(NamedTuple):
+class JointLimitTerms(NamedTuple):
     """``q_L``, ``q_H``, ``q*`` and ``diag Lambda_L`` of a model (eqs. 40-41), with the model (weakly) and
     its description."""
 
@@ -29,17 +29,17 @@ class _Limits(NamedTuple):
     weights: Array
 
 
-_limits: dict[int, _Limits] = {}  # by id(model)
+_terms: dict[int, JointLimitTerms] = {}  # by id(model)
 
 
-def _limits_of(model: UamModel) -> _Limits:
-    """The :class:`_Limits` of ``model``, cached (rebuilt if its description was replaced)."""
-    hit = _limits.get(id(model))
+def joint_limit_terms(model: UamModel) -> JointLimitTerms:
+    """The :class:`JointLimitTerms` of ``model``, cached (rebuilt if its description was replaced)."""
+    hit = _terms.get(id(model))
     if hit is None or hit.model() is not model or hit.description is not model.description:
         lo, hi = model.joint_limits
-        for k in [k for k, c in _limits.items() if c.model() is None]:  # vehicles that are gone
-            del _limits[k]
-        hit = _limits[id(model)] = _Limits(weakref.ref(model), model.description, lo, hi, 0.5 * (lo + hi),
+        for k in [k for k, c in _terms.items() if c.model() is None]:  # vehicles that are gone
+            del _terms[k]
+        hit = _terms[id(model)] = JointLimitTerms(weakref.ref(model), model.description, lo, hi, 0.5 * (lo + hi),
                                            1.0 / (hi - lo) ** 2)
     return hit
 
@@ -49,9 +49,18 @@ def joint_limit_distances(model: UamModel, q: ArrayLike) -> Array:
 
     The paper's Fig. 2(e)/6(e) plot ``min_k d_k`` (docs/math.md S.2.5).
     """
-    lim = _limits_of(model)
-    q = np.asarray(q, dtype=float)
-    return np.minimum(q - lim.low, lim.high - q) / (lim.high - lim.low)
+    lim = joint_limit_terms(model)
+    q = np.ascontiguousarray(q, dtype=float)
+    d = np.empty(q.shape[0])
+    joint_distances(q, lim.low, lim.high, d)
+    return d
+
+
+@numba.njit(cache=True)
+def joint_distances(q: Array, low: Array, high: Array, d: Array) -> None:
+    """``d_k`` of :func:`joint_limit_distances` into ``d`` (nu,)."""
+    for k in range(q.shape[0]):
+        d[k] = min(q[k] - low[k], high[k] - q[k]) / (high[k] - low[k])
 
 
 class JointLimits:
@@ -78,7 +87,7 @@ class JointLimits:
 
     def evaluate(self, model: UamModel, state: UamState) -> TaskValue:
         """Evaluate; ``error`` is ``e_q`` (nu,) in rad (masked joints included)."""
-        lim = _limits_of(model)
+        lim = joint_limit_terms(model)
         q = state.q
         n = 4 + q.shape[0]
         rows, e = np.empty((1, n + 2)), np.empty(q.shape[0])
@@ -112,7 +121,7 @@ class JointLimit:
         k = self.joint
         if k >= model.dof:
             raise InputError(f"JointLimit: joint index {k} out of range for a {model.dof}-joint arm")
-        lim = _limits_of(model)
+        lim = joint_limit_terms(model)
         n = model.n_controlled
         rows, e = np.empty((1, n + 2)), np.empty(model.dof)
         sigma = joint_limits_rows(state.q, lim.mid, lim.weights * _one_hot(model.dof, k), rows, 0, e)
