@@ -33,8 +33,10 @@ def detect(
     """Detect markers in IMAGE... and print, per image, each marker's id and its four corners (px).
 
     With --camera and --size, each marker's pose T_cam_marker (eqs. 2-3 with the marker as the
-    object; corners re-measured on its edges) is printed too, with ``ambiguous`` when the planar
-    pose cannot be told from its mirror solution.
+    object; corners re-measured on its edges) is printed too: translation (m), rotation vector
+    (rad, OpenCV's rvec) and roll-pitch-yaw (deg), with ``ambiguous`` when the planar pose cannot be
+    told from its mirror solution. --json adds translation_m, rotation_vector_rad, rpy_deg and the
+    4x4 T_cam_marker.
     """
     from uamtool.io.inputs import read_image, read_text
 
