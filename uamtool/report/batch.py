@@ -25,8 +25,8 @@ import numpy as np
 
 from uamtool.io.files import atomic_write
 
-__all__ = ["METRICS", "batch_section", "build_report", "is_batch_folder", "plot_metric_distributions",
-           "plot_metric_vs_parameter"]
+__all__ = ["METRICS", "batch_section", "build_report", "is_batch_folder", "parameter_label",
+           "plot_metric_distributions", "plot_metric_vs_parameter"]
 
 #: Summary columns compared across jobs (those with values are drawn), with their axis labels.
 METRICS = {
@@ -40,6 +40,21 @@ METRICS = {
     "calib_trans_mm": "calibration translation [mm]",
     "calib_reproj_px": "reprojection with stored [px]",
 }
+
+
+#: Name endings of swept parameters and their units (a parameter without one is labelled as the batch file gives it).
+_SUFFIX_UNITS = {"_px": "px", "_m": "m", "_mm": "mm", "_cm": "cm", "_deg": "deg", "_rad": "rad", "_s": "s",
+                 "_ms": "ms", "_hz": "Hz", "_kg": "kg"}
+
+
+def parameter_label(param: str) -> str:
+    """Axis label of a swept parameter: its name, with the unit its name ends in (``noise_px`` -> ``[px]``),
+    else ``[as in the batch file]``."""
+    name = param.removeprefix("param.")
+    for suffix, unit in _SUFFIX_UNITS.items():
+        if name.lower().endswith(suffix):
+            return f"{name} [{unit}]"
+    return f"{name} [as in the batch file]"
 
 
 def is_batch_folder(path: str | Path) -> bool:
@@ -123,7 +138,7 @@ def plot_metric_vs_parameter(df: Any, param: str, stem: str | Path) -> list[Path
         xs = np.unique(x[np.isfinite(x)])
         means = [np.nanmean(y[x == v]) if np.isfinite(y[x == v]).any() else np.nan for v in xs]
         ax.plot(xs, means, "-", lw=1.8, label="mean over seeds")
-        ax.set_xlabel(param.removeprefix("param."))
+        ax.set_xlabel(parameter_label(param))
         ax.set_ylabel(METRICS[m])
         ax.grid(True, alpha=0.3)
     axes[0][0].legend(fontsize=7)
