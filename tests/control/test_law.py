@@ -7,6 +7,7 @@ import pytest
 from control_helpers import random_rotation, states, visible_point
 
 from uamtool.control import Level, priority_velocity, solve_priority, tasks
+from uamtool.control.law import _svd
 from uamtool.errors import InputError
 from uamtool.model import UamModel, UamState
 
@@ -237,3 +238,17 @@ def test_level_of_task_values_stacks_their_rows_rates_and_feedforward(model: Uam
     np.testing.assert_allclose(manual.requested_rate(), lvl.requested_rate(), rtol=1e-15)
     diag = Level.of(tp, to, gain=np.array([1.5, 0.5]))
     np.testing.assert_allclose(diag.requested_rate(), [-1.5 * tp.sigma - tp.dsigma_dt[0], -0.5 * to.sigma], rtol=1e-15)
+
+
+def test_the_laws_small_svd_matches_lapack_on_full_rank_and_rank_deficient_levels() -> None:
+    """The law's one-sided Jacobi SVD reconstructs the matrix and has LAPACK's singular values."""
+    rng = np.random.default_rng(7)
+    for mu in (1, 2, 3, 6):
+        for rank in range(0, mu + 1):
+            A = rng.normal(size=(mu, rank)) @ rng.normal(size=(rank, 10)) if rank else np.zeros((mu, 10))
+            U, s, Vt = _svd(A)
+            np.testing.assert_allclose((U * s) @ Vt, A, atol=1e-12)
+            np.testing.assert_allclose(np.sort(s)[::-1], np.linalg.svd(A, compute_uv=False), atol=1e-12)
+            np.testing.assert_allclose(U.T @ U, np.eye(mu), atol=1e-12)
+            big = s > 1e-10
+            np.testing.assert_allclose(Vt[big] @ Vt[big].T, np.eye(int(big.sum())), atol=1e-12)

@@ -24,9 +24,9 @@ only, and optional joint-rate weighting. Every regularisation of level i lives i
 
 The robust law is one routine, :func:`_solve_robust`, on the stacked arrays: it keeps the
 augmented projector as an orthonormal basis ``Q`` of the higher levels' row space
-(``N = I - Q^T Q``), takes one SVD of each projected level ``J_i N`` and inverts its singular
-values with :func:`inverse_singular_value`, the one damped inverse of the package. It is compiled
-with numba (the same Python source; ``NUMBA_DISABLE_JIT=1`` runs it interpreted).
+(``N = I - Q^T Q``), takes one SVD of each projected level ``J_i N`` (one-sided Jacobi, no LAPACK
+call) and inverts its singular values with :func:`inverse_singular_value`, the one damped inverse
+of the package. It is compiled with numba (the same Python source; ``NUMBA_DISABLE_JIT=1`` runs it interpreted).
 """
 
 from __future__ import annotations
@@ -391,12 +391,46 @@ def _mv(A: Array, x: Array) -> Array:
 
 @numba.njit(cache=True)
 def _svd(A: Array) -> tuple[Array, Array, Array]:
-    """Thin SVD ``A = U diag(s) Vt``; of one row ``a``: ``s = ||a||``, ``Vt = a/s`` (no LAPACK call)."""
-    if A.shape[0] == 1:
-        s = math.sqrt(np.sum(A * A))
-        return np.ones((1, 1)), np.array([s]), A / s if s > 0.0 else A.copy()
-    U, s, Vt = np.linalg.svd(A, False)
-    return np.ascontiguousarray(U), s, np.ascontiguousarray(Vt)
+    """Thin SVD ``A = U diag(s) Vt`` of a short matrix (mu <= n), by one-sided Jacobi on its rows.
+
+    Plane rotations of row pairs (accumulated in ``U``) until every pair is orthogonal to rounding;
+    then ``s`` are the row norms and ``Vt`` the normalised rows (zero rows for ``s = 0``). For the
+    few rows of a task level this is cheaper than a LAPACK call and as accurate.
+    """
+    mu, n = A.shape
+    B = A.copy()
+    U = np.eye(mu)
+    for _ in range(60):  # sweeps; quadratic convergence, a handful suffice
+        rotated = False
+        for p in range(mu - 1):
+            for r in range(p + 1, mu):
+                alpha = beta = gamma = 0.0
+                for j in range(n):
+                    alpha += B[p, j] * B[p, j]
+                    beta += B[r, j] * B[r, j]
+                    gamma += B[p, j] * B[r, j]
+                if abs(gamma) <= 1e-15 * math.sqrt(alpha * beta) or gamma == 0.0:
+                    continue
+                rotated = True
+                zeta = (beta - alpha) / (2.0 * gamma)
+                t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
+                c = 1.0 / math.sqrt(1.0 + t * t)
+                sn = c * t
+                for j in range(n):
+                    bp, br = B[p, j], B[r, j]
+                    B[p, j], B[r, j] = c * bp - sn * br, sn * bp + c * br
+                for j in range(mu):
+                    up, ur = U[j, p], U[j, r]
+                    U[j, p], U[j, r] = c * up - sn * ur, sn * up + c * ur
+        if not rotated:
+            break
+    s = np.empty(mu)
+    for a in range(mu):
+        norm = math.sqrt(np.sum(B[a] * B[a]))
+        s[a] = norm
+        if norm > 0.0:
+            B[a] /= norm
+    return U, s, B
 
 
 @numba.njit(cache=True)
