@@ -172,7 +172,7 @@ def test_same_seed_gives_identical_outputs_and_another_seed_does_not(tmp_path):
 
 @pytest.mark.parametrize(("text", "message"), [
     ("duration = -1", r"duration: must be > 0, got -1"),
-    ("duration = 1\n[controller]\ngainz = 1", r"\[controller\]/\[mission\]: .*gainz"),
+    ("duration = 1\n[controller]\ngainz = 1", r"controller\.gainz: unknown key"),
     ("duration = 1\n[controller]\ntau = 5.0", r"tau: must be > 0 and < 1/max\(gain\)"),
     ('duration = 1\n[stacks]\n1 = ["main", "wings"]', r"stacks\.1: must be a list of task names"),
 ])
