@@ -1,8 +1,10 @@
 """Strict configuration: the one validator of every TOML file a user writes.
 
-Vehicle descriptions, scenarios, topic maps, batch files, thresholds and calibration
-tolerances each declare their tables here as a :class:`Table` of typed, ranged fields, and
-read a document with :func:`validate`. Every problem is a :class:`~uamtool.errors.ConfigError`
+Vehicle descriptions (``uamtool.model.description``), scenarios and their ``[sensors]``
+(``uamtool.sim``), topic maps (``uamtool.io.logs.topicmap``), batch files and thresholds
+(``uamtool.batch``) and calibration tolerances (``uamtool.vision.calibration.check``) each
+declare their tables with the specs of this module (a :class:`Table` of typed, ranged
+fields) and read a document with :func:`validate`. Every problem is a :class:`~uamtool.errors.ConfigError`
 (exit 2) of one form, ``<file>: <dotted.key>: <problem>``::
 
     grasp.toml: sensors.imu.noize: unknown key (did you mean 'noise'?)
@@ -111,9 +113,7 @@ class Context:
 
     def fail(self, key: str, problem: str) -> ConfigError:
         """The :class:`ConfigError` of a problem at ``key`` (raise it)."""
-        exc = ConfigError(self.message(key, problem))
-        exc.key = key  # type: ignore[attr-defined]
-        return exc
+        return ConfigError(self.message(key, problem))
 
 
 class Spec:
