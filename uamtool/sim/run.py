@@ -68,18 +68,20 @@ def _simulate_into(work: OutputFolder, scenario: Scenario, stacks: Sequence[str]
 def _group_manifest(work: OutputFolder, started: list[str], config: dict[str, Any], seed: int,
                     planned: list[str]) -> None:
     """The top-level manifest of ``--stack all``: each stack with its status, the group's from theirs."""
-    statuses = {}
+    statuses: dict[str, str | None] = {}
+    reasons: dict[str, str] = {}
     for name in started:
-        doc = (work.path / name / "manifest.json")
-        statuses[name] = json.loads(doc.read_text(encoding="utf-8")).get("status") if doc.is_file() else None
+        path = work.path / name / "manifest.json"
+        doc = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {}
+        statuses[name] = doc.get("status")
+        reasons[name] = doc.get("reason") or (doc.get("status") or "did not start")
     bad = {n: st for n, st in statuses.items() if st != "complete"}
     not_run = [n for n in planned if n not in statuses]
     if not bad and not not_run:
         status, reason = "complete", None
     else:
         status = "interrupted" if "interrupted" in bad.values() else "failed"
-        parts = [f"{n} {st or 'did not start'}" for n, st in bad.items()] + ([f"not run: {', '.join(not_run)}"]
-                                                                             if not_run else [])
+        parts = [f"{n}: {reasons[n]}" for n in bad] + ([f"not run: {', '.join(not_run)}"] if not_run else [])
         reason = "; ".join(parts)
     write_group_manifest(work.path, [work.path / n for n in started], kind="simulate", config=config, seed=seed,
                          status=status, reason=reason, extra={"name": work.name})
