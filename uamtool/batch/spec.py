@@ -62,7 +62,7 @@ from typing import Any
 
 from uamtool import config
 from uamtool.errors import ConfigError, InputError
-from uamtool.io.logs.topicmap import ASSOCIATION, TIME_SOURCES
+from uamtool.io.logs.topicmap import REPLAY_OPTIONS, check_replay_options
 from uamtool.io.rundir.transaction import plain_name
 from uamtool.vision.calibration.check import TOLERANCE_TABLE
 
@@ -75,7 +75,6 @@ LOG_SUFFIXES = (".mcap", ".bag", ".db3")
 
 GAIN_TASKS = ("position", "orientation", "fov", "cog", "joint_limits", "joint_extract")
 SIM_SPECIAL = ("seed", "stack", "order", "vision")
-REPLAY_OPTIONS = ("topics", "time_source", "association", "t_offset", "t_max_diff", "start", "end")
 MAX_ID = 100
 VISIONS = ("rendered", "ideal")
 
@@ -86,12 +85,8 @@ def _schema() -> config.Table:
     s, opt, req = config.String(), config.optional, config.required
     logs = config.Either((s, config.Array(s, min_length=1)))
     free = config.Table(extra=config.Value())
-    replay = config.Table({
-        "name": opt(s, "replay"), "logs": req(logs), "topics": opt(s),
-        "time_source": opt(config.String(choices=TIME_SOURCES)), "association": opt(ASSOCIATION),
-        "t_offset": opt(config.Number()), "t_max_diff": opt(config.Number(gt=0.0)),
-        "start": opt(config.Number(ge=0.0)), "end": opt(config.Number(gt=0.0)),
-    })
+    replay = config.Table({"name": opt(s, "replay"), "logs": req(logs), "topics": opt(s),
+                           **{k: opt(spec) for k, spec in REPLAY_OPTIONS.items()}})
     simulate = config.Table({
         "name": opt(s, "simulate"), "scenario": opt(s, "grasp"), "stack": opt(SIM_SPECS["stack"], "4"),
         "vision": opt(SIM_SPECS["vision"], "rendered"), "seed": opt(SIM_SPECS["seed"], 0),
@@ -304,9 +299,7 @@ def _opt_path(value: Any, base: Path, where: str) -> str | None:
 def _replay_jobs(block: dict[str, Any], base: Path, key: str, ctx: config.Context) -> list[Job]:
     where = f"{ctx.source}: {key}"
     logs = _paths(block["logs"], base, f"{where}.logs")
-    opts: dict[str, Any] = {k: block[k] for k in REPLAY_OPTIONS if k in block and k != "topics"}
-    if "start" in opts and "end" in opts and not opts["start"] < opts["end"]:
-        raise ctx.fail(f"{key}.end", f"must be after start ({opts['start']:g}), got {opts['end']:g}")
+    opts = check_replay_options({k: block.get(k) for k in REPLAY_OPTIONS}, ctx, key)
     topics = _opt_path(block.get("topics"), base, f"{where}.topics")
     return [Job(_job_id([block["name"], label]), "replay", {"log": str(log), "topics": topics, "options": opts})
             for log, label in zip(logs, _log_labels(logs))]

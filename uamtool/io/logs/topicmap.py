@@ -67,7 +67,7 @@ from uamtool.io.logs import messages as M
 from uamtool.io.logs import topics as default_topics
 from uamtool.model.description import OBJECT_TABLE, parse_objects
 
-__all__ = ["ASSOCIATION", "CameraSpec", "PoseStream", "Proposal", "TopicMap", "load_topic_map", "propose_topic_map",
+__all__ = ["ASSOCIATION", "REPLAY_OPTIONS", "CameraSpec", "PoseStream", "Proposal", "TopicMap", "check_replay_options", "load_topic_map", "propose_topic_map",
            "toml_key", "toml_value", "topic_map_from_dict"]
 
 TIME_SOURCES = ("header", "log")
@@ -233,6 +233,26 @@ ASSOCIATION_STREAMS = ("base_pose", "joints", "imu", "groundtruth")
 #: ``association``: one mode for every stream, or a table of modes per stream.
 ASSOCIATION = config.Either((config.String(choices=ASSOCIATION_MODES), config.Table(
     {k: config.optional(config.String(choices=ASSOCIATION_MODES)) for k in ASSOCIATION_STREAMS})))
+#: The options of a replay over its topic map's ``[time]`` (``uamtool replay --t-max-diff ...``,
+#: a batch file's ``[[replay]]`` block): times in s, ``start``/``end`` from the log start.
+REPLAY_OPTIONS: dict[str, config.Spec] = {
+    "time_source": config.String(choices=TIME_SOURCES), "association": ASSOCIATION, "t_offset": config.Number(),
+    "t_max_diff": config.Number(gt=0.0), "start": config.Number(ge=0.0), "end": config.Number(gt=0.0),
+}
+
+
+def check_replay_options(options: Mapping[str, Any], ctx: config.Context, key: str = "") -> dict[str, Any]:
+    """Replay options (:data:`REPLAY_OPTIONS`; ``None`` = not given) checked, ``end`` after ``start``.
+
+    Raises:
+        ConfigError: ``<origin>: <problem>`` (``--start: must be finite, got nan``).
+    """
+    given = {k: v for k, v in options.items() if v is not None}
+    table = config.Table({k: config.optional(s) for k, s in REPLAY_OPTIONS.items()})
+    out = config.validate(table, given, ctx, key)
+    if "start" in out and "end" in out and not out["start"] < out["end"]:
+        raise ctx.fail(config.join(key, "end"), f"must be after start ({out['start']:g}), got {out['end']:g}")
+    return out
 
 
 def _schema() -> config.Table:
