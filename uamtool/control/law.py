@@ -82,13 +82,16 @@ class Level(NamedTuple):
         ``J``, ``Jbar`` and ``sigma~ = -value`` are the tasks' rows one after the other, and the
         feed-forward is their ``dsigma_dt`` (docs/math.md S.3.8).
         """
+        g = type(gain)
         if len(values) == 1:
             tv = values[0]
             J, Jbar, value, ff = tv.J, tv.Jbar, tv.value, tv.dsigma_dt
+            if (g is float or g is int) and value.shape == (1,):  # one row: float arithmetic, the same rounding
+                x = value.item()
+                return cls(J, Jbar, np.array([-x]), gain, ff, np.array([x * -float(gain) - ff.item()]), satisfied, name)
         else:
             J, Jbar = np.concatenate([tv.J for tv in values]), np.concatenate([tv.Jbar for tv in values])
             value, ff = np.concatenate([tv.value for tv in values]), np.concatenate([tv.dsigma_dt for tv in values])
-        g = type(gain)
         rate = value * -float(gain) - ff if g is float or g is int else None  # requested_rate(), once
         return cls(J, Jbar, -value, gain, ff, rate, satisfied, name)
 

@@ -170,10 +170,10 @@ class UamModel:
         if key != self._cache_key or self._cache is None:
             m, d = self.pin_model, self.pin_data
             J = pin.computeFrameJacobian(m, d, q, self.ee_frame, pin.LOCAL_WORLD_ALIGNED)
-            pin.updateFramePlacement(m, d, self.ee_frame)
+            T = pin.updateFramePlacement(m, d, self.ee_frame).homogeneous
             Jg = pin.jacobianCenterOfMass(m, d, q, False)
             # Pinocchio returns the Jacobians and the placement as new arrays, com[0] as a view
-            self._cache = ArmKinematics(d.oMf[self.ee_frame].homogeneous, J, d.com[0].copy(), Jg)
+            self._cache = ArmKinematics(T, J, d.com[0].copy(), Jg)
             self._cache_key = key
         return self._cache
 

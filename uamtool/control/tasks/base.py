@@ -199,19 +199,21 @@ def _compose(rpy: Array, o_b: Array, J_ee: Array, J_cog: Array, T_ee: Array, p_c
     _rpy_matrix(rpy[0], rpy[1], rpy[2], R)
     nu = J_ee.shape[1]
     n = 4 + nu
-    body = np.empty((3, 9))
-    body[:, 0] = T_ee[0:3, 3]
-    body[:, 1] = mount[:, 0]
-    body[:, 2] = p_cog
-    body[:, 3:6] = T_ee[0:3, 0:3]
-    body[:, 6:9] = mount[:, 1:4]
-    V[:, 0:9] = R @ body
-    V[:, 9] = o_b + V[:, 0]  # the gripper and the camera in the world
-    V[:, 10] = o_b + V[:, 1]
-    # q_dot columns: R_b J_P^b (gripper), R_b J_O^b (its rotation), R_b J_g^b (arm CoG), eq. (20)
-    G[0:3, 4:n] = R @ np.ascontiguousarray(J_ee[0:3])
-    G[3:6, 4:n] = R @ np.ascontiguousarray(J_ee[3:6])
-    G[12:15, 4:n] = R @ J_cog
+    for a in range(3):  # loops, not matmul: a BLAS call costs more than these products
+        r0, r1, r2 = R[a, 0], R[a, 1], R[a, 2]
+        V[a, 0] = r0 * T_ee[0, 3] + r1 * T_ee[1, 3] + r2 * T_ee[2, 3]  # R_b o_e^b
+        V[a, 1] = r0 * mount[0, 0] + r1 * mount[1, 0] + r2 * mount[2, 0]  # R_b t_bc
+        V[a, 2] = r0 * p_cog[0] + r1 * p_cog[1] + r2 * p_cog[2]  # R_b p_g^b
+        for b in range(3):
+            V[a, 3 + b] = r0 * T_ee[0, b] + r1 * T_ee[1, b] + r2 * T_ee[2, b]  # R_b R_e^b
+            V[a, 6 + b] = r0 * mount[0, 1 + b] + r1 * mount[1, 1 + b] + r2 * mount[2, 1 + b]  # R_b R_bc
+        V[a, 9] = o_b[a] + V[a, 0]  # the gripper and the camera in the world
+        V[a, 10] = o_b[a] + V[a, 1]
+        # q_dot columns: R_b J_P^b (gripper), R_b J_O^b (its rotation), R_b J_g^b (arm CoG), eq. (20)
+        for j in range(nu):
+            G[a, 4 + j] = r0 * J_ee[0, j] + r1 * J_ee[1, j] + r2 * J_ee[2, j]
+            G[3 + a, 4 + j] = r0 * J_ee[3, j] + r1 * J_ee[4, j] + r2 * J_ee[5, j]
+            G[12 + a, 4 + j] = r0 * J_cog[0, j] + r1 * J_cog[1, j] + r2 * J_cog[2, j]
     # omega columns of a point at r from O_b: omega x r, i.e. e_x x r = (0, -r_z, r_y),
     # e_y x r = (r_z, 0, -r_x), e_z x r = (-r_y, r_x, 0); omega_x is column n, omega_y n+1, omega_z 3
     for a, p in ((0, 0), (6, 1), (12, 2)):  # the gripper, the camera, the arm CoG
