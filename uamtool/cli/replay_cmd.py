@@ -32,13 +32,13 @@ def replay(
                                                    "(default 4096x4096 = 16777216).")] = None,
 ) -> None:
     """Replay camera, IMU, mocap and joint streams through detection, PnP and the task-priority law."""
-    from uamtool.errors import InputError
+    from uamtool import config
+    from uamtool.io.logs.topicmap import check_replay_options
     from uamtool.replay.run import replay as run_replay
 
-    if time_source not in (None, "header", "log"):
-        raise InputError(f"--time-source must be 'header' or 'log', got {time_source!r}")
-    if association not in (None, "interpolate", "latest"):
-        raise InputError(f"--association must be 'interpolate' or 'latest', got {association!r}")
+    flags = {"time_source": time_source, "association": association, "t_offset": t_offset, "t_max_diff": t_max_diff,
+             "start": start, "end": end}  # checked as a batch file's [[replay]] options are, named as the options
+    check_replay_options(flags, config.Context("command line", {k: "--" + k.replace("_", "-") for k in flags}))
     if log.is_dir():  # a run folder or a dataset folder holding one recording
         for name in ("recording.mcap", "recording.bag"):
             if (log / name).is_file():
