@@ -216,3 +216,18 @@ def test_a_bad_vehicle_named_by_a_scenario_names_both_files(tmp_path):
     assert res.exit_code == 2
     assert res.stderr == (f"uamtool: error: {scenario}: vehicle: {vehicle}: rotors.time_constnt: unknown key "
                           "(did you mean 'time_constant'?)\n")
+
+
+@pytest.mark.parametrize(("options", "expected"), [
+    (["--start", "nan"], "--start: must be finite, got nan"),
+    (["--t-max-diff", "-1"], "--t-max-diff: must be > 0, got -1.0"),
+    (["--t-offset", "inf"], "--t-offset: must be finite, got inf"),
+    (["--time-source", "wall"], "--time-source: must be one of 'header', 'log', got 'wall'"),
+    (["--association", "nearest"], "--association: must be one of 'interpolate', 'latest', got 'nearest'"),
+    (["--start", "5", "--end", "1"], "--end: must be after start (5), got 1"),
+])
+def test_replay_options_are_checked_as_a_batch_block_s_and_named_as_options(tmp_path, options, expected):
+    _setup_batch(tmp_path)
+    res = _invoke(["replay", str(tmp_path / "x.mcap"), "--out", str(tmp_path / "out"), *options])
+    assert res.exit_code == 2 and res.stderr == f"uamtool: error: {expected}\n"
+    assert not (tmp_path / "out").exists()
