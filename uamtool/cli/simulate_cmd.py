@@ -20,7 +20,7 @@ def simulate(
     scenario: Annotated[str, typer.Option("--scenario", "-s", help="grasp, plug, or a scenario TOML file.")] = "grasp",
     stack: Annotated[str, typer.Option("--stack", help="Task stack 1..4 of Section VI, or 'all'.")] = "all",
     vision: Annotated[str, typer.Option("--vision", help="rendered (MuJoCo image + ArUco) or ideal (projected corners).")] = "rendered",
-    seed: Annotated[int, typer.Option("--seed", help="Seed of every noise source.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of every noise source.")] = 0,
     out: Annotated[Path | None, typer.Option("--out", "-o", help="Run folder (default runs/<scenario>-<time>).")] = None,
     rerun: Annotated[bool, typer.Option("--rerun", help="Also write scene.rrd (Rerun) per run.")] = False,
     no_record: Annotated[bool, typer.Option("--no-record", help="Do not write recording.mcap.")] = False,
