@@ -4,6 +4,12 @@ A scenario names the vehicle and the object, the start (as the gripper's offset 
 pre-grasp pose and the initial orientation error, as in docs/math.md S.6.2), the mission thresholds,
 the controller settings, the sensors and the task stacks. :meth:`Scenario.initial_conditions`
 turns that into the world pose of the object and the vehicle's initial state.
+
+Every table is read strictly (:mod:`uamtool.config`): ``[controller]`` and ``[mission]`` take
+the fields of :class:`~uamtool.control.config.ControllerConfig` (read from the dataclass),
+``[sensors]`` those of :class:`~uamtool.sim.sensors.SensorConfig` that the simulator reads,
+``[faults]`` ``occlude = [[t0, t1], ...]`` and ``weak_motors = [[t0, t1, fraction], ...]``;
+an unknown key is refused with the nearest valid one.
 """
 
 from __future__ import annotations
@@ -91,8 +97,9 @@ class Scenario:
     def with_overrides(self, overrides: Mapping[str, Any], origins: Mapping[str, str] | None = None) -> Scenario:
         """A copy with dotted-key overrides applied to the raw document (``controller.gain_position = 2``).
 
-        ``origins`` names what set each key (``{"duration": "--duration"}``; default ``override
-        <key>``): a bad value is reported as that, not as the scenario file's.
+        ``origins`` names what set each key (``{"duration": "--duration"}``; default ``<file>:
+        override <key>``): a bad value, or a key the scenario does not have, is reported as that,
+        not as the scenario file's.
         """
         labels = {**self.origins, **{k: f"{self.source}: override {k}" for k in overrides}, **(origins or {})}
         ctx = config.Context(self.source, labels)
