@@ -242,7 +242,7 @@ def _task_band(manifest: Mapping[str, Any], task: str, default: tuple[float, flo
     return default
 
 
-#: Task-panel rows: column, axis label (with unit), the unit alone (for the report's tables).
+#: Task-panel rows: column, axis label with its unit (the units of the report's task table).
 _PANEL = [
     ("e_p_norm", r"$\|e_p\|$ [m]"),
     ("orientation", "orientation error [deg]"),
@@ -256,14 +256,16 @@ def _task_panel(runs: Sequence[Any], stem: str | Path, band_row: int, band: tupl
                 title: str, vline: str, band_label: str, styles: Mapping[str, RunStyle] | None) -> list[Path]:
     fig, axes = plt.subplots(len(_PANEL), 1, figsize=(8, 10.5), sharex=True)
     styles = styles or run_styles([(r.label, r.stack) for r in runs])
+    labels = [ylabel for _, ylabel in _PANEL]
+    # orientation in degrees when every run has it; else the dimensionless ||e_o|| for all (one unit per axis)
+    orientation = "e_o_deg" if all("e_o_deg" in r.timeseries.columns for r in runs) else "e_o_norm"
+    if orientation == "e_o_norm":
+        labels[1] = r"$\|e_o\|$ [-]"
     for row, (name, _ylabel) in enumerate(_PANEL):
         curves = []
         for k, run in enumerate(runs):
             df = run.timeseries
-            y = _col(df, "e_o_deg") if name == "orientation" else _col(df, name)
-            if y is None and name == "orientation":
-                y = np.degrees(2.0 * np.arcsin(np.clip(_col(df, "e_o_norm") / 2.0, -1, 1))) \
-                    if _col(df, "e_o_norm") is not None else None
+            y = _col(df, orientation if name == "orientation" else name)
             if y is not None:
                 curves.append((run.label, np.asarray(df["t"], dtype=float), y, _style(styles, run.label,
                                                                                       run.stack, k)))
@@ -280,7 +282,7 @@ def _task_panel(runs: Sequence[Any], stem: str | Path, band_row: int, band: tupl
         for b in band:
             ax.axhline(b, color="0.35", ls="--", lw=0.8, zorder=1)
         ax.legend(loc="upper right", fontsize=8)
-    for row, (_name, ylabel) in enumerate(_PANEL):
+    for row, ylabel in enumerate(labels):
         axes[row].set_ylabel(ylabel, fontsize=8)
         axes[row].grid(True, alpha=0.3)
         axes[row].text(0.005, 0.92, f"({'abcde'[row]})", transform=axes[row].transAxes, fontsize=9, va="top")
