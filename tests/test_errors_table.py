@@ -3,6 +3,7 @@ inputs the page lists, exits with the row's code and prints the row's message (o
 
 from __future__ import annotations
 
+import fcntl
 import os
 import re
 import shlex
@@ -10,8 +11,9 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import IO, Any
 
 import pytest
 
@@ -23,13 +25,22 @@ RECORDING = ROOT / "datasets/grasp-stack4/recording.mcap"
 TUM = "".join(f"{0.1 * i:.1f} {i} 0 0 0 0 0 1\n" for i in range(4))
 
 
+def _hold_lock(path: Path) -> IO[str]:
+    """Hold the lock a writer of the folder takes (as a second uamtool process would) until closed."""
+    f = open(path, "a+", encoding="utf-8")  # noqa: SIM115 - closed by the test after the command
+    fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    f.write(f"{os.getpid()}\n")
+    f.flush()
+    return f
+
+
 def _edit(text: str, old: str, new: str) -> str:
     assert old in text
     return text.replace(old, new, 1)
 
 
 #: How each input of the page's list is made (the page says the same in words).
-INPUTS: dict[str, Callable[[Path], None]] = {
+INPUTS: dict[str, Callable[[Path], Any]] = {
     "recording.mcap": lambda p: p.symlink_to(RECORDING),
     "truncated.mcap": lambda p: p.write_bytes(RECORDING.read_bytes()[:3_400_000]),
     "typo-scenario.toml": lambda p: p.write_text(_edit(GRASP, "noise = 0.003, bias", "noize = 0.003, bias")),
@@ -49,6 +60,9 @@ INPUTS: dict[str, Callable[[Path], None]] = {
     "not-toml.toml": lambda p: p.write_text("name = \n"),
     "gt.tum": lambda p: p.write_text(TUM),
     "short.tum": lambda p: p.write_text("0.0 0 0 0\n"),
+    "swapped.tum": lambda p: p.write_text("".join(TUM.splitlines(keepends=True)[i] for i in (0, 2, 1, 3))),
+    "dup.tum": lambda p: p.write_text("".join(TUM.splitlines(keepends=True)[i] for i in (0, 1, 1, 3))),
+    "busy": lambda p: _hold_lock(p.parent / f".{p.name}.lock"),
     "used": lambda p: (p.mkdir(), (p / "manifest.json").write_text(
         '{"kind": "simulate", "status": "complete", "start": "2026-12-16T10:00:00"}\n')),
 }
@@ -81,10 +95,14 @@ def _pattern(message: str) -> re.Pattern[str]:
     return re.compile(".*".join(re.escape(part) for part in message.split("…")))
 
 
-def _folder(tmp_path: Path) -> Path:
-    for name, make in INPUTS.items():
-        make(tmp_path / name)
-    return tmp_path
+@pytest.fixture
+def folder(tmp_path: Path) -> Iterator[Path]:
+    """``tmp_path`` holding every input (a held lock is released at the end)."""
+    held = [make(tmp_path / name) for name, make in INPUTS.items()]
+    yield tmp_path
+    for h in held:
+        if hasattr(h, "close"):
+            h.close()
 
 
 def _argv(command: str) -> list[str]:
@@ -103,8 +121,8 @@ def test_the_page_has_the_rows_and_the_inputs_it_promises():
 
 @pytest.mark.parametrize(("what", "command", "message", "code"), [r for r in ROWS if r[3] < 128],
                          ids=[r[0] for r in ROWS if r[3] < 128])
-def test_each_row_exits_with_its_code_and_message(tmp_path, what, command, message, code):
-    res = subprocess.run(_argv(command), cwd=_folder(tmp_path), capture_output=True, text=True, timeout=300)
+def test_each_row_exits_with_its_code_and_message(folder, what, command, message, code):
+    res = subprocess.run(_argv(command), cwd=folder, capture_output=True, text=True, timeout=300)
     assert res.returncode == code, (res.stdout[-2000:], res.stderr[-2000:])
     assert "Traceback" not in res.stderr
     pattern = _pattern(message)
@@ -118,11 +136,11 @@ def test_each_row_exits_with_its_code_and_message(tmp_path, what, command, messa
 @pytest.mark.slow
 @pytest.mark.parametrize(("what", "command", "message", "code"), [r for r in ROWS if r[3] >= 128],
                          ids=[r[0] for r in ROWS if r[3] >= 128])
-def test_each_interrupt_row_exits_with_its_code_and_message(tmp_path, what, command, message, code):
+def test_each_interrupt_row_exits_with_its_code_and_message(folder, what, command, message, code):
     """The signal the row names is sent once the run reports simulated time (its first progress line)."""
     signum = signal.SIGINT if "SIGINT" in what else signal.SIGTERM
     assert 128 + signum == code
-    proc = subprocess.Popen(_argv(command), cwd=_folder(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    proc = subprocess.Popen(_argv(command), cwd=folder, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env={**os.environ, "COLUMNS": "200"})
     try:
         assert proc.stderr is not None
