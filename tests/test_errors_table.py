@@ -56,6 +56,9 @@ INPUTS: dict[str, Callable[[Path], Any]] = {
     "bad-set.toml": lambda p: p.write_text("[[simulate]]\n[simulate.set]\nduration = -1\n"),
     "escape.toml": lambda p: p.write_text('name = "../../x"\n[[simulate]]\n'),
     "typo-thresholds.toml": lambda p: p.write_text("[simulate]\nfinal_e_p_norms = 0.01\n"),
+    "strict.toml": lambda p: p.write_text("[simulate]\ndone = true\n"),
+    "quick.toml": lambda p: p.write_text('[[simulate]]\nvision = "ideal"\nstack = "1"\nrecord = false\n'
+                                         "[simulate.set]\nduration = 0.5\n"),
     "extrinsics.yaml": lambda p: p.write_text("T_body_cam: [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]\n"),
     "not-toml.toml": lambda p: p.write_text("name = \n"),
     "gt.tum": lambda p: p.write_text(TUM),
