@@ -211,7 +211,7 @@ def _replay_into(work: OutputFolder, log: Path, tm: TopicMap | None, options: di
             check_stop(f"at log time {frame.log_ns * 1e-9:.3f} s")
         damage = src.damage
         if sink.frames == 0:
-            why = damage.text() if damage is not None else src.summary.text()
+            why = damage.what() if damage is not None else src.summary.text()
             raise LogError(f"{log}: no camera frame could be replayed ({why})")
         if scene is not None:
             scene.close()

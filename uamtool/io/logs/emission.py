@@ -229,8 +229,13 @@ class LogSource:
         """Where the log stopped being readable (a truncated or corrupt log), or None for an intact one.
 
         Known from the start when the log had to be salvaged, else once :meth:`frames` reached it.
+        Damage after the messages the frames in [start, end) need does not count.
         """
-        return self.reader.damage
+        damage = self.reader.damage
+        if damage is not None and self.frame_end_ns is not None and damage.log_ns is not None and \
+                damage.log_ns >= self.frame_end_ns + self.retention_ns:
+            return None  # the replayed span was read whole
+        return damage
 
     def __enter__(self) -> LogSource:
         return self

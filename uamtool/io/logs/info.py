@@ -207,7 +207,7 @@ def log_info(path: str | Path, *, gap_factor: float = 3.0, max_skew: float = 1.0
         reader.close()
     if count == 0:
         if damage is not None:
-            raise LogError(f"{p}: cannot read log: {damage.text()}")
+            raise LogError(f"{p}: cannot read log: {damage.what()}")
         raise LogError(f"{p}: the log is empty (no messages)")
     problems: list[str] = [f"damaged: {damage.text()}"] if damage is not None else []
     stats: list[TopicStats] = []

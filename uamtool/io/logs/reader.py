@@ -145,7 +145,7 @@ def _salvage(p: Path) -> tuple[SalvageReader | None, str | None]:
     except LogError as exc:
         return None, str(exc).split(": ", 1)[-1]
     if sal.message_count == 0:
-        return None, (sal.damage.text().split(": ", 1)[-1] if sal.damage is not None else "no messages")
+        return None, (sal.damage.what() if sal.damage is not None else "no messages")
     return sal, None
 
 

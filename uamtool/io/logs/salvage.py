@@ -69,12 +69,16 @@ class Damage:
 
     def text(self) -> str:
         """One line: ``recording.mcap: truncated at byte 3,412,001 (log time 12.40 s): 9,047 messages readable``."""
+        return f"{self.path}: {self.what()}"
+
+    def what(self) -> str:
+        """:meth:`text` without the file name in front."""
         where = f" at byte {self.byte:,}" if self.byte is not None else ""
         if self.topic is not None:
             where += f" on {self.topic}"
         when = f" (log time {self.log_ns / 1e9:.2f} s)" if self.log_ns is not None else ""
         why = f", {self.detail}" if self.detail else ""
-        return f"{self.path}: {self.kind}{where}{when}{why}: {self.messages:,} messages readable"
+        return f"{self.kind}{where}{when}{why}: {self.messages:,} messages readable"
 
 
 @dataclass
