@@ -11,7 +11,7 @@ import pytest
 from control_helpers import reference_scenario, run_kinematic
 from scipy.linalg import expm
 
-from uamtool.control import Controller, ControllerConfig
+from uamtool.control import Controller, ControllerConfig, Level, solve_priority, tasks
 from uamtool.errors import ConfigError, InputError
 from uamtool.geometry import make_transform, skew
 from uamtool.model import UamModel, UamState
@@ -126,3 +126,57 @@ def test_section7_like_plugging_run(model: UamModel) -> None:
         assert not any("cog" in o.active_tasks for o in outs)
         assert min(o.joint_limit_distance for o in outs) > 0.2
         assert outs[-1].t < 15.0
+
+
+@pytest.mark.parametrize("main_task", ["scalar", "vector"])
+def test_the_controllers_command_is_the_task_classes_through_solve_priority(model: UamModel, main_task: str) -> None:
+    """The controller's compiled stack gives the command of the documented API: the task classes, one
+    Level per stack level with the controller's rates (cruise saturation), solve_priority."""
+    rng = np.random.default_rng(17)
+    lo, hi = model.joint_limits
+    W = np.r_[np.ones(4), np.full(model.dof, 10.0)]
+    promoted = 0
+    for trial in range(12):
+        c = ControllerConfig.section6(stack=4, T_obj_grasp=np.eye(4), main_task=main_task, joint_weight=10.0)
+        ctl = Controller(model, c)
+        # near the limits (joints promoted), anywhere, near mid-range (none promoted)
+        q = lo + (hi - lo) * (rng.uniform(0.02, 0.2, size=model.dof), rng.uniform(0.0, 1.0, size=model.dof),
+                              rng.uniform(0.4, 0.6, size=model.dof))[trial % 3]
+        state = UamState(rng.normal(scale=0.3, size=3) + [0, 0, 1.2], np.r_[rng.normal(scale=0.1, size=2), 1.0], q)
+        T_obj = make_transform(expm(skew(rng.normal(scale=0.3, size=3))), rng.normal(scale=0.3, size=3))
+        centroid = T_obj[0:3, 3] + rng.normal(scale=0.05, size=3)
+        varpi = rng.normal(scale=0.1, size=2)
+        out = ctl.step(0.0, state, varpi, T_obj, centroid)
+        p_t, R_t = out.target_position, T_obj[0:3, 0:3]
+        levels = []
+        for lvl in out.levels:
+            if lvl.name == "main" and main_task == "scalar":
+                p, o = tasks.GripperPosition(p_t).evaluate(model, state), tasks.GripperOrientation(R_t).evaluate(model, state)
+                e_p = math.sqrt(p.sigma)
+                rate = [-min(c.gain_position * p.sigma, 2.0 * c.v_cruise * e_p), -c.gain_orientation * o.sigma]
+                levels.append(Level(np.vstack([p.J, o.J]), np.vstack([p.Jbar, o.Jbar]), [0.0, 0.0], rate=rate))
+            elif lvl.name == "main":
+                p = tasks.GripperPositionVector(p_t).evaluate(model, state)
+                o = tasks.GripperOrientationVector(R_t).evaluate(model, state)
+                k = min(0.5 * c.gain_position, c.v_cruise / math.sqrt(p.sigma))
+                levels.append(Level(np.vstack([p.J, o.J]), np.vstack([p.Jbar, o.Jbar]), [0.0] * 6,
+                                    rate=np.r_[-k * p.value, -0.5 * c.gain_orientation * o.value]))
+            elif lvl.name == "fov":
+                levels.append(Level.of(tasks.FieldOfView(c.fov_desired).evaluate(model, state, p_world_centroid=centroid),
+                                       gain=c.gain_fov))
+            elif lvl.name == "cog":
+                levels.append(Level.of(tasks.CenterOfGravity().evaluate(model, state), gain=c.gain_cog))
+            elif lvl.name == "joint_limits":
+                mask = np.ones(model.dof, bool)
+                mask[list(out.critical_joints)] = False
+                levels.append(Level.of(tasks.JointLimits(mask).evaluate(model, state), gain=c.gain_joint_limits))
+            else:
+                k = int(lvl.name.rsplit("_", 1)[1]) - 1
+                levels.append(Level.of(tasks.JointLimit(k).evaluate(model, state), gain=c.gain_joint_extract))
+        ref = solve_priority(levels, varpi, weights=W, comp_levels=c.comp_levels, clamp=c.clamp, dls_eps=c.dls_eps,
+                             dls_max=c.dls_max, rank_rtol=c.rank_rtol)
+        np.testing.assert_allclose(out.law.v, ref.v, rtol=1e-9, atol=1e-12)
+        promoted += bool(out.critical_joints)
+        for mine, theirs in zip(out.levels, ref.levels, strict=True):
+            np.testing.assert_allclose(mine.requested, theirs.requested, rtol=1e-12, atol=1e-15)
+    assert 0 < promoted < 12  # both with and without promoted joints

@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike
 
 from uamtool.control.config import ControllerConfig
 from uamtool.control.hysteresis import Hysteresis
-from uamtool.control.law import PriorityResult, solve_stacked
+from uamtool.control.law import PriorityResult, robust_law, solve_stacked, weight_scale
 from uamtool.control.output import ControlOutput
 from uamtool.control.phases import DONE, MissionPhases, PhaseTarget
 from uamtool.control.stack import StackLayout, TaskStackManager
@@ -73,11 +73,12 @@ class _Evaluation(NamedTuple):
 
 class _Plan(NamedTuple):
     """How a stack (level names, main-task form) maps to the task buffer: rows ``idx`` in stack order,
-    rows per level, the task names, the row names, the dead-zone keep flags (all True; the scalar
+    rows per level (a list and an array), the task names, the row names, the dead-zone keep flags (all True; the scalar
     main rows are set per step) and the indices of the scalar main rows (-1 in the vector form)."""
 
     idx: Array
     sizes: list[int]
+    size_array: Array
     task_names: list[str]
     rows: list[str]
     keep: Array
@@ -145,6 +146,15 @@ def _gather(out: Array, sig: Array, err: Array, velocity: Array, gains: Array, e
             rate[a] = -0.5 * go * err[3 + i - _ORIENTATION_VECTOR]
         else:
             rate[a] = -gains[5] * sig[i]
+
+
+@numba.njit(cache=True)
+def _gather_solve(out: Array, sig: Array, err: Array, velocity: Array, gains: Array, e_p: float, idx: Array,
+                  sizes: Array, keep: Array, scale: Array, w: Array, ss: bool, ncomp: int, clamp: float, eps: float,
+                  dmax: float, rtol: float, J: Array, Jb: Array, rate: Array, v: Array, info: Array) -> None:
+    """:func:`_gather` and then the robust law (:func:`~uamtool.control.law.robust_law`) in one compiled call."""
+    _gather(out, sig, err, velocity, gains, e_p, idx, J, Jb, rate)
+    robust_law(J, Jb, rate, sizes, keep, scale, w, ss, ncomp, clamp, eps, dmax, rtol, v, info)
 
 
 class Controller:
@@ -226,6 +236,12 @@ class Controller:
         self._plans: dict[tuple[tuple[str, ...], str], _Plan] = {}
         self._masked: tuple[tuple[int, ...], Array] = ((), np.ones(nu))
         self._still = np.zeros(3)
+        # the robust law's arguments after (keep): W^-1/2 and then (w), the options
+        self._direct = None if c.mode != "robust" or c.corrector_iterations else (
+            weight_scale(self._weights, model.n_controlled),)
+        self._law = (c.variant == "siciliano-slotine", 1 if c.comp_levels is None else int(c.comp_levels),
+                     math.inf if c.clamp is None else float(c.clamp), float(c.dls_eps), float(c.dls_max),
+                     float(c.rank_rtol))
         self._T_key: bytes | None = None
         self._final: tuple[Array, Array] = (np.zeros(3), np.eye(3))
         self._orientation = GripperOrientation(np.eye(3))
@@ -317,8 +333,17 @@ class Controller:
             keep[plan.i_o] = ev.e_o_deg >= c.dead_zone_angle_deg
         m, n = plan.idx.shape[0], self.model.n_controlled
         J, Jb, rates = np.empty((m, n)), np.empty((m, 2)), np.empty(m)
-        _gather(self._out, self._sig, self._err, ev.velocity, self._gains, e_p, plan.idx, J, Jb, rates)
         level_names = list(layout.levels)
+        if self._direct is not None:  # robust law, no corrector: rows, rates and law in one compiled call
+            w = np.asarray(varpi, dtype=float).reshape(2)
+            v, info = np.empty(n), np.empty((len(plan.sizes), 6))
+            _gather_solve(self._out, self._sig, self._err, ev.velocity, self._gains, e_p, plan.idx, plan.size_array,
+                          keep, *self._direct, w, *self._law, J, Jb, rates, v, info)
+            res = PriorityResult(v, None, (J, Jb, rates, plan.sizes, w, v, info, level_names))
+            return self._finish(t, v, (*layout.identity, form), layout, form, plan.task_names, res, ev, target,
+                                True, False, self.phases.phase == DONE,
+                                f"{self.phases.phase}: stack {','.join(plan.task_names)}")
+        _gather(self._out, self._sig, self._err, ev.velocity, self._gains, e_p, plan.idx, J, Jb, rates)
 
         def solve(r: Array) -> PriorityResult:
             return solve_stacked(J, Jb, r, plan.sizes, w, mode=c.mode, variant=c.variant,  # type: ignore[arg-type]
@@ -422,8 +447,8 @@ class Controller:
             rows.append(name)
             sizes.append(1)
             task_names.append(name)
-        return _Plan(np.array(idx, dtype=np.int64), sizes, task_names, rows, np.ones(len(idx), dtype=np.bool_), i_p,
-                     i_o)
+        return _Plan(np.array(idx, dtype=np.int64), sizes, np.array(sizes, dtype=np.int64), task_names, rows,
+                     np.ones(len(idx), dtype=np.bool_), i_p, i_o)
 
     def _corrected(self, res: PriorityResult, solve: Callable[[Array], PriorityResult], rates: Array, plan: _Plan,
                    keep: Array, state: UamState, w: ArrayLike, dt: float, target: PhaseTarget,

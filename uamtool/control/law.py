@@ -22,7 +22,7 @@ clamp on each lower-level contribution, varpi compensation on the first ``comp_l
 only, and optional joint-rate weighting. Every regularisation of level i lives in
 ``range(N_{0..i-1})``, so higher levels stay exact.
 
-The robust law is one routine, :func:`_solve_robust`, on the stacked arrays: it keeps the
+The robust law is one routine, :func:`robust_law`, on the stacked arrays: it keeps the
 augmented projector as an orthonormal basis ``Q`` of the higher levels' row space
 (``N = I - Q^T Q``), takes one SVD of each projected level ``J_i N`` (one-sided Jacobi, no LAPACK
 call) and inverts its singular values with :func:`inverse_singular_value`, the one damped inverse
@@ -41,8 +41,8 @@ from numpy.typing import ArrayLike
 from uamtool.errors import InputError
 from uamtool.geometry import Array
 
-__all__ = ["Level", "LevelDiagnostics", "PriorityResult", "inverse_singular_value", "priority_velocity",
-           "solve_priority", "solve_stacked"]
+__all__ = ["Level", "LevelDiagnostics", "PriorityResult", "inverse_singular_value", "priority_velocity", "robust_law",
+           "solve_priority", "solve_stacked", "weight_scale"]
 
 Mode = Literal["exact", "robust"]
 Variant = Literal["paper", "siciliano-slotine"]
@@ -300,7 +300,7 @@ def solve_stacked(J: Array, Jbar: Array, rate: Array, sizes: list[int], varpi: A
         keep_a = _ALL if keep is None and m <= _ALL.shape[0] else np.ones(m, dtype=np.bool_) if keep is None else (
             np.asarray(keep, dtype=np.bool_))
         v, info = np.empty(n), np.empty((len(sizes), 6))
-        _solve_robust(J, Jbar, rate, np.array(sizes, dtype=np.int64), keep_a, _scale_of(weights, n), w, ss, ncomp,
+        robust_law(J, Jbar, rate, np.array(sizes, dtype=np.int64), keep_a, weight_scale(weights, n), w, ss, ncomp,
                       math.inf if clamp is None else float(clamp), float(dls_eps), float(dls_max), float(rank_rtol), v,
                       info)
     if not diagnostics:
@@ -313,8 +313,12 @@ _ALL = np.ones(64, dtype=np.bool_)  # keep every row (the law reads only the fir
 _scale_cache: list[tuple[object, bytes, Array]] = []
 
 
-def _scale_of(weights: ArrayLike | None, n: int) -> Array:
-    """``W^-1/2`` (n,) of the joint-rate weighting (ones for None), cached for the last weights array."""
+def weight_scale(weights: ArrayLike | None, n: int) -> Array:
+    """``W^-1/2`` (n,) of the joint-rate weighting (ones for None), cached for the last weights array.
+
+    Raises:
+        InputError: if a weight is not positive.
+    """
     if weights is None:
         return np.ones(n)
     if isinstance(weights, np.ndarray) and _scale_cache:
@@ -437,9 +441,12 @@ def _svd(A: Array) -> tuple[Array, Array, Array]:
 
 
 @numba.njit(cache=True)
-def _solve_robust(J: Array, Jb: Array, r: Array, sizes: Array, keep: Array, scale: Array, w: Array, ss: bool,
+def robust_law(J: Array, Jb: Array, r: Array, sizes: Array, keep: Array, scale: Array, w: Array, ss: bool,
                   ncomp: int, clamp: float, eps: float, dmax: float, rtol: float, v_out: Array, info: Array) -> None:
     """The robust law (docs/math.md S.3.4-S.3.7) on stacked levels, into ``v_out`` and ``info``.
+
+    The compiled routine behind :func:`solve_stacked` (``mode="robust"``), for callers that keep
+    their stacked arrays ready (the controller); it checks nothing.
 
     Args:
         J: (m, n) stacked Jacobians, highest level first. Jb: (m, 2). r: (m,) requested rates.
