@@ -186,6 +186,10 @@ def test_tables_and_figures_use_the_same_units(drawn):
     assert ylabels[0].endswith("[m]") and ylabels[1].endswith("[deg]") and "[-]" in ylabels[2]
     s1 = rep.summary["runs"]["stack-1"]["object_pose_error"]["translation_m"]["stats"]["rmse"]
     assert f"<td>{100 * s1:.4g}</td>" in page  # the table shows the summary's metres as centimetres
+    for cls in ("tasks", "pose"):  # each row is marked with its run's figure colour
+        table = re.search(rf'<table class="{cls}">.*?</table>', page).group(0)
+        for stack in PAPER:
+            assert f"solid {F.STACK_COLORS[stack]}'>stack-{stack}</td>" in table, (cls, stack)
 
 
 @SLOW

@@ -121,9 +121,16 @@ def _fmt(v: Any, digits: int = 4) -> str:
     return html.escape(str(v))
 
 
-def html_table(headers: list[str], rows: list[list[Any]], cls: str = "") -> str:
+def html_table(headers: list[str], rows: list[list[Any]], cls: str = "", colors: list[str] | None = None) -> str:
+    """A table; ``colors`` (one per row) marks each row's first cell with its run's figure colour."""
     head = "".join(f"<th>{html.escape(h)}</th>" for h in headers)
-    body = "".join("<tr>" + "".join(f"<td>{_fmt(c)}</td>" for c in r) + "</tr>" for r in rows)
+
+    def first(r: list[Any], k: int) -> str:
+        style = f" style='border-left:0.45em solid {colors[k]}'" if colors else ""
+        return f"<td{style}>{_fmt(r[0])}</td>" if r else ""
+
+    body = "".join("<tr>" + first(r, k) + "".join(f"<td>{_fmt(c)}</td>" for c in r[1:]) + "</tr>"
+                   for k, r in enumerate(rows))
     return f'<table class="{cls}"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
 
 
@@ -181,7 +188,8 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
                      100.0 * s.vision_ok_fraction if np.isfinite(s.vision_ok_fraction) else None, s.done_at])
     task_table = html_table(["run", "stack", "kind", "duration [s]", "final ‖e_p‖ [m]", "final e_o [deg]",
                          "final ‖e_s‖ [-]", "final ‖e_g‖ [m]", "min joint-limit dist. [-]", "approach end [s]",
-                         "‖e_p‖<2 cm from [s]", "vision ok [%]", "done at [s]"], rows, "tasks")
+                         "‖e_p‖<2 cm from [s]", "vision ok [%]", "done at [s]"], rows, "tasks",
+                            [styles[r.label].color for r in runs])
     act_rows = []
     for r in runs:
         for task, ivs in summary["runs"][r.label]["task"]["activations"].items():
@@ -236,7 +244,8 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
     pose_html = ""
     if pose_rows:
         pose_html += html_table(["run", "pairs", "rmse [cm]", "mean [cm]", "median [cm]", "std [cm]", "min [cm]",
-                                 "max [cm]", "rmse [deg]", "mean [deg]", "median [deg]", "max [deg]"], pose_rows, "pose")
+                                 "max [cm]", "rmse [deg]", "mean [deg]", "median [deg]", "max [deg]"], pose_rows, "pose",
+                                [styles[row[0]].color for row in pose_rows])
         pose_desc = describe_runs([r for r in runs if r.label in dist])
         map_desc = describe_runs([r for r in runs if r.label in {m[0] for m in traj_map}])
         plots = [
