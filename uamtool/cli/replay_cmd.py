@@ -49,14 +49,15 @@ def replay(
     out = out or default_out(log)
     kwargs = dict(topic_map=topics, time_source=time_source, association=association, t_offset=t_offset,
                   t_max_diff=t_max_diff, start=start, end=end, rerun=rerun, overwrite=overwrite, max_pixels=max_pixels)
+    name = f"{log.parent.name}/{log.name}" if log.stem == "recording" else log.name  # the dataset, not the file
     with ProgressReporter("replay") as bar:
-        bar.update(log.name, f"{log.name}: opening the log")
+        bar.update(name, f"{name}: opening the log")
         t0 = time.perf_counter()
 
         def progress(n: int, total: int | None) -> None:
             if n % 10 == 0 or n == total:
                 rate = n / max(time.perf_counter() - t0, 1e-9)
-                bar.update(log.name, f"{log.name}: {n}{'' if total is None else f' / {total}'} frames, "
+                bar.update(name, f"{name}: {n}{'' if total is None else f' / {total}'} frames, "
                                      f"{rate:.0f} frames/s", completed=n, total=total)
 
         result = run_replay(log, out, progress=progress, **kwargs) if bar.enabled else run_replay(log, out, **kwargs)
