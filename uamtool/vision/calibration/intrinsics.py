@@ -229,7 +229,8 @@ def calibrate_from_views(views: Sequence[PatternView | None], names: Sequence[st
         sd = 0.0 if n in fixed else float(std_coeffs[n])
         parameters[n] = (float(v), sd)
         limit = SIGNIFICANT_SIGMA * sd if n in ("k3", "k4", "k5", "k6") else sd
-        if n not in fixed and math.isfinite(sd) and limit > abs(v) and (abs(v) > 1e-3 or sd > 1e-2):
+        # not significant (within the limit of 0) while its uncertainty is material: a well-determined ~0 is fine
+        if n not in fixed and math.isfinite(sd) and limit > abs(v) and sd > 1e-2:
             warnings.append(f"{n} = {v:.3g} \u00b1 {sd:.2g}: too few or too similar views to determine it "
                             f"({len(used)} used); use --fix {'tangential' if n in ('p1', 'p2') else n}")
     return IntrinsicsResult(cam, rms, tuple(results), pattern.spec, flags, std[:4], tuple(views), parameters, model,
