@@ -240,12 +240,14 @@ def solve_priority(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mo
     keep: list[bool] | None = None
     for i, lvl in enumerate(levels):
         J, Jb, r = lvl.J, lvl.Jbar, lvl.rate
-        if not (type(J) is np.ndarray and J.ndim == 2 and J.shape[1] == n and J.dtype == np.float64):
-            J = np.asarray(J, dtype=float).reshape(-1, n)
-        if not (type(Jb) is np.ndarray and Jb.ndim == 2 and Jb.shape[1] == 2 and Jb.dtype == np.float64):
-            Jb = np.asarray(Jb, dtype=float).reshape(-1, 2)
-        if not (type(r) is np.ndarray and r.ndim == 1 and r.dtype == np.float64):
-            r = lvl.requested_rate()
+        if not (type(J) is np.ndarray and J.ndim == 2 and J.shape[1] == n and J.dtype == np.float64
+                and J.flags.c_contiguous):
+            J = np.ascontiguousarray(np.asarray(J, dtype=float).reshape(-1, n))
+        if not (type(Jb) is np.ndarray and Jb.ndim == 2 and Jb.shape[1] == 2 and Jb.dtype == np.float64
+                and Jb.flags.c_contiguous):
+            Jb = np.ascontiguousarray(np.asarray(Jb, dtype=float).reshape(-1, 2))
+        if not (type(r) is np.ndarray and r.ndim == 1 and r.dtype == np.float64 and r.flags.c_contiguous):
+            r = np.ascontiguousarray(lvl.requested_rate())
         mu = J.shape[0]
         if Jb.shape[0] != mu or r.shape[0] != mu:
             raise InputError(f"priority law: level {i} ({lvl.name}): J {J.shape}, Jbar {Jb.shape} and rate "
@@ -258,10 +260,53 @@ def solve_priority(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mo
         rs.append(r)
         sizes.append(mu)
         names.append(lvl.name)
-    return solve_stacked(np.concatenate(Js), np.concatenate(Jbs), np.concatenate(rs), sizes, varpi, mode=mode,
-                         variant=variant, names=names, keep=keep, comp_levels=comp_levels, clamp=clamp,
-                         dls_eps=dls_eps, dls_max=dls_max, rank_rtol=rank_rtol, weights=weights,
-                         diagnostics=diagnostics)
+    if mode != "robust":
+        return solve_stacked(np.concatenate(Js), np.concatenate(Jbs), np.concatenate(rs), sizes, varpi, mode=mode,
+                             variant=variant, names=names, keep=keep, comp_levels=comp_levels, clamp=clamp,
+                             dls_eps=dls_eps, dls_max=dls_max, rank_rtol=rank_rtol, weights=weights,
+                             diagnostics=diagnostics)
+    options = _robust_options(variant, comp_levels, clamp, dls_eps, dls_max, rank_rtol)
+    m = sum(sizes)
+    J, Jb, r, v, info = np.empty((m, n)), np.empty((m, 2)), np.empty(m), np.empty(n), np.empty((len(sizes), 6))
+    w = np.array(varpi, dtype=float).reshape(2)
+    keep_a = _ALL if keep is None and m <= _ALL.shape[0] else np.ones(m, dtype=np.bool_) if keep is None else (
+        np.asarray(keep, dtype=np.bool_))
+    _stack_robust(tuple(Js), tuple(Jbs), tuple(rs), keep_a, weight_scale(weights, n), w, *options, J, Jb, r,
+                  np.array(sizes, dtype=np.int64), v, info)
+    if not diagnostics:
+        return PriorityResult(v, ())
+    return PriorityResult(v, None, (J, Jb, r, sizes, w, v, info, names))
+
+
+def _robust_options(variant: str, comp_levels: int | None, clamp: float | None, dls_eps: float, dls_max: float,
+                    rank_rtol: float) -> tuple[bool, int, float, float, float, float]:
+    """``(ss, ncomp, clamp, eps, dmax, rtol)`` of :func:`robust_law` from the options of :func:`solve_priority`.
+
+    Raises:
+        InputError: on an unknown variant.
+    """
+    ss = variant == "siciliano-slotine"
+    if not ss and variant != "paper":
+        raise InputError(f"priority law: variant must be 'paper' or 'siciliano-slotine', got {variant!r}")
+    return (ss, 1 if comp_levels is None else int(comp_levels), math.inf if clamp is None else float(clamp),
+            float(dls_eps), float(dls_max), float(rank_rtol))
+
+
+@numba.njit(cache=True)
+def _stack_robust(Js: tuple[Array, ...], Jbs: tuple[Array, ...], rs: tuple[Array, ...], keep: Array, scale: Array,
+                  w: Array, ss: bool, ncomp: int, clamp: float, eps: float, dmax: float, rtol: float, J: Array,
+                  Jb: Array, r: Array, sizes: Array, v: Array, info: Array) -> None:
+    """Stack the levels' ``J``, ``Jbar`` and rates into ``J``, ``Jb``, ``r`` and run :func:`robust_law`
+    (one compiled call: no Python-level concatenation)."""
+    row = 0
+    for i in range(len(Js)):
+        Ji, Jbi, ri = Js[i], Jbs[i], rs[i]
+        for a in range(Ji.shape[0]):
+            J[row] = Ji[a]
+            Jb[row] = Jbi[a]
+            r[row] = ri[a]
+            row += 1
+    robust_law(J, Jb, r, sizes, keep, scale, w, ss, ncomp, clamp, eps, dmax, rtol, v, info)
 
 
 def solve_stacked(J: Array, Jbar: Array, rate: Array, sizes: list[int], varpi: ArrayLike, mode: Mode = "robust",
@@ -279,9 +324,7 @@ def solve_stacked(J: Array, Jbar: Array, rate: Array, sizes: list[int], varpi: A
     """
     if mode != "robust" and mode != "exact":
         raise InputError(f"priority law: mode must be 'exact' or 'robust', got {mode!r}")
-    ss = variant == "siciliano-slotine"
-    if not ss and variant != "paper":
-        raise InputError(f"priority law: variant must be 'paper' or 'siciliano-slotine', got {variant!r}")
+    ss, ncomp, clamp_, eps, dmax, rtol = _robust_options(variant, comp_levels, clamp, dls_eps, dls_max, rank_rtol)
     if not (type(J) is np.ndarray and J.dtype == np.float64 and J.flags.c_contiguous):
         J = np.ascontiguousarray(J, dtype=float)
     m, n = J.shape
@@ -296,13 +339,11 @@ def solve_stacked(J: Array, Jbar: Array, rate: Array, sizes: list[int], varpi: A
         ncomp = len(sizes) if comp_levels is None else int(comp_levels)
         v, info = _solve_exact(J, Jbar, rate, sizes, w, ss, ncomp, rank_rtol)
     else:
-        ncomp = 1 if comp_levels is None else int(comp_levels)
         keep_a = _ALL if keep is None and m <= _ALL.shape[0] else np.ones(m, dtype=np.bool_) if keep is None else (
             np.asarray(keep, dtype=np.bool_))
         v, info = np.empty(n), np.empty((len(sizes), 6))
         robust_law(J, Jbar, rate, np.array(sizes, dtype=np.int64), keep_a, weight_scale(weights, n), w, ss, ncomp,
-                      math.inf if clamp is None else float(clamp), float(dls_eps), float(dls_max), float(rank_rtol), v,
-                      info)
+                   clamp_, eps, dmax, rtol, v, info)
     if not diagnostics:
         return PriorityResult(v, ())
     return PriorityResult(v, None, (J, Jbar, rate, sizes, w, v, info, names))

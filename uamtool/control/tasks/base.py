@@ -82,12 +82,14 @@ class Task(Protocol):
     def evaluate(self, model: UamModel, state: UamState, **measurements: object) -> TaskValue: ...
 
 
-class TaskFrame(NamedTuple):
+class TaskFrame:
     """World-frame kinematics shared by all tasks at one state (see :func:`task_frame`).
 
     The Jacobians map ``[v; varpi]`` (n + 2) to world-frame rates, with the base blocks of
     docs/math.md S.2.1: a point at ``r`` from O_b moves as ``o_b_dot + omega x r + R_b J^b q_dot``
     and a body of the arm turns at ``omega + R_b J_O^b q_dot``, ``omega = [varpi; omega_z]``.
+
+    The vectors, rotations and blocks are views of ``points`` and ``jacobians``, made on access.
 
     Attributes:
         n: the number of controlled velocities, ``4 + nu``.
@@ -109,22 +111,54 @@ class TaskFrame(NamedTuple):
             and rotations above are views of it); with ``jacobians``, what the compiled task rows read.
     """
 
-    n: int
-    R_world_body: Array
-    arm: ArmKinematics
-    p_ee: Array
-    r_e: Array
-    R_world_ee: Array
-    t_cam: Array
-    p_cam: Array
-    R_world_cam: Array
-    r_g: Array
-    J_ee: Array
-    J_cam: Array
-    J_cog: Array
-    J_qO: Array
-    jacobians: Array
-    points: Array
+    __slots__ = ("R_world_body", "arm", "jacobians", "n", "points")
+
+    def __init__(self, n: int, R_world_body: Array, arm: ArmKinematics, jacobians: Array, points: Array) -> None:
+        self.n, self.R_world_body, self.arm, self.jacobians, self.points = n, R_world_body, arm, jacobians, points
+
+    @property
+    def p_ee(self) -> Array:
+        return self.points[:, 9]
+
+    @property
+    def r_e(self) -> Array:
+        return self.points[:, 0]
+
+    @property
+    def R_world_ee(self) -> Array:
+        return self.points[:, 3:6]
+
+    @property
+    def t_cam(self) -> Array:
+        return self.points[:, 1]
+
+    @property
+    def p_cam(self) -> Array:
+        return self.points[:, 10]
+
+    @property
+    def R_world_cam(self) -> Array:
+        return self.points[:, 6:9]
+
+    @property
+    def r_g(self) -> Array:
+        return self.points[:, 2]
+
+    @property
+    def J_ee(self) -> Array:
+        return self.jacobians[0:6]
+
+    @property
+    def J_cam(self) -> Array:
+        return self.jacobians[6:12]
+
+    @property
+    def J_cog(self) -> Array:
+        return self.jacobians[12:15]
+
+    @property
+    def J_qO(self) -> Array:
+        return self.jacobians[3:6, 4:self.n]
 
 
 class _Constants:
@@ -176,9 +210,7 @@ def task_frame(model: UamModel, state: UamState) -> TaskFrame:
     arm = model.arm(q)
     R, G, V = np.empty((3, 3)), const.template.copy(), np.empty((3, 11))
     _compose(rpy, position, arm.J_body_ee, arm.J_body_cog, arm.T_body_ee, arm.p_body_cog, const.mount, R, G, V)
-    n = G.shape[1] - 2
-    frame = TaskFrame(n, R, arm, V[:, 9], V[:, 0], V[:, 3:6], V[:, 1], V[:, 10], V[:, 6:9], V[:, 2], G[0:6], G[6:12],
-                      G[12:15], G[3:6, 4:n], G, V)
+    frame = TaskFrame(G.shape[1] - 2, R, arm, G, V)
     const.key, const.frame = key, frame
     return frame
 
