@@ -113,3 +113,29 @@ def test_any_tolerance_option_is_accepted_or_one_line_exit_2(specs):
         assert exc.exit_code == 2 and "\n" not in str(exc) and str(exc).startswith("--tolerance: ")
     else:
         assert all(v > 0 and v < float("inf") for v in tol.values())
+
+
+def _dotted(doc: dict[str, Any], prefix: str = "") -> list[str]:
+    out = []
+    for k, v in doc.items():
+        out.append(prefix + k)
+        if isinstance(v, dict):
+            out += _dotted(v, f"{prefix}{k}.")
+    return out
+
+
+GRASP = load_scenario("grasp")
+KEYS = _dotted(GRASP.raw)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.dictionaries(st.sampled_from(KEYS) | st.builds(lambda k, t: f"{k}.{t}", st.sampled_from(KEYS), TEXT),
+                       VALUES, min_size=1, max_size=3))
+def test_any_override_is_accepted_or_named_as_the_override(overrides):
+    origins = {k: f"--set {k}" for k in overrides}
+    try:
+        GRASP.with_overrides(overrides, origins)
+    except UamtoolError as exc:
+        text = str(exc)
+        assert exc.exit_code == 2 and "\n" not in text
+        assert text.startswith(("--set ", f"{GRASP.source}: ")), text
