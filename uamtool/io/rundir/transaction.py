@@ -150,13 +150,15 @@ class OutputFolder:
         return self.target.name
 
 
-def _check_target(target: Path, overwrite: bool) -> None:
+def _check_target(target: Path, overwrite: bool, marker: str | None = None) -> None:
     if target.exists() and not target.is_dir():
         raise InputError(f"{target}: exists and is not a folder; choose another --out")
     held = describe_existing(target)
     if held is None:
         return
-    if _manifest(target) is None and not (target / "manifest.json").exists():
+    if marker is not None and (target / marker).is_file() and not (target / "manifest.json").exists():
+        held = f"an earlier output ({marker})"
+    elif _manifest(target) is None and not (target / "manifest.json").exists():
         raise InputError(f"{target} holds {held}; uamtool writes only into a new, an empty or a run folder: "
                          "choose another --out")
     if not overwrite:
@@ -179,14 +181,14 @@ def _finish(work: OutputFolder) -> None:
 
 
 class _Transaction:
-    def __init__(self, target: Path, kind: str, overwrite: bool) -> None:
-        self.target, self.kind, self.overwrite = target, kind, overwrite
+    def __init__(self, target: Path, kind: str, overwrite: bool, marker: str | None = None) -> None:
+        self.target, self.kind, self.overwrite, self.marker = target, kind, overwrite, marker
         self.lock = FolderLock(target)
 
     def __enter__(self) -> OutputFolder:
         self.lock.acquire()
         try:
-            _check_target(self.target, self.overwrite)
+            _check_target(self.target, self.overwrite, self.marker)
             parent = self.target.parent
             for stale in parent.glob(f".{self.target.name}.partial-*"):
                 shutil.rmtree(stale, ignore_errors=True)  # a killed writer's (we hold the lock)
@@ -210,17 +212,20 @@ class _Transaction:
             self.lock.release()
 
 
-def output_folder(target: str | Path, *, kind: str, overwrite: bool = False) -> contextlib.AbstractContextManager[
-        OutputFolder]:
+def output_folder(target: str | Path, *, kind: str, overwrite: bool = False,
+                  marker: str | None = None) -> contextlib.AbstractContextManager[OutputFolder]:
     """Write the output folder ``target`` as a transaction (see the module docstring).
 
     Args:
         target: the final folder.
         kind: what writes it (``"simulate"``, ``"replay"``, ``"report"``...), for messages.
         overwrite: replace a folder that already holds a run.
+        marker: a file that marks a folder without a manifest as an earlier output of this
+            writer (``"report.html"`` for a report ``--out``): such a folder is treated as a run
+            (refused, or replaced with ``overwrite``) instead of as foreign files.
 
     Raises:
         InputError: the target holds a run (and not ``overwrite``), holds other files, is a file,
             or another process is writing it.
     """
-    return _Transaction(Path(target), kind, overwrite)
+    return _Transaction(Path(target), kind, overwrite, marker)
