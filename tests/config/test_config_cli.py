@@ -89,8 +89,10 @@ KINDS = {
 CASES = [
     # the scenario (uamtool simulate --scenario F)
     ("scenario", "duration = 45.0", "durration = 45.0", "durration: unknown key (did you mean 'duration'?)"),
-    ("scenario", "noise = 0.003, bias", "noize = 0.003, bias", "sensors.imu.noize: unknown key (did you mean 'noise'?)"),
-    ("scenario", "gain_position = 1.0", 'gain_position = "high"', "controller.gain_position: must be a number, got 'high'"),
+    ("scenario", "noise = 0.003, bias", "noize = 0.003, bias",
+     "sensors.imu.noize: unknown key (did you mean 'noise'?)"),
+    ("scenario", "gain_position = 1.0", 'gain_position = "high"',
+     "controller.gain_position: must be a number, got 'high'"),
     ("scenario", "imu = { rate_hz = 250.0", "imu = { rate_hz = nan", "sensors.imu.rate_hz: must be finite, got nan"),
     ("scenario", "duration = 45.0", "duration = inf", "duration: must be finite, got inf"),
     ("scenario", "imu = { rate_hz = 250.0", "imu = { rate_hz = 0", "sensors.imu.rate_hz: must be > 0, got 0"),

@@ -26,7 +26,8 @@ RATE = config.Table({"imu": config.optional(config.Table({"rate_hz": config.requ
 
 @pytest.mark.parametrize(("value", "problem"), [
     (0, "must be > 0, got 0"), (-1, "must be > 0, got -1"), (-0.5, "must be > 0, got -0.5"),
-    (math.nan, "must be finite, got nan"), (math.inf, "must be finite, got inf"), (-math.inf, "must be finite, got -inf"),
+    (math.nan, "must be finite, got nan"), (math.inf, "must be finite, got inf"),
+    (-math.inf, "must be finite, got -inf"),
     (True, "must be a number, got true"), ("fast", "must be a number, got 'fast'"), ([1], "must be a number, got [1]"),
     ({"a": 1}, "must be a number, got a table"),
 ])
@@ -68,7 +69,8 @@ def test_integers_strings_booleans_lists_and_either():
 
 
 def test_a_problem_in_an_override_is_blamed_on_the_override_not_the_file():
-    ctx = config.Context("grasp.toml", {"imu.rate_hz": "--imu-rate", "imu": "batch.toml: set.imu", "gps.x": "set.gps.x"})
+    ctx = config.Context("grasp.toml", {"imu.rate_hz": "--imu-rate", "imu": "batch.toml: set.imu",
+                                        "gps.x": "set.gps.x"})
     assert message(RATE, {"imu": {"rate_hz": -1}}, ctx) == "--imu-rate: must be > 0, got -1"
     assert message(RATE, {"imu": {"rate_hz": 1, "noise": -1}}, ctx) == \
         "batch.toml: set.imu: imu.noise: must be >= 0, got -1"

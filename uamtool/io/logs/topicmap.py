@@ -67,7 +67,8 @@ from uamtool.io.logs import messages as M
 from uamtool.io.logs import topics as default_topics
 from uamtool.model.description import OBJECT_TABLE, parse_objects
 
-__all__ = ["ASSOCIATION", "REPLAY_OPTIONS", "CameraSpec", "PoseStream", "Proposal", "TopicMap", "check_replay_options", "load_topic_map", "propose_topic_map",
+__all__ = ["ASSOCIATION", "REPLAY_OPTIONS", "CameraSpec", "PoseStream", "Proposal", "TopicMap", "check_replay_options",
+           "load_topic_map", "propose_topic_map",
            "toml_key", "toml_value", "topic_map_from_dict"]
 
 TIME_SOURCES = ("header", "log")
