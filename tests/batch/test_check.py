@@ -117,11 +117,11 @@ def test_report_of_a_calibration_batch_compares_the_jobs(calib):
 
 
 @pytest.mark.parametrize("text, message", [
-    ("[calib_check]\ncalib_rot = 0.5\n", "calib_check.calib_rot: unknown summary column"),
-    ("[simulate]\nfinal_e_p_norm = { max = \"1 cm\" }\n", "must be a finite number"),
-    ("[simulate]\nfinal_e_p_norm = { below = 0.01 }\n", "use { max = X }"),
-    ("[everything]\nwall_s = 1\n", "[everything] is not a table of thresholds"),
-    ("[simulate]\ndone = 1\n", "done is true/false"),
+    ("[calib_check]\ncalib_rot = 0.5\n", "calib_check.calib_rot: unknown key (did you mean 'calib_rot_deg'?)"),
+    ("[simulate]\nfinal_e_p_norm = { max = \"1 cm\" }\n", "simulate.final_e_p_norm.max: must be a number, got '1 cm'"),
+    ("[simulate]\nfinal_e_p_norm = { below = 0.01 }\n", "simulate.final_e_p_norm.below: unknown key (valid keys: min, max)"),
+    ("[everything]\nwall_s = 1\n", "everything: unknown key (valid keys: all, replay, simulate, calib_check)"),
+    ("[simulate]\ndone = 1\n", "simulate.done: must be true or false, got 1"),
 ])
 def test_bad_thresholds_are_a_config_error_before_any_job_runs(tmp_path, text, message):
     from uamtool.batch import load_thresholds

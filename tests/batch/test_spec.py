@@ -82,15 +82,15 @@ stack = ["1", "2", "3", "4"]
 
 
 @pytest.mark.parametrize("body, message", [
-    ("[[simulate]]\n[simulate.sweep]\ncontrol.gain = [1, 2]\n", "'control.gain' is neither a scenario key"),
+    ("[[simulate]]\n[simulate.sweep]\ncontrol.gain = [1, 2]\n", "simulate[0].sweep.control.gain: unknown key (did you mean 'controller'?)"),
     ("[[simulate]]\n[simulate.sweep]\ngains.speed = [1, 2]\n", "use gains.<task> with <task> in position"),
     ("[[simulate]]\n[simulate.sweep]\nseed = 3\n", "a sweep value must be a list or \"range(...)\""),
     ("[[simulate]]\n[simulate.sweep]\nseed = []\n", "an empty list sweeps over nothing"),
     ("[[simulate]]\n[simulate.sweep]\ngains.position = [1]\ncontroller.gain_position = [2]\n", "given twice"),
-    ("[[simulate]]\nvision = \"fancy\"\n", "vision must be 'rendered' or 'ideal'"),
-    ("[[simulate]]\nseeds = 3\n", "unknown key(s) 'seeds'"),
+    ("[[simulate]]\nvision = \"fancy\"\n", "simulate[0].vision: must be one of 'rendered', 'ideal', got 'fancy'"),
+    ("[[simulate]]\nseeds = 3\n", "simulate[0].seeds: unknown key (did you mean 'seed'?)"),
     ("[[simulate]]\n[[simulate]]\n", "several jobs would be named simulate"),
-    ("[[replays]]\n", "unknown key(s) 'replays'"),
+    ("[[replays]]\n", "replays: unknown key (did you mean 'replay'?)"),
     ("name = \"x\"\n", "no jobs"),
     ("[[simulate]\n", "not valid TOML"),
 ])

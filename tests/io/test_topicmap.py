@@ -65,17 +65,17 @@ def test_full_topic_map_loads_with_frames_and_extrinsics(tmp_path: Path) -> None
 
 
 @pytest.mark.parametrize(("text", "message"), [
-    ("[camera]\nimage = 3\n", "image must be a str"),
-    ("[camera]\ninfo = '/x'\n", "[camera] image = \"<topic>\" is required"),
-    ("[camera]\nimage = '/x'\n[cameras]\n", "unknown section(s) cameras"),
-    ("[camera]\nimage = '/x'\nfocal = 3\n", "[camera] unknown key(s) focal"),
-    ("[camera]\nimage = '/x'\nK = [1, 2]\nwidth = 2\nheight = 2\n", "K: expected 9 finite numbers"),
-    ("[camera]\nimage = '/x'\n[time]\nsource = 'wall'\n", "source must be one of"),
-    ("[camera]\nimage = '/x'\n[time]\nt_max_diff = -1\n", "t_max_diff must be > 0"),
-    ("[camera]\nimage = '/x'\n[base_pose]\nparent = 'w'\n", "[base_pose]: topic is required"),
+    ("[camera]\nimage = 3\n", "camera.image: must be a string, got 3"),
+    ("[camera]\ninfo = '/x'\n", "camera.image: missing required field"),
+    ("[camera]\nimage = '/x'\n[cameras]\n", "cameras: unknown key (did you mean 'camera'?)"),
+    ("[camera]\nimage = '/x'\nfocal = 3\n", "camera.focal: unknown key (valid keys: image, info, K, D"),
+    ("[camera]\nimage = '/x'\nK = [1, 2]\nwidth = 2\nheight = 2\n", "camera.K: must have 3 entries, got 2"),
+    ("[camera]\nimage = '/x'\n[time]\nsource = 'wall'\n", "time.source: must be one of 'header', 'log', got 'wall'"),
+    ("[camera]\nimage = '/x'\n[time]\nt_max_diff = -1\n", "time.t_max_diff: must be > 0, got -1"),
+    ("[camera]\nimage = '/x'\n[base_pose]\nparent = 'w'\n", "base_pose.topic: missing required field"),
     ("[camera\nimage = '/x'\n", "invalid TOML"),
-    ("[camera]\nimage = '/x'\n[time]\nassociation = 'nearest'\n", "association must be one of"),
-    ("[camera]\nimage = '/x'\n[time]\nassociation = { camera = 'latest' }\n", "association camera = 'latest'"),
+    ("[camera]\nimage = '/x'\n[time]\nassociation = 'nearest'\n", "time.association: must be one of 'interpolate', 'latest', got 'nearest'"),
+    ("[camera]\nimage = '/x'\n[time]\nassociation = { camera = 'latest' }\n", "time.association.camera: unknown key (valid keys: base_pose, joints, imu, groundtruth)"),
 ])
 def test_invalid_topic_maps_are_config_errors_naming_file_and_key(tmp_path: Path, text: str, message: str) -> None:
     p = tmp_path / "bad.toml"
