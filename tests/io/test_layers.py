@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[2] / "uamtool"
-CORE = {"geometry", "errors", "model", "vision", "control", "metrics", "pipeline"}
+CORE = {"geometry", "errors", "config", "model", "vision", "control", "metrics", "pipeline"}
 ABOVE_IO = {"sim", "replay", "batch", "cli", "report", "viz"}
 
 
@@ -23,7 +23,10 @@ def _imports() -> list[tuple[str, str, str]]:
     for f in sorted(PACKAGE.rglob("*.py")):
         mod = ".".join(f.relative_to(PACKAGE.parent).with_suffix("").parts).removesuffix(".__init__")
         for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"))):
-            if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "uamtool":
+            if isinstance(node, ast.ImportFrom) and node.module == "uamtool":  # from uamtool import config
+                out += [(mod, "uamtool" if a.name.startswith("__") else f"uamtool.{a.name}", a.name)
+                        for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "uamtool":
                 out += [(mod, node.module, a.name) for a in node.names]
             elif isinstance(node, ast.Import):
                 out += [(mod, a.name, "") for a in node.names if a.name.split(".")[0] == "uamtool"]
