@@ -151,7 +151,8 @@ def test_the_controllers_command_is_the_task_classes_through_solve_priority(mode
         levels = []
         for lvl in out.levels:
             if lvl.name == "main" and main_task == "scalar":
-                p, o = tasks.GripperPosition(p_t).evaluate(model, state), tasks.GripperOrientation(R_t).evaluate(model, state)
+                p = tasks.GripperPosition(p_t).evaluate(model, state)
+                o = tasks.GripperOrientation(R_t).evaluate(model, state)
                 e_p = math.sqrt(p.sigma)
                 rate = [-min(c.gain_position * p.sigma, 2.0 * c.v_cruise * e_p), -c.gain_orientation * o.sigma]
                 levels.append(Level(np.vstack([p.J, o.J]), np.vstack([p.Jbar, o.Jbar]), [0.0, 0.0], rate=rate))
@@ -162,8 +163,8 @@ def test_the_controllers_command_is_the_task_classes_through_solve_priority(mode
                 levels.append(Level(np.vstack([p.J, o.J]), np.vstack([p.Jbar, o.Jbar]), [0.0] * 6,
                                     rate=np.r_[-k * p.value, -0.5 * c.gain_orientation * o.value]))
             elif lvl.name == "fov":
-                levels.append(Level.of(tasks.FieldOfView(c.fov_desired).evaluate(model, state, p_world_centroid=centroid),
-                                       gain=c.gain_fov))
+                fov = tasks.FieldOfView(c.fov_desired).evaluate(model, state, p_world_centroid=centroid)
+                levels.append(Level.of(fov, gain=c.gain_fov))
             elif lvl.name == "cog":
                 levels.append(Level.of(tasks.CenterOfGravity().evaluate(model, state), gain=c.gain_cog))
             elif lvl.name == "joint_limits":

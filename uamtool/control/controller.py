@@ -405,7 +405,8 @@ class Controller:
         if target is not None:
             e_p, e_o = math.sqrt(sigma_p), math.sqrt(sigma_o)
             e_deg = math.degrees(2.0 * math.asin(min(1.0, e_o)))
-        return _Evaluation(has_fov, d, velocity, sigma_p, sigma_o, e_p, e_o, e_deg, math.sqrt(sigma_c) if has_fov else math.nan,
+        e_s = math.sqrt(sigma_c) if has_fov else math.nan
+        return _Evaluation(has_fov, d, velocity, sigma_p, sigma_o, e_p, e_o, e_deg, e_s,
                            math.sqrt(sigma_g))
 
     def _masked_limits(self, state: UamState, layout: StackLayout) -> float:

@@ -10,8 +10,11 @@ and the explicit time dependence of a moving target::
 :class:`TaskValue` carries ``sigma``, ``J`` (mu, n), ``Jbar`` (mu, 2), the raw error vector and
 ``dsigma_dt``. Every task computes its rows as its gradient times a Jacobian of
 :class:`TaskFrame` (the gripper, the camera, the arm CoG), which :func:`task_frame` builds once
-per state from Pinocchio's arm Jacobians (the products are compiled with numba). Every Jacobian is the corrected one of docs/math.md
-S.2 and is checked against central differences of the task function along
+per state from Pinocchio's arm Jacobians (the products are compiled with numba). Each task's
+formula is written once, as a compiled (numba) function of plain arrays in its module
+(``position_rows``, ``orientation_rows``, ``fov_rows``, ...): the task class's ``evaluate`` calls
+it, and so does the controller's compiled stack. Every Jacobian is the corrected one of
+docs/math.md S.2 and is checked against central differences of the task function along
 ``UamState.derivative`` in ``tests/control``.
 """
 

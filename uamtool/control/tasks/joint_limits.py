@@ -14,7 +14,8 @@ from uamtool.errors import InputError
 from uamtool.geometry import Array
 from uamtool.model import UamModel, UamState
 
-__all__ = ["JointLimit", "JointLimitTerms", "JointLimits", "joint_distances", "joint_limit_terms", "joint_limit_distances", "joint_limits_rows"]
+__all__ = ["JointLimit", "JointLimitTerms", "JointLimits", "joint_distances", "joint_limit_distances", "joint_limit_terms",
+           "joint_limits_rows"]
 
 
 class JointLimitTerms(NamedTuple):
