@@ -116,3 +116,19 @@ def test_names_from_files_must_be_plain(name: str) -> None:
 
 def test_plain_names_pass() -> None:
     assert plain_name("grasp-seed=3", "x") == "grasp-seed=3"
+
+
+def test_a_run_stopped_early_is_read_with_a_warning_a_failed_one_is_refused(tmp_path: Path) -> None:
+    from uamtool.io.rundir import RunDirError, load_run
+
+    for status, exc in (("interrupted", Interrupted(15, "at log time 0.080 s")), ("failed", RuntimeError("boom"))):
+        target = tmp_path / status
+        with pytest.raises((KeyboardInterrupt, RuntimeError)), output_folder(target, kind="replay") as work, \
+                RunWriter(work.path, kind="replay", name=work.name, strict=False) as run:
+            run.add_row({"t": 0.04})
+            run.add_row({"t": 0.08})
+            raise exc
+    run = load_run(tmp_path / "interrupted")
+    assert len(run.timeseries) == 2 and run.warnings[0].startswith("the run is interrupted (interrupted by SIGTERM")
+    with pytest.raises(RunDirError, match="the run failed"):
+        load_run(tmp_path / "failed")

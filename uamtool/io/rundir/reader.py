@@ -165,10 +165,14 @@ def expand_runs(paths: list[Path] | list[str]) -> list[tuple[Path, str]]:
     return out
 
 
-def _check_status(path: Path, doc: dict[str, Any]) -> None:
+def _check_status(path: Path, doc: dict[str, Any]) -> str | None:
+    """Refuse a run that is not readable as a whole; the warning to show for one that stopped early."""
     status = doc.get("status")
     if status == "complete":
-        return
+        return None
+    if status in ("interrupted", "incomplete"):  # what it computed up to the stop is all there
+        reason = doc.get("reason") or "no reason recorded"
+        return f"the run is {status} ({reason}); its frames up to there are shown"
     if status == "failed":
         reason = doc.get("reason") or doc.get("error") or "no reason recorded"
         raise RunDirError(f"{path}: the run failed ({reason}); nothing to report")
@@ -179,13 +183,16 @@ def _check_status(path: Path, doc: dict[str, Any]) -> None:
 def load_run(path: str | Path, label: str | None = None) -> RunData:
     """Read one complete run directory.
 
+    A run that stopped early (``"interrupted"`` by a signal, ``"incomplete"`` on a damaged log)
+    is read with a warning in :attr:`RunData.warnings`: its tables hold every frame up to the stop.
+
     Raises:
-        RunDirError: missing folder or manifest, status not ``complete``, missing or unreadable
+        RunDirError: missing folder or manifest, status ``running`` or ``failed``, missing or unreadable
             ``timeseries.parquet``, or no ``t`` column.
     """
     path = Path(path)
     doc = read_manifest(path)
-    _check_status(path, doc)
+    stopped = _check_status(path, doc)
     ts_path = path / "timeseries.parquet"
     if not ts_path.is_file():
         raise RunDirError(f"{path}: manifest says complete but timeseries.parquet is missing")
@@ -197,6 +204,8 @@ def load_run(path: str | Path, label: str | None = None) -> RunData:
     if missing:
         raise RunDirError(f"{ts_path}: lacks column(s) {', '.join(missing)} (docs/design.md run directory contract)")
     run = RunData(path=path, label=label or path.name, manifest=doc, timeseries=ts)
+    if stopped is not None:
+        run.warnings.append(stopped)
     tm_path = path / "timing.parquet"
     if tm_path.is_file():
         try:
