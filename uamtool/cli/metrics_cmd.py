@@ -69,6 +69,8 @@ TimeSourceOpt = Annotated[str, typer.Option("--time-source", help="Bags: header 
                                                                   "time).")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON document (info, stats).")]
 ArraysOpt = Annotated[bool, typer.Option("--arrays", help="With --json, include the stamps and error arrays.")]
+SortOpt = Annotated[bool, typer.Option("--sort", help="Sort poses by stamp and drop exact duplicates (with a "
+                                                      "warning) instead of refusing stamps not strictly increasing.")]
 
 
 @metrics_app.command("ape")
@@ -76,10 +78,11 @@ ArraysOpt = Annotated[bool, typer.Option("--arrays", help="With --json, include 
 def ape_cmd(gt: GtArg, est: EstArg, fmt: FmtOpt = Fmt.tum, topic: TopicOpt = None, gt_topic: GtTopicOpt = None,
             align: AlignOpt = Align.none, n_align: NAlignOpt = -1, relation: RelOpt = Relation.trans,
             t_max_diff: MaxDiffOpt = 0.01, t_offset: OffsetOpt = 0.0, interpolate: InterpOpt = False,
-            time_source: TimeSourceOpt = "header", as_json: JsonOpt = False, arrays: ArraysOpt = False) -> None:
+            time_source: TimeSourceOpt = "header", as_json: JsonOpt = False, arrays: ArraysOpt = False,
+            sort: SortOpt = False) -> None:
     """Absolute pose error (evo_ape)."""
     _run("ape", gt, est, fmt, topic, gt_topic, align, n_align, relation, t_max_diff, t_offset, interpolate,
-         1.0, DeltaUnit.f, False, as_json, arrays, time_source)
+         1.0, DeltaUnit.f, False, as_json, arrays, time_source, sort)
 
 
 @metrics_app.command("rpe")
@@ -91,21 +94,23 @@ def rpe_cmd(gt: GtArg, est: EstArg, fmt: FmtOpt = Fmt.tum, topic: TopicOpt = Non
             delta_unit: Annotated[DeltaUnit, typer.Option("--delta-unit", "-u",
                                                           help="f: frames, m: metres of path.")] = DeltaUnit.f,
             all_pairs: Annotated[bool, typer.Option("--all-pairs", help="All overlapping pairs.")] = False,
-            time_source: TimeSourceOpt = "header", as_json: JsonOpt = False, arrays: ArraysOpt = False) -> None:
+            time_source: TimeSourceOpt = "header", as_json: JsonOpt = False, arrays: ArraysOpt = False,
+            sort: SortOpt = False) -> None:
     """Relative pose error (evo_rpe)."""
     _run("rpe", gt, est, fmt, topic, gt_topic, align, n_align, relation, t_max_diff, t_offset, interpolate,
-         delta, delta_unit, all_pairs, as_json, arrays, time_source)
+         delta, delta_unit, all_pairs, as_json, arrays, time_source, sort)
 
 
 def _run(metric: str, gt: Path, est: Path, fmt: Fmt, topic: str | None, gt_topic: str | None, align: Align,
          n_align: int, relation: Relation, t_max_diff: float, t_offset: float, interpolate: bool, delta: float,
-         delta_unit: DeltaUnit, all_pairs: bool, as_json: bool, arrays: bool, time_source: str = "header") -> None:
+         delta_unit: DeltaUnit, all_pairs: bool, as_json: bool, arrays: bool, time_source: str = "header",
+         sort: bool = False) -> None:
     from uamtool.metrics import evaluate
     from uamtool.io.trajectory import read_trajectory
 
     est_fmt = "tum" if fmt is Fmt.euroc else fmt.value  # evo's euroc mode: CSV ground truth, TUM estimate
-    ref = read_trajectory(gt, fmt.value, gt_topic or topic, time_source)
-    traj = read_trajectory(est, est_fmt, topic, time_source)
+    ref = read_trajectory(gt, fmt.value, gt_topic or topic, time_source, sort=sort)
+    traj = read_trajectory(est, est_fmt, topic, time_source, sort=sort)
     res, al = evaluate(ref, traj, metric=metric, relation=relation.value, alignment=align.value, n_align=n_align,
                        max_diff=t_max_diff, offset=t_offset, sync="interpolate" if interpolate else "nearest",
                        delta=delta, delta_unit=delta_unit.value, all_pairs=all_pairs)
