@@ -245,3 +245,14 @@ def test_ros1_messages_in_mcap_are_rejected_with_a_hint(tmp_path: Path) -> None:
     with pytest.raises(LogError) as err:
         _replay(p)
     _one_line(err, "ros1.mcap", "Profile is not ros2", "record ROS 1 as .bag")
+
+
+def test_a_ros2_bag_folder_with_a_truncated_mcap_is_read_up_to_the_damage(tmp_path: Path) -> None:
+    src = _many_chunks(tmp_path / "full.mcap")
+    folder = convert_log(src, tmp_path / "bag2", "mcap")
+    [inner] = sorted(folder.glob("*.mcap"))
+    inner.write_bytes(src.read_bytes())  # the same messages in small chunks, so that half of it holds some
+    full = _replay(folder)
+    inner.write_bytes(inner.read_bytes()[: inner.stat().st_size // 2])
+    n, text = _salvaged(folder)
+    assert 0 < n < full and text.startswith(f"{inner}: truncated at byte ")

@@ -254,7 +254,7 @@ class SalvageReader:
             except StopIteration:
                 return
             except Exception as exc:  # noqa: BLE001 - the mcap library's errors: EOF, CRC, length, bad opcode...
-                if f.tell() >= self.size:  # the file ends inside this record
+                if f.tell() >= self.size or isinstance(exc, RecordLengthLimitExceeded):  # the file ends inside it
                     raise _Truncated(last) from None
                 raise _Corrupt(last, _mcap_problem(exc)) from None
             last = buffered.tell()
