@@ -10,7 +10,9 @@
   both drivers feed) and reading (:func:`~uamtool.io.rundir.load_run`).
 * :mod:`uamtool.io.trajectory`: TUM, KITTI and EuRoC trajectory files, and poses from a ROS log.
 * :mod:`uamtool.io.files`: atomic writes and strict JSON; :mod:`uamtool.io.inputs`: user images and
-  text files.
+  text files (and the image size limit).
+* :mod:`uamtool.io.stop`: SIGINT/SIGTERM as an exception at the next frame (standard library only,
+  imported by the CLI); output folders as transactions are :mod:`uamtool.io.rundir.transaction`.
 
 Layering: ``io`` sits on the core (``geometry``, ``errors``, ``model``, ``vision``, ``metrics``
 and the per-frame contract of :mod:`uamtool.pipeline`) and third-party readers; the drivers

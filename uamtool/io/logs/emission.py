@@ -42,9 +42,11 @@ the gyro samples taken since the previous frame, so its recordings replay exactl
 are :mod:`uamtool.io.logs.association`; opening and reading the log :mod:`uamtool.io.logs.reader`.
 
 Errors: every problem with the input is a :class:`~uamtool.errors.LogError` with one line naming
-the file, the topic and the time (truncated or corrupted files, missing topics, a camera without
-CameraInfo or calibration, unknown image encodings, stamps going backwards, an empty log). IMU,
-pose and joint samples with NaN/inf are skipped and counted, never propagated.
+the file, the topic and the time (missing topics, a camera without CameraInfo or calibration,
+unknown image encodings, images over ``max_pixels``, stamps going backwards, an empty log). A
+truncated or partly corrupt log is read up to the damage (:mod:`uamtool.io.logs.salvage`):
+the frames before it are yielded and :attr:`LogSource.damage` says where it stopped. IMU, pose
+and joint samples with NaN/inf are skipped and counted, never propagated.
 """
 
 from __future__ import annotations

@@ -5,6 +5,12 @@ or mcap storage) or a bare ``.mcap``/``.db3`` file with ``rosbags.highlevel.AnyR
 :func:`check_log` validates a topic map against the log's topics and :func:`read_messages` yields
 the deserialised messages of the topics asked for, in log order. Every problem is a
 :class:`~uamtool.errors.LogError` with one line naming the file, the topic and the time.
+
+A damaged log is read up to the damage, not refused whole: one that ``rosbags`` cannot open (a
+truncated file, no summary or index) through :class:`~uamtool.io.logs.salvage.SalvageReader`,
+one that fails mid-way (a corrupt chunk) up to the failing chunk. :attr:`LogReader.damage` then
+says where it stopped, in one line (``recording.mcap: truncated at byte 3,412,001 (log time
+12.40 s): 9,047 messages readable``).
 """
 
 from __future__ import annotations
