@@ -73,12 +73,16 @@ class _Evaluation(NamedTuple):
 
 class _Plan(NamedTuple):
     """How a stack (level names, main-task form) maps to the task buffer: rows ``idx`` in stack order,
-    rows per level (a list and an array), the task names, the row names, the dead-zone keep flags (all True; the scalar
+    rows per level (a list and an array), the level names, the stack identity (levels and form),
+    the task names joined with commas and as a list, the row names, the dead-zone keep flags (all True; the scalar
     main rows are set per step) and the indices of the scalar main rows (-1 in the vector form)."""
 
     idx: Array
     sizes: list[int]
     size_array: Array
+    level_names: list[str]
+    identity: tuple[str, ...]
+    label: str
     task_names: list[str]
     rows: list[str]
     keep: Array
@@ -333,16 +337,16 @@ class Controller:
             keep[plan.i_o] = ev.e_o_deg >= c.dead_zone_angle_deg
         m, n = plan.idx.shape[0], self.model.n_controlled
         J, Jb, rates = np.empty((m, n)), np.empty((m, 2)), np.empty(m)
-        level_names = list(layout.levels)
+        level_names = plan.level_names
         if self._direct is not None:  # robust law, no corrector: rows, rates and law in one compiled call
             w = np.asarray(varpi, dtype=float).reshape(2)
             v, info = np.empty(n), np.empty((len(plan.sizes), 6))
             _gather_solve(self._out, self._sig, self._err, ev.velocity, self._gains, e_p, plan.idx, plan.size_array,
                           keep, *self._direct, w, *self._law, J, Jb, rates, v, info)
             res = PriorityResult(v, None, (J, Jb, rates, plan.sizes, w, v, info, level_names))
-            return self._finish(t, v, (*layout.identity, form), layout, form, plan.task_names, res, ev, target,
-                                True, False, self.phases.phase == DONE,
-                                f"{self.phases.phase}: stack {','.join(plan.task_names)}")
+            phase = self.phases.phase
+            return self._finish(t, v, plan.identity, layout, form, plan.task_names, res, ev, target, True, False,
+                                phase == DONE, f"{phase}: stack {plan.label}")
         _gather(self._out, self._sig, self._err, ev.velocity, self._gains, e_p, plan.idx, J, Jb, rates)
 
         def solve(r: Array) -> PriorityResult:
@@ -356,8 +360,8 @@ class Controller:
             res = self._corrected(res, solve, rates, plan, keep, state, w, dt, target,
                                   ev if T_world_ee is None else None)
         done = self.phases.phase == DONE
-        status = f"{self.phases.phase}: stack {','.join(plan.task_names)}"
-        return self._finish(t, res.v, (*layout.identity, form), layout, form, plan.task_names, res, ev, target,
+        status = f"{self.phases.phase}: stack {plan.label}"
+        return self._finish(t, res.v, plan.identity, layout, form, plan.task_names, res, ev, target,
                             True, False, done, status)
 
     # -- internals ---------------------------------------------------------------------------
@@ -448,8 +452,9 @@ class Controller:
             rows.append(name)
             sizes.append(1)
             task_names.append(name)
-        return _Plan(np.array(idx, dtype=np.int64), sizes, np.array(sizes, dtype=np.int64), task_names, rows,
-                     np.ones(len(idx), dtype=np.bool_), i_p, i_o)
+        return _Plan(np.array(idx, dtype=np.int64), sizes, np.array(sizes, dtype=np.int64), list(levels),
+                     (*levels, form), ",".join(task_names), task_names, rows, np.ones(len(idx), dtype=np.bool_), i_p,
+                     i_o)
 
     def _corrected(self, res: PriorityResult, solve: Callable[[Array], PriorityResult], rates: Array, plan: _Plan,
                    keep: Array, state: UamState, w: ArrayLike, dt: float, target: PhaseTarget,
