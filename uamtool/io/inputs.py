@@ -18,19 +18,19 @@ IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".pp
 MAX_PIXELS = 4096 * 4096
 
 
-def check_image_size(shape: tuple[int, ...], max_pixels: int | None, where: str) -> None:
+def check_image_size(shape: tuple[int, ...], max_pixels: int | None, where: str,
+                     hint: str = "pass --max-pixels to raise it") -> None:
     """Refuse an image of ``shape`` (H, W[, C]) with more than ``max_pixels`` pixels (None: :data:`MAX_PIXELS`).
 
     Raises:
-        InputError: naming ``where`` the image comes from, its size and the limit.
+        InputError: naming ``where`` the image comes from, its size, the limit and ``hint``.
     """
     limit = MAX_PIXELS if max_pixels is None else int(max_pixels)
     if len(shape) < 2:
         return
     h, w = int(shape[0]), int(shape[1])
     if h * w > limit:
-        raise InputError(f"{where}: image is {w}x{h} = {w * h:,} pixels, more than the limit of {limit:,} "
-                         "(pass --max-pixels to raise it)")
+        raise InputError(f"{where}: image is {w}x{h} = {w * h:,} pixels, more than the limit of {limit:,} ({hint})")
 
 
 def read_image(path: Path, max_pixels: int | None = None) -> Any:
@@ -43,7 +43,7 @@ def read_image(path: Path, max_pixels: int | None = None) -> Any:
     img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if img is None:
         raise InputError(f"{path}: cannot read the image (not an image file, or a format OpenCV cannot decode)")
-    check_image_size(img.shape, max_pixels, str(path))
+    check_image_size(img.shape, max_pixels, str(path), hint="detection on it would take minutes; scale it down")
     return img
 
 
