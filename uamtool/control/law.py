@@ -91,6 +91,10 @@ class Level(NamedTuple):
                 return cls(J, Jbar, np.array([-x]), gain, ff, np.array([x * -float(gain) - ff.item()]), satisfied, name)
         else:
             J, Jbar = np.concatenate([tv.J for tv in values]), np.concatenate([tv.Jbar for tv in values])
+            if (g is float or g is int) and all(tv.value.shape == (1,) for tv in values):  # scalar tasks: floats
+                xs, fs, k = [tv.value.item() for tv in values], [tv.dsigma_dt.item() for tv in values], -float(gain)
+                return cls(J, Jbar, np.array([-x for x in xs]), gain, np.array(fs),
+                           np.array([x * k - f for x, f in zip(xs, fs, strict=True)]), satisfied, name)
             value, ff = np.concatenate([tv.value for tv in values]), np.concatenate([tv.dsigma_dt for tv in values])
         rate = value * -float(gain) - ff if g is float or g is int else None  # requested_rate(), once
         return cls(J, Jbar, -value, gain, ff, rate, satisfied, name)

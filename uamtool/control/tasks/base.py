@@ -181,10 +181,16 @@ class _Constants:
 _frames: dict[int, _Constants] = {}  # by id(model); an entry holds a weak reference to its model
 
 
+_last: list[_Constants | None] = [None]  # the entry of the model asked for last (most calls ask for it again)
+
+
 def _constants(model: UamModel) -> _Constants:
     """The template and camera mount of ``model`` (rebuilt if its description was replaced)."""
-    hit = _frames.get(id(model))
+    hit = _last[0]
     desc = model.description
+    if hit is not None and hit.description is desc and hit.model() is model:
+        return hit
+    hit = _frames.get(id(model))
     if hit is None or hit.model() is not model or hit.description is not desc:
         n = model.n_controlled
         G = np.zeros((15, n + 2))
@@ -196,6 +202,7 @@ def _constants(model: UamModel) -> _Constants:
         for k in [k for k, c in _frames.items() if c.model() is None]:  # vehicles that are gone
             del _frames[k]
         _frames[id(model)] = hit
+    _last[0] = hit
     return hit
 
 
