@@ -1,5 +1,5 @@
 """``uamtool info``: topics, types, counts, spans and problems, checked against the third-party logs'
-published contents (../shared/datasets/external/PROVENANCE.md §4) and against synthetic logs."""
+published contents (the provenance notes of the third-party data folder, UAMTOOL_EXTERNAL_DATA) and against synthetic logs."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""RunWriter: the run directory of DESIGN.md, status written last, nothing half-written on failure."""
+"""RunWriter: the run directory of docs/design.md, status written last, nothing half-written on failure."""
 
 from __future__ import annotations
 

@@ -53,7 +53,7 @@ def board_views(pattern, n=8, seed=0, camera=TRUE_CAM):
 
 def test_opencv_left_images_give_the_published_intrinsics(external):
     """OpenCV python tutorial on left*.jpg, pattern (7,6): fx 534.07 fy 534.12 cx 341.53 cy 232.95
-    (PROVENANCE.md §1; within 1 px in f, 1.5 px in c)."""
+    (as the third-party data folder records them; within 1 px in f, 1.5 px in c)."""
     files = sorted((external / "visp" / "intrinsic" / "data-chessboard").glob("chessboard-*.jpg"))
     assert len(files) == 13
     images = [cv2.imread(str(f), cv2.IMREAD_GRAYSCALE) for f in files]

@@ -1,4 +1,4 @@
-"""Marker detection on real third-party images with published reference detections (PROVENANCE.md)."""
+"""Marker detection on real third-party images with published reference detections (recorded with the data in UAMTOOL_EXTERNAL_DATA)."""
 
 from __future__ import annotations
 

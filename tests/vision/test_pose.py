@@ -1,4 +1,4 @@
-"""Object pose from markers: eqs. (2)-(4) (MATH.md S.5) on exact, noisy, rendered and corrupted data."""
+"""Object pose from markers: eqs. (2)-(4) (docs/math.md S.5) on exact, noisy, rendered and corrupted data."""
 
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ def test_exact_corners_give_the_exact_pose(seed, distance):
 
 
 def test_noisy_bar_reproduces_the_reference_verification_of_math_s5():
-    """MATH.md S.5: 2 markers of 8 cm, 0.4 m apart, ~0.4 px noise at f = 800, camera 0.6-1.5 m.
+    """docs/math.md S.5: 2 markers of 8 cm, 0.4 m apart, ~0.4 px noise at f = 800, camera 0.6-1.5 m.
 
     Reference (coplanar): median 1.1 mm / 0.53 deg, 95th percentile 4.7 mm / 1.7 deg, 2 % beyond
     2 cm or 2 deg. The roll about the line through both markers is the weakly observed direction.

@@ -1,6 +1,6 @@
 """Summaries of the task-error series of one run (paper Section VI Fig. 2, Section VII Fig. 6).
 
-Inputs are the ``timeseries.parquet`` columns of the run directory contract (DESIGN.md) as a
+Inputs are the ``timeseries.parquet`` columns of the run directory contract (docs/design.md) as a
 mapping of column name to array (a pandas DataFrame works): ``t``, ``phase``, ``active_tasks``,
 ``e_p_norm``, ``e_o_deg`` (or ``e_o_norm``), ``e_s_norm``, ``e_g_norm``, ``joint_limit_distance``.
 Missing columns are skipped.

@@ -1,6 +1,6 @@
 """An object as a set of square markers with known poses in the object frame (Section III).
 
-Each marker j of side ``a`` contributes eight **contour points** (MATH.md S.5): its four corners
+Each marker j of side ``a`` contributes eight **contour points** (docs/math.md S.5): its four corners
 ``(∓a/2, ±a/2, 0)`` in OpenCV order TL, TR, BR, BL, and the four edge mid-points (top, right,
 bottom, left). They are mapped to the object frame with eq. (4), ``p_l^t = R_j^t p_l^j + o_j^t``.
 """
@@ -182,5 +182,5 @@ class ObjectModel:
             ids_array=np.array(ids, dtype=np.int64))
 
     def centroid(self) -> Array:
-        """3-D centroid of the marker centres in the object frame (the FoV task's point, MATH.md S.2.3)."""
+        """3-D centroid of the marker centres in the object frame (the FoV task's point, docs/math.md S.2.3)."""
         return np.mean([m.T_obj_marker[:3, 3] for m in self.markers.values()], axis=0)

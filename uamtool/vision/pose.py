@@ -1,6 +1,6 @@
 """Object pose from markers: one marker (eqs. 2-3, corrected) and all markers at once (eq. 4 + PnP/RANSAC).
 
-Single marker (MATH.md S.5, erratum of eq. 2): with the marker pose ``T_cam_marker`` measured by
+Single marker (docs/math.md S.5, erratum of eq. 2): with the marker pose ``T_cam_marker`` measured by
 planar PnP (IPPE-square) and the known ``T_obj_marker``,
 ``R_cam_obj = R_cam_marker R_obj_marker^T`` (eq. 3) and
 ``o_cam_obj = o_cam_marker - R_cam_obj o_obj_marker`` (eq. 2 corrected), i.e.
@@ -137,7 +137,7 @@ class PoseEstimate:
         return invert(self.T_cam_obj)
 
     def T_body_obj(self, T_body_cam: Array) -> Array:
-        """Object pose in the body frame, ``T_body_cam @ T_cam_obj`` (MATH.md S.5, camera offset)."""
+        """Object pose in the body frame, ``T_body_cam @ T_cam_obj`` (docs/math.md S.5, camera offset)."""
         return np.asarray(T_body_cam, dtype=float) @ self.T_cam_obj
 
     def to_dict(self) -> dict[str, Any]:
@@ -165,7 +165,7 @@ def _T_to_rt(T: Array) -> tuple[Array, Array]:
 
 
 def object_pose_from_marker(T_cam_marker: Array, T_obj_marker: Array) -> Array:
-    """Eqs. (2)-(3), corrected (MATH.md S.5): ``T_cam_obj = T_cam_marker T_obj_marker^-1``.
+    """Eqs. (2)-(3), corrected (docs/math.md S.5): ``T_cam_obj = T_cam_marker T_obj_marker^-1``.
 
     ``R_cam_obj = R_cam_marker R_obj_marker^T`` and ``o_cam_obj = o_cam_marker - R_cam_obj o_obj_marker``.
     """
