@@ -29,7 +29,7 @@ from typing import Any
 from uamtool.batch.spec import Job
 from uamtool.errors import ConfigError, IncompleteInput, InputError, UamtoolError
 from uamtool.io.rundir.transaction import OutputFolder, output_folder, plain_name
-from uamtool.io.stop import signal_guard
+from uamtool.io.stop import shield, signal_guard
 
 __all__ = ["is_complete", "job_dir", "read_result", "run_job"]
 
@@ -96,6 +96,10 @@ def run_job(job_doc: dict[str, Any], out: str, force: bool = False) -> dict[str,
             except Exception as exc:  # noqa: BLE001 - a job's failure is data: recorded, returned, the batch goes on
                 reason = _reason(exc)
                 _mark_failed(work.path, job, reason)
+            except KeyboardInterrupt as exc:  # stopped (the pool terminates its workers): say so, then stop
+                with shield():
+                    _mark_failed(work.path, job, str(exc) or "interrupted", status="interrupted")
+                raise
         if reason is None:
             row = summarize_run(run_dir, job, wall_s=time.perf_counter() - t0)
     except Exception as exc:  # noqa: BLE001 - the folder could not be written or summarised
@@ -110,10 +114,10 @@ def run_job(job_doc: dict[str, Any], out: str, force: bool = False) -> dict[str,
 
 
 def _written_by_a_batch(run_dir: Path) -> bool:
-    """Whether ``run_dir`` is a job folder a batch wrote (its ``job.json`` and ``manifest.json``): the only
-    folders a batch deletes or replaces."""
-    return isinstance(_read_json(run_dir / "job.json"), dict) and isinstance(_read_json(run_dir / "manifest.json"),
-                                                                               dict)
+    """Whether ``run_dir`` is a job folder a batch wrote (its ``job.json``, with the job's ``spec_hash``, and a
+    ``manifest.json``): the only folders a batch deletes or replaces."""
+    spec = _read_json(run_dir / "job.json")
+    return isinstance(spec, dict) and "spec_hash" in spec and isinstance(_read_json(run_dir / "manifest.json"), dict)
 
 
 def _reason(exc: BaseException) -> str:
@@ -124,8 +128,9 @@ def _reason(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
 
 
-def _mark_failed(run_dir: Path, job: Job, reason: str) -> None:
-    """Make sure the job's manifest says failed with ``reason`` (the driver may have failed before writing one)."""
+def _mark_failed(run_dir: Path, job: Job, reason: str, status: str = "failed") -> None:
+    """Make sure the job's manifest says ``status`` with ``reason`` (the driver may have stopped before writing
+    one)."""
     import datetime as dt
 
     from uamtool.io.files import write_json
@@ -138,7 +143,7 @@ def _mark_failed(run_dir: Path, job: Job, reason: str) -> None:
     doc = {k: v for k, v in doc.items() if k not in ("status", "reason")}
     doc["end"] = doc.get("end") or dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
     doc["reason"] = reason
-    doc["status"] = "failed"  # always last
+    doc["status"] = status  # always last
     write_json(run_dir / "manifest.json", doc)
 
 

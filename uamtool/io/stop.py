@@ -8,7 +8,7 @@ One mechanism for every command (docs/design.md "Run directory"):
 * inside :func:`frame_loop` (the simulate and replay drivers wrap their frame loops in it) the
   first signal only sets a flag, and the loop's next :func:`check_stop` raises: the run stops at
   a frame boundary, never inside an MCAP write, so the run folder closes cleanly. A second signal
-  raises at once.
+  raises at once, except while a run folder is being closed (:func:`shield`).
 
 Without the guard (a library caller) SIGINT raises :class:`KeyboardInterrupt` where it lands, as
 Python does by default, and :func:`check_stop` is a no-op.
@@ -31,7 +31,7 @@ from types import FrameType
 
 from uamtool.errors import Interrupted
 
-__all__ = ["check_stop", "frame_loop", "signal_guard", "stop_requested"]
+__all__ = ["check_stop", "frame_loop", "shield", "signal_guard", "stop_requested"]
 
 #: The signals turned into :class:`Interrupted`.
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -39,10 +39,14 @@ SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 class _State:
     deferring = 0  # depth of frame_loop() blocks
+    shielding = 0  # depth of shield() blocks
     pending: int | None = None  # the signal received inside a frame loop, not yet acted on
 
 
 def _handler(signum: int, _frame: FrameType | None) -> None:
+    if _State.shielding > 0:
+        _State.pending = _State.pending or signum  # finishing a folder: every signal waits
+        return
     if _State.deferring > 0 and _State.pending is None:
         _State.pending = signum  # stop at the next frame
         return
@@ -86,6 +90,24 @@ def frame_loop() -> Iterator[None]:
         raise
     _State.deferring -= 1
     check_stop()
+
+
+@contextlib.contextmanager
+def shield() -> Iterator[None]:
+    """Every signal waits while this block runs (closing a run folder: its manifest and its rename).
+
+    A signal received meanwhile is raised when the block ends normally; when it ends by an
+    exception (already a stop, or an error), that exception goes on.
+    """
+    _State.shielding += 1
+    try:
+        yield
+    except BaseException:
+        _State.shielding -= 1
+        raise
+    _State.shielding -= 1
+    if _State.deferring == 0:
+        check_stop()
 
 
 def stop_requested() -> bool:

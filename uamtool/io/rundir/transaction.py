@@ -36,6 +36,7 @@ from types import TracebackType
 from typing import IO, Any
 
 from uamtool.errors import InputError
+from uamtool.io.stop import shield
 
 __all__ = ["FolderLock", "OutputFolder", "describe_existing", "output_folder", "plain_name"]
 
@@ -202,14 +203,15 @@ class _Transaction:
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
-        try:
-            partial = self.work.path
-            if exc_type is not None and partial.is_dir() and not any(partial.iterdir()):
-                partial.rmdir()  # failed before writing anything: no folder at all
-            elif partial.is_dir():
-                _finish(self.work)
-        finally:
-            self.lock.release()
+        with shield():  # a second signal must not leave the folder half renamed
+            try:
+                partial = self.work.path
+                if exc_type is not None and partial.is_dir() and not any(partial.iterdir()):
+                    partial.rmdir()  # failed before writing anything: no folder at all
+                elif partial.is_dir():
+                    _finish(self.work)
+            finally:
+                self.lock.release()
 
 
 def output_folder(target: str | Path, *, kind: str, overwrite: bool = False,

@@ -54,6 +54,7 @@ from uamtool.errors import Interrupted, UamtoolError
 from uamtool.geometry import matrix_to_quat
 from uamtool.io.files import atomic_path, atomic_write, write_json
 from uamtool.io.logs.recorder import McapRecorder
+from uamtool.io.stop import shield
 from uamtool.io.trajectory import TUM_HEADER, tum_line
 
 __all__ = ["REQUIRED_COLUMNS", "RunWriter", "exception_reason", "file_sha256", "input_record", "write_group_manifest",
@@ -195,9 +196,11 @@ class RunWriter:
             self.close()
         elif isinstance(exc, KeyboardInterrupt):
             reason = exc.reason if isinstance(exc, Interrupted) else "interrupted by SIGINT"
-            self.fail(reason, keep_partial=True, status="interrupted")
+            with shield():  # the tables and the recording are written whole even if another signal comes
+                self.fail(reason, keep_partial=True, status="interrupted")
         else:
-            self.fail(exception_reason(exc) if exc is not None else str(exc_type), keep_partial=True)
+            with shield():
+                self.fail(exception_reason(exc) if exc is not None else str(exc_type), keep_partial=True)
 
     @property
     def manifest_path(self) -> Path:
