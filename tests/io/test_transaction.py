@@ -84,8 +84,8 @@ def test_two_concurrent_writers_of_one_folder_give_one_success_and_one_refusal(t
     """Two ``simulate`` processes on one ``--out``, the second started while the first writes: the lock refuses
     it (exit 2, naming the folder and the writer); the first one's run is whole."""
     out = tmp_path / "runs" / "x"
-    cmd = [sys.executable, "-m", "uamtool", "-q", "simulate", "--vision", "rendered", "--stack", "4", "--duration", "12",
-           "--out", str(out)]
+    cmd = [sys.executable, "-m", "uamtool", "-q", "simulate", "--vision", "rendered", "--stack", "4",
+           "--duration", "12", "--out", str(out)]
     first = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     while not list(out.parent.glob(".x.partial-*")) and first.poll() is None and time.monotonic() < deadline:

@@ -86,8 +86,8 @@ def run_job(job_doc: dict[str, Any], out: str, force: bool = False) -> dict[str,
     try:
         plain_name(job.id, "batch job")
         if run_dir.exists() and not _written_by_a_batch(run_dir):
-            raise InputError(f"{run_dir}: exists and was not written by a uamtool batch (no job.json and manifest.json); "
-                             "it is left alone: move it away or choose another --out")
+            raise InputError(f"{run_dir}: exists and was not written by a uamtool batch (no job.json and "
+                             "manifest.json); it is left alone: move it away or choose another --out")
         # a failed, interrupted or changed run of this job is replaced, once the new one is written
         with signal_guard(), output_folder(run_dir, kind=job.kind, overwrite=True) as work:
             write_json(work.path / "job.json", job.to_dict())

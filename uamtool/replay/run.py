@@ -59,7 +59,8 @@ class ReplayResult:
 
     def __init__(self, run_dir: Path, summary: ReplaySummary, frames: int, with_pose: int, wall_s: float,
                  incomplete: str | None = None) -> None:
-        self.run_dir, self.summary, self.frames, self.with_pose, self.wall_s = run_dir, summary, frames, with_pose, wall_s
+        self.run_dir, self.summary, self.frames, self.with_pose = run_dir, summary, frames, with_pose
+        self.wall_s = wall_s
         #: Where a damaged log stopped being readable (one sentence), None when it was read whole.
         self.incomplete = incomplete
 

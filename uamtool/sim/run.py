@@ -88,7 +88,8 @@ def _group_manifest(work: OutputFolder, started: list[str], config: dict[str, An
 
 
 def _simulate_stack(scenario: Scenario, label: str, run_dir: Path, name: str, config: dict[str, Any], *,
-                    vision: Vision, seed: int, record: bool, rerun: bool, progress: Progress | None) -> SimulationSummary:
+                    vision: Vision, seed: int, record: bool, rerun: bool,
+                    progress: Progress | None) -> SimulationSummary:
     """One stack's run folder; stops at the next frame on a signal (``uamtool.io.stop``)."""
     sim = Simulation(scenario, stack=label, vision=vision, seed=seed)
     with RunWriter(run_dir, kind="simulate", config={**config, "stack": label, "tasks": list(scenario.stacks[label])},

@@ -28,7 +28,8 @@ from uamtool.io.logs import messages as M
 from uamtool.io.logs.salvage import Damage, SalvageReader
 from uamtool.io.logs.topicmap import TopicMap
 
-__all__ = ["Damage", "LogReader", "LogSpan", "check_log", "exception_text", "format_time", "message_time", "open_reader", "read_messages"]
+__all__ = ["Damage", "LogReader", "LogSpan", "check_log", "exception_text", "format_time", "message_time", "open_reader",
+           "read_messages"]
 
 #: The message types each role of a topic map accepts (ground truth: :data:`~M.POSE_TYPES`).
 ROLE_TYPES: dict[str, tuple[str, ...]] = {

@@ -315,7 +315,7 @@ class RunWriter:
             return
         self._closed = True
         t_last = self.t_last
-        reason = reason + (f" (last frame at t = {t_last:.3f} s)" if t_last is not None else " (before the first frame)")
+        reason += f" (last frame at t = {t_last:.3f} s)" if t_last is not None else " (before the first frame)"
         if keep_partial:
             try:
                 self.manifest["outputs"] = self._write_outputs()
