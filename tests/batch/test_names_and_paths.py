@@ -52,6 +52,7 @@ def test_a_job_name_that_is_a_path_is_refused(tmp_path: Path, job: str) -> None:
         load_batch(path)
 
 
+@pytest.mark.slow
 def test_foreign_files_in_the_output_root_survive_and_block_only_their_own_job(tmp_path: Path) -> None:
     spec = load_batch(write(tmp_path / "b.toml", SIM.format(job="seeds", duration=0.2)))
     out = tmp_path / "out"
@@ -78,6 +79,7 @@ def test_foreign_files_in_the_output_root_survive_and_block_only_their_own_job(t
     assert not [p.name for p in out.rglob("*") if p.name.startswith(".")]
 
 
+@pytest.mark.slow
 def test_two_batches_on_one_folder_one_runs_and_one_is_refused(tmp_path: Path) -> None:
     path = write(tmp_path / "b.toml", SIM.format(job="seeds", duration=3.0))
     out = tmp_path / "out"

@@ -80,6 +80,7 @@ def test_an_interrupted_run_gets_its_final_name_with_status_and_reason(tmp_path:
     assert m["t_last"] == 0.08 and (target / "timeseries.parquet").is_file() and _hidden(tmp_path) == []
 
 
+@pytest.mark.slow  # a rendered closed-loop run
 def test_two_concurrent_writers_of_one_folder_give_one_success_and_one_refusal(tmp_path: Path) -> None:
     """Two ``simulate`` processes on one ``--out``, the second started while the first writes: the lock refuses
     it (exit 2, naming the folder and the writer); the first one's run is whole."""
