@@ -85,9 +85,10 @@ def test_corrupt_log_fails_with_its_reason_while_the_rest_succeed(lab, which):
     assert bad["status"] == "failed"
     assert "logs/corrupt/recording.mcap: cannot read log" in bad["reason"]
     assert (df[df["job"] != "flights-corrupt"]["status"] == "complete").all()
+    # the job's run folder keeps what the readable part of the log gave, and says where the damage stopped it
     manifest = json.loads((res.out / "jobs" / "flights-corrupt" / "manifest.json").read_text())
-    assert manifest["status"] == "failed" and manifest["reason"] == bad["reason"] and list(manifest)[-1] == "status"
-    assert not (res.out / "jobs" / "flights-corrupt" / "timeseries.parquet").exists()
+    assert manifest["status"] == "incomplete" and manifest["reason"] in bad["reason"] and list(manifest)[-1] == "status"
+    assert (res.out / "jobs" / "flights-corrupt" / "timeseries.parquet").exists()
 
 
 def test_batch_manifest_lists_every_job_and_the_complete_runs_for_the_report(lab):
