@@ -73,7 +73,7 @@ def test_stopping_midway_keeps_finished_runs_and_a_rerun_finishes_only_the_missi
     else:
         proc.send_signal(signal.SIGTERM)  # what a CI runner sends: the command only
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
+    assert proc.returncode == (130 if how == "ctrl-c" else 143), err
     assert "interrupted; the finished jobs are kept" in err
     finished = _complete(out)
     assert "flights-flight-01" in finished and 3 <= len(finished) < n_jobs - 1, finished

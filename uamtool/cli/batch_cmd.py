@@ -82,20 +82,12 @@ def batch(
         print(f"{len(spec.jobs)} jobs -> {out}")
         return
 
-    import signal
-
-    def _terminate(_signum: int, _frame: object) -> None:
-        raise KeyboardInterrupt  # a CI runner's cancel (SIGTERM) stops the batch like Ctrl-C
-
-    previous = signal.signal(signal.SIGTERM, _terminate)
-    try:
+    try:  # SIGINT and SIGTERM (a CI runner's cancel) stop it as every command (uamtool.io.stop): 130 / 143
         result = _run_with_progress(run_batch, spec, out, workers, scheduler, force, scheduler_timeout)
     except KeyboardInterrupt:
         print(f"{out}: interrupted; the finished jobs are kept, re-run the same command to run the rest",
               file=sys.stderr)
         raise
-    finally:
-        signal.signal(signal.SIGTERM, previous)
     n = len(spec.jobs)
     print(f"{out}: {result.count('complete')} of {n} jobs complete ({result.skipped} skipped as already complete), "
           f"{result.count('failed')} failed, {result.wall_s:.1f} s; summary: {out / 'summary.md'}")
