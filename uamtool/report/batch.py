@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from uamtool.io.files import atomic_write
+from uamtool.io.rundir import output_folder
 
 __all__ = ["METRICS", "batch_section", "build_report", "is_batch_folder", "parameter_label",
            "plot_metric_distributions", "plot_metric_vs_parameter"]
@@ -191,14 +192,35 @@ def batch_section(batch_dir: str | Path, fig_dir: str | Path) -> tuple[str, list
 
 
 def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rerun: bool = False) -> Any:
-    """:func:`uamtool.report.html.build_report`, plus a batch comparison for each batch folder in ``paths``."""
+    """:func:`uamtool.report.html.build_report`, plus a batch comparison for each batch folder in ``paths``.
+
+    The output folder (default: the single path given, else ``./report``) is written as a transaction
+    (:func:`uamtool.io.rundir.output_folder`: a hidden sibling renamed at the end, a second writer refused,
+    an earlier report replaced, a folder of other files refused), except when it is a run folder itself:
+    there the report's files are added one by one, each written atomically.
+    """
+    out = Path(out_dir) if out_dir is not None else (Path(paths[0]) if len(paths) == 1 else Path("report"))
+    if (out / "manifest.json").exists():
+        return _build_report(paths, out, rerun)
+    with output_folder(out, kind="report", overwrite=True, marker="report.html") as work:
+        rep = _build_report(paths, work.path, rerun)
+
+    def moved(p: Path) -> Path:
+        return work.target / Path(p).relative_to(work.path)
+
+    rep.html = moved(rep.html)
+    rep.figures = [moved(f) for f in rep.figures]
+    rep.rerun = [moved(f) for f in rep.rerun]
+    return rep
+
+
+def _build_report(paths: list[str | Path], out: Path, rerun: bool) -> Any:
     from uamtool.report.html import PAGE_CSS, Report
     from uamtool.report.html import build_report as build_runs_report
 
     batches = [Path(p) for p in paths if is_batch_folder(p)]
     if not batches:
-        return build_runs_report(paths, out_dir, rerun=rerun)
-    out = Path(out_dir) if out_dir is not None else (Path(paths[0]) if len(paths) == 1 else Path("report"))
+        return build_runs_report(paths, out, rerun=rerun)
     with_runs = [p for p in paths if Path(p) not in batches or _listed_runs(Path(p))]
     sections, figs, summary = [], [], {}
     for b in batches:
