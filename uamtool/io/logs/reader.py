@@ -7,8 +7,9 @@ the deserialised messages of the topics asked for, in log order. Every problem i
 :class:`~uamtool.errors.LogError` with one line naming the file, the topic and the time.
 
 A damaged log is read up to the damage, not refused whole: one that ``rosbags`` cannot open (a
-truncated file, no summary or index) through :class:`~uamtool.io.logs.salvage.SalvageReader`,
-one that fails mid-way (a corrupt chunk) up to the failing chunk. :attr:`LogReader.damage` then
+truncated file, no summary or index, a sqlite3 database shorter than its header says) through
+:class:`~uamtool.io.logs.salvage.SalvageReader`, one that fails mid-way (a corrupt chunk or
+database page) up to the failing chunk or page. :attr:`LogReader.damage` then
 says where it stopped, in one line (``recording.mcap: truncated at byte 3,412,001 (log time
 12.40 s): 9,047 messages readable``).
 """
@@ -116,8 +117,8 @@ class LogReader:
                 conn, log_ns, raw = next(it)
             except StopIteration:
                 return
-            except Exception:  # noqa: BLE001 - rosbags raises several types for a damaged chunk
-                self.mark_damaged("corrupt", last, n, detail="a chunk after it cannot be read or decompressed")
+            except Exception:  # noqa: BLE001 - rosbags raises several types for a damaged chunk or page
+                self.mark_damaged("corrupt", last, n, detail=_unreadable(self.path))
                 return
             n += 1
             last = log_ns
@@ -136,16 +137,23 @@ class LogReader:
             self.backend.close()
 
 
+def _unreadable(p: Path) -> str:
+    """What failed when a log stops mid-way: a database page (ROS 2 sqlite3) or a chunk (MCAP, ROS 1 bag)."""
+    if p.suffix == ".db3" or (p.is_dir() and any(p.glob("*.db3"))):
+        return "a database page after it cannot be read"
+    return "a chunk after it cannot be read or decompressed"
+
+
 def _salvage(p: Path) -> tuple[SalvageReader | None, str | None]:
-    """A :class:`SalvageReader` on a damaged ``.mcap``/``.bag`` (or the one MCAP of a ROS 2 bag folder), or
-    None with why it cannot be read (None when salvage does not apply)."""
+    """A :class:`SalvageReader` on a damaged ``.mcap``/``.bag``/``.db3`` (or the one MCAP or sqlite3 file of a
+    ROS 2 bag folder), or None with why it cannot be read (None when salvage does not apply)."""
     target = p
     if p.is_dir():
-        mcaps = sorted(p.glob("*.mcap"))
-        if len(mcaps) != 1:
+        files = sorted([*p.glob("*.mcap"), *p.glob("*.db3")])
+        if len(files) != 1:
             return None, None
-        target = mcaps[0]
-    if target.suffix not in (".mcap", ".bag"):
+        target = files[0]
+    if target.suffix not in (".mcap", ".bag", ".db3"):
         return None, None
     try:
         sal = SalvageReader(target)

@@ -1,4 +1,4 @@
-"""Reading the intact part of a damaged log: a truncated or partly corrupt MCAP or ROS 1 bag.
+"""Reading the intact part of a damaged log: a truncated or partly corrupt MCAP, ROS 1 bag or ROS 2 sqlite3 bag.
 
 A log whose summary or index is missing or damaged (a recorder killed mid-write, a copy cut
 short, a flipped byte) cannot be opened by ``rosbags``' indexed readers. :class:`SalvageReader`
@@ -8,7 +8,13 @@ reads it front to back, record by record, up to the first damage:
   chunk CRCs checked), messages decoded with a ``rosbags`` typestore (the ROS 2 Humble types, plus
   the schemas in the file);
 * **ROS 1 bag** (format 2.0): chunk by chunk (``none``, ``bz2`` and ``lz4`` compression), the
-  connection records inside the chunks give topics and message definitions.
+  connection records inside the chunks give topics and message definitions;
+* **ROS 2 sqlite3** (``.db3``): the standard library's :mod:`sqlite3` on a read-only connection, the
+  ``topics`` and ``message_definitions`` tables, then the ``messages`` table row by row in its own
+  (insertion, i.e. recording) order up to the first page that cannot be read; the messages are
+  decoded with the same ``rosbags`` typestore as MCAP. The table's own b-tree is walked rather than
+  the ``timestamp`` index, so a damaged index page loses nothing and a truncated copy keeps every
+  row whose pages it still holds.
 
 What could not be read is a :class:`Damage`: where (byte offset, log time), why, and how many
 messages are readable, in one line (``recording.mcap: truncated at byte 3,412,001 (log time
@@ -22,6 +28,7 @@ from __future__ import annotations
 import bz2
 import heapq
 import io
+import sqlite3
 import struct
 from collections.abc import Collection, Iterator
 from dataclasses import dataclass, field
@@ -42,6 +49,7 @@ __all__ = ["REORDER_WINDOW_NS", "Damage", "SalvageReader"]
 REORDER_WINDOW_NS = 5_000_000_000
 
 ROSBAG_MAGIC = b"#ROSBAG V2.0\n"
+SQLITE_MAGIC = b"SQLite format 3\x00"
 
 
 @dataclass(frozen=True)
@@ -141,29 +149,28 @@ def _normalize(msgtype: str) -> str:
 
 
 class SalvageReader:
-    """The readable part of a damaged ``.mcap`` or ROS 1 ``.bag`` (see the module docstring).
+    """The readable part of a damaged ``.mcap``, ROS 1 ``.bag`` or ROS 2 ``.db3`` (see the module docstring).
 
     Offers what :class:`uamtool.io.logs.reader.LogReader` needs of ``rosbags``' ``AnyReader``:
     ``connections``, ``topics``, ``message_count``, ``start_time``, ``end_time``, ``is2``,
     ``typestore``, :meth:`deserialize` and :meth:`messages`; :attr:`damage` says where it stops.
 
     Raises:
-        LogError: the file is neither (no MCAP or ROS 1 bag magic).
+        LogError: the file is none of these (no MCAP, ROS 1 bag or SQLite magic).
     """
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.size = self.path.stat().st_size
         with open(self.path, "rb") as f:
-            head = f.read(len(ROSBAG_MAGIC))
-        if head.startswith(b"\x89MCAP"):
-            self.is2 = True
-            self.typestore = get_typestore(Stores.ROS2_HUMBLE)
-        elif head == ROSBAG_MAGIC:
-            self.is2 = False
-            self.typestore = get_typestore(Stores.EMPTY)
-        else:
-            raise LogError(f"{self.path}: not an MCAP file or a ROS 1 bag (no magic bytes at its start)")
+            head = f.read(len(SQLITE_MAGIC))
+        self.format = ("mcap" if head.startswith(b"\x89MCAP") else "bag" if head.startswith(ROSBAG_MAGIC)
+                       else "sqlite3" if head == SQLITE_MAGIC else "")
+        if not self.format:
+            raise LogError(f"{self.path}: not an MCAP file, a ROS 1 bag or a ROS 2 sqlite3 database "
+                           "(no magic bytes at its start)")
+        self.is2 = self.format != "bag"
+        self.typestore = get_typestore(Stores.ROS2_HUMBLE if self.is2 else Stores.EMPTY)
         scan = _Scan()
         for _ in self._records(scan, registering=True):
             pass
@@ -225,11 +232,10 @@ class SalvageReader:
     def _records(self, scan: _Scan, *, registering: bool) -> Iterator[tuple[int, int, bytes]]:
         """``(connection id, log_ns, raw)`` of every readable message in file order; fills ``scan``."""
         limit = self._scan.n if not registering else None  # the second pass stops where the first did
-        reader = self._mcap_records if self.is2 else self._bag_records
+        reader = {"mcap": self._mcap_records, "bag": self._bag_records, "sqlite3": self._sqlite_records}[self.format]
         with open(self.path, "rb") as f:
-            pos = 0
             try:
-                for pos, cid, log_ns, raw in reader(f, scan, registering):
+                for _, cid, log_ns, raw in reader(f, scan, registering):
                     if limit is not None and scan.n >= limit:
                         return
                     scan.n += 1
@@ -238,9 +244,11 @@ class SalvageReader:
                     scan.end = log_ns if scan.end is None else max(scan.end, log_ns)
                     yield cid, log_ns, raw
             except _Truncated as exc:
-                scan.damage = Damage(self.path, "truncated", int(exc.args[0]), scan.end, scan.n)
+                scan.damage = Damage(self.path, "truncated", int(exc.args[0]), scan.end, scan.n,
+                                     detail=str(exc.args[1]) if len(exc.args) > 1 else "")
             except _Corrupt as exc:
-                scan.damage = Damage(self.path, "corrupt", int(exc.args[0]), scan.end, scan.n, detail=str(exc.args[1]))
+                byte = None if exc.args[0] is None else int(exc.args[0])
+                scan.damage = Damage(self.path, "corrupt", byte, scan.end, scan.n, detail=str(exc.args[1]))
 
     def _mcap_records(self, f: IO[bytes], scan: _Scan, registering: bool) -> Iterator[tuple[int, int, int, bytes]]:
         buffered = io.BufferedReader(_Bounded(f, self.size), buffer_size=1 << 16)
@@ -323,6 +331,57 @@ class SalvageReader:
             elif op not in (b"\x03", b"\x04", b"\x06"):
                 raise _Corrupt(start, f"unknown record op {op.hex()}")
 
+    def _sqlite_records(self, f: IO[bytes], scan: _Scan,
+                        registering: bool) -> Iterator[tuple[int | None, int, int, bytes]]:
+        """The ``messages`` rows of a ROS 2 sqlite3 bag, in table order, up to the first unreadable page.
+
+        ``f`` (the open file) is only used to read the database header when the damage is located.
+        """
+        try:
+            con = sqlite3.connect(f"{self.path.resolve().as_uri()}?mode=ro", uri=True)
+        except sqlite3.Error as exc:
+            raise self._sqlite_damage(f, exc) from None
+        try:
+            # A truncated copy is shorter than its header says; SQLite refuses such a file unless told
+            # to trust the file size (a flag of this read-only connection: nothing is written).
+            con.execute("PRAGMA writable_schema=ON")
+            if registering:
+                self._sqlite_definitions(con)
+                for tid, name, msgtype in con.execute("SELECT id, name, type FROM topics ORDER BY id"):
+                    scan.connections[int(tid)] = SalvagedConnection(int(tid), str(name), str(msgtype))
+            known = self._known(scan, registering)
+            for tid, log_ns, data in con.execute("SELECT topic_id, timestamp, data FROM messages ORDER BY id"):
+                if tid not in known:
+                    raise _Corrupt(None, f"a message of topic id {tid}, which the topics table does not define")
+                yield None, int(tid), int(log_ns), bytes(data)
+        except sqlite3.Error as exc:
+            raise self._sqlite_damage(f, exc) from None
+        finally:
+            con.close()
+        end = _sqlite_missing_page(f, self.size)
+        if end is not None:  # every row was read, yet pages are missing (of the index or free pages)
+            raise _Truncated(*end)
+
+    def _sqlite_definitions(self, con: sqlite3.Connection) -> None:
+        """Register the ``ros2msg`` definitions of the ``message_definitions`` table (rosbag2 >= Iron)."""
+        try:
+            rows = con.execute("SELECT topic_type, encoding, encoded_message_definition FROM message_definitions")
+            for msgtype, encoding, text in rows:
+                if encoding == "ros2msg" and text:
+                    self._register(str(text), str(msgtype))
+        except sqlite3.Error:  # no such table (an older bag) or a damaged one: the built-in types
+            pass
+
+    def _sqlite_damage(self, f: IO[bytes], exc: sqlite3.Error) -> Exception:
+        """What a SQLite error means: the file ends before its last page, or a page is damaged."""
+        end = _sqlite_missing_page(f, self.size)
+        if end is not None:
+            return _Truncated(*end)
+        why = str(exc)
+        if why.startswith("no such table"):
+            return _Corrupt(None, f"not a ROS 2 bag database ({why})")
+        return _Corrupt(None, f"a database page cannot be read ({why})")
+
     def _bag_connection(self, fields: dict[str, bytes], data: bytes, scan: _Scan, registering: bool, at: int) -> None:
         try:
             cid = struct.unpack("<I", fields["conn"])[0]
@@ -359,6 +418,22 @@ def _mcap_problem(exc: BaseException) -> str:
     if isinstance(exc, UnsupportedCompressionError):
         return "a chunk has an unknown compression"
     return "an unreadable record"
+
+
+def _sqlite_missing_page(f: IO[bytes], size: int) -> tuple[int, str] | None:
+    """``(byte, detail)`` of the first page a SQLite file lacks (its header gives page size and count), or None."""
+    f.seek(0)
+    header = f.read(100)
+    if len(header) < 100:
+        return 0, "the file ends inside the database header"
+    (page_size,) = struct.unpack_from(">H", header, 16)
+    page_size = 65536 if page_size == 1 else page_size
+    (pages,) = struct.unpack_from(">I", header, 28)
+    changes, valid_for = struct.unpack_from(">I", header, 24)[0], struct.unpack_from(">I", header, 92)[0]
+    if page_size < 512 or changes != valid_for or size >= pages * page_size:
+        return None  # the page count in the header is not trusted, or every page is there
+    whole = size // page_size
+    return whole * page_size, f"the database ends before page {whole + 1:,} of {pages:,}"
 
 
 def _read(f: IO[bytes], n: int, size: int, at: int) -> bytes:
