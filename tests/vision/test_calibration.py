@@ -94,6 +94,66 @@ def _views_from_true_camera(n, seed, noise_px=0.1):
     return pattern, views
 
 
+FISHEYE_CAM = PinholeCamera(np.array([[310.0, 0, 322.0], [0, 308.0, 241.0], [0, 0, 1]]),
+                            [0.04, -0.012, 0.004, -0.001], 640, 480, distortion_model="equidistant")
+
+
+def _views_from_true_fisheye(n, seed, noise_px=0.1):
+    """Board corners projected by ``cv2.fisheye.projectPoints`` (the oracle) at poses whose views lie in the
+    image, from the centre out to the corners, plus Gaussian noise; and the noise-free corners."""
+    pattern = CalibrationPattern.parse("chessboard:9x6:0.025")
+    rng = np.random.default_rng(seed)
+    obj = pattern.object_points()
+    views, exact = [], []
+    while len(views) < n:
+        R = rpy_to_matrix([rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(-0.3, 0.3)])
+        t = np.array([rng.uniform(-0.45, 0.25), rng.uniform(-0.3, 0.18), rng.uniform(0.25, 0.4)])
+        uv = cv2.fisheye.projectPoints(obj.reshape(-1, 1, 3).astype(float), cv2.Rodrigues(R)[0], t.reshape(3, 1),
+                                       FISHEYE_CAM.K, FISHEYE_CAM.distortion)[0].reshape(-1, 2)
+        if np.any(uv < 0) or np.any(uv > [639, 479]):
+            continue
+        views.append(PatternView(uv + rng.normal(0, noise_px, uv.shape), obj))
+        exact.append(uv)
+    return pattern, views, np.vstack(exact)
+
+
+def test_fisheye_views_recover_the_true_camera_and_report_unknown_standard_deviations():
+    """cv2.fisheye.calibrate on views of a true equidistant camera: fx, fy, cx, cy within 1 px; the distortion's
+    effect (true rays through the calibrated camera) within 1 px wherever the boards were; per-view errors
+    at the noise level; no standard deviation is invented (NaN, null in JSON) and a warning says so."""
+    pattern, views, exact = _views_from_true_fisheye(14, 1)
+    res = calibrate_from_views(views, [str(i) for i in range(14)], (640, 480), pattern, model="fisheye")
+    cam = res.camera
+    assert res.model == "fisheye" and cam.distortion_model == "equidistant" and cam.distortion.size == 4
+    for got, true in ((cam.fx, 310.0), (cam.fy, 308.0), (cam.cx, 322.0), (cam.cy, 241.0)):
+        assert abs(got - true) < 1.0, (got, true)
+    rays = FISHEYE_CAM.back_project(exact)
+    assert np.abs(cam.project(rays) - exact).max() < 1.0
+    # the per-view error is that of cv2.fisheye.projectPoints at the view's best pose: the 0.1 px noise
+    assert res.n_used == 14 and not res.outliers and all(0.05 < v.rms_px < 0.2 for v in res.views)
+    assert abs(res.rms_px - 0.1 * np.sqrt(2)) < 0.03  # 0.1 px on each axis
+    assert list(res.parameters) == ["fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4"]
+    assert all(np.isnan(sd) for _, sd in res.parameters.values()) and np.all(np.isnan(res.std_intrinsics))
+    assert any("no standard deviations" in w for w in res.warnings)
+    assert not any(w.startswith("k") for w in res.warnings)
+    doc = res.to_dict()
+    assert all(p["std"] is None for p in doc["parameters"].values()) and doc["std_fx_fy_cx_cy"] == [None] * 4
+    assert doc["camera"]["distortion_model"] == "equidistant"
+    # the plumb_bob model cannot follow this lens as well: the fisheye fit is the better one
+    assert calibrate_from_views(views, [str(i) for i in range(14)], (640, 480), pattern).rms_px > 1.15 * res.rms_px
+
+
+def test_fisheye_fix_holds_a_coefficient_at_zero_with_zero_std():
+    pattern, views, _ = _views_from_true_fisheye(10, 2)
+    res = calibrate_from_views(views, [str(i) for i in range(10)], (640, 480), pattern, model="fisheye",
+                               fix=["k3", "k4"])
+    assert res.parameters["k3"] == (0.0, 0.0) and res.parameters["k4"] == (0.0, 0.0)
+    assert np.isnan(res.parameters["k1"][1]) and abs(res.camera.fx - 310.0) < 1.0
+    assert res.flags & cv2.fisheye.CALIB_FIX_K3 and res.flags & cv2.fisheye.CALIB_FIX_SKEW
+    with pytest.raises(CalibrationError, match="cannot fix 'k5' with the fisheye model"):
+        calibrate_from_views(views, [str(i) for i in range(10)], (640, 480), pattern, model="fisheye", fix=["k5"])
+
+
 def test_a_corrupted_view_is_flagged_and_can_be_dropped():
     pattern, views = _views_from_true_camera(8, 3)
     views[5] = PatternView(views[5].image_points + np.random.default_rng(0).normal(0, 2.0, (54, 2)),
@@ -395,10 +455,13 @@ def test_calib_intrinsics_model_and_fix_options(board_folder):
     assert comma["parameters"]["p1"] == comma["parameters"]["p2"] == {"value": 0.0, "std": 0.0}
     rational = json.loads(_calib(*base, "--model", "rational", "--fix", "k3,k4,k5,k6").stdout)
     assert rational["model"] == "rational" and len(rational["camera"]["distortion"]) == 8
-    res = _calib(*base, "--model", "fisheye")
+    res = _calib(*base, "--model", "fisheye", "--fix", "tangential")
     assert res.exit_code == 1 and res.stdout == ""
-    assert res.stderr.strip().splitlines() == ["uamtool: error: --model fisheye is not supported: the camera model "
-                                               "has no equidistant distortion (calibrate with plumb_bob or rational)"]
+    assert res.stderr.strip().splitlines() == ["uamtool: error: cannot fix 'tangential' with the fisheye model "
+                                               "(fixable: k1, k2, k3, k4, principal_point)"]
+    res = _calib(*base, "--model", "kannala")
+    assert res.exit_code == 1 and "unknown distortion model 'kannala' (use one of: plumb_bob, rational, fisheye)" \
+        in res.stderr
     res = _calib(*base, "--fix", "k9")
     assert res.exit_code == 1 and "cannot fix 'k9'" in res.stderr
 

@@ -1,16 +1,21 @@
-"""Pinhole + plumb_bob camera (eq. 1) and ROS camera_info YAML / CameraInfo messages."""
+"""Pinhole camera, plumb_bob and equidistant distortion (eq. 1) and ROS camera_info YAML / CameraInfo messages."""
 
 from __future__ import annotations
 
 from types import SimpleNamespace
 
+import cv2
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from uamtool.errors import InputError
-from uamtool.vision import PinholeCamera
+from uamtool.geometry import make_transform, rotation_angle, rpy_to_matrix
+from uamtool.vision import ObjectPoseEstimator, PinholeCamera
+from uamtool.vision.synthetic import project_marker_corners
+
+from .helpers import PLATE
 
 K = np.array([[525.0, 0.0, 319.5], [0.0, 520.0, 239.5], [0.0, 0.0, 1.0]])
 D = np.array([-0.28, 0.07, 0.0002, 1.7e-5, 0.01])
@@ -28,8 +33,6 @@ def test_project_then_back_project_returns_the_point(x, y, z):
 
 def test_projection_matches_eq1_and_opencv():
     """Eq. (1): s = [x/z, y/z]; pixels = K [distort(s), 1], as cv2.projectPoints."""
-    import cv2
-
     rng = np.random.default_rng(0)
     p = np.column_stack([rng.uniform(-0.5, 0.5, (50, 2)), rng.uniform(0.5, 3, 50)])
     cam = PinholeCamera(K, D)
@@ -122,3 +125,80 @@ def test_camera_info_yaml_round_trip_is_exact_for_any_values(fx, fy, cx, cy, d, 
     np.testing.assert_array_equal(back.K, K)
     np.testing.assert_array_equal(back.distortion, np.asarray(d))
     assert (back.width, back.height) == (w, h)
+
+
+# ------------------------------------------------------------------------------------------ equidistant (fisheye)
+FISHEYE_D = np.array([0.04, -0.012, 0.004, -0.001])
+FISHEYE = PinholeCamera(np.array([[310.0, 0.0, 322.0], [0.0, 308.0, 241.0], [0.0, 0.0, 1.0]]), FISHEYE_D, 640, 480,
+                        "fisheye", "equidistant")
+
+
+def _cv_fisheye(p, K, D):
+    return cv2.fisheye.projectPoints(np.asarray(p, dtype=float).reshape(-1, 1, 3), np.zeros((3, 1)), np.zeros((3, 1)),
+                                     K, D)[0].reshape(-1, 2)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.floats(-2.0, 2.0), st.floats(-2.0, 2.0), st.floats(0.2, 5.0),
+       st.lists(st.floats(-0.05, 0.05), min_size=4, max_size=4))
+def test_equidistant_projection_is_opencvs_fisheye_and_back_projection_inverts_it(x, y, z, d):
+    """Up to 70 degrees off axis: pixels equal cv2.fisheye.projectPoints to 1e-9 px; pixels_to_normalized
+    (cv2.fisheye.undistortPoints) gives the point's x/z, y/z back where the model is invertible (theta_d
+    increasing up to the point's theta)."""
+    theta = np.linspace(0.0, np.arctan(np.hypot(x, y)), 50)
+    assume(np.all(1 + sum((2 * i + 3) * d[i] * theta ** (2 * i + 2) for i in range(4)) > 0.2))
+    cam = PinholeCamera(FISHEYE.K, d, 640, 480, distortion_model="equidistant")
+    p = np.array([[x * z, y * z, z]])
+    uv = cam.project(p)
+    np.testing.assert_allclose(uv, _cv_fisheye(p, cam.K, cam.distortion), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(cam.pixels_to_normalized(uv), [[x, y]], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(cam.back_project(uv, z), p, rtol=0, atol=1e-8 * z)
+
+
+def test_equidistant_with_zero_coefficients_is_not_the_pinhole():
+    """theta_d = atan(r): a point 45 degrees off axis lands at f * pi / 4 from the centre, not at f."""
+    cam = PinholeCamera(FISHEYE.K, np.zeros(4), 640, 480, distortion_model="equidistant")
+    assert cam.has_distortion and cam.is_fisheye and not PinholeCamera(FISHEYE.K).is_fisheye
+    np.testing.assert_allclose(cam.project([[1.0, 0.0, 1.0]]), [[322.0 + 310.0 * np.pi / 4, 241.0]], atol=1e-12)
+    np.testing.assert_allclose(cam.project([[0.0, 0.0, 1.0]]), [[322.0, 241.0]], atol=1e-12)
+
+
+def test_equidistant_camera_info_yaml_round_trip_and_ros_messages():
+    back = PinholeCamera.from_yaml(FISHEYE.to_yaml(), "fe.yaml")
+    assert "distortion_model: equidistant\n" in FISHEYE.to_yaml()
+    assert back.distortion_model == "equidistant" and back.name == "fisheye"
+    np.testing.assert_array_equal(back.K, FISHEYE.K)
+    np.testing.assert_array_equal(back.distortion, FISHEYE_D)
+    uv = np.array([[10.0, 20.0], [600.0, 400.0]])
+    np.testing.assert_array_equal(back.pixels_to_normalized(uv), FISHEYE.pixels_to_normalized(uv))
+    assert FISHEYE.scaled(0.5).distortion_model == "equidistant"
+    assert FISHEYE.to_dict()["distortion_model"] == "equidistant"
+    msg = {"k": FISHEYE.K.reshape(-1), "d": FISHEYE_D, "width": 640, "height": 480, "distortion_model": "equidistant"}
+    cam = PinholeCamera.from_camera_info(msg)
+    assert cam.is_fisheye
+    np.testing.assert_array_equal(cam.distortion, FISHEYE_D)
+    # four coefficients without the model name stay plumb_bob (k1 k2 p1 p2, k3 = 0), as before
+    assert PinholeCamera(FISHEYE.K, FISHEYE_D).distortion_model == "plumb_bob"
+    assert PinholeCamera(FISHEYE.K, np.zeros(8)).distortion_model == "rational_polynomial"
+    with pytest.raises(InputError, match="distortion_model 'bogus' is not supported"):
+        PinholeCamera.from_yaml(FISHEYE.to_yaml().replace("equidistant", "bogus"), "fe.yaml")
+    with pytest.raises(InputError, match="has 5 values, expected 4 for equidistant"):
+        PinholeCamera.from_yaml(PinholeCamera(K, D).to_yaml().replace("plumb_bob", "equidistant"), "fe.yaml")
+
+
+def test_pose_estimator_on_a_fisheye_camera_gives_the_true_pose_from_exact_corners():
+    """Corners projected by cv2.fisheye.projectPoints (the oracle, also checked against
+    project_marker_corners) give the true pose back, including far off axis."""
+    ideal = PinholeCamera(np.eye(3), np.zeros(5), 10**6, 10**6)
+    for k, (t, rpy) in enumerate([([0.0, 0.0, 0.6], [np.pi, 0.2, 0.1]), ([0.45, -0.3, 0.5], [np.pi - 0.4, 0.5, 2.0]),
+                                  ([-0.5, 0.2, 0.4], [np.pi + 0.3, -0.6, -1.0])]):
+        T = make_transform(rpy_to_matrix(rpy), t)
+        s = project_marker_corners(ideal, PLATE, T, visible_only=False)
+        corners = _cv_fisheye(np.column_stack([s.corners.reshape(-1, 2), np.ones(s.corners.size // 2)]),
+                              FISHEYE.K, FISHEYE.distortion).reshape(-1, 4, 2)
+        mine = project_marker_corners(FISHEYE, PLATE, T, visible_only=False)
+        np.testing.assert_allclose(mine.corners, corners, rtol=0, atol=1e-9)
+        est = ObjectPoseEstimator(FISHEYE, PLATE).estimate_from_corners(s.ids, corners)
+        assert est.ok, (k, est.reason)
+        assert np.degrees(rotation_angle(est.T_cam_obj[:3, :3].T @ T[:3, :3])) < 1e-4
+        assert np.linalg.norm(est.T_cam_obj[:3, 3] - T[:3, 3]) < 1e-6 and est.rms_px < 1e-5

@@ -35,19 +35,22 @@ def intrinsics(
     topics: TopicsOpt = None,
     every: Annotated[int, typer.Option("--every", min=1, help="Use every n-th frame of a log.")] = 1,
     drop_outliers: Annotated[bool, typer.Option("--drop-outliers", help="Recalibrate without flagged views.")] = False,
-    model: Annotated[str, typer.Option("--model", metavar="plumb_bob|rational", help="Distortion model: plumb_bob "
-                                       "(k1 k2 p1 p2 k3) or rational (k1..k6, p1 p2); fisheye is refused (the "
-                                       "camera model has no equidistant distortion).")] = "plumb_bob",
+    model: Annotated[str, typer.Option("--model", metavar="plumb_bob|rational|fisheye", help="Distortion model: "
+                                       "plumb_bob (k1 k2 p1 p2 k3), rational (k1..k6, p1 p2) or fisheye "
+                                       "(equidistant k1..k4, cv2.fisheye; OpenCV gives no standard deviations "
+                                       "for it: std n/a).")] = "plumb_bob",
     fix: Annotated[list[str] | None, typer.Option("--fix", metavar="PARAM", help="Hold a parameter fixed, "
                                                   "repeatable or comma separated: k1..k6 (at 0), tangential "
-                                                  "(p1 = p2 = 0), principal_point, aspect; e.g. --fix k3 for few "
-                                                  "or similar views.")] = None,
+                                                  "(p1 = p2 = 0), principal_point, aspect (fisheye: k1..k4, "
+                                                  "principal_point); e.g. --fix k3 for few or similar "
+                                                  "views.")] = None,
     strict: Annotated[bool, typer.Option("--strict", help="An unreadable image or one without the pattern is an "
                                          "error (default: skipped and listed).")] = False,
     as_json: JsonOpt = False,
 ) -> None:
-    """Camera intrinsics (K, distortion, the standard deviation of each) from pattern views, with per-view
-    errors, outliers, the images skipped and warnings about poorly determined coefficients."""
+    """Camera intrinsics (K, distortion, the standard deviation of each where OpenCV gives one) from pattern
+    views, with per-view errors, outliers, the images skipped and warnings about poorly determined
+    coefficients."""
     from uamtool.replay.calibration import calibrate_intrinsics, expand_inputs
 
     from uamtool.io.files import atomic_write
@@ -67,7 +70,7 @@ def intrinsics(
           + (f", fixed: {', '.join(fixed)}" if fixed else "") + ")")
     for name, (value, std) in res.parameters.items():
         unit = " px" if name in ("fx", "fy", "cx", "cy") else ""
-        spread = "fixed" if std == 0 else (f"\u00b1 {std:.3g}" if std == std else "\u00b1 ?")
+        spread = "fixed" if std == 0 else (f"\u00b1 {std:.3g}" if std == std else "std n/a")
         print(f"  {name:3s} = {value:12.6g} {spread}{unit}")
     print("per-view reprojection error (rms):")
     for v in res.views:

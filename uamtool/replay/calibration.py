@@ -140,7 +140,8 @@ def calibrate_intrinsics(sources: list[tuple[str, list[Path] | Path]], pattern: 
     if not views:
         raise CalibrationError("no readable image: " + "; ".join(f"{n}: {r}" for n, r in unreadable))
     # without any pattern view the size is never used: calibrate_from_views reports the missing views first
-    res = calibrate_from_views(views, names, size or (0, 0), pattern, drop_outliers=drop_outliers, flags=flags)
+    res = calibrate_from_views(views, names, size or (0, 0), pattern, drop_outliers=drop_outliers, flags=flags,
+                               model=model)
     return dataclasses.replace(res, skipped=tuple(unreadable) + res.skipped)
 
 

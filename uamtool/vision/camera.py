@@ -1,9 +1,17 @@
-"""Pinhole camera with OpenCV plumb_bob distortion, and the ROS ``camera_info`` YAML format.
+"""Pinhole camera with OpenCV distortion (plumb_bob, rational, equidistant), and the ROS ``camera_info`` YAML format.
 
 The normalised image plane of eq. (1) is ``s = [x/z, y/z]`` of a point ``p_cam`` in the optical
-frame (z forward, x right, y down); pixels are ``[u, v, 1] = K [distort(s), 1]`` with the
-5-parameter plumb_bob model ``(k1, k2, p1, p2, k3)``. Pixel centres are at integer coordinates
-(OpenCV).
+frame (z forward, x right, y down); pixels are ``[u, v, 1] = K [distort(s), 1]`` with one of the
+distortion models of ROS ``camera_info`` (``distortion_model``):
+
+* ``plumb_bob``: ``(k1, k2, p1, p2, k3)``, OpenCV's default (``cv2.projectPoints``);
+* ``rational_polynomial``: ``(k1, k2, p1, p2, k3, k4, k5, k6)`` (``cv2.CALIB_RATIONAL_MODEL``);
+* ``equidistant``: ``(k1, k2, k3, k4)``, the Kannala-Brandt fisheye model of ``cv2.fisheye``:
+  with ``r = |s|`` and ``theta = atan(r)``, ``distort(s) = s theta_d / r`` where
+  ``theta_d = theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8)``. With all four
+  coefficients 0 it is still not the ideal pinhole (``theta_d = atan(r) != r``).
+
+Pixel centres are at integer coordinates (OpenCV).
 
 ``camera_info`` YAML is the format of ROS ``camera_calibration_parsers`` (``image_width``,
 ``camera_matrix: {rows, cols, data}``, ``distortion_model``, ...). Parsing takes the text, never
@@ -29,18 +37,27 @@ from uamtool.geometry import Array
 
 __all__ = ["PinholeCamera"]
 
-_DIST_MODELS = ("plumb_bob", "rational_polynomial", "none", "")
+#: ROS ``distortion_model`` names read; ``none`` and the empty string are plumb_bob (all zeros when no
+#: coefficients are given).
+_DIST_MODELS = ("plumb_bob", "rational_polynomial", "equidistant", "none", "")
+#: Newton iterations of the inverse distortion (``cv2.undistortPoints``, ``cv2.fisheye.undistortPoints``).
+_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-10)
 
 
 @dataclass(frozen=True, eq=False)
 class PinholeCamera:
-    """Intrinsics ``K`` (3x3), plumb_bob ``distortion`` (5,), image ``width`` x ``height`` (px).
+    """Intrinsics ``K`` (3x3), ``distortion`` coefficients, image ``width`` x ``height`` (px).
 
     Attributes:
         K: camera matrix ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]``.
-        distortion: ``(k1, k2, p1, p2, k3)``; all zeros for an ideal camera.
+        distortion: plumb_bob ``(k1, k2, p1, p2, k3)`` (4 values are padded with k3 = 0), rational
+            ``(k1, k2, p1, p2, k3, k4, k5, k6)`` or equidistant ``(k1, k2, k3, k4)``; all zeros and
+            plumb_bob for an ideal camera.
         width, height: image size in pixels.
         name: camera name (``camera_name`` in camera_info YAML).
+        distortion_model: ``plumb_bob`` (the default), ``rational_polynomial`` or ``equidistant``
+            (ROS names). Unless it is ``equidistant`` the model follows the number of coefficients:
+            5 are plumb_bob, 8 rational_polynomial.
     """
 
     K: Array
@@ -48,21 +65,34 @@ class PinholeCamera:
     width: int = 640
     height: int = 480
     name: str = "camera"
+    distortion_model: str = "plumb_bob"
 
     def __post_init__(self) -> None:
         K = np.asarray(self.K, dtype=float)
         if K.shape != (3, 3):
             raise InputError(f"camera matrix must be 3x3, got shape {K.shape}")
         D = np.asarray(self.distortion, dtype=float).reshape(-1)
-        if D.size == 4:
-            D = np.concatenate([D, [0.0]])
-        if D.size not in (5, 8):
-            raise InputError(f"distortion must have 4, 5 or 8 coefficients (plumb_bob k1 k2 p1 p2 k3), got {D.size}")
+        model = self.distortion_model or "plumb_bob"
+        if model not in _DIST_MODELS:
+            raise InputError(f"distortion model {model!r} is not supported (plumb_bob, rational_polynomial or "
+                             "equidistant)")
+        if model == "equidistant":
+            if D.size != 4:
+                raise InputError(f"equidistant distortion must have 4 coefficients (k1 k2 k3 k4), got {D.size}")
+        else:
+            if D.size == 4:
+                D = np.concatenate([D, [0.0]])
+            if D.size not in (5, 8):
+                raise InputError(f"distortion must have 4, 5 or 8 coefficients (plumb_bob k1 k2 p1 p2 k3), "
+                                 f"got {D.size}")
+            model = "plumb_bob" if D.size == 5 else "rational_polynomial"
         if not (K[0, 0] > 0 and K[1, 1] > 0 and np.all(np.isfinite(K)) and np.all(np.isfinite(D))):
             raise InputError(f"camera matrix needs finite fx, fy > 0, got fx={K[0, 0]} fy={K[1, 1]}")
         object.__setattr__(self, "K", K)
         object.__setattr__(self, "distortion", D)
-        object.__setattr__(self, "_distorted", bool(np.any(D != 0.0)))
+        object.__setattr__(self, "distortion_model", model)
+        # the equidistant model bends every ray off the axis even with k1..k4 = 0 (theta_d = atan(r))
+        object.__setattr__(self, "_distorted", model == "equidistant" or bool(np.any(D != 0.0)))
         object.__setattr__(self, "width", int(self.width))
         object.__setattr__(self, "height", int(self.height))
 
@@ -85,7 +115,13 @@ class PinholeCamera:
 
     @property
     def has_distortion(self) -> bool:
+        """Whether pixels differ from ``K [s, 1]`` (always for the equidistant model)."""
         return self._distorted  # type: ignore[attr-defined, no-any-return]
+
+    @property
+    def is_fisheye(self) -> bool:
+        """Whether the distortion is the equidistant (``cv2.fisheye``) model."""
+        return self.distortion_model == "equidistant"
 
     @cached_property
     def max_pixel(self) -> Array:
@@ -120,7 +156,16 @@ class PinholeCamera:
     def normalized_to_pixels(self, s: ArrayLike) -> Array:
         """Pixels of normalised image-plane points ``s = [x/z, y/z]`` ``(N, 2)`` (distortion applied)."""
         s = np.asarray(s, dtype=float).reshape(-1, 2)
-        if self.has_distortion:
+        if self.is_fisheye:
+            k = self.distortion
+            r = np.hypot(s[:, 0], s[:, 1])
+            theta = np.arctan(r)
+            t2 = theta * theta
+            theta_d = theta * (1 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3]))))
+            # as cv::fisheye::projectPoints: scale 1 on the axis (r <= 1e-8)
+            scale = np.divide(theta_d, r, out=np.ones_like(r), where=r > 1e-8)
+            s = s * scale[:, None]
+        elif self.has_distortion:
             x, y = s[:, 0], s[:, 1]
             k = self.distortion
             r2 = x * x + y * y
@@ -137,9 +182,13 @@ class PinholeCamera:
         uv = np.asarray(uv, dtype=float).reshape(-1, 2)
         if uv.shape[0] == 0:
             return uv.copy()
+        if self.is_fisheye:
+            out = cv2.fisheye.undistortPoints(uv.reshape(-1, 1, 2), self.K, self.distortion, None, None, None,
+                                              _UNDISTORT_CRITERIA)
+            return out.reshape(-1, 2).astype(float)
         if self.has_distortion:
             out = cv2.undistortPoints(uv.reshape(-1, 1, 2), self.K, self.distortion, None, None, None,
-                                          (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-10))
+                                      _UNDISTORT_CRITERIA)
             return out.reshape(-1, 2).astype(float)
         return (uv - self._c) / self._f
 
@@ -156,14 +205,16 @@ class PinholeCamera:
         K[1, 1] *= factor
         K[0, 2] = (K[0, 2] + 0.5) * factor - 0.5
         K[1, 2] = (K[1, 2] + 0.5) * factor - 0.5
-        return PinholeCamera(K, self.distortion, round(self.width * factor), round(self.height * factor), self.name)
+        return PinholeCamera(K, self.distortion, round(self.width * factor), round(self.height * factor), self.name,
+                             self.distortion_model)
 
     # ---------------------------------------------------------------- constructors
     @classmethod
     def from_description(cls, camera: Any) -> PinholeCamera:
         """From a :class:`uamtool.model.description.CameraDescription`."""
         return cls(np.asarray(camera.K, dtype=float), np.asarray(camera.distortion, dtype=float),
-                   int(camera.width), int(camera.height))
+                   int(camera.width), int(camera.height),
+                   distortion_model=str(getattr(camera, "distortion_model", "plumb_bob") or "plumb_bob"))
 
     @classmethod
     def from_camera_info(cls, msg: Any) -> PinholeCamera:
@@ -182,13 +233,17 @@ class PinholeCamera:
         if K.size != 9:
             raise InputError(f"CameraInfo K must have 9 values, got {K.size}")
         if model not in _DIST_MODELS:
-            raise InputError(f"CameraInfo distortion_model {model!r} is not supported (plumb_bob or rational_polynomial)")
-        D = np.zeros(5) if D is None or len(D) == 0 else np.asarray(D, dtype=float).reshape(-1)
+            raise InputError(f"CameraInfo distortion_model {model!r} is not supported (plumb_bob, "
+                             "rational_polynomial or equidistant)")
+        D = _no_coefficients(model) if D is None or len(D) == 0 else np.asarray(D, dtype=float).reshape(-1)
         frame = ""
         header = get("header")
         if header is not None:
             frame = str(getattr(header, "frame_id", "") or "")
-        return cls(K.reshape(3, 3), D, int(get("width") or 0), int(get("height") or 0), frame or "camera")
+        try:
+            return cls(K.reshape(3, 3), D, int(get("width") or 0), int(get("height") or 0), frame or "camera", model)
+        except InputError as exc:
+            raise InputError(f"CameraInfo: {exc}") from None
 
     # ---------------------------------------------------------------- camera_info YAML
     @classmethod
@@ -210,16 +265,20 @@ class PinholeCamera:
         K = _yaml_matrix(doc, "camera_matrix", (3, 3), source, required=True)
         model = str(doc.get("distortion_model", "plumb_bob") or "plumb_bob")
         if model not in _DIST_MODELS:
-            raise InputError(f"{source}: distortion_model {model!r} is not supported (use plumb_bob)")
+            raise InputError(f"{source}: distortion_model {model!r} is not supported (use plumb_bob, "
+                             "rational_polynomial or equidistant)")
         D = _yaml_matrix(doc, "distortion_coefficients", None, source, required=False)
-        D = np.zeros(5) if D is None or D.size == 0 else D.reshape(-1)
+        D = _no_coefficients(model) if D is None or D.size == 0 else D.reshape(-1)
+        if model == "equidistant" and D.size != 4:
+            raise InputError(f"{source}: distortion_coefficients has {D.size} values, expected 4 for equidistant "
+                             "(k1 k2 k3 k4)")
         if D.size not in (4, 5, 8):
             raise InputError(f"{source}: distortion_coefficients has {D.size} values, expected 5 (k1 k2 p1 p2 k3)")
         width, height = doc.get("image_width", 0), doc.get("image_height", 0)
         if not isinstance(width, int) or not isinstance(height, int) or width < 0 or height < 0:
             raise InputError(f"{source}: image_width/image_height must be non-negative integers")
         try:
-            return cls(K, D, width, height, str(doc.get("camera_name", "camera") or "camera"))
+            return cls(K, D, width, height, str(doc.get("camera_name", "camera") or "camera"), model)
         except InputError as exc:
             raise InputError(f"{source}: {exc}") from None
 
@@ -259,7 +318,7 @@ class PinholeCamera:
 
         return (f"image_width: {self.width}\nimage_height: {self.height}\ncamera_name: {json.dumps(self.name)}\n"
                 + mat("camera_matrix", self.K)
-                + f"distortion_model: {'plumb_bob' if self.distortion.size == 5 else 'rational_polynomial'}\n"
+                + f"distortion_model: {self.distortion_model}\n"
                 + mat("distortion_coefficients", self.distortion)
                 + mat("rectification_matrix", np.eye(3))
                 + mat("projection_matrix", P))
@@ -267,7 +326,13 @@ class PinholeCamera:
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly summary."""
         return {"width": self.width, "height": self.height, "fx": self.fx, "fy": self.fy, "cx": self.cx,
-                "cy": self.cy, "K": self.K.tolist(), "distortion": self.distortion.tolist()}
+                "cy": self.cy, "K": self.K.tolist(), "distortion": self.distortion.tolist(),
+                "distortion_model": self.distortion_model}
+
+
+def _no_coefficients(model: str) -> Array:
+    """The coefficients of a camera_info that gives none: zeros of the model's length."""
+    return np.zeros(4 if model == "equidistant" else 5)
 
 
 def _fmt(v: float) -> str:

@@ -1,4 +1,5 @@
-"""Camera intrinsics from views of a chessboard or ChArUco pattern (``cv2.calibrateCameraExtended``).
+"""Camera intrinsics from views of a chessboard or ChArUco pattern (``cv2.calibrateCameraExtended``,
+``cv2.fisheye.calibrate``).
 
 Every view gets its own RMS reprojection error; a view whose error exceeds ``outlier_factor``
 times the median is flagged (and left out of a second solve when ``drop_outliers``). Every estimated
@@ -6,10 +7,13 @@ parameter comes with OpenCV's standard deviation, and a distortion coefficient w
 deviation exceeds its magnitude (for k3..k6: whose value is within :data:`SIGNIFICANT_SIGMA`
 standard deviations of 0) gets a warning that names the fix (``--fix k3``).
 
-Distortion models: ``plumb_bob`` (k1, k2, p1, p2, k3: OpenCV's default, ROS's ``plumb_bob``) and
-``rational`` (k1..k6 with p1, p2: ``CALIB_RATIONAL_MODEL``, ROS's ``rational_polynomial``). The
-fisheye (equidistant) model is refused: :class:`~uamtool.vision.camera.PinholeCamera`, which every
-consumer of the result projects with, has no equidistant distortion.
+Distortion models: ``plumb_bob`` (k1, k2, p1, p2, k3: OpenCV's default, ROS's ``plumb_bob``),
+``rational`` (k1..k6 with p1, p2: ``CALIB_RATIONAL_MODEL``, ROS's ``rational_polynomial``) and
+``fisheye`` (k1..k4 of the Kannala-Brandt equidistant model: ``cv2.fisheye.calibrate`` with
+``CALIB_RECOMPUTE_EXTRINSIC | CALIB_FIX_SKEW``, ROS's ``equidistant``). ``cv2.fisheye.calibrate``
+gives no standard deviations: for the fisheye model every estimated parameter's standard deviation is
+unknown (NaN here, ``null`` in JSON), the result says so in a warning, and no coefficient gets the
+"not determined" warning, which needs one.
 
 Views in which the pattern is not found are kept as :class:`ViewResult` with ``found=False`` and
 listed in :attr:`IntrinsicsResult.skipped` with the reason; a driver adds the files it could not read.
@@ -31,19 +35,23 @@ from uamtool.geometry import Array
 from uamtool.vision.calibration.patterns import CalibrationPattern, PatternView
 from uamtool.vision.camera import PinholeCamera
 
-__all__ = ["DISTORTION_MODELS", "FIXABLE", "IntrinsicsResult", "ViewResult", "calibrate_from_views",
-           "calibrate_flags", "calibrate_intrinsics", "view_reprojection"]
+__all__ = ["CAMERA_MODEL", "DISTORTION_MODELS", "FISHEYE_FIXABLE", "FIXABLE", "IntrinsicsResult", "ViewResult",
+           "calibrate_from_views", "calibrate_flags", "calibrate_intrinsics", "view_reprojection"]
 
 MIN_VIEWS = 3
 #: A higher-order coefficient (k3..k6) within this many standard deviations of 0 is not determined by the
 #: views: OpenCV's standard deviation, estimated from the same few views, is itself optimistic.
 SIGNIFICANT_SIGMA = 4.0
 
-#: Distortion model name -> (``cv2.CALIB_*`` flag, coefficient names in OpenCV's order).
+#: Distortion model name -> (base flags, coefficient names in OpenCV's order). The fisheye flags are
+#: ``cv2.fisheye.CALIB_*`` (a different numbering from ``cv2.CALIB_*``).
 DISTORTION_MODELS: dict[str, tuple[int, tuple[str, ...]]] = {
     "plumb_bob": (0, ("k1", "k2", "p1", "p2", "k3")),
     "rational": (cv2.CALIB_RATIONAL_MODEL, ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")),
+    "fisheye": (cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW, ("k1", "k2", "k3", "k4")),
 }
+#: ``PinholeCamera.distortion_model`` (ROS name) of each model.
+CAMERA_MODEL = {"plumb_bob": "plumb_bob", "rational": "rational_polynomial", "fisheye": "equidistant"}
 #: What ``fix`` may name -> the ``cv2.CALIB_*`` flag that holds it (at 0, or at the initial guess for the
 #: principal point and aspect ratio).
 FIXABLE: dict[str, int] = {
@@ -51,7 +59,14 @@ FIXABLE: dict[str, int] = {
     "k5": cv2.CALIB_FIX_K5, "k6": cv2.CALIB_FIX_K6, "tangential": cv2.CALIB_ZERO_TANGENT_DIST,
     "principal_point": cv2.CALIB_FIX_PRINCIPAL_POINT, "aspect": cv2.CALIB_FIX_ASPECT_RATIO,
 }
+#: What ``fix`` may name with the fisheye model -> its ``cv2.fisheye.CALIB_*`` flag.
+FISHEYE_FIXABLE: dict[str, int] = {
+    "k1": cv2.fisheye.CALIB_FIX_K1, "k2": cv2.fisheye.CALIB_FIX_K2, "k3": cv2.fisheye.CALIB_FIX_K3,
+    "k4": cv2.fisheye.CALIB_FIX_K4, "principal_point": cv2.fisheye.CALIB_FIX_PRINCIPAL_POINT,
+}
 _FIXES_COEFFS = {"tangential": ("p1", "p2")}
+FISHEYE_NO_STD = ("fisheye: OpenCV's fisheye calibration gives no standard deviations; the uncertainty of every "
+                  "parameter is unknown (std n/a)")
 
 
 def calibrate_flags(model: str = "plumb_bob", fix: Sequence[str] = ()) -> int:
@@ -60,22 +75,24 @@ def calibrate_flags(model: str = "plumb_bob", fix: Sequence[str] = ()) -> int:
     Raises:
         CalibrationError: an unknown model or parameter name (the message lists the valid ones).
     """
-    if model == "fisheye":
-        raise CalibrationError("--model fisheye is not supported: the camera model has no equidistant "
-                               "distortion (calibrate with plumb_bob or rational)")
     if model not in DISTORTION_MODELS:
         raise CalibrationError(f"unknown distortion model {model!r} (use one of: {', '.join(DISTORTION_MODELS)})")
     flags, coeffs = DISTORTION_MODELS[model]
+    fixable = _fixable(model)
     for name in fix:
-        if name not in FIXABLE or (name.startswith("k") and name not in coeffs):
-            valid = [n for n in FIXABLE if not n.startswith("k") or n in coeffs]
+        if name not in fixable or (name.startswith("k") and name not in coeffs):
+            valid = [n for n in fixable if not n.startswith("k") or n in coeffs]
             raise CalibrationError(f"cannot fix {name!r} with the {model} model (fixable: {', '.join(valid)})")
-        flags |= FIXABLE[name]
+        flags |= fixable[name]
     return flags
 
 
-def _fixed_names(flags: int) -> set[str]:
-    names = {n for n, f in FIXABLE.items() if flags & f}
+def _fixable(model: str) -> dict[str, int]:
+    return FISHEYE_FIXABLE if model == "fisheye" else FIXABLE
+
+
+def _fixed_names(flags: int, model: str = "plumb_bob") -> set[str]:
+    names = {n for n, f in _fixable(model).items() if flags & f}
     for n, coeffs in _FIXES_COEFFS.items():
         if n in names:
             names.update(coeffs)
@@ -141,13 +158,34 @@ class IntrinsicsResult:
 
 
 def view_reprojection(camera: PinholeCamera, view: PatternView) -> tuple[float, Array]:
-    """RMS reprojection error (px) of the best board pose for one view with fixed intrinsics, and that pose."""
+    """RMS reprojection error (px) of the best board pose for one view with fixed intrinsics, and that pose.
+
+    A fisheye (equidistant) camera: the pose from the undistorted points (``K = I``), reprojected with
+    ``cv2.fisheye.projectPoints``.
+    """
+    if camera.is_fisheye:
+        return _fisheye_view_reprojection(camera, view)
     ok, rvec, tvec = cv2.solvePnP(view.object_points, view.image_points, camera.K, camera.distortion,
                                   flags=cv2.SOLVEPNP_ITERATIVE)
     if not ok:
         return math.inf, np.eye(4)
     rvec, tvec = cv2.solvePnPRefineLM(view.object_points, view.image_points, camera.K, camera.distortion, rvec, tvec)
     proj = cv2.projectPoints(view.object_points, rvec, tvec, camera.K, camera.distortion)[0].reshape(-1, 2)
+    T = np.eye(4)
+    T[:3, :3] = cv2.Rodrigues(rvec)[0]
+    T[:3, 3] = tvec.reshape(3)
+    return float(np.sqrt(np.mean(np.sum((proj - view.image_points) ** 2, axis=1)))), T
+
+
+def _fisheye_view_reprojection(camera: PinholeCamera, view: PatternView) -> tuple[float, Array]:
+    obj = np.ascontiguousarray(view.object_points, dtype=float).reshape(-1, 3)
+    s = camera.pixels_to_normalized(view.image_points)
+    eye, none = np.eye(3), np.zeros(0)
+    ok, rvec, tvec = cv2.solvePnP(obj, s, eye, none, flags=cv2.SOLVEPNP_ITERATIVE)
+    if not ok:
+        return math.inf, np.eye(4)
+    rvec, tvec = cv2.solvePnPRefineLM(obj, s, eye, none, rvec, tvec)
+    proj = cv2.fisheye.projectPoints(obj.reshape(-1, 1, 3), rvec, tvec, camera.K, camera.distortion)[0].reshape(-1, 2)
     T = np.eye(4)
     T[:3, :3] = cv2.Rodrigues(rvec)[0]
     T[:3, 3] = tvec.reshape(3)
@@ -162,10 +200,12 @@ def calibrate_from_views(views: Sequence[PatternView | None], names: Sequence[st
 
     Args:
         image_size: ``(width, height)`` in px.
-        flags: raw ``cv2.CALIB_*`` flags; when None they come from ``model`` and ``fix``
-            (:func:`calibrate_flags`).
-        model: ``plumb_bob`` or ``rational`` (:data:`DISTORTION_MODELS`).
-        fix: parameters held fixed (:data:`FIXABLE`: ``k1``..``k6``, ``tangential``, ``principal_point``, ``aspect``).
+        flags: raw ``cv2.CALIB_*`` flags (``cv2.fisheye.CALIB_*`` with ``model="fisheye"``); when None
+            they come from ``model`` and ``fix`` (:func:`calibrate_flags`). Other than with fisheye, the
+            model follows the flags (``CALIB_RATIONAL_MODEL``).
+        model: ``plumb_bob``, ``rational`` or ``fisheye`` (:data:`DISTORTION_MODELS`).
+        fix: parameters held fixed (:data:`FIXABLE`: ``k1``..``k6``, ``tangential``, ``principal_point``, ``aspect``;
+            fisheye: :data:`FISHEYE_FIXABLE`, ``k1``..``k4`` and ``principal_point``).
         outlier_factor: flag views whose RMS exceeds this multiple of the median view RMS.
         drop_outliers: recalibrate without the flagged views.
 
@@ -174,9 +214,10 @@ def calibrate_from_views(views: Sequence[PatternView | None], names: Sequence[st
     """
     if flags is None:
         flags = calibrate_flags(model, fix)
-    else:
+    elif model != "fisheye":
         model = "rational" if flags & cv2.CALIB_RATIONAL_MODEL else "plumb_bob"
     coeff_names = DISTORTION_MODELS[model][1]
+    fisheye = model == "fisheye"
     usable = [k for k, v in enumerate(views) if v is not None and len(v.image_points) >= pattern.min_points]
     if len(usable) < MIN_VIEWS:
         missing = [names[k] for k, v in enumerate(views) if k not in usable]
@@ -186,6 +227,8 @@ def calibrate_from_views(views: Sequence[PatternView | None], names: Sequence[st
                                + " (check the pattern size: a chessboard is given by its inner corners)")
 
     def solve(idx: list[int]) -> tuple[float, Array, Array, Array]:
+        if fisheye:
+            return solve_fisheye(idx)
         obj = [views[k].object_points.astype(np.float32) for k in idx]  # type: ignore[union-attr]
         img = [views[k].image_points.astype(np.float32).reshape(-1, 1, 2) for k in idx]  # type: ignore[union-attr]
         try:
@@ -195,8 +238,21 @@ def calibrate_from_views(views: Sequence[PatternView | None], names: Sequence[st
                                    f"({str(exc).strip().splitlines()[-1]})") from None
         return float(rms), K, D.reshape(-1), std_in.reshape(-1)
 
+    def solve_fisheye(idx: list[int]) -> tuple[float, Array, Array, Array]:
+        obj = [views[k].object_points.astype(np.float64).reshape(-1, 1, 3) for k in idx]  # type: ignore[union-attr]
+        img = [views[k].image_points.astype(np.float64).reshape(-1, 1, 2) for k in idx]  # type: ignore[union-attr]
+        try:
+            rms, K, D, _, _ = cv2.fisheye.calibrate(obj, img, image_size, np.eye(3), np.zeros(4), flags=flags,
+                                                    criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS,
+                                                              100, 1e-12))
+        except cv2.error as exc:
+            raise CalibrationError(f"{pattern.spec}: OpenCV fisheye.calibrate failed "
+                                   f"({str(exc).strip().splitlines()[-1]})") from None
+        # no covariance from cv2.fisheye.calibrate: the standard deviations are unknown, never invented
+        return float(rms), K, D.reshape(-1), np.full(4 + len(coeff_names), np.nan)
+
     def camera(K: Array, D: Array) -> PinholeCamera:
-        return PinholeCamera(K, D[:len(coeff_names)], image_size[0], image_size[1], name)
+        return PinholeCamera(K, D[:len(coeff_names)], image_size[0], image_size[1], name, CAMERA_MODEL[model])
 
     rms, K, D, std = solve(usable)
     cam = camera(K, D)
@@ -220,11 +276,16 @@ def calibrate_from_views(views: Sequence[PatternView | None], names: Sequence[st
         else:
             results.append(ViewResult(names[k], v is not None, 0 if v is None else len(v.image_points)))
     # OpenCV's order: fx, fy, cx, cy, k1, k2, p1, p2, k3, k4, k5, k6, ...; D is k1, k2, p1, p2, k3, k4, k5, k6
-    std_coeffs = dict(zip(("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"), std[4:12].tolist()))
-    fixed = _fixed_names(flags)
+    # (fisheye: all NaN, in the order of coeff_names)
+    std_names = coeff_names if fisheye else ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
+    std_coeffs = dict(zip(std_names, std[4:4 + len(std_names)].tolist()))
+    fixed = _fixed_names(flags, model)
     parameters = {n: (float(v), float(sd)) for n, v, sd in zip(("fx", "fy", "cx", "cy"), (cam.fx, cam.fy, cam.cx, cam.cy),
                                                                  std[:4].tolist())}
-    warnings = []
+    if fisheye and "principal_point" in fixed:
+        for n in ("cx", "cy"):
+            parameters[n] = (parameters[n][0], 0.0)
+    warnings = [FISHEYE_NO_STD] if fisheye else []
     for n, v in zip(coeff_names, cam.distortion.tolist()):
         sd = 0.0 if n in fixed else float(std_coeffs[n])
         parameters[n] = (float(v), sd)
