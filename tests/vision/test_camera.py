@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from uamtool.errors import InputError
 from uamtool.geometry import make_transform, rotation_angle, rpy_to_matrix
 from uamtool.vision import ObjectPoseEstimator, PinholeCamera
-from uamtool.vision.synthetic import project_marker_corners
+from uamtool.vision.synthetic import project_marker_corners, render_markers
 
 from .helpers import PLATE
 
@@ -144,9 +144,10 @@ def _cv_fisheye(p, K, D):
 def test_equidistant_projection_is_opencvs_fisheye_and_back_projection_inverts_it(x, y, z, d):
     """Up to 70 degrees off axis: pixels equal cv2.fisheye.projectPoints to 1e-9 px; pixels_to_normalized
     (cv2.fisheye.undistortPoints) gives the point's x/z, y/z back where the model is invertible (theta_d
-    increasing up to the point's theta)."""
+    increasing up to the point's theta) and OpenCV inverts it (theta_d below pi/2, where it clamps)."""
     theta = np.linspace(0.0, np.arctan(np.hypot(x, y)), 50)
     assume(np.all(1 + sum((2 * i + 3) * d[i] * theta ** (2 * i + 2) for i in range(4)) > 0.2))
+    assume(theta[-1] * (1 + sum(d[i] * theta[-1] ** (2 * i + 2) for i in range(4))) < np.pi / 2 - 0.01)
     cam = PinholeCamera(FISHEYE.K, d, 640, 480, distortion_model="equidistant")
     p = np.array([[x * z, y * z, z]])
     uv = cam.project(p)
@@ -202,3 +203,15 @@ def test_pose_estimator_on_a_fisheye_camera_gives_the_true_pose_from_exact_corne
         assert est.ok, (k, est.reason)
         assert np.degrees(rotation_angle(est.T_cam_obj[:3, :3].T @ T[:3, :3])) < 1e-4
         assert np.linalg.norm(est.T_cam_obj[:3, 3] - T[:3, 3]) < 1e-6 and est.rms_px < 1e-5
+
+
+def test_pose_estimator_on_rendered_fisheye_images_finds_the_true_pose():
+    """Images rendered through the fisheye camera, markers detected and refined on their edges: the pose
+    within 0.3 degrees and 2 mm, at the centre and off axis."""
+    for t in ([0.0, 0.0, 0.6], [0.3, -0.2, 0.5], [-0.35, 0.2, 0.45]):
+        T = make_transform(rpy_to_matrix([np.pi + 0.2, 0.3, 0.5]), t)
+        img = render_markers(FISHEYE, PLATE, T, noise_sigma=1.0, rng=np.random.default_rng(0))
+        dets, est = ObjectPoseEstimator(FISHEYE, PLATE).estimate(img)
+        assert len(dets) == 4 and est.ok, (t, est.reason)
+        assert np.degrees(rotation_angle(est.T_cam_obj[:3, :3].T @ T[:3, :3])) < 0.3
+        assert 1000 * np.linalg.norm(est.T_cam_obj[:3, 3] - T[:3, 3]) < 2.0 and est.rms_px < 0.5

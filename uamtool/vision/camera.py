@@ -178,7 +178,11 @@ class PinholeCamera:
         return s @ self._K2T + self._c
 
     def pixels_to_normalized(self, uv: ArrayLike) -> Array:
-        """Normalised image-plane points ``(N, 2)`` of pixels ``(N, 2)``: ``K^-1 [u, v, 1]``, undistorted."""
+        """Normalised image-plane points ``(N, 2)`` of pixels ``(N, 2)``: ``K^-1 [u, v, 1]``, undistorted.
+
+        Equidistant: ``cv2.fisheye.undistortPoints``, which inverts ``theta_d`` only up to ``pi / 2``
+        (it clamps there), i.e. within the field of view where ``theta_d`` grows with ``theta``.
+        """
         uv = np.asarray(uv, dtype=float).reshape(-1, 2)
         if uv.shape[0] == 0:
             return uv.copy()
