@@ -21,13 +21,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from uamtool.errors import CalibrationError, LogError
 from uamtool.geometry import Array
 from uamtool.io.logs import open_log
 from uamtool.io.logs.messages import CameraInfo
+from uamtool.vision.calibration.intrinsics import view_reprojection
 from uamtool.vision.calibration.patterns import CalibrationPattern, PatternView
 from uamtool.vision.camera import PinholeCamera
 from uamtool.vision.estimator import ObjectPoseEstimator
@@ -66,20 +66,14 @@ class LogViews:
 
 
 def _camera_info(camera: PinholeCamera) -> CameraInfo:
-    return CameraInfo(camera.K, camera.distortion, camera.width, camera.height)
+    return CameraInfo(camera.K, camera.distortion, camera.width, camera.height,
+                      distortion_model=camera.distortion_model)
 
 
-def _pattern_pose(pattern: CalibrationPattern, camera: PinholeCamera, view: PatternView) -> tuple[Array, float]:
-    ok, rvec, tvec = cv2.solvePnP(view.object_points, view.image_points, camera.K, camera.distortion,
-                                  flags=cv2.SOLVEPNP_ITERATIVE)
-    if not ok:
-        return np.full((4, 4), np.nan), np.inf
-    rvec, tvec = cv2.solvePnPRefineLM(view.object_points, view.image_points, camera.K, camera.distortion, rvec, tvec)
-    proj = cv2.projectPoints(view.object_points, rvec, tvec, camera.K, camera.distortion)[0].reshape(-1, 2)
-    T = np.eye(4)
-    T[:3, :3] = cv2.Rodrigues(rvec)[0]
-    T[:3, 3] = tvec.reshape(3)
-    return T, float(np.sqrt(np.mean(np.sum((proj - view.image_points) ** 2, axis=1))))
+def _pattern_pose(camera: PinholeCamera, view: PatternView) -> tuple[Array, float]:
+    """The board pose of one view with fixed intrinsics (any distortion model) and its RMS error (px)."""
+    err, T = view_reprojection(camera, view)
+    return (T if np.isfinite(err) else np.full((4, 4), np.nan)), err
 
 
 def collect_views(path: str | Path, topic_map: Any = None, *, target: CalibrationPattern | ObjectModel,
@@ -129,8 +123,9 @@ def collect_views(path: str | Path, topic_map: Any = None, *, target: Calibratio
             if tracked and target_stream not in frame.groundtruth:
                 out.skipped["no target pose"] += 1
                 continue
-            cam = camera or PinholeCamera(frame.camera.K, frame.camera.D[:5] if len(frame.camera.D) >= 5 else
-                                          frame.camera.D, frame.camera.width, frame.camera.height)
+            c = frame.camera
+            cam = camera or PinholeCamera(c.K, c.D[:5] if c.distortion_model == "plumb_bob" and len(c.D) > 5 else c.D,
+                                          c.width, c.height, distortion_model=c.distortion_model or "plumb_bob")
             out.camera = cam
             gray = to_gray(frame.image)
             if isinstance(target, CalibrationPattern):
@@ -138,7 +133,7 @@ def collect_views(path: str | Path, topic_map: Any = None, *, target: Calibratio
                 if view is None:
                     out.skipped["pattern not found"] += 1
                     continue
-                T, err = _pattern_pose(target, cam, view)
+                T, err = _pattern_pose(cam, view)
             else:
                 if estimator is None or not (np.array_equal(estimator.camera.K, cam.K)
                                              and np.array_equal(estimator.camera.distortion, cam.distortion)):

@@ -101,7 +101,8 @@ def _object(model: UamModel, tm: TopicMap | None, name: str, source: str) -> Obj
 
 def _camera(frame: LogFrame) -> PinholeCamera:
     c = frame.camera
-    return PinholeCamera(K=np.asarray(c.K), distortion=np.asarray(c.D), width=int(c.width), height=int(c.height))
+    return PinholeCamera(K=np.asarray(c.K), distortion=np.asarray(c.D), width=int(c.width), height=int(c.height),
+                         distortion_model=c.distortion_model or "plumb_bob")
 
 
 def default_out(log: str | Path, now: str | None = None) -> Path:
