@@ -32,15 +32,12 @@ def visible_point(model: UamModel, state: UamState, rng: np.random.Generator) ->
     return T[0:3, 0:3] @ p_cam + T[0:3, 3]
 
 
-def finite_difference_jacobians(model: UamModel, state: UamState, evaluate: Callable[[UamState], TaskValue],
-                                h: float = 1e-6) -> tuple[Array, Array]:
-    """Central differences of ``evaluate(x).value`` along ``x_dot(x, e_k, 0)`` and ``x_dot(x, 0, e_j)``.
-
-    Returns the numerical ``(J, Jbar)``, the definition of docs/math.md S.2.7.
-    """
+def perturbed_states(model: UamModel, state: UamState, h: float = 1e-6) -> list[tuple[UamState, UamState]]:
+    """``(x + h d, x - h d)`` for each direction ``d = x_dot(x, e_k, 0)`` (k < n), then ``x_dot(x, 0, e_j)``
+    (j = 0, 1): the central-difference pairs of docs/math.md S.2.7."""
     n = model.n_controlled
     x = state.vector
-    cols = []
+    pairs = []
     for k in range(n + 2):
         v, w = np.zeros(n), np.zeros(2)
         if k < n:
@@ -48,10 +45,20 @@ def finite_difference_jacobians(model: UamModel, state: UamState, evaluate: Call
         else:
             w[k - n] = 1.0
         d = state.derivative(v, w)
-        plus = evaluate(UamState.from_vector(x + h * d)).value
-        minus = evaluate(UamState.from_vector(x - h * d)).value
-        cols.append((plus - minus) / (2.0 * h))
-    D = np.array(cols).T
+        pairs.append((UamState.from_vector(x + h * d), UamState.from_vector(x - h * d)))
+    return pairs
+
+
+def central_differences(model: UamModel, state: UamState, f: Callable[[UamState], Array], h: float = 1e-6) -> Array:
+    """``(dim f, n + 2)``: central differences of ``f`` along every direction of :func:`perturbed_states`."""
+    return np.array([(f(a) - f(b)) / (2.0 * h) for a, b in perturbed_states(model, state, h)]).T
+
+
+def finite_difference_jacobians(model: UamModel, state: UamState, evaluate: Callable[[UamState], TaskValue],
+                                h: float = 1e-6) -> tuple[Array, Array]:
+    """Central differences of ``evaluate(x).value``: the numerical ``(J, Jbar)`` of docs/math.md S.2.7."""
+    D = central_differences(model, state, lambda s: evaluate(s).value, h)
+    n = model.n_controlled
     return D[:, :n], D[:, n:]
 
 

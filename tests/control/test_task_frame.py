@@ -6,7 +6,7 @@ import dataclasses
 import gc
 
 import numpy as np
-from control_helpers import assert_jacobians_match, random_rotation, visible_point
+from control_helpers import assert_jacobians_match, central_differences, perturbed_states, random_rotation, visible_point
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -18,36 +18,12 @@ MODEL = UamModel.default()
 LO, HI = MODEL.joint_limits
 
 
-def _central(model: UamModel, state: UamState, f, h: float = 1e-6) -> Array:  # type: ignore[no-untyped-def]
-    """Central differences of ``f(state)`` along ``x_dot(x, e_k, 0)`` (k < n) and ``x_dot(x, 0, e_j)``."""
-    n = model.n_controlled
-    x = state.vector
-    cols = []
-    for k in range(n + 2):
-        v, w = np.zeros(n), np.zeros(2)
-        if k < n:
-            v[k] = 1.0
-        else:
-            w[k - n] = 1.0
-        d = state.derivative(v, w)
-        cols.append((f(UamState.from_vector(x + h * d)) - f(UamState.from_vector(x - h * d))) / (2.0 * h))
-    return np.array(cols).T
-
-
 def _angular(R_of, model: UamModel, state: UamState, h: float = 1e-6) -> Array:  # type: ignore[no-untyped-def]
     """World angular-velocity Jacobian of the rotation ``R_of(state)``: the skew part of ``R(x+) R(x-)^T``
     over 2h (its rotation vector to O(h^2))."""
-    n = model.n_controlled
-    x = state.vector
     cols = []
-    for k in range(n + 2):
-        v, w = np.zeros(n), np.zeros(2)
-        if k < n:
-            v[k] = 1.0
-        else:
-            w[k - n] = 1.0
-        d = state.derivative(v, w)
-        D = R_of(UamState.from_vector(x + h * d)) @ R_of(UamState.from_vector(x - h * d)).T
+    for a, b in perturbed_states(model, state, h):
+        D = R_of(a) @ R_of(b).T
         W = 0.5 * (D - D.T)
         cols.append(np.array([W[2, 1], W[0, 2], W[1, 0]]) / (2.0 * h))
     return np.array(cols).T
@@ -60,11 +36,11 @@ def test_frame_jacobians_match_central_differences(model: UamModel) -> None:
         lo, hi = model.joint_limits
         state = UamState(rng.normal(size=3), [*rng.uniform(-0.5, 0.5, 2), rng.uniform(-3, 3)], rng.uniform(lo, hi))
         f = tasks.task_frame(model, state)
-        np.testing.assert_allclose(f.J_ee[0:3], _central(model, state, lambda s: model.end_effector_pose(s)[0:3, 3]),
+        np.testing.assert_allclose(f.J_ee[0:3], central_differences(model, state, lambda s: model.end_effector_pose(s)[0:3, 3]),
                                    atol=1e-7)
-        np.testing.assert_allclose(f.J_cam[0:3], _central(model, state, lambda s: model.camera_pose(s)[0:3, 3]),
+        np.testing.assert_allclose(f.J_cam[0:3], central_differences(model, state, lambda s: model.camera_pose(s)[0:3, 3]),
                                    atol=1e-7)
-        np.testing.assert_allclose(f.J_cog, _central(model, state, lambda s: model.arm_cog(s).world - s.position),
+        np.testing.assert_allclose(f.J_cog, central_differences(model, state, lambda s: model.arm_cog(s).world - s.position),
                                    atol=1e-7)
         np.testing.assert_allclose(f.J_ee[3:6], _angular(lambda s: model.end_effector_pose(s)[0:3, 0:3], model, state),
                                    atol=1e-6)

@@ -5,7 +5,7 @@ local process pool and a Dask cluster ship it the same way. It never raises for 
 failure: the error is recorded in the job's ``manifest.json`` (``"status": "failed"`` with the
 reason) and returned, so one bad log does not stop the others.
 
-A job folder ``<out>/jobs/<id>/`` is the run directory of DESIGN.md plus two files:
+A job folder ``<out>/jobs/<id>/`` is the run directory of docs/design.md plus two files:
 
 * ``job.json``: the job (kind, parameters, swept values, ``spec_hash``), written before it runs;
 * ``summary.json``: its row of the batch summary table, written after the run is complete.

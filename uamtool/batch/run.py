@@ -7,7 +7,7 @@
                          replay/simulate run directories (so `uamtool report <out>` reads them)
       batch.json         the expanded jobs (id, kind, parameters, swept values, spec hash)
       summary.parquet    one row per job (uamtool.batch.summary), also as summary.csv, summary.md
-      jobs/<id>/         each job's run directory (DESIGN.md) + job.json + summary.json
+      jobs/<id>/         each job's run directory (docs/design.md) + job.json + summary.json
 
 The batch name must be a plain name (no separator, no ``..``); a second batch writing the same
 folder is refused (a lock), and so is a folder that holds another kind of run or foreign files.
