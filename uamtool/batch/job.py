@@ -210,7 +210,7 @@ def _calib_check(job: Job, work: OutputFolder) -> None:
                 raise ConfigError(f"{expected}: an intrinsics check needs pattern = \"chessboard:COLSxROWS:SQUARE\"")
             stored = PinholeCamera.from_yaml(text, str(expected))
             pat = CalibrationPattern.parse(p["pattern"])
-            res = calibrate_intrinsics([("log", log)], pat, topics, int(p["every"]), False, False)
+            res = calibrate_intrinsics([("log", log)], pat, topics, int(p["every"]))
             items = check_intrinsics(stored, res, str(log), p["tolerance"])
         run.close(extra={"check": CheckReport(mode, items, []).to_dict()})
 

@@ -211,8 +211,10 @@ def check(
         for kind, src in expand_inputs(inputs):
             name = str(src) if kind == "log" else (str(src[0].parent) if len(src) > 1 else str(src[0]))  # type: ignore[index]
             try:
-                res = calibrate_intrinsics([(kind, src)], pat, topics, every, False, False)
+                res = calibrate_intrinsics([(kind, src)], pat, topics, every)
                 items += check_intrinsics(stored, res, name, tol)
+                # an unreadable file is an error of the check; a view without the pattern is normal in a set
+                errors += [(image, why) for image, why in res.skipped if why != "no pattern found"]
             except UamtoolError as exc:
                 errors.append((name, str(exc)))
     report = CheckReport(mode, items, errors)

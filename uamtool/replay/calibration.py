@@ -97,14 +97,13 @@ def views_for_source(kind: str, src: list[Path] | Path, pattern: Any, topics: Pa
 
 
 def calibrate_intrinsics(sources: list[tuple[str, list[Path] | Path]], pattern: Any, topics: Path | None, every: int,
-                         drop_outliers: bool = False, fix_k3: bool = False, *, model: str = "plumb_bob",
+                         drop_outliers: bool = False, *, model: str = "plumb_bob",
                          fix: Sequence[str] = (), strict: bool = False) -> Any:
     """Calibrate intrinsics from image files, folders and logs (``uamtool calib intrinsics``).
 
     Args:
         sources: from :func:`expand_inputs`.
         drop_outliers: recalibrate without the flagged views.
-        fix_k3: hold k3 at 0 (the same as ``fix=["k3"]``).
         model, fix: distortion model and fixed parameters (:func:`uamtool.vision.calibration.calibrate_flags`).
         strict: an unreadable image or one without the pattern is an error instead of a skipped input.
 
@@ -117,7 +116,7 @@ def calibrate_intrinsics(sources: list[tuple[str, list[Path] | Path]], pattern: 
         CalibrationError: ``strict`` and an image without the pattern; fewer than 3 views; an unknown
             model or parameter; pattern views of different sizes.
     """
-    fixed = list(dict.fromkeys([*fix, *(["k3"] if fix_k3 else [])]))
+    fixed = list(dict.fromkeys(fix))
     flags = calibrate_flags(model, fixed)  # a bad --model/--fix fails before any image is read
     views: list[Any] = []
     names: list[str] = []
