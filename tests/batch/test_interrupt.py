@@ -86,7 +86,7 @@ def test_stopping_midway_keeps_finished_runs_and_a_rerun_finishes_only_the_missi
 
     again = _cli(str(batch), "--out", str(out), "--workers", "1")
     stdout, err = again.communicate(timeout=300)
-    assert again.returncode == 1 and "1 of 8 jobs failed" in err, err
+    assert again.returncode == 1 and "1 of 8 jobs failed" in err, (err, stdout)
     assert f"{n_jobs - 1} of {n_jobs} jobs complete ({len(finished)} skipped as already complete), 1 failed" in stdout
     assert "FAILED flights-corrupt: " in stdout and "cannot read log" in stdout
     summary = pd.read_parquet(out / "summary.parquet")

@@ -90,12 +90,14 @@ def run_job(job_doc: dict[str, Any], out: str, force: bool = False) -> dict[str,
                              "manifest.json); it is left alone: move it away or choose another --out")
         # a failed, interrupted or changed run of this job is replaced, once the new one is written
         with signal_guard(), output_folder(run_dir, kind=job.kind, overwrite=True) as work:
-            write_json(work.path / "job.json", job.to_dict())
             try:
+                with shield():  # job.json whole or absent (a stop may land anywhere; _mark_failed writes it then)
+                    write_json(work.path / "job.json", job.to_dict())
                 _RUNNERS[job.kind](job, work)
             except Exception as exc:  # noqa: BLE001 - a job's failure is data: recorded, returned, the batch goes on
                 reason = _reason(exc)
-                _mark_failed(work.path, job, reason)
+                with shield():
+                    _mark_failed(work.path, job, reason)
             except KeyboardInterrupt as exc:  # stopped (the pool terminates its workers): say so, then stop
                 with shield():
                     _mark_failed(work.path, job, str(exc) or "interrupted", status="interrupted")
@@ -129,12 +131,14 @@ def _reason(exc: BaseException) -> str:
 
 
 def _mark_failed(run_dir: Path, job: Job, reason: str, status: str = "failed") -> None:
-    """Make sure the job's manifest says ``status`` with ``reason`` (the driver may have stopped before writing
-    one)."""
+    """Make sure the job's folder has its ``job.json`` and a manifest that says ``status`` with ``reason`` (a stop
+    or an error may land before either is written), so that a re-run recognises and replaces it."""
     import datetime as dt
 
     from uamtool.io.files import write_json
 
+    if not isinstance(_read_json(run_dir / "job.json"), dict):
+        write_json(run_dir / "job.json", job.to_dict())
     doc = _read_json(run_dir / "manifest.json")
     if isinstance(doc, dict) and doc.get("status") in ("failed", "interrupted", "incomplete"):
         return  # the driver said why itself (and kept what it computed)
