@@ -85,9 +85,10 @@ def run_job(job_doc: dict[str, Any], out: str, force: bool = False) -> dict[str,
     reason: str | None = None
     try:
         plain_name(job.id, "batch job")
-        if run_dir.exists() and not _written_by_a_batch(run_dir):
-            raise InputError(f"{run_dir}: exists and was not written by a uamtool batch (no job.json and "
-                             "manifest.json); it is left alone: move it away or choose another --out")
+        if run_dir.exists() and not _written_by_a_batch(run_dir, job):
+            raise InputError(f"{run_dir}: exists and was not written by a uamtool batch (neither its job.json "
+                             "nor its manifest.json names this job); it is left alone: move it away or choose "
+                             "another --out")
         # a failed, interrupted or changed run of this job is replaced, once the new one is written
         with signal_guard(), output_folder(run_dir, kind=job.kind, overwrite=True) as work:
             try:
@@ -106,7 +107,7 @@ def run_job(job_doc: dict[str, Any], out: str, force: bool = False) -> dict[str,
             row = summarize_run(run_dir, job, wall_s=time.perf_counter() - t0)
     except Exception as exc:  # noqa: BLE001 - the folder could not be written or summarised
         reason = reason or _reason(exc)
-        if run_dir.is_dir() and _written_by_a_batch(run_dir):
+        if run_dir.is_dir() and _written_by_a_batch(run_dir, job):
             _mark_failed(run_dir, job, reason)
     if reason is not None:
         return {"job": job.id, "status": "failed", "this_run": "ran", "reason": reason,
@@ -115,11 +116,14 @@ def run_job(job_doc: dict[str, Any], out: str, force: bool = False) -> dict[str,
     return {"job": job.id, "status": "complete", "this_run": "ran", "reason": None, "row": row}
 
 
-def _written_by_a_batch(run_dir: Path) -> bool:
-    """Whether ``run_dir`` is a job folder a batch wrote (its ``job.json``, with the job's ``spec_hash``, and a
-    ``manifest.json``): the only folders a batch deletes or replaces."""
+def _written_by_a_batch(run_dir: Path, job: Job) -> bool:
+    """Whether ``run_dir`` is this job's folder as a batch wrote it, the only folders a batch replaces: its
+    ``job.json`` (with a ``spec_hash``) or its ``manifest.json`` names this job (a stop can land after the
+    folder got one of them and before the other)."""
     spec = _read_json(run_dir / "job.json")
-    return isinstance(spec, dict) and "spec_hash" in spec and isinstance(_read_json(run_dir / "manifest.json"), dict)
+    manifest = _read_json(run_dir / "manifest.json")
+    return ((isinstance(spec, dict) and "spec_hash" in spec and spec.get("id", job.id) == job.id)
+            or (isinstance(manifest, dict) and manifest.get("name") == job.id and manifest.get("kind") == job.kind))
 
 
 def _reason(exc: BaseException) -> str:
