@@ -27,8 +27,9 @@ from pathlib import Path
 from typing import Any
 
 from uamtool.batch.spec import Job
-from uamtool.errors import ConfigError, IncompleteInput, InputError, UamtoolError
+from uamtool.errors import ConfigError, IncompleteInput, InputError
 from uamtool.io.rundir.transaction import OutputFolder, output_folder, plain_name
+from uamtool.io.rundir.writer import exception_reason
 from uamtool.io.stop import shield, signal_guard
 
 __all__ = ["is_complete", "job_dir", "read_result", "run_job"]
@@ -96,7 +97,7 @@ def run_job(job_doc: dict[str, Any], out: str, force: bool = False) -> dict[str,
                     write_json(work.path / "job.json", job.to_dict())
                 _RUNNERS[job.kind](job, work)
             except Exception as exc:  # noqa: BLE001 - a job's failure is data: recorded, returned, the batch goes on
-                reason = _reason(exc)
+                reason = exception_reason(exc)
                 with shield():
                     _mark_failed(work.path, job, reason)
             except KeyboardInterrupt as exc:  # stopped (the pool terminates its workers): say so, then stop
@@ -106,7 +107,7 @@ def run_job(job_doc: dict[str, Any], out: str, force: bool = False) -> dict[str,
         if reason is None:
             row = summarize_run(run_dir, job, wall_s=time.perf_counter() - t0)
     except Exception as exc:  # noqa: BLE001 - the folder could not be written or summarised
-        reason = reason or _reason(exc)
+        reason = reason or exception_reason(exc)
         if run_dir.is_dir() and _written_by_a_batch(run_dir, job):
             _mark_failed(run_dir, job, reason)
     if reason is not None:
@@ -124,14 +125,6 @@ def _written_by_a_batch(run_dir: Path, job: Job) -> bool:
     manifest = _read_json(run_dir / "manifest.json")
     return ((isinstance(spec, dict) and "spec_hash" in spec and spec.get("id", job.id) == job.id)
             or (isinstance(manifest, dict) and manifest.get("name") == job.id and manifest.get("kind") == job.kind))
-
-
-def _reason(exc: BaseException) -> str:
-    text = str(exc).strip().splitlines()
-    msg = text[0] if text else ""
-    if isinstance(exc, UamtoolError):
-        return msg or type(exc).__name__
-    return f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__
 
 
 def _mark_failed(run_dir: Path, job: Job, reason: str, status: str = "failed") -> None:
