@@ -27,8 +27,8 @@ from uamtool.geometry import Array, matrix_to_rpy, rotation_angle
 from uamtool.model import UamModel, UamState
 from uamtool.vision import MarkerDetections, ObjectModel, ObjectPoseEstimator, PinholeCamera, PoseEstimate
 
-__all__ = ["FrameController", "FrameInputs", "Pipeline", "PoseEstimator", "StepResult", "build_pipeline",
-           "varpi_from_gyro"]
+__all__ = ["FrameController", "FrameInputs", "Measurement", "Pipeline", "PoseEstimator", "StepResult",
+           "build_estimator", "build_pipeline", "measure", "varpi_from_gyro"]
 
 
 def varpi_from_gyro(R_world_body: ArrayLike, omega_body: ArrayLike) -> Array:
@@ -56,6 +56,29 @@ class FrameController(Protocol):
 
     def step(self, t: float, state: UamState, varpi: ArrayLike, T_world_obj: ArrayLike | None = None,
              p_centroid: ArrayLike | None = None) -> ControlOutput: ...
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What the stateless half of a frame produced: the detected markers and the object pose.
+
+    It depends on the frame alone (no tracking, no controller state), so worker processes may
+    compute it (:func:`measure`) and the main process feed it to :meth:`Pipeline.step` in frame
+    order; it pickles.
+    """
+
+    detections: MarkerDetections | None = None
+    pose: PoseEstimate | None = None
+
+
+def measure(estimator: PoseEstimator, image: NDArray[Any] | None = None,
+            detections: MarkerDetections | None = None) -> Measurement:
+    """Detection and pose of one frame: from the image, else from given detections, else nothing."""
+    if image is not None:
+        return Measurement(*estimator.estimate(image))
+    if detections is not None:
+        return Measurement(detections, estimator.estimate_from_detections(detections))
+    return Measurement()
 
 
 @dataclass
@@ -200,27 +223,30 @@ class Pipeline:
             return T_world_obj
         return None
 
-    def _estimate(self, image: NDArray[Any] | None, detections: MarkerDetections | None
-                  ) -> tuple[MarkerDetections | None, PoseEstimate | None]:
-        if image is not None:
-            return self.estimator.estimate(image)
-        if detections is not None:
-            return detections, self.estimator.estimate_from_detections(detections)
-        return None, None
+    def observe(self, t: float, image: NDArray[Any] | None, nu: int,
+                measurement: Measurement | None = None) -> StepResult:
+        """Vision only (a log without vehicle state): detection and ``T_cam_obj``, no control.
 
-    def observe(self, t: float, image: NDArray[Any] | None, nu: int) -> StepResult:
-        """Vision only (a log without vehicle state): detection and ``T_cam_obj``, no control."""
+        ``measurement``, when given, is this frame's :func:`measure` result computed elsewhere.
+        """
         t0 = time.perf_counter()
-        detections, pose = self._estimate(image, None)
+        m = measurement if measurement is not None else measure(self.estimator, image)
+        detections, pose = m.detections, m.pose
         detect = 0.0 if pose is None else float(pose.t_detect_s)
         nan3 = np.full(3, np.nan)
         return StepResult(t, UamState(nan3, nan3, np.full(nu, np.nan)), np.full(2, np.nan), pose, detections, None,
                           None, {"detect": detect, "pose": max(0.0, time.perf_counter() - t0 - detect), "control": 0.0})
 
-    def step(self, inputs: FrameInputs) -> StepResult:
-        """Run detection → pose → control on one frame."""
+    def step(self, inputs: FrameInputs, measurement: Measurement | None = None) -> StepResult:
+        """Run detection → pose → control on one frame.
+
+        ``measurement``, when given, is :func:`measure` of this frame computed elsewhere (a worker
+        process); the result is then the same as if the pipeline had measured it itself.
+        """
         t0 = time.perf_counter()
-        detections, pose = self._estimate(inputs.image, inputs.detections)
+        if measurement is None:
+            measurement = measure(self.estimator, inputs.image, inputs.detections)
+        detections, pose = measurement.detections, measurement.pose
         t1 = time.perf_counter()
         T_world_body = np.asarray(inputs.T_world_body, dtype=float)
         R = T_world_body[:3, :3]
@@ -233,6 +259,11 @@ class Pipeline:
         detect = 0.0 if pose is None else float(pose.t_detect_s)
         durations = {"detect": detect, "pose": max(0.0, (t1 - t0) - detect), "control": t2 - t1}
         return StepResult(inputs.t, state, varpi, pose, detections, T_world_obj, output, durations)
+
+
+def build_estimator(obj: ObjectModel, camera: PinholeCamera) -> ObjectPoseEstimator:
+    """The estimator :func:`build_pipeline` gives its pipeline (worker processes build their own here)."""
+    return ObjectPoseEstimator(camera, obj)
 
 
 def build_pipeline(model: UamModel, obj: ObjectModel, config: ControllerConfig, camera: PinholeCamera, *,
@@ -248,4 +279,4 @@ def build_pipeline(model: UamModel, obj: ObjectModel, config: ControllerConfig, 
         camera: the camera model the images come from.
         T_body_cam: camera extrinsics overriding the vehicle description's.
     """
-    return Pipeline(model, ObjectPoseEstimator(camera, obj), Controller(model, config), T_body_cam=T_body_cam)
+    return Pipeline(model, build_estimator(obj, camera), Controller(model, config), T_body_cam=T_body_cam)

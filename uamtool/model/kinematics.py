@@ -142,6 +142,11 @@ class UamModel:
         return self.description.arm.dof
 
     @property
+    def joint_names(self) -> tuple[str, ...]:
+        """The arm joints' names in chain order (``joint1``.. for a DH arm; the URDF's names otherwise)."""
+        return tuple(self.pin_model.names[1:])
+
+    @property
     def n_controlled(self) -> int:
         """Size n = 4 + nu of the controlled velocity ``v = [o_b_dot, omega_z, q_dot]``."""
         return 4 + self.dof
