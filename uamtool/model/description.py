@@ -22,6 +22,7 @@ import numpy as np
 from uamtool import config
 from uamtool.errors import ConfigError
 from uamtool.geometry import Array, make_transform, rpy_to_matrix
+from uamtool.model.rotors import ROTORS_TABLE, RotorDescription, rotor_description
 
 __all__ = [
     "BUILTIN_VEHICLES",
@@ -41,7 +42,6 @@ __all__ = [
 ]
 
 BUILTIN_VEHICLES = {"section6-quadrotor": "section6_quadrotor.toml", "arcas-octorotor": "arcas_octorotor.toml"}
-ROTOR_LAYOUTS = {"quad-x": 4, "octo-coaxial-x": 8}
 _LENGTH_REF = re.compile(r"^\s*([+-]?)\s*([A-Za-z_][A-Za-z0-9_]*)\s*$")
 
 
@@ -52,21 +52,6 @@ class BaseDescription:
     mass: float
     inertia: Array
     size: Array
-
-
-@dataclass(frozen=True)
-class RotorDescription:
-    """Rotor layout for the simulator: count from ``layout``, thrust limit per rotor (N)."""
-
-    layout: str
-    arm_length: float
-    max_thrust: float
-    torque_coefficient: float
-    time_constant: float
-
-    @property
-    def count(self) -> int:
-        return ROTOR_LAYOUTS[self.layout]
 
 
 @dataclass(frozen=True)
@@ -189,13 +174,7 @@ VEHICLE_TABLE = config.Table({
     "base": config.required(config.Table({"mass": config.required(_POSITIVE),
                                           "inertia": config.required(config.vector(3, gt=0.0)),
                                           "size": config.required(config.vector(3, gt=0.0))})),
-    "rotors": config.required(config.Table({
-        "layout": config.required(config.String(choices=tuple(ROTOR_LAYOUTS))),
-        "arm_length": config.required(_POSITIVE),
-        "max_thrust": config.required(_POSITIVE),
-        "torque_coefficient": config.required(_POSITIVE),
-        "time_constant": config.optional(config.Number(ge=0.0), 0.0),
-    })),
+    "rotors": config.required(ROTORS_TABLE),
     "arm": config.required(config.Table({
         **_pose("mount_"),
         "lengths": config.required(config.Table(extra=config.Number(ge=0.0))),
@@ -231,12 +210,13 @@ def parse_description(doc: dict[str, Any], source: str = "<memory>") -> VehicleD
     """Validate a parsed vehicle description document (see ``vehicles/*.toml``)."""
     ctx = config.Context(source)
     v = config.validate(VEHICLE_TABLE, doc, ctx)
+    base_size = np.array(v["base"]["size"])
     return VehicleDescription(
         name=v["name"],
         description=v["description"],
         base=BaseDescription(mass=v["base"]["mass"], inertia=np.array(v["base"]["inertia"]),
                              size=np.array(v["base"]["size"])),
-        rotors=RotorDescription(**v["rotors"]),
+        rotors=rotor_description(ctx, v["rotors"], base_size),
         arm=_arm(ctx, v["arm"]),
         camera=_camera(v["camera"]),
         objects={k: _object(ctx, k, t) for k, t in v["objects"].items()},
