@@ -59,25 +59,35 @@ def _run(*args):
     return CliRunner().invoke(app, ["-q", "batch", *map(str, args)])
 
 
-@pytest.mark.slow  # runs a batch
-def test_check_passes_with_every_calibration_in_tolerance_then_fails_on_the_drifted_one(calib):
+@pytest.fixture(scope="module")
+def checked(calib):
+    """The two CI runs into one folder: every calibration in tolerance, then one more job that drifted.
+
+    Each run's result, JUnit suite and summary table are kept, so the tests below read them in any
+    order (and on any xdist worker)."""
     out, junit = calib / "out", calib / "junit.xml"
-    res = _run(calib / "pass.toml", "--out", out, "--workers", "2", "--check", calib / "thresholds.toml",
-               "--junit", junit)
+    runs = []
+    for spec in ("pass.toml", "drift.toml"):
+        res = _run(calib / spec, "--out", out, "--workers", "2", "--check", calib / "thresholds.toml",
+                   "--junit", junit)
+        runs.append((res, ET.parse(junit).getroot().find("testsuite") if junit.is_file() else None,
+                     pd.read_parquet(out / "summary.parquet") if (out / "summary.parquet").is_file() else None))
+    return out, runs
+
+
+@pytest.mark.slow  # runs a batch
+def test_check_passes_with_every_calibration_in_tolerance_then_fails_on_the_drifted_one(checked):
+    _, [(res, suite, df), (res2, suite2, df2)] = checked
     assert res.exit_code == 0, res.output
-    suite = ET.parse(junit).getroot().find("testsuite")
     assert [c.get("name") for c in suite.iter("testcase")] == ["cam-day1", "cam-day2", "cam-day3"]
     assert suite.get("failures") == "0" and suite.get("errors") == "0"
-    df = pd.read_parquet(out / "summary.parquet")
     assert (df["calib_mode"] == "extrinsics").all() and df["calib_passed"].all()
     assert (df["calib_rot_deg"] < 0.5).all() and (df["calib_trans_mm"] < 3.0).all()
 
     # the same folder with one more job: a stored calibration 6 mm off (the three others are skipped)
-    res = _run(calib / "drift.toml", "--out", out, "--workers", "2", "--check", calib / "thresholds.toml",
-               "--junit", junit)
+    res, suite, df = res2, suite2, df2
     assert res.exit_code == 3, res.output
     assert res.stderr.strip().splitlines()[-1].startswith("uamtool: error: batch check: 1 of 4 jobs break ")
-    suite = ET.parse(junit).getroot().find("testsuite")
     cases = suite.findall("testcase")
     assert [c.get("name") for c in cases] == ["cam-day1", "cam-day2", "cam-day3", "old-day2"]
     assert suite.get("tests") == "4" and suite.get("failures") == "1" and suite.get("errors") == "0"
@@ -85,7 +95,6 @@ def test_check_passes_with_every_calibration_in_tolerance_then_fails_on_the_drif
     assert [c.get("name") for c in failed] == ["old-day2"]
     msg = failed[0].find("failure").get("message")
     assert re.fullmatch(r"calib_trans_mm = [56]\.\d+ \(needs calib_trans_mm <= 3\)", msg), msg
-    df = pd.read_parquet(out / "summary.parquet")
     assert df.set_index("job")["this_run"].to_dict() == {"cam-day1": "skipped", "cam-day2": "skipped",
                                                           "cam-day3": "skipped", "old-day2": "ran"}
     drift = df.set_index("job").loc["old-day2", "calib_trans_mm"]
@@ -107,8 +116,8 @@ def test_job_tolerance_out_of_bounds_fails_the_check_without_thresholds(calib, t
 
 
 @pytest.mark.slow  # runs a batch
-def test_report_of_a_calibration_batch_compares_the_jobs(calib):
-    out = calib / "out"
+def test_report_of_a_calibration_batch_compares_the_jobs(checked):
+    out, _ = checked
     res = CliRunner().invoke(app, ["report", str(out)])
     assert res.exit_code == 0, res.output
     page = (out / "report.html").read_text()
