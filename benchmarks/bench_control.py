@@ -45,7 +45,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from uamtool.control import Controller, ControllerConfig, Level, solve_priority, tasks
 from uamtool.geometry import make_transform, skew
 from uamtool.model import UamModel, UamState
-from uamtool.model.kinematics import dh_transform
+from uamtool.model.kinematics import revolute_joint_model
 
 
 def reference_states(model: UamModel, steps: int, seed: int) -> tuple[list[UamState], np.ndarray]:
@@ -119,15 +119,12 @@ def base_and_arm_pinocchio(model: UamModel):  # type: ignore[no-untyped-def]
                             min_config=np.array([-10.0]), max_config=np.array([10.0]))
     m.appendBodyToJoint(parent, pin.Inertia(model.description.base.mass, np.zeros(3), 0.1 * np.eye(3)),
                         pin.SE3.Identity())
-    for i, (offset, d, a, alpha) in enumerate(arm.dh):
-        M = dh_transform(offset, d, a, alpha)
-        if i == 0:
-            M = arm.T_body_arm @ M
-        parent = m.addJoint(parent, pin.JointModelRZ(), pin.SE3(M[:3, :3], M[:3, 3]), f"joint{i + 1}",
-                            max_effort=big, max_velocity=np.array([arm.max_joint_rate]),
-                            min_config=arm.q_low[i:i + 1], max_config=arm.q_high[i:i + 1])
-        m.appendBodyToJoint(parent, pin.Inertia(float(arm.masses[i]), arm.coms[i], 3.6e-4 * arm.masses[i] * np.eye(3)),
-                            pin.SE3.Identity())
+    for link in arm.links:
+        M = link.T_parent_joint
+        parent = m.addJoint(parent, revolute_joint_model(link.axis), pin.SE3(M[:3, :3], M[:3, 3]),
+                            link.joint, max_effort=big, max_velocity=np.array([link.max_rate]),
+                            min_config=np.array([link.q_low]), max_config=np.array([link.q_high]))
+        m.appendBodyToJoint(parent, pin.Inertia(link.mass, link.com, link.inertia), pin.SE3.Identity())
     T = arm.T_flange_ee
     m.addFrame(pin.Frame("ee", parent, 0, pin.SE3(T[:3, :3], T[:3, 3]), pin.FrameType.OP_FRAME))
     return m
@@ -142,17 +139,14 @@ def base_and_arm_mjcf(model: UamModel) -> str:
            '<joint name="base_x" type="slide" axis="1 0 0"/><joint name="base_y" type="slide" axis="0 1 0"/>',
            '<joint name="base_z" type="slide" axis="0 0 1"/><joint name="base_yaw" type="hinge" axis="0 0 1"/>',
            f'<inertial pos="0 0 0" mass="{model.description.base.mass}" diaginertia="0.1 0.1 0.1"/>']
-    for i, (offset, d, a, alpha) in enumerate(arm.dh):
-        M = dh_transform(0.0, d, a, alpha)  # the joint angle offset goes into the zero position below
-        if i == 0:
-            M = arm.T_body_arm @ M
-        M = M @ make_transform(dh_transform(offset, 0, 0, 0)[:3, :3], np.zeros(3))
+    for i, link in enumerate(arm.links):
+        M, c, ax, inertia = link.T_parent_joint, link.com, link.axis, link.inertia
         q = matrix_to_quat(M[:3, :3])
-        lo, hi = arm.q_low[i], arm.q_high[i]
         xml.append(f'<body name="link{i + 1}" pos="{M[0, 3]} {M[1, 3]} {M[2, 3]}" quat="{q[0]} {q[1]} {q[2]} {q[3]}">'
-                   f'<joint name="joint{i + 1}" type="hinge" axis="0 0 1" range="{lo} {hi}" limited="true"/>'
-                   f'<inertial pos="{arm.coms[i][0]} {arm.coms[i][1]} {arm.coms[i][2]}" mass="{arm.masses[i]}" '
-                   f'diaginertia="{3.6e-4 * arm.masses[i]} {3.6e-4 * arm.masses[i]} {3.6e-4 * arm.masses[i]}"/>')
+                   f'<joint name="joint{i + 1}" type="hinge" axis="{ax[0]} {ax[1]} {ax[2]}" '
+                   f'range="{link.q_low} {link.q_high}" limited="true"/>'
+                   f'<inertial pos="{c[0]} {c[1]} {c[2]}" mass="{link.mass}" fullinertia="{inertia[0, 0]} '
+                   f'{inertia[1, 1]} {inertia[2, 2]} {inertia[0, 1]} {inertia[0, 2]} {inertia[1, 2]}"/>')
     T = arm.T_flange_ee
     qe = matrix_to_quat(T[:3, :3])
     xml.append(f'<site name="ee" pos="{T[0, 3]} {T[1, 3]} {T[2, 3]}" quat="{qe[0]} {qe[1]} {qe[2]} {qe[3]}"/>')

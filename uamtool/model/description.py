@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import re
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -21,7 +21,7 @@ import numpy as np
 
 from uamtool import config
 from uamtool.errors import ConfigError
-from uamtool.geometry import Array, make_transform, rpy_to_matrix
+from uamtool.geometry import Array, make_transform, rotx, rotz, rpy_to_matrix
 from uamtool.model.rotors import ROTORS_TABLE, RotorDescription, rotor_description
 
 __all__ = [
@@ -29,13 +29,18 @@ __all__ = [
     "ArmDescription",
     "BaseDescription",
     "CameraDescription",
+    "LinkDescription",
     "MarkerDescription",
     "OBJECT_TABLE",
     "ObjectDescription",
     "RotorDescription",
     "VEHICLE_TABLE",
     "VehicleDescription",
+    "Visual",
     "builtin_path",
+    "dh_arm",
+    "dh_transform",
+    "link_inertia_radius",
     "load_description",
     "parse_description",
     "parse_objects",
@@ -43,6 +48,18 @@ __all__ = [
 
 BUILTIN_VEHICLES = {"section6-quadrotor": "section6_quadrotor.toml", "arcas-octorotor": "arcas_octorotor.toml"}
 _LENGTH_REF = re.compile(r"^\s*([+-]?)\s*([A-Za-z_][A-Za-z0-9_]*)\s*$")
+
+#: DH links are modelled as solid spheres of this radius (m) about their CoG for the inertia; only
+#: the masses and CoG positions enter the paper's tasks.
+link_inertia_radius = 0.03
+
+
+def dh_transform(theta: float, d: float, a: float, alpha: float) -> Array:
+    """Modified (Craig) DH: ``T_{i-1,i} = RotX(alpha) TransX(a) RotZ(theta) TransZ(d)``."""
+    T = np.eye(4)
+    T[:3, :3] = rotx(alpha) @ rotz(theta)
+    T[:3, 3] = np.array([a, 0.0, 0.0]) + rotx(alpha) @ np.array([0.0, 0.0, d])
+    return T
 
 
 @dataclass(frozen=True)
@@ -55,26 +72,129 @@ class BaseDescription:
 
 
 @dataclass(frozen=True)
-class ArmDescription:
-    """6-DoF arm, modified DH (Craig) as Table I: rows ``(theta_offset, d, a_{i-1}, alpha_{i-1})``.
+class Visual:
+    """Visual geometry of one link, for the simulator's scene (optional).
 
-    Angles in rad, lengths in m; ``coms[i]`` is link i's CoG in frame {i+1}.
+    Attributes
+    ----------
+    mesh : Path or None
+        Resolved mesh file MuJoCo can read (``.stl``, ``.obj``, ``.msh``); None: a primitive shape
+        sized from the link's inertia and joint offsets stands in.
+    T_joint_visual : (4, 4) array
+        Pose of the mesh frame in the link's joint frame.
+    scale : (3,) array
+        Mesh scale along its own axes.
     """
 
-    T_body_arm: Array
-    lengths: dict[str, float]
-    dh: Array  # (nu, 4): theta_offset, d, a, alpha
-    masses: Array
-    coms: Array
-    q_low: Array
-    q_high: Array
+    mesh: Path | None
+    T_joint_visual: Array
+    scale: Array
+
+
+@dataclass(frozen=True)
+class LinkDescription:
+    """One revolute joint of the arm and the rigid body it moves.
+
+    Attributes
+    ----------
+    joint, body : str
+        Names of the joint (``joint1``.. for a DH arm; the URDF/MJCF names otherwise) and its body.
+    T_parent_joint : (4, 4) array
+        The joint frame at q = 0 in the previous joint's frame (the first link's: in the body frame B).
+    axis : (3,) array
+        Unit rotation axis in the joint frame (z for a DH arm).
+    q_low, q_high : float
+        Position limits (rad).
+    max_rate : float
+        Velocity limit (rad/s).
+    mass : float
+        Mass of the body (kg), everything rigidly attached to it included.
+    com : (3,) array
+        Its centre of mass in the joint frame (m).
+    inertia : (3, 3) array
+        Its rotational inertia about the centre of mass, joint-frame axes (kg m^2).
+    visuals : tuple of Visual
+        Optional visual geometry.
+    """
+
+    joint: str
+    body: str
+    T_parent_joint: Array
+    axis: Array
+    q_low: float
+    q_high: float
+    max_rate: float
+    mass: float
+    com: Array
+    inertia: Array
+    visuals: tuple[Visual, ...] = ()
+
+
+@dataclass(frozen=True)
+class ArmDescription:
+    """The arm: a serial chain of revolute joints from the body frame B to the end effector E.
+
+    Every consumer (Pinocchio, the MuJoCo world, exports) builds from ``links``. The DH table
+    (``dh``, ``lengths``, ``T_body_arm``) is kept for display only, and is None for a URDF/MJCF arm.
+
+    Attributes
+    ----------
+    links : tuple of LinkDescription
+        The joints and bodies in chain order.
+    T_flange_ee : (4, 4) array
+        The end-effector frame E in the last joint's frame.
+    q_initial : (nu,) array
+        Initial joint angles (rad).
+    max_joint_rate : float
+        Joint rate bound of the controller (rad/s).
+    q_low, q_high : (nu,) arrays
+        The joint limits. Derived from ``links`` when not given; given (``dataclasses.replace(arm,
+        q_low=...)``), they replace the links' limits, so the two always agree.
+    dh : (nu, 4) array or None
+        Modified (Craig) DH rows ``(theta_offset, d, a_{i-1}, alpha_{i-1})`` of a DH arm (rad, m).
+    lengths : dict or None
+        The named link lengths of a DH arm (m).
+    T_body_arm : (4, 4) array or None
+        The DH arm's frame {0} in B.
+    """
+
+    links: tuple[LinkDescription, ...]
+    T_flange_ee: Array
     q_initial: Array
     max_joint_rate: float
-    T_flange_ee: Array
+    q_low: Array | None = None
+    q_high: Array | None = None
+    dh: Array | None = None
+    lengths: dict[str, float] | None = None
+    T_body_arm: Array | None = None
+
+    def __post_init__(self) -> None:
+        low = np.array([ln.q_low for ln in self.links]) if self.q_low is None else np.asarray(self.q_low, float)
+        high = np.array([ln.q_high for ln in self.links]) if self.q_high is None else np.asarray(self.q_high, float)
+        links = tuple(ln if (ln.q_low, ln.q_high) == (lo, hi) else replace(ln, q_low=float(lo), q_high=float(hi))
+                      for ln, lo, hi in zip(self.links, low, high, strict=True))
+        object.__setattr__(self, "links", links)
+        object.__setattr__(self, "q_low", low)
+        object.__setattr__(self, "q_high", high)
 
     @property
     def dof(self) -> int:
-        return int(self.dh.shape[0])
+        """Number of arm joints nu."""
+        return len(self.links)
+
+    @property
+    def masses(self) -> Array:
+        """Link masses (kg), (nu,)."""
+        return np.array([ln.mass for ln in self.links])
+
+    @property
+    def coms(self) -> Array:
+        """Link centres of mass in their joint frames (m), (nu, 3)."""
+        return np.array([ln.com for ln in self.links]).reshape(-1, 3)
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(ln.joint for ln in self.links)
 
 
 @dataclass(frozen=True)
@@ -249,18 +369,32 @@ def _arm(ctx: config.Context, t: dict[str, Any]) -> ArmDescription:
     for i in range(nu):
         if not q_low[i] <= q_initial[i] <= q_high[i]:
             raise ctx.fail(f"arm.q_initial_deg[{i}]", f"{math.degrees(q_initial[i]):g} is outside the joint limits")
-    return ArmDescription(
-        T_body_arm=_transform(t, "mount_"),
-        lengths=lengths,
-        dh=dh,
-        masses=np.array(t["masses"]),
-        coms=np.array(t["coms"]),
-        q_low=q_low,
-        q_high=q_high,
-        q_initial=q_initial,
-        max_joint_rate=t["max_joint_rate"],
-        T_flange_ee=_transform(t, "tool_"),
-    )
+    return dh_arm(dh, np.array(t["masses"]), np.array(t["coms"]), q_low, q_high, q_initial, t["max_joint_rate"],
+                  _transform(t, "mount_"), _transform(t, "tool_"), lengths)
+
+
+def dh_arm(dh: Array, masses: Array, coms: Array, q_low: Array, q_high: Array, q_initial: Array,
+           max_joint_rate: float, T_body_arm: Array, T_flange_ee: Array,
+           lengths: dict[str, float] | None = None) -> ArmDescription:
+    """The arm chain of a modified (Craig) DH table, the one conversion of a DH arm into links.
+
+    Link i is ``joint{i}``/``link{i}`` about z of DH frame {i}; the first joint frame is
+    ``T_body_arm @ dh_transform(row 1)``; ``coms[i]`` is in frame {i+1}; each link's inertia is a
+    solid sphere of radius :data:`link_inertia_radius` about its CoG.
+    """
+    links = []
+    for i, (offset, d, a, alpha) in enumerate(dh):
+        M = dh_transform(offset, d, a, alpha)
+        if i == 0:
+            M = T_body_arm @ M
+        m = float(masses[i])
+        links.append(LinkDescription(
+            joint=f"joint{i + 1}", body=f"link{i + 1}", T_parent_joint=M, axis=np.array([0.0, 0.0, 1.0]),
+            q_low=float(q_low[i]), q_high=float(q_high[i]), max_rate=float(max_joint_rate), mass=m,
+            com=np.array(coms[i], dtype=float), inertia=0.4 * m * link_inertia_radius**2 * np.eye(3)))
+    return ArmDescription(links=tuple(links), T_flange_ee=T_flange_ee, q_initial=np.asarray(q_initial, dtype=float),
+                          max_joint_rate=float(max_joint_rate), dh=np.asarray(dh, dtype=float), lengths=lengths,
+                          T_body_arm=T_body_arm)
 
 
 def _length(ctx: config.Context, value: float | str, key: str, lengths: dict[str, float]) -> float:

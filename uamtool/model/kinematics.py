@@ -17,23 +17,12 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
-from uamtool.geometry import Array, angular_rate_map, make_transform, rotx, rotz, rpy_to_matrix
-from uamtool.model.description import VehicleDescription, builtin_path, load_description
+from uamtool.geometry import Array, angular_rate_map, make_transform, rpy_to_matrix
+from uamtool.model.description import (LinkDescription, VehicleDescription, builtin_path, dh_transform,
+                                       link_inertia_radius, load_description)
 
-__all__ = ["ArmCog", "ArmKinematics", "UamModel", "UamState", "dh_transform", "link_inertia_radius"]
-
-#: Links are modelled as solid spheres of this radius (m) about their CoG for the inertia; only
-#: the masses and CoG positions enter the paper's tasks.
-link_inertia_radius = 0.03
-
-
-def dh_transform(theta: float, d: float, a: float, alpha: float) -> Array:
-    """Modified (Craig) DH: ``T_{i-1,i} = RotX(alpha) TransX(a) RotZ(theta) TransZ(d)``."""
-    T = np.eye(4)
-    T[:3, :3] = rotx(alpha) @ rotz(theta)
-    T[:3, 3] = np.array([a, 0.0, 0.0]) + rotx(alpha) @ np.array([0.0, 0.0, d])
-    return T
-
+__all__ = ["ArmCog", "ArmKinematics", "UamModel", "UamState", "dh_transform", "link_inertia_radius",
+           "revolute_joint_model"]
 
 @dataclass(frozen=True)
 class UamState:
@@ -203,24 +192,30 @@ class UamModel:
         return ArmCog(world=state.position + state.R_world_body @ p_body, body=p_body.copy())
 
 
+def revolute_joint_model(axis: Array) -> pin.JointModel:
+    """RX/RY/RZ for an axis along x, y or z (exactly), a general revolute joint otherwise."""
+    for k, jm in enumerate((pin.JointModelRX, pin.JointModelRY, pin.JointModelRZ)):
+        if np.array_equal(axis, np.eye(3)[k]):
+            return jm()
+    return pin.JointModelRevoluteUnaligned(np.asarray(axis, dtype=float))
+
+
 def _build_pinocchio(desc: VehicleDescription) -> tuple[pin.Model, int]:
-    """Arm chain from the modified DH table; the universe is the body frame B."""
+    """The arm chain from ``desc.arm.links``; the universe is the body frame B."""
     arm = desc.arm
     model = pin.Model()
     model.name = desc.name
     parent, parent_frame = 0, 0
     big = np.array([1e3])
-    for i, (offset, d, a, alpha) in enumerate(arm.dh):
-        M = dh_transform(offset, d, a, alpha)
-        if i == 0:
-            M = arm.T_body_arm @ M
-        jid = model.addJoint(parent, pin.JointModelRZ(), pin.SE3(M[:3, :3], M[:3, 3]), f"joint{i + 1}",
-                             max_effort=big, max_velocity=np.array([arm.max_joint_rate]),
-                             min_config=arm.q_low[i:i + 1], max_config=arm.q_high[i:i + 1])
-        inertia = 0.4 * arm.masses[i] * link_inertia_radius**2 * np.eye(3)
-        model.appendBodyToJoint(jid, pin.Inertia(float(arm.masses[i]), arm.coms[i], inertia), pin.SE3.Identity())
+    link: LinkDescription
+    for link in arm.links:
+        M = link.T_parent_joint
+        jid = model.addJoint(parent, revolute_joint_model(link.axis), pin.SE3(M[:3, :3], M[:3, 3]), link.joint,
+                             max_effort=big, max_velocity=np.array([link.max_rate]),
+                             min_config=np.array([link.q_low]), max_config=np.array([link.q_high]))
+        model.appendBodyToJoint(jid, pin.Inertia(link.mass, link.com, link.inertia), pin.SE3.Identity())
         joint_frame = model.addJointFrame(jid, parent_frame)
-        parent_frame = model.addBodyFrame(f"link{i + 1}", jid, pin.SE3.Identity(), joint_frame)
+        parent_frame = model.addBodyFrame(link.body, jid, pin.SE3.Identity(), joint_frame)
         parent = jid
     T = arm.T_flange_ee
     ee = model.addFrame(pin.Frame("ee", parent, parent_frame, pin.SE3(T[:3, :3], T[:3, 3]), pin.FrameType.OP_FRAME))

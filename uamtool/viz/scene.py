@@ -195,7 +195,7 @@ class SceneLogger:
             if self.model is not None and len(state.q) == self.model.dof:
                 links = self.model.link_poses(state.q)
                 T_body_ee = self.model.arm(state.q).T_body_ee
-                pts = np.array([self.model.description.arm.T_body_arm[:3, 3]] + [T[:3, 3] for T in links]
+                pts = np.array([self.model.description.arm.links[0].T_parent_joint[:3, 3]] + [T[:3, 3] for T in links]
                                + [T_body_ee[:3, 3]])
                 rec.log("world/vehicle/arm", rr.LineStrips3D([pts], colors=[[230, 160, 20]], radii=0.012))
                 rec.log("world/vehicle/arm/joints", rr.Points3D(pts[1:-1], radii=0.02, colors=[[40, 40, 40]]))
