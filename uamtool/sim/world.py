@@ -23,12 +23,13 @@ from uamtool.geometry import Array, make_transform, matrix_to_quat, rotx
 from uamtool.model.description import ObjectDescription, VehicleDescription
 from uamtool.model.kinematics import dh_transform, link_inertia_radius
 
-__all__ = ["MARKER_BORDER", "World", "build_world", "marker_texture", "rotor_layout"]
+__all__ = ["MARKER_BORDER", "World", "build_world", "marker_texture"]
 
 #: White quiet zone around each marker texture, as a fraction of the marker side.
 MARKER_BORDER = 0.25
 FINGER_MASS = 0.005
 GRIPPER_OPEN = 0.03  # m, finger half-opening
+PROPELLER_RADIUS = 0.12  # m, the drawn propeller discs' (at most)
 
 
 @dataclass(frozen=True)
@@ -42,20 +43,6 @@ class World:
 
     def compile(self) -> mujoco.MjModel:
         return mujoco.MjModel.from_xml_string(self.xml, assets=self.assets)
-
-
-def rotor_layout(desc: VehicleDescription) -> tuple[Array, Array]:
-    """Rotor positions in B (x forward, y left) and spin directions for the description's layout."""
-    r = desc.rotors
-    angles = np.radians([45.0, 135.0, 225.0, 315.0])
-    if r.layout == "quad-x":
-        pos = np.array([[r.arm_length * math.cos(a), r.arm_length * math.sin(a), 0.0] for a in angles])
-        spin = np.array([1.0, -1.0, 1.0, -1.0])
-    else:  # octo-coaxial-x: an upper and a lower rotor on each arm, counter-rotating
-        h = 0.5 * desc.base.size[2] * 0.4
-        pos = np.array([[r.arm_length * math.cos(a), r.arm_length * math.sin(a), z] for a in angles for z in (h, -h)])
-        spin = np.array([s * k for s in (1.0, -1.0, 1.0, -1.0) for k in (1.0, -1.0)])
-    return pos, spin
 
 
 def marker_texture(dictionary: str, marker_id: int, pixels_per_bit: int = 16) -> bytes:
@@ -100,7 +87,7 @@ def build_world(
     """
     T_world_objects = T_world_objects or {}
     arm, cam = desc.arm, desc.camera
-    rotor_pos, spin = rotor_layout(desc)
+    rotor_pos, spin = desc.rotors.positions, desc.rotors.spin
     assets: dict[str, bytes] = {}
     tex_xml: list[str] = []
 
@@ -157,16 +144,24 @@ def build_world(
                   f'quat="{_vec(matrix_to_quat(R_body_mjcam))}" fovy="{fovy:.17g}"/>'
                   f'<site name="camera_optical" {_pose_attrs(cam.T_body_cam)} size="0.01"/>')
 
+    # one arm per distinct rotor position in the base plane (a coaxial pair shares one); the
+    # propeller discs shrink where neighbours would overlap
+    hubs: dict[tuple[float, float], Array] = {}
+    for p in rotor_pos:
+        hubs.setdefault((p[0], p[1]), p * [1, 1, 0])
+    hub = list(hubs.values())
+    gaps = [np.linalg.norm(a - b) for i, a in enumerate(hub) for b in hub[i + 1:]]
+    disc = min(PROPELLER_RADIUS, 0.45 * min(gaps, default=np.inf))
     rotors_xml = "".join(
         f'<site name="rotor{k}" pos="{_vec(p)}" size="0.01"/>'
-        f'<geom type="cylinder" pos="{_vec(p + [0, 0, 0.01])}" size="0.12 0.004" rgba="0.1 0.1 0.1 0.5" '
+        f'<geom type="cylinder" pos="{_vec(p + [0, 0, 0.01])}" size="{disc:.17g} 0.004" rgba="0.1 0.1 0.1 0.5" '
         'contype="0" conaffinity="0" group="1" mass="0"/>'
         for k, p in enumerate(rotor_pos)
     )
     arms_xml = "".join(
-        f'<geom type="capsule" fromto="0 0 0 {_vec(p * [1, 1, 0])}" size="0.012" rgba="0.15 0.15 0.15 1" '
+        f'<geom type="capsule" fromto="0 0 0 {_vec(p)}" size="0.012" rgba="0.15 0.15 0.15 1" '
         'contype="0" conaffinity="0" group="1" mass="0"/>'
-        for p in rotor_pos[:: 1 if desc.rotors.layout == "quad-x" else 2]
+        for p in hub
     )
     I = desc.base.inertia
     base_xml = (
