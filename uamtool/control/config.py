@@ -68,6 +68,11 @@ class ControllerConfig:
         switch_position, switch_angle_deg: approach -> final phase thresholds (2 cm, 2 deg).
         done_position, done_angle_deg, done_hold_time: final -> done (1 cm, 1 deg, s).
         fov_off_in_final: force the FoV task off (and reset it) in the final phase (plugging).
+        relative: when the pipeline also sees the markers of an object carried in the gripper,
+            make the main task's error the measured pose of that object in the observed object's
+            frame against its goal (Section VII; docs/math.md S.4.5); the kinematic error is kept
+            on frames where either object is not seen. The controller itself does not read it
+            (:mod:`uamtool.pipeline` does).
 
     Safety:
         max_base_speed (m/s), max_yaw_rate (rad/s), max_joint_rate (rad/s; None = the
@@ -117,6 +122,7 @@ class ControllerConfig:
     done_angle_deg: float = 1.0
     done_hold_time: float = 0.0
     fov_off_in_final: bool = False
+    relative: bool = False
     max_base_speed: float = 0.5
     max_yaw_rate: float = 1.0
     max_joint_rate: float | None = None

@@ -1,11 +1,12 @@
 """uamtool.vision: pinhole camera, marker detection, object pose (Section III), calibration.
 
 Pure core: arrays and strings in, arrays and dataclasses out; file I/O lives in the CLI.
-The per-frame entry point is :class:`ObjectPoseEstimator` (see :mod:`uamtool.vision.estimator`).
+The per-frame entry points are :class:`ObjectPoseEstimator` and, for several objects in one frame,
+:class:`MultiObjectEstimator` (see :mod:`uamtool.vision.estimator`).
 """
 
 from uamtool.vision.camera import PinholeCamera
-from uamtool.vision.estimator import ObjectPoseEstimator
+from uamtool.vision.estimator import MultiObjectEstimator, ObjectPoseEstimator
 from uamtool.vision.markers import MarkerDetections, MarkerDetector, dictionary_from_yaml, get_dictionary
 from uamtool.vision.object_model import MarkerModel, ObjectModel
 from uamtool.vision.pose import FAILURE_REASONS, PoseConfig, PoseEstimate, estimate_object_pose, object_pose_from_marker
@@ -16,6 +17,7 @@ __all__ = [
     "MarkerDetections",
     "MarkerDetector",
     "MarkerModel",
+    "MultiObjectEstimator",
     "ObjectModel",
     "ObjectPoseEstimator",
     "PinholeCamera",
