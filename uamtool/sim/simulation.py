@@ -8,6 +8,16 @@ marker corners are projected with pixel noise (``vision="ideal"``), and the fram
 to the flight controller (``[ȯ_b, ω_z]``) and the arm servos (``q̇``); roll and pitch come out of
 the dynamics and the gyro feeds them back as ϖ.
 
+Calibration faults (``[faults]`` of the scenario, :class:`~uamtool.sim.scenario.CalibrationFaults`):
+the world, the renderer and the ideal-vision projection use the vehicle as it really is (camera
+mounted at ``T_body_cam @ T_error``, the true intrinsics), the joint encoders read the true
+angles plus their offsets, while the pipeline keeps the description's calibration.
+
+Each frame also carries the true task errors (:class:`TrueErrors`): the true gripper pose (or the
+pose the true carried object implies, :meth:`Simulation.true_gripper_pose`) against the
+controller's own current target placed on the true object pose (docs/design.md, the
+``true_e_*`` columns).
+
 Every step is reported to an optional ``sink`` (the recorder, the run writer, the Rerun logger).
 Same scenario, stack and seed → the same numbers.
 """
@@ -18,15 +28,15 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal, Protocol
+from typing import Any, Literal, NamedTuple, Protocol
 
 import cv2
 import mujoco
 import numpy as np
 
-from uamtool.geometry import Array, invert, make_transform, quat_to_matrix
+from uamtool.geometry import Array, invert, make_transform, quat_to_matrix, rotation_angle
 from uamtool.model import UamModel
-from uamtool.pipeline import FrameInputs, StepResult, build_pipeline
+from uamtool.pipeline import CarriedObject, FrameInputs, StepResult, build_pipeline
 from uamtool.sim.plant import GroundTruth, Plant
 from uamtool.sim.scenario import InitialConditions, Scenario
 from uamtool.sim.sensors import DelayedSensor
@@ -34,10 +44,26 @@ from uamtool.sim.world import build_world
 from uamtool.vision import MarkerDetections
 from uamtool.vision.synthetic import project_marker_corners
 
-__all__ = ["FrameRecord", "SimSink", "Simulation", "SimulationSummary", "Vision"]
+__all__ = ["FrameRecord", "SimSink", "Simulation", "SimulationSummary", "TrueErrors", "Vision"]
 
 Vision = Literal["rendered", "ideal"]
 Samples = tuple[list[tuple[int, float]], list[tuple[int, float]], list[tuple[int, float]]]  # IMU, mocap, joints
+
+
+class TrueErrors(NamedTuple):
+    """The main task's error from the simulator's state (NaN while the controller has no target).
+
+    Attributes:
+        e_p_norm: m, the true gripper position against the controller's current position target
+            placed on the true object pose.
+        e_o_deg: deg, the rotation angle between the true gripper orientation and that target's.
+    """
+
+    e_p_norm: float
+    e_o_deg: float
+
+
+_NO_TRUE_ERRORS = TrueErrors(math.nan, math.nan)
 
 
 @dataclass
@@ -51,6 +77,7 @@ class FrameRecord:
     thrust_saturated: bool
     occluded: bool
     wall_s: float
+    true_errors: TrueErrors = _NO_TRUE_ERRORS
 
 
 class SimSink(Protocol):
@@ -100,17 +127,33 @@ class Simulation:
         self.model: UamModel = scenario.model()
         desc = self.model.description
         self.ic: InitialConditions = scenario.initial_conditions(self.model)
+        self.faults = scenario.calibration_faults(self.model.dof)
+        #: the vehicle as simulated: the description with the camera where it really is
+        self.true_description = self.faults.true_description(desc)
         carried = None
         if scenario.carried:
             T_grasp_carried = invert(desc.objects[scenario.carried].T_obj_grasp)
             carried = {scenario.carried: T_grasp_carried}
-        self.world = build_world(desc, {scenario.object: self.ic.T_world_obj}, timestep=scenario.physics_dt,
-                                 floor_height=scenario.floor_height, carried=carried)
+        self.world = build_world(self.true_description, {scenario.object: self.ic.T_world_obj},
+                                 timestep=scenario.physics_dt, floor_height=scenario.floor_height, carried=carried)
         self.plant = Plant(self.model, self.world)
         self.plant.reset(self.ic.state)
-        self.camera = PinholeCamera.from_description(desc.camera)
+        self.camera = PinholeCamera.from_description(desc.camera)  # the calibration the estimator uses
+        self.true_camera = PinholeCamera.from_description(self.true_description.camera)
+        self.T_body_cam_true = self.true_description.camera.T_body_cam
+        # the rendered image of the true camera: MuJoCo renders a square-pixel pinhole camera of focal
+        # length K_true[1, 1] (its fovy) about the calibrated principal point; the true fx, cx, cy
+        # come from one affine resampling K_true K_render^-1 (None without an intrinsics fault)
+        self._intrinsics_warp: Array | None = None
+        if self.faults.intrinsics_changed:
+            K_render = np.array(desc.camera.K, dtype=float)
+            K_render[0, 0] = K_render[1, 1] = self.true_description.camera.K[1, 1]
+            self._intrinsics_warp = (self.true_description.camera.K @ np.linalg.inv(K_render))[:2]
         self.object_model = ObjectModel.from_description(desc.objects[scenario.object])
-        self.pipeline = build_pipeline(self.model, self.object_model, scenario.controller_config(stack), self.camera)
+        # the carried object's markers are seen too (Section VII): its pose feeds the relative error
+        self.carried = CarriedObject.from_description(desc.objects, scenario.carried) if scenario.carried else None
+        self.pipeline = build_pipeline(self.model, self.object_model, scenario.controller_config(stack), self.camera,
+                                       carried=self.carried)
         self.estimator, self.controller = self.pipeline.estimator, self.pipeline.controller
         self.rng = np.random.default_rng(seed)
         s = scenario.sensors
@@ -195,7 +238,7 @@ class Simulation:
                     sink.sensor("groundtruth_base", tk, make_transform(quat_to_matrix(q_true), xk[0:3]))
         if joints:
             X = snaps[[row[k] for k, _ in joints]]
-            q = X[:, arm_q] + rng.normal(0.0, s.joints.noise, (len(X), self.model.dof))
+            q = X[:, arm_q] + rng.normal(0.0, s.joints.noise, (len(X), self.model.dof)) + self.faults.joint_offsets
             for (_, tk), qk, xk in zip(joints, q, X, strict=True):
                 self.joints.push(tk, qk)
                 if sink is not None:
@@ -210,7 +253,35 @@ class Simulation:
         r.update_scene(self.plant.d, camera="camera")
         r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
         r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
-        return cv2.cvtColor(r.render(), cv2.COLOR_RGB2GRAY)  # mono8: what is detected is what is recorded
+        image = cv2.cvtColor(r.render(), cv2.COLOR_RGB2GRAY)  # mono8: what is detected is what is recorded
+        if self._intrinsics_warp is not None:
+            image = cv2.warpAffine(image, self._intrinsics_warp, (image.shape[1], image.shape[0]),
+                                   flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        return image
+
+    def true_gripper_pose(self) -> Array:
+        """(4, 4) the true gripper pose in the world at the plant's current state (MuJoCo's kinematics).
+
+        With a carried object, the gripper pose its true pose implies (``T_world_obj T_obj_grasp``):
+        the error of the carried object at its grasp point, what the plug is judged by.
+        """
+        self.plant.sync_kinematics()
+        d = self.plant.d
+        if self.scenario.carried:
+            body = d.body(f"object_{self.scenario.carried}")
+            T = make_transform(body.xmat.reshape(3, 3), body.xpos)
+            return T @ self.model.description.objects[self.scenario.carried].T_obj_grasp
+        site = d.site("ee")
+        return make_transform(site.xmat.reshape(3, 3), site.xpos)
+
+    def true_errors(self) -> TrueErrors:
+        """The main task's true error now: :meth:`true_gripper_pose` against the controller's current
+        target (its phase, its trajectory time, its ``T_obj_grasp``) placed on the true object pose.
+
+        Call it after the frame's pipeline step, once the controller has a target.
+        """
+        ctl = self.controller
+        return _true_errors(self.true_gripper_pose(), self.ic.T_world_obj @ ctl.T_obj_grasp, ctl.phases)
 
     def close(self) -> None:
         if self._renderer is not None:
@@ -288,18 +359,38 @@ class Simulation:
             if occluded:
                 image = np.full_like(image, 128)
         else:
-            T_world_cam = make_transform(truth.R_world_body, truth.position) @ self.model.T_body_cam
+            T_world_cam = make_transform(truth.R_world_body, truth.position) @ self.T_body_cam_true
             if occluded:
                 detections = MarkerDetections.empty()
             else:
-                detections = project_marker_corners(self.camera, self.object_model, invert(T_world_cam) @ T_world_obj_true,
+                detections = project_marker_corners(self.true_camera, self.object_model,
+                                                    invert(T_world_cam) @ T_world_obj_true,
                                                     noise_px=self.scenario.sensors.pixel_noise, rng=self.rng)
+                if self.carried is not None:  # the held object's markers, in the same detections
+                    T_world_ee = make_transform(truth.R_world_body, truth.position) @ self.model.arm(truth.q).T_body_ee
+                    held = project_marker_corners(self.true_camera, self.carried.model,
+                                                  invert(T_world_cam) @ T_world_ee @ self.carried.T_ee_obj,
+                                                  noise_px=self.scenario.sensors.pixel_noise, rng=self.rng)
+                    detections = MarkerDetections(np.concatenate([detections.ids, held.ids]),
+                                                  np.concatenate([detections.corners, held.corners]))
         inputs = FrameInputs(t=t, T_world_body=T_world_body, q=q, omega_body=omega, image=image, detections=detections)
         result = self.pipeline.step(inputs)
+        has_target = result.output is not None and math.isfinite(result.output.e_p_norm)
+        true_errors = self.true_errors() if has_target else _NO_TRUE_ERRORS
         saturated = self.plant.saturated_steps > 0  # at any physics step since the previous frame
         self.plant.saturated_steps = 0
         return FrameRecord(result=result, image=image, truth=truth, T_world_obj_true=T_world_obj_true,
-                           thrust_saturated=saturated, occluded=occluded, wall_s=time.perf_counter() - w0)
+                           thrust_saturated=saturated, occluded=occluded, wall_s=time.perf_counter() - w0,
+                           true_errors=true_errors)
+
+
+def _true_errors(T_world_ee: Array, T_world_final: Array, phases: Any) -> TrueErrors:
+    """``T_world_ee`` against the current target of ``phases`` (a :class:`~uamtool.control.phases.MissionPhases`:
+    its own :meth:`~uamtool.control.phases.MissionPhases.target`) for the final pose ``T_world_final``."""
+    target = phases.target(T_world_final[:3, 3], T_world_final[:3, :3])
+    e_p = float(np.linalg.norm(T_world_ee[:3, 3] - target.position))
+    e_o = math.degrees(rotation_angle(target.rotation.T @ T_world_ee[:3, :3]))
+    return TrueErrors(e_p, e_o)
 
 
 def _truth_of(snap: Array, plant: Plant) -> GroundTruth:
