@@ -8,12 +8,28 @@ turns that into the world pose of the object and the vehicle's initial state.
 Every table is read strictly (:mod:`uamtool.config`): ``[controller]`` and ``[mission]`` take
 the fields of :class:`~uamtool.control.config.ControllerConfig` (read from the dataclass),
 ``[sensors]`` those of :class:`~uamtool.sim.sensors.SensorConfig` that the simulator reads,
-``[faults]`` ``occlude = [[t0, t1], ...]`` and ``weak_motors = [[t0, t1, fraction], ...]``;
-an unknown key is refused with the nearest valid one.
+``[faults]`` the keys of :data:`FAULT_KEYS`; an unknown key is refused with the nearest valid one.
+
+``[faults]`` (all optional; :class:`CalibrationFaults` is what the simulator reads of the last four):
+
+* ``occlude = [[t0, t1], ...]``: the markers are hidden in these windows (s);
+* ``weak_motors = [[t0, t1, fraction], ...]``: every rotor's thrust is capped at ``fraction`` of
+  the hover thrust in these windows;
+* ``camera_extrinsics_error = { translation = [dx, dy, dz], rpy_deg = [r, p, y] }``: the camera is
+  mounted at ``T_body_cam_true = T_body_cam @ T_error``, ``T_error = (R(rpy), translation)`` in the
+  camera's optical frame (m, deg; ``R = Rz(y) Ry(p) Rx(r)``), while the estimator and the controller
+  use the description's ``T_body_cam``;
+* ``joint_offsets_deg = [...]``, one per arm joint: the encoders read ``q_true + offset``;
+* ``intrinsics_error = { fx = 1.01, fy = 0.99, cx = 0.0, cy = 0.0 }``: the true camera has
+  ``fx * K_fx``, ``fy * K_fy`` (factors > 0) and ``K_cx + cx``, ``K_cy + cy`` (px), while the
+  estimator uses the description's calibration ``K``;
+* ``camera_time_offset = d`` (s): the camera's header stamps (Image and CameraInfo of the recording)
+  are the capture time plus ``d``; see :class:`CalibrationFaults`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -22,19 +38,24 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation
 
 from uamtool import config
 from uamtool.control.config import STACK_PRESETS, ControllerConfig
 from uamtool.errors import ConfigError
-from uamtool.geometry import Array, make_transform, rotz
+from uamtool.geometry import Array, make_transform, rotz, rpy_to_matrix
 from uamtool.model import UamModel, UamState
+from uamtool.model.description import VehicleDescription
 from uamtool.sim.sensors import SensorConfig
 
-__all__ = ["BUILTIN_SCENARIOS", "InitialConditions", "Scenario", "load_scenario"]
+__all__ = ["BUILTIN_SCENARIOS", "FAULT_KEYS", "CalibrationFaults", "InitialConditions", "Scenario", "load_scenario"]
 
 BUILTIN_SCENARIOS = ("grasp", "plug")
 STACK_TASKS = ("main", "fov", "cog", "joint_limits")
+#: The keys of ``[faults]`` (module docstring).
+FAULT_KEYS = ("occlude", "weak_motors", "camera_extrinsics_error", "joint_offsets_deg", "intrinsics_error",
+              "camera_time_offset")
 
 
 @dataclass(frozen=True)
@@ -45,6 +66,75 @@ class InitialConditions:
     T_world_grasp: Array
     p_world_pre: Array
     state: UamState
+
+
+@dataclass(frozen=True)
+class CalibrationFaults:
+    """What differs between the simulated vehicle and the calibration its estimator and controller use.
+
+    The simulator builds its world, its renderer and its ideal-vision projection from
+    :meth:`true_description` (the camera where it really is, with its true intrinsics) and offsets
+    the joint encoders; the pipeline keeps the scenario's vehicle description.
+
+    Attributes:
+        T_error: (4, 4) the camera mounting error: ``T_body_cam_true = T_body_cam @ T_error``.
+        joint_offsets: (dof,) rad, added to every joint measurement (encoders and the recording).
+        fx, fy: factors of the true focal lengths over the calibrated ones.
+        cx, cy: px, the true principal point minus the calibrated one.
+        camera_time_offset: s; the camera's header stamps are the capture time plus this. The
+            simulator's pipeline, like a replay of the recording with its ``topics.toml``
+            (``source = "log"``), works in the time the frame reached it (the log time, the capture
+            time: no camera latency is simulated), so the closed loop does not change; a replay
+            that takes the header stamps (``--time-source header``) associates the motion capture,
+            IMU and joints at the wrong time unless its ``--t-offset`` is ``-camera_time_offset``.
+    """
+
+    T_error: Array = field(default_factory=lambda: np.eye(4))
+    joint_offsets: Array | None = None
+    fx: float = 1.0
+    fy: float = 1.0
+    cx: float = 0.0
+    cy: float = 0.0
+    camera_time_offset: float = 0.0
+
+    @classmethod
+    def from_faults(cls, faults: Mapping[str, Any], dof: int) -> CalibrationFaults:
+        """From a validated ``[faults]`` table (absent keys: no fault)."""
+        ext = faults.get("camera_extrinsics_error") or {}
+        T_error = make_transform(rpy_to_matrix(np.radians(ext.get("rpy_deg", [0.0, 0.0, 0.0]))),
+                                 ext.get("translation", [0.0, 0.0, 0.0]))
+        offsets = faults.get("joint_offsets_deg")
+        intr = faults.get("intrinsics_error") or {}
+        return cls(T_error, np.radians(offsets) if offsets else np.zeros(dof),
+                   *(float(intr.get(k, d)) for k, d in (("fx", 1.0), ("fy", 1.0), ("cx", 0.0), ("cy", 0.0))),
+                   camera_time_offset=float(faults.get("camera_time_offset", 0.0)))
+
+    @property
+    def camera_moved(self) -> bool:
+        """Whether the camera is mounted off (``T_error`` is not the identity)."""
+        return not np.array_equal(self.T_error, np.eye(4))
+
+    @property
+    def intrinsics_changed(self) -> bool:
+        return (self.fx, self.fy, self.cx, self.cy) != (1.0, 1.0, 0.0, 0.0)
+
+    def true_K(self, K: ArrayLike) -> Array:
+        """The true camera matrix of a calibrated ``K``."""
+        K_true = np.array(K, dtype=float)
+        K_true[0, 0] *= self.fx
+        K_true[1, 1] *= self.fy
+        K_true[0, 2] += self.cx
+        K_true[1, 2] += self.cy
+        return K_true
+
+    def true_description(self, desc: VehicleDescription) -> VehicleDescription:
+        """The vehicle as it really is: ``desc`` with the camera mounted at ``T_body_cam @ T_error`` and
+        the true intrinsics (the same object when there is no camera fault)."""
+        if not (self.camera_moved or self.intrinsics_changed):
+            return desc
+        cam = dataclasses.replace(desc.camera, T_body_cam=desc.camera.T_body_cam @ self.T_error,
+                                  K=self.true_K(desc.camera.K))
+        return dataclasses.replace(desc, camera=cam)
 
 
 @dataclass(frozen=True)
@@ -73,6 +163,10 @@ class Scenario:
 
     def model(self) -> UamModel:
         return UamModel.from_file(self.vehicle)
+
+    def calibration_faults(self, dof: int) -> CalibrationFaults:
+        """The ``[faults]`` that make the simulated vehicle differ from its calibration."""
+        return CalibrationFaults.from_faults(self.faults, dof)
 
     def initial_conditions(self, model: UamModel) -> InitialConditions:
         """Object at the world origin, oriented so the grasp orientation is ``exp(S(w)) R_e(0)``."""
@@ -149,8 +243,19 @@ def _schema() -> config.Table:
     controller = config.controller_table(exclude=_CONTROLLER_SET_BY_SCENARIO)
     start = config.Table({"gripper_offset": config.required(vec(3)), "base_yaw_deg": config.optional(number(), 0.0),
                           "orientation_error_rotvec": config.optional(vec(3), [0.0, 0.0, 0.0])})
-    faults = config.Table({"occlude": config.optional(config.Array(vec(2, ge=0.0)), []),
-                           "weak_motors": config.optional(config.Array(vec(3, ge=0.0)), [])})
+    faults = config.Table({
+        "occlude": config.optional(config.Array(vec(2, ge=0.0)), []),
+        "weak_motors": config.optional(config.Array(vec(3, ge=0.0)), []),
+        "camera_extrinsics_error": config.optional(config.Table({
+            "translation": config.optional(vec(3), [0.0, 0.0, 0.0]),
+            "rpy_deg": config.optional(vec(3, ge=-180.0, le=180.0), [0.0, 0.0, 0.0])})),
+        "joint_offsets_deg": config.optional(config.Array(number(ge=-180.0, le=180.0))),
+        "intrinsics_error": config.optional(config.Table({
+            "fx": config.optional(number(gt=0.0), 1.0), "fy": config.optional(number(gt=0.0), 1.0),
+            "cx": config.optional(number(), 0.0), "cy": config.optional(number(), 0.0)})),
+        "camera_time_offset": config.optional(number(), 0.0),
+    })
+    assert tuple(faults.fields) == FAULT_KEYS
     return config.Table({
         "name": config.required(config.String()),
         "description": config.optional(config.String(empty=True), ""),
@@ -221,6 +326,10 @@ def parse_scenario(doc: dict[str, Any], source: str = "<memory>", origins: Mappi
         if name is not None and name not in model.description.objects:
             raise ctx.fail(key, f"{name!r} is not an object of vehicle {model.description.name!r} "
                            f"({', '.join(model.description.objects)})")
+    offsets = v["faults"].get("joint_offsets_deg")
+    if offsets is not None and len(offsets) != model.dof:
+        raise ctx.fail("faults.joint_offsets_deg", f"must have one offset per arm joint ({model.dof} for vehicle "
+                       f"{model.description.name!r}), got {len(offsets)}")
     return scenario
 
 

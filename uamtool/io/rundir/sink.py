@@ -69,6 +69,9 @@ class RunSink:
         T_body_cam: the camera extrinsics, recorded once as a static transform.
         object_name: the observed object (its ground truth is ``/groundtruth/<name>/pose``).
         scene: a scene logger, or None.
+        camera_stamp_offset: s, added to the ``header.stamp`` of the recorded Image and CameraInfo
+            messages (not to their log time): a camera whose clock is off (the simulator's
+            ``[faults] camera_time_offset``).
 
     Attributes:
         frames, frames_with_pose: frames written, and those with an object pose estimate.
@@ -77,11 +80,12 @@ class RunSink:
 
     def __init__(self, run: RunWriter, stack: str, *, recorder: McapRecorder | None = None,
                  camera: CameraInfo | None = None, T_body_cam: ArrayLike | None = None, object_name: str = "target",
-                 scene: SceneLog | None = None) -> None:
+                 scene: SceneLog | None = None, camera_stamp_offset: float = 0.0) -> None:
         if recorder is not None and camera is None:
             raise ValueError("a recording needs the camera model (camera=) for its CameraInfo messages")
         self.run, self.stack, self.recorder, self.camera, self.scene = run, stack, recorder, camera, scene
         self.object_name = object_name
+        self.camera_stamp_offset = float(camera_stamp_offset)
         self.frames = 0
         self.frames_with_pose = 0
         self.min_joint_limit_distance = np.inf
@@ -154,9 +158,10 @@ class RunSink:
         rec, cam = self.recorder, self.camera
         assert rec is not None and cam is not None
         t_ns = seconds_to_ns(result.t)
+        stamp = seconds_to_ns(result.t + self.camera_stamp_offset) if self.camera_stamp_offset else None
         if image is not None:
-            rec.image(t_ns, image)
-        rec.camera_info(t_ns, cam.K, cam.D, width=cam.width, height=cam.height)
+            rec.image(t_ns, image, stamp_ns=stamp)
+        rec.camera_info(t_ns, cam.K, cam.D, width=cam.width, height=cam.height, stamp_ns=stamp)
         if groundtruth is not None:
             rec.pose(t_ns, groundtruth, topic=T.groundtruth_object(self.object_name))
         if result.output is not None:
