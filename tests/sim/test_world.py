@@ -83,3 +83,37 @@ def test_rendered_markers_are_detected_at_their_projected_corners():
         uv = (desc.camera.K @ p_cam)[:2] / p_cam[2]
         k = list(ids.ravel()).index(marker.id)
         np.testing.assert_allclose(corners[k].reshape(4, 2), uv.T, atol=1.0)
+
+
+def test_a_carried_object_shows_its_markers_moves_with_the_gripper_and_adds_no_mass():
+    """The plugging bar held in the gripper (Section VII): its markers render where the arm kinematics
+    put them (OpenCV finds each corner within 1 px), and the vehicle's mass is unchanged."""
+    model = MODELS["arcas-octorotor"]
+    desc = model.description
+    bar = desc.objects["target"]
+    T_ee_bar = invert(bar.T_obj_grasp)
+    mm = build_world(desc, {}, carried={"target": T_ee_bar}).compile()
+    base = mm.body("base").id
+    assert mm.body_subtreemass[base] == pytest.approx(COMPILED["arcas-octorotor"].body_subtreemass[base], abs=1e-15)
+    held = [g for g in range(mm.ngeom) if mm.geom_bodyid[g] == mm.body("object_target").id]
+    assert held and all(mm.geom_contype[g] == 0 and mm.geom_conaffinity[g] == 0 for g in held)
+    d = mujoco.MjData(mm)
+    q = model.q_initial + np.radians([0.0, 0.0, 0.0, 0.0, 0.0, 60.0])  # the bar turned across the arm's shadow
+    state = UamState([0.2, -0.1, 1.0], [0.03, -0.02, 0.4], q)
+    put(mm, d, state)
+    with mujoco.Renderer(mm, desc.camera.height, desc.camera.width) as r:
+        r.update_scene(d, camera="camera")
+        gray = cv2.cvtColor(r.render(), cv2.COLOR_RGB2GRAY)
+    params = cv2.aruco.DetectorParameters()
+    params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, bar.dictionary)), params)
+    corners, ids, _ = det.detectMarkers(gray)
+    assert ids is not None and set(ids.ravel()) == {m.id for m in bar.markers}
+    T_cam_bar = invert(model.camera_pose(state)) @ model.end_effector_pose(state) @ T_ee_bar
+    for marker in bar.markers:
+        s = marker.size / 2
+        pts = np.array([[-s, s, 0, 1], [s, s, 0, 1], [s, -s, 0, 1], [-s, -s, 0, 1]]).T
+        p_cam = (T_cam_bar @ marker.T_obj_marker @ pts)[:3]
+        uv = (desc.camera.K @ p_cam)[:2] / p_cam[2]
+        k = list(ids.ravel()).index(marker.id)
+        np.testing.assert_allclose(corners[k].reshape(4, 2), uv.T, atol=1.0)

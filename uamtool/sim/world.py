@@ -6,7 +6,8 @@ hinge joints with the description's masses, CoGs and limits, driven by joint ser
 integrate the commanded rates (MuJoCo ``intvelocity``); a
 two-finger gripper sits on the end-effector frame; the camera is mounted at ``T_body_cam`` with
 the description's intrinsics; every object of the description is a static body ``object_<name>`` with
-its ArUco markers as textured quads (images generated with OpenCV from the layout).
+its ArUco markers as textured quads (images generated with OpenCV from the layout); an object carried
+in the gripper is a massless, contact-free body under it that shows its markers too.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ __all__ = ["MARKER_BORDER", "World", "build_world", "marker_texture"]
 
 #: White quiet zone around each marker texture, as a fraction of the marker side.
 MARKER_BORDER = 0.25
+#: Half thickness (m) of a carried object's marker quads (flat boxes, their faces 0.5 mm above the object's).
+MARKER_THICKNESS = 0.0002
 FINGER_MASS = 0.005
 GRIPPER_OPEN = 0.03  # m, finger half-opening
 PROPELLER_RADIUS = 0.12  # m, the drawn propeller discs' (at most)
@@ -82,8 +85,8 @@ def build_world(
         timestep: physics step in s (the attitude loop runs at this rate).
         floor_height: z of the floor plane (m).
         carried: objects held in the gripper, each with its pose ``T_ee_obj`` in the EE frame
-            (the plugging bar of Section VII); they move with the gripper, have no mass and show
-            no markers (close to the camera, they would hide the observed object's).
+            (the plugging bar of Section VII); they move with the gripper, have no mass and no
+            contacts, and show their markers (the estimator measures the bar beside the base).
     """
     T_world_objects = T_world_objects or {}
     arm, cam = desc.arm, desc.camera
@@ -223,16 +226,21 @@ def build_world(
 
 def _object_xml(name: str, obj: ObjectDescription, T_parent_obj: Array, assets: dict[str, bytes], tex_xml: list[str],
                 massless: bool = False) -> str:
-    """An object: its box and one textured quad per marker, slightly above the marker plane."""
+    """An object: its box and one textured quad per marker, slightly above the marker plane.
+
+    ``massless``: a carried object, whose box has neither mass nor contacts (the quads never have).
+    """
     quads = []
-    for m in () if massless else obj.markers:  # a carried object shows no markers: they would hide the target's
+    for m in obj.markers:
         tex = f"object_{name}_marker{m.id}"
         assets[f"{tex}.png"] = marker_texture(obj.dictionary, m.id)
         tex_xml.append(f'<texture name="{tex}" type="2d" file="{tex}.png"/>'
                        f'<material name="{tex}" texture="{tex}" texrepeat="1 1" specular="0" shininess="0"/>')
         half = 0.5 * m.size * (1.0 + 2.0 * MARKER_BORDER)
         T = m.T_obj_marker @ make_transform(np.eye(3), [0.0, 0.0, 0.0005])
-        quads.append(f'<geom name="{tex}" type="plane" {_pose_attrs(T)} size="{half:.17g} {half:.17g} 0.001" '
+        # MuJoCo allows planes in static bodies only: a moving (carried) object's quads are flat boxes
+        kind, depth = ("box", f"{MARKER_THICKNESS:.17g}") if massless else ("plane", "0.001")
+        quads.append(f'<geom name="{tex}" type="{kind}" {_pose_attrs(T)} size="{half:.17g} {half:.17g} {depth}" '
                      f'material="{tex}" contype="0" conaffinity="0" mass="0"/>')
     box_extra = ' mass="0" contype="0" conaffinity="0"' if massless else ""
     return (f'<body name="object_{name}" {_pose_attrs(T_parent_obj)}>'
