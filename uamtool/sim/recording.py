@@ -2,7 +2,8 @@
 
 The run folder and ``recording.mcap`` are written by the sink both drivers use; this adapter
 adds what only the simulator knows: each sensor's latency (so that the log time of a message is
-when it reached the pipeline), the rendering time, and the true state columns of each row.
+when it reached the pipeline), the rendering time, the camera's stamp offset (``[faults]
+camera_time_offset``), and the true state and true error columns of each row.
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ class SimulationSink:
         cam = sim.model.description.camera
         self.sink = RunSink(run, sim.stack, recorder=recorder,
                             camera=CameraInfo(cam.K, cam.distortion, cam.width, cam.height),
-                            T_body_cam=sim.model.T_body_cam, object_name=sim.scenario.object, scene=scene)
+                            T_body_cam=sim.model.T_body_cam, object_name=sim.scenario.object, scene=scene,
+                            camera_stamp_offset=sim.faults.camera_time_offset)
         s = sim.scenario.sensors
         self.latency = {"imu": s.imu.latency, "mocap": s.mocap.latency, "groundtruth_base": 0.0,
                         "joints": s.joints.latency}
@@ -45,7 +47,8 @@ class SimulationSink:
         r = rec.result
         x, y, z = rec.truth.position
         row = {"thrust_saturated": rec.thrust_saturated, "occluded": rec.occluded, "true_base_x": x,
-               "true_base_y": y, "true_base_z": z, "gripper_closed": self.sim.plant.gripper_closed}
+               "true_base_y": y, "true_base_z": z, "gripper_closed": self.sim.plant.gripper_closed,
+               "true_e_p_norm": rec.true_errors.e_p_norm, "true_e_o_deg": rec.true_errors.e_o_deg}
         self.sink.frame(r, image=rec.image, groundtruth=rec.T_world_obj_true, row=row,
                         timing={"render": max(0.0, rec.wall_s - sum(r.durations.values()))})
         self.saturated_frames += int(rec.thrust_saturated)
