@@ -28,8 +28,9 @@ finds it there when no map is given.
 
 from __future__ import annotations
 
+import contextlib
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +47,7 @@ from uamtool.io.stop import check_stop, frame_loop
 from uamtool.model import UamModel
 from uamtool.model.description import parse_objects
 from uamtool.pipeline import Pipeline, build_pipeline
+from uamtool.replay.parallel import CameraTrack, FramePool
 from uamtool.vision import ObjectModel, PinholeCamera
 from uamtool.viz import SceneLogger
 
@@ -99,12 +101,6 @@ def _object(model: UamModel, tm: TopicMap | None, name: str, source: str) -> Obj
     return ObjectModel.from_description(objects[name])
 
 
-def _camera(frame: LogFrame) -> PinholeCamera:
-    c = frame.camera
-    return PinholeCamera(K=np.asarray(c.K), distortion=np.asarray(c.D), width=int(c.width), height=int(c.height),
-                         distortion_model=c.distortion_model or "plumb_bob")
-
-
 def default_out(log: str | Path, now: str | None = None) -> Path:
     """The default run folder of a replay: ``runs/replay-<name>-<time>``.
 
@@ -136,7 +132,7 @@ def replay(log: str | Path, out: str | Path | OutputFolder, *, topic_map: str | 
            time_source: str | None = None, association: str | dict[str, str] | None = None,
            t_offset: float | None = None, t_max_diff: float | None = None, start: float | None = None,
            end: float | None = None, rerun: bool = False, progress: Progress | None = None,
-           overwrite: bool = False, max_pixels: int | None = None) -> ReplayResult:
+           overwrite: bool = False, max_pixels: int | None = None, workers: int = 1) -> ReplayResult:
     """Replay ``log`` into the run directory ``out``; see the module docstring.
 
     ``out`` is written as a transaction (:func:`uamtool.io.rundir.output_folder`): refused when it
@@ -145,6 +141,9 @@ def replay(log: str | Path, out: str | Path | OutputFolder, *, topic_map: str | 
     chunk) is replayed up to the damage: the manifest then says ``"status": "incomplete"`` with
     where it stopped, and :attr:`ReplayResult.incomplete` holds that sentence. Images larger than
     ``max_pixels`` (default :data:`uamtool.io.inputs.MAX_PIXELS`) are refused.
+
+    ``workers`` > 1 decodes and measures the frames in that many processes
+    (:mod:`uamtool.replay.parallel`); the tables are the same as with one, except the timing columns.
     """
     log = Path(log)
     if not log.exists():
@@ -167,7 +166,10 @@ def replay(log: str | Path, out: str | Path | OutputFolder, *, topic_map: str | 
     manifest_config = {"log": str(log), "topic_map": str(tm_path) if tm_path else None, "control": control,
                        "options": options}
     limit = MAX_PIXELS if max_pixels is None else int(max_pixels)
-    run_args = (log, tm, options, model, obj, obj_name, config, stack, inputs, manifest_config, rerun, progress, limit)
+    if workers < 1:
+        raise ConfigError(f"workers must be at least 1, got {workers}")
+    run_args = (log, tm, options, model, obj, obj_name, config, stack, inputs, manifest_config, rerun, progress, limit,
+                workers)
     if isinstance(out, OutputFolder):
         return _replay_into(out, *run_args)
     with output_folder(out, kind="replay", overwrite=overwrite) as work:
@@ -177,35 +179,38 @@ def replay(log: str | Path, out: str | Path | OutputFolder, *, topic_map: str | 
 def _replay_into(work: OutputFolder, log: Path, tm: TopicMap | None, options: dict[str, Any], model: UamModel,
                  obj: ObjectModel, obj_name: str, config: ControllerConfig, stack: str, inputs: list[Path],
                  manifest_config: dict[str, Any], rerun: bool, progress: Progress | None,
-                 max_pixels: int) -> ReplayResult:
+                 max_pixels: int, workers: int) -> ReplayResult:
     t0 = time.perf_counter()
     with RunWriter(work.path, kind="replay", config=manifest_config, inputs=inputs, dof=model.dof,
-                   name=work.name) as run, open_log(log, tm, max_pixels=max_pixels, **options) as src, frame_loop():
+                   name=work.name) as run, open_log(log, tm, max_pixels=max_pixels, **options) as src, \
+            contextlib.ExitStack() as stack_ctx, frame_loop():
         scene = SceneLogger(work.path / "scene.rrd", model, stack=stack) if rerun else None
         sink = RunSink(run, stack, object_name=obj_name, scene=scene)
         pipeline: Pipeline | None = None
-        camera_key: bytes | None = None
-        frames_iter = src.frames()
-        while True:
-            d0 = time.perf_counter()
-            frame = next(frames_iter, None)
-            t_decode = time.perf_counter() - d0  # read + decode + associate
-            if frame is None:
-                break
-            key = np.asarray(frame.camera.K).tobytes() + np.asarray(frame.camera.D).tobytes()
-            if pipeline is None:  # intrinsics from the log's CameraInfo
-                pipeline = build_pipeline(model, obj, config, _camera(frame), T_body_cam=frame.T_body_cam)
-            elif key != camera_key:  # new intrinsics: the same controller goes on
-                pipeline = pipeline.with_camera(_camera(frame), T_body_cam=frame.T_body_cam)
-            camera_key = key
+        if workers > 1:
+            pool = stack_ctx.enter_context(FramePool(obj, workers, keep_images=rerun))
+            stream = pool.measured(src.frames(encoded=True))
+        else:
+            stream = _in_process(src.frames())
+        for frame, new_camera, measured, t_decode in stream:
+            if new_camera is not None:  # intrinsics from the log's CameraInfo; new ones: the same controller goes on
+                pipeline = (build_pipeline(model, obj, config, new_camera, T_body_cam=frame.T_body_cam)
+                            if pipeline is None else pipeline.with_camera(new_camera, T_body_cam=frame.T_body_cam))
+            assert pipeline is not None
+            m = None if measured is None else measured.measurement
             if frame.T_world_body is None or frame.q is None or frame.omega_body is None:
-                result = pipeline.observe(frame.t, frame.image, model.dof)  # a camera-only log
+                result = pipeline.observe(frame.t, frame.image, model.dof, measurement=m)  # a camera-only log
             else:
-                result = pipeline.step(frame.inputs())
+                result = pipeline.step(frame.inputs(), measurement=m)
+            image = frame.image
+            if measured is not None:  # the worker's stage times, and its decoded image
+                t_decode += measured.decode_s
+                result.durations["pose"] = max(0.0, measured.measure_s - result.durations["detect"])
+                image = measured.image
             row = {"t_rel": frame.t_rel, "header_time": frame.stamp_ns * 1e-9, "log_time": frame.log_ns * 1e-9}
             if result.output is not None:
                 _recorded(row, frame.recorded_command, result.command)
-            sink.frame(result, image=frame.image, groundtruth=frame.groundtruth.get(obj_name), row=row,
+            sink.frame(result, image=image, groundtruth=frame.groundtruth.get(obj_name), row=row,
                        timing={"decode": t_decode, "latency": (frame.log_ns - frame.stamp_ns) * 1e-9},
                        log_time=frame.log_ns * 1e-9)
             if progress is not None:
@@ -223,6 +228,18 @@ def _replay_into(work: OutputFolder, log: Path, tm: TopicMap | None, options: di
         summary = src.summary
     return ReplayResult(work.target, summary, sink.frames, sink.frames_with_pose, time.perf_counter() - t0,
                         incomplete=incomplete)
+
+
+def _in_process(frames: Iterator[LogFrame]) -> Iterator[tuple[LogFrame, PinholeCamera | None, None, float]]:
+    """``(frame, new camera model or None, None, read + decode time in s)``: one process, the pipeline measures."""
+    track = CameraTrack()
+    while True:
+        d0 = time.perf_counter()
+        frame = next(frames, None)
+        t_decode = time.perf_counter() - d0  # read + decode + associate
+        if frame is None:
+            return
+        yield frame, track.update(frame), None, t_decode
 
 
 def _recorded(row: dict[str, Any], recorded: Array | None, computed: Array) -> None:

@@ -70,7 +70,65 @@ from uamtool.io.logs.reader import Damage, check_log, format_time, message_time,
 from uamtool.io.logs.topicmap import PoseStream, TopicMap, load_topic_map, propose_topic_map
 from uamtool.pipeline import FrameInputs, varpi_from_gyro
 
-__all__ = ["LogFrame", "LogSource", "ReplaySummary", "open_log"]
+__all__ = ["EncodedImage", "LogFrame", "LogSource", "ReplaySummary", "open_log"]
+
+
+@dataclass
+class EncodedImage:
+    """A camera message's pixels before decoding: what :meth:`decode` needs, and it pickles.
+
+    :meth:`LogSource.frames` with ``encoded=True`` leaves this in :attr:`LogFrame.encoded` instead
+    of decoding, so that another process can decode it (``uamtool replay --workers``); decoding
+    here or there is the same call and raises the same :class:`~uamtool.errors.LogError`.
+
+    Attributes:
+        msgtype: ``sensor_msgs/msg/Image`` or ``sensor_msgs/msg/CompressedImage``.
+        data: the message's byte buffer (uint8).
+        height, width, step, encoding, is_bigendian: the ``Image`` fields (unused for a compressed image).
+        format: the ``CompressedImage`` format (empty for a raw image).
+        max_pixels: images larger than this are refused (None: :data:`uamtool.io.inputs.MAX_PIXELS`).
+        where: ``"<log>: <topic> at log time <t>"`` for a size refusal; ``bad_encoding``: the
+            prefix of an undecodable image's error.
+    """
+
+    msgtype: str
+    data: np.ndarray
+    height: int = 0
+    width: int = 0
+    step: int = 0
+    encoding: str = ""
+    is_bigendian: int = 0
+    format: str = ""
+    max_pixels: int | None = None
+    where: str = ""
+    bad_encoding: str = ""
+
+    @classmethod
+    def from_message(cls, msg: Any, msgtype: str, *, max_pixels: int | None, where: str,
+                     bad_encoding: str) -> EncodedImage:
+        """The pixels of a deserialised image message; a raw ``Image`` over ``max_pixels`` is refused here,
+        before its pixels are touched."""
+        data = np.asarray(msg.data, dtype=np.uint8).reshape(-1)
+        if msgtype == "sensor_msgs/msg/Image":
+            check_image_size((int(msg.height), int(msg.width)), max_pixels, where)
+            return cls(msgtype, data, int(msg.height), int(msg.width), int(msg.step), str(msg.encoding),
+                       int(msg.is_bigendian), max_pixels=max_pixels, where=where, bad_encoding=bad_encoding)
+        return cls(msgtype, data, format=str(msg.format), max_pixels=max_pixels, where=where,
+                   bad_encoding=bad_encoding)
+
+    def decode(self) -> np.ndarray:
+        """The image as an OpenCV array (:func:`~uamtool.io.logs.messages.decode_image` or
+        :func:`~uamtool.io.logs.messages.decode_compressed_image`).
+
+        Raises:
+            LogError: an unsupported encoding, or an image larger than ``max_pixels``.
+        """
+        try:
+            img = M.decode_image(self) if self.msgtype == "sensor_msgs/msg/Image" else M.decode_compressed_image(self)
+        except M.UnsupportedEncoding as exc:
+            raise LogError(f"{self.bad_encoding}: {exc}") from None
+        check_image_size(img.shape, self.max_pixels, self.where)
+        return img
 
 
 @dataclass
@@ -84,6 +142,8 @@ class LogFrame:
         stamp_ns: The image's ``header.stamp``; ``log_ns``: its log (receive) time.
         image: (H, W) gray or (H, W, 3) BGR array (uint8; uint16/float32 for depth-like encodings).
         encoding: The message's encoding (``"mono8"``, ``"bayer_rggb8"``, ``"jpeg"``...).
+        encoded: The undecoded pixels (:class:`EncodedImage`) when :meth:`LogSource.frames` was asked
+            for ``encoded=True`` (``image`` is then None), else None.
         camera: Intrinsics (from the CameraInfo topic, else the calibration given).
         T_body_cam: Camera extrinsics from the topic map (None when the map has none).
         T_world_body: Base pose (4x4) or None when the map has no base pose stream.
@@ -122,6 +182,7 @@ class LogFrame:
     recorded_state: dict[str, Any] | None = None
     groundtruth: dict[str, np.ndarray] = field(default_factory=dict)
     dt: dict[str, float] = field(default_factory=dict)
+    encoded: EncodedImage | None = None
 
     def inputs(self) -> FrameInputs:
         """The shared pipeline's :class:`uamtool.pipeline.FrameInputs` for this frame.
@@ -262,11 +323,13 @@ class LogSource:
                 handlers.setdefault(topic, []).append((key, ps))
         return handlers
 
-    def frames(self, *, decode: bool = True) -> Iterator[LogFrame]:
+    def frames(self, *, decode: bool = True, encoded: bool = False) -> Iterator[LogFrame]:
         """Yield one :class:`LogFrame` per used camera frame, in log order (one pass only).
 
         Args:
             decode: Decode images (False leaves ``image`` None: for timing the rest).
+            encoded: Leave each image undecoded in :attr:`LogFrame.encoded` instead (``image`` None),
+                for decoding elsewhere with :meth:`EncodedImage.decode`; the frames are otherwise the same.
 
         Raises:
             LogError: unreadable data, unknown image encoding, stamps going backwards, no
@@ -299,12 +362,12 @@ class LogSource:
             emitted = False
             while pending and self._ready(pending[0], log_ns):
                 emitted = True
-                if (f := self._emit(pending.popleft(), decode)) is not None:
+                if (f := self._emit(pending.popleft(), decode, encoded)) is not None:
                     yield f
             if emitted or not nmsg & 255:
                 self._prune(pending)
         while pending:
-            if (f := self._emit(pending.popleft(), decode)) is not None:
+            if (f := self._emit(pending.popleft(), decode, encoded)) is not None:
                 yield f
         self.close()
 
@@ -336,7 +399,7 @@ class LogSource:
         self._assoc.prune(marks)
 
     # -- emission -------------------------------------------------------------------------------
-    def _emit(self, p: PendingFrame, decode: bool) -> LogFrame | None:
+    def _emit(self, p: PendingFrame, decode: bool, encoded: bool = False) -> LogFrame | None:
         """The :class:`LogFrame` of a pending camera message, or None when a stream it needs has no
         sample within ``t_max_diff`` (the drop is counted with its reason)."""
         tm = self.topic_map
@@ -355,8 +418,10 @@ class LogSource:
             self.summary.dropped[why] += 1
             return None
         self._recorded(p, frame)
-        if decode:
-            frame.image = self._decode(p)
+        if encoded:
+            frame.encoded = self._encoded(p)
+        elif decode:
+            frame.image = self._encoded(p).decode()
         for k, v in frame.dt.items():
             self.summary.dt.setdefault(k, RunningStats()).add(v)
         self.summary.frames_used += 1
@@ -415,16 +480,11 @@ class LogSource:
             except json.JSONDecodeError:
                 self.summary.skipped[f"{self.topic_map.control_state}: not JSON"] += 1
 
-    def _decode(self, p: PendingFrame) -> np.ndarray:
+    def _encoded(self, p: PendingFrame) -> EncodedImage:
         where = f"{self.path}: {self.topic_map.camera.image} at log time {format_time(p.log_ns)}"
-        if p.msgtype == "sensor_msgs/msg/Image":  # refused before the pixels are touched
-            check_image_size((int(p.msg.height), int(p.msg.width)), self.max_pixels, where)
-        try:
-            img = M.decode_image(p.msg) if p.msgtype == "sensor_msgs/msg/Image" else M.decode_compressed_image(p.msg)
-        except M.UnsupportedEncoding as exc:
-            raise LogError(f"{self.path}: {self.topic_map.camera.image} at {format_time(p.t)}: {exc}") from None
-        check_image_size(img.shape, self.max_pixels, where)
-        return img
+        return EncodedImage.from_message(p.msg, p.msgtype, max_pixels=self.max_pixels, where=where,
+                                         bad_encoding=f"{self.path}: {self.topic_map.camera.image} at "
+                                                      f"{format_time(p.t)}")
 
 
 def open_log(path: str | Path, topic_map: TopicMap | str | Path | None = None, **options: Any) -> LogSource:
