@@ -1,9 +1,11 @@
 """MuJoCo world generated from the vehicle description (no hand-kept second copy).
 
 The multirotor is a free body with one thrust actuator per rotor (site actuators: thrust along
-the rotor axis plus the drag torque about it); the arm is the description's modified-DH chain of
-hinge joints with the description's masses, CoGs and limits, driven by joint servos that
-integrate the commanded rates (MuJoCo ``intvelocity``); a
+the rotor axis plus the drag torque about it, at the description's rotor positions); the arm is
+generated from the description's chain ``arm.links`` alone (any number of hinge joints: each
+body at its ``T_parent_joint``, its axis, range, mass, CoM and full inertia, its meshes or
+primitives sized from its geometry), driven by joint servos that integrate the commanded rates
+(MuJoCo ``intvelocity``); a
 two-finger gripper sits on the end-effector frame; the camera is mounted at ``T_body_cam`` with
 the description's intrinsics; every object of the description is a static body ``object_<name>`` with
 its ArUco markers as textured quads (images generated with OpenCV from the layout); an object carried
@@ -14,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 import cv2
@@ -21,10 +24,9 @@ import mujoco
 import numpy as np
 
 from uamtool.geometry import Array, make_transform, matrix_to_quat, rotx
-from uamtool.model.description import ObjectDescription, VehicleDescription
-from uamtool.model.kinematics import dh_transform, link_inertia_radius
+from uamtool.model.description import LinkDescription, ObjectDescription, VehicleDescription
 
-__all__ = ["MARKER_BORDER", "World", "build_world", "marker_texture"]
+__all__ = ["MARKER_BORDER", "World", "arm_names", "build_world", "marker_texture"]
 
 #: White quiet zone around each marker texture, as a fraction of the marker side.
 MARKER_BORDER = 0.25
@@ -32,6 +34,9 @@ MARKER_BORDER = 0.25
 MARKER_THICKNESS = 0.0002
 FINGER_MASS = 0.005
 GRIPPER_OPEN = 0.03  # m, finger half-opening
+#: Names of the generated world's own bodies and joints (an arm link's of the same name is renamed: arm_names).
+_OWN_BODIES = frozenset({"world", "base", "gripper", "finger_left", "finger_right"})
+_OWN_JOINTS = frozenset({"base", "finger_left", "finger_right"})
 PROPELLER_RADIUS = 0.12  # m, the drawn propeller discs' (at most)
 
 
@@ -43,6 +48,8 @@ class World:
     assets: dict[str, bytes]
     rotor_positions: Array  # (N, 3) in the body frame
     rotor_spin: Array  # (N,) +1 CCW (seen from above), -1 CW
+    arm_bodies: tuple[str, ...] = ()  # MuJoCo names of the arm's bodies and joints, in chain order (arm_names)
+    arm_joints: tuple[str, ...] = ()
 
     def compile(self) -> mujoco.MjModel:
         return mujoco.MjModel.from_xml_string(self.xml, assets=self.assets)
@@ -94,30 +101,19 @@ def build_world(
     assets: dict[str, bytes] = {}
     tex_xml: list[str] = []
 
-    # --- arm: nested bodies, one per DH frame ---------------------------------------------
+    # --- arm: nested bodies, one per link of the description's chain ---------------------
+    bodies, joints = arm_names(desc)
+
     def link_xml(i: int) -> str:
-        offset, d, a, alpha = arm.dh[i]
-        T = dh_transform(offset, d, a, alpha)
-        if i == 0:
-            T = arm.T_body_arm @ T
-        inertia = 0.4 * arm.masses[i] * link_inertia_radius**2
-        # visual capsule from this joint to the next frame's origin
-        if i + 1 < arm.dof:
-            nxt = dh_transform(*arm.dh[i + 1])[:3, 3]
-        else:
-            nxt = arm.T_flange_ee[:3, 3]
-        seg = ""
-        if np.linalg.norm(nxt) > 1e-6:
-            seg = (f'<geom type="capsule" fromto="0 0 0 {_vec(nxt)}" size="0.012" rgba="0.35 0.35 0.4 1" '
-                   'contype="0" conaffinity="0" group="1" mass="0"/>')
+        link = arm.links[i]
+        nxt = arm.links[i + 1].T_parent_joint[:3, 3] if i + 1 < arm.dof else arm.T_flange_ee[:3, 3]
         inner = link_xml(i + 1) if i + 1 < arm.dof else gripper_xml()
-        lo, hi = arm.q_low[i], arm.q_high[i]
         return (
-            f'<body name="link{i + 1}" {_pose_attrs(T)}>'
-            f'<joint name="joint{i + 1}" type="hinge" axis="0 0 1" range="{lo:.17g} {hi:.17g}" damping="0.05" armature="0.01"/>'
-            f'<inertial pos="{_vec(arm.coms[i])}" mass="{arm.masses[i]:.17g}" diaginertia="{inertia:.17g} {inertia:.17g} {inertia:.17g}"/>'
-            f'<geom type="sphere" size="0.02" rgba="0.2 0.2 0.25 1" contype="0" conaffinity="0" group="1" mass="0"/>'
-            f"{seg}{inner}</body>"
+            f'<body name="{bodies[i]}" {_pose_attrs(link.T_parent_joint)}>'
+            f'<joint name="{joints[i]}" type="hinge" axis="{_vec(link.axis)}" range="{link.q_low:.17g} {link.q_high:.17g}" '
+            'damping="0.05" armature="0.01"/>'
+            f"{_inertial_xml(link)}{_link_visuals_xml(link, bodies[i], nxt, arm.dh is None, assets, tex_xml)}"
+            f"{inner}</body>"
         )
 
     def gripper_xml() -> str:
@@ -189,10 +185,10 @@ def build_world(
     actuators += "".join(
         # integrated-velocity servos: ctrl is q_dot*, MuJoCo integrates it into the position
         # reference (the actuator's activation, clamped to the joint limits) and tracks it
-        f'<intvelocity name="servo{i + 1}" joint="joint{i + 1}" kp="150" kv="3" '
-        f'actrange="{arm.q_low[i]:.17g} {arm.q_high[i]:.17g}" ctrlrange="{-arm.max_joint_rate:.17g} {arm.max_joint_rate:.17g}" '
+        f'<intvelocity name="servo{i + 1}" joint="{joints[i]}" kp="150" kv="3" '
+        f'actrange="{link.q_low:.17g} {link.q_high:.17g}" ctrlrange="{-link.max_rate:.17g} {link.max_rate:.17g}" '
         'forcerange="-30 30"/>'
-        for i in range(arm.dof)
+        for i, link in enumerate(arm.links)
     )
     actuators += "".join(
         f'<position name="finger_{s}" joint="finger_{s}" kp="20" kv="0.5" ctrlrange="0 {GRIPPER_OPEN}"/>' for s in ("left", "right")
@@ -221,7 +217,61 @@ def build_world(
   </sensor>
 </mujoco>
 """
-    return World(xml=xml, assets=assets, rotor_positions=rotor_pos, rotor_spin=spin)
+    return World(xml=xml, assets=assets, rotor_positions=rotor_pos, rotor_spin=spin, arm_bodies=bodies,
+                 arm_joints=joints)
+
+
+def arm_names(desc: VehicleDescription) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The MuJoCo names of the arm's bodies and joints: the description's (``links[i].body`` and
+    ``.joint``), with ``arm_`` in front of any the generated world already uses for its own
+    elements (``base``, ``gripper``, ``finger_left``/``_right``, ``object_*``)."""
+    def free(name: str, taken: frozenset[str]) -> str:
+        return f"arm_{name}" if name in taken or name.startswith("object_") else name
+    return (tuple(free(ln.body, _OWN_BODIES) for ln in desc.arm.links),
+            tuple(free(ln.joint, _OWN_JOINTS) for ln in desc.arm.links))
+
+
+def _inertial_xml(link: LinkDescription) -> str:
+    """The link's mass, CoM and inertia (about the CoM, joint-frame axes): ``diaginertia`` when the
+    matrix is diagonal in the joint frame, ``fullinertia`` otherwise."""
+    I = np.asarray(link.inertia, dtype=float)
+    if np.array_equal(I, np.diag(np.diag(I))):
+        inertia = f'diaginertia="{_vec(np.diag(I))}"'
+    else:
+        inertia = f'fullinertia="{_vec([I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]])}"'
+    return f'<inertial pos="{_vec(link.com)}" mass="{link.mass:.17g}" {inertia}/>'
+
+
+def _link_visuals_xml(link: LinkDescription, body: str, next_origin: Array, sized_from_inertia: bool,
+                      assets: dict[str, bytes], asset_xml: list[str]) -> str:
+    """A link's visual geometry (massless, no contacts): its meshes as MuJoCo mesh assets, or, for a link
+    without one, a sphere at the joint and a capsule to the next joint's origin (or the flange);
+    with ``sized_from_inertia`` (arms not from a DH table), a link whose next origin coincides with its
+    joint gets the ellipsoid of uniform density with its mass and inertia instead of the capsule."""
+    flags = 'contype="0" conaffinity="0" group="1" mass="0"'
+    meshes = [v for v in link.visuals if v.mesh is not None]
+    out = []
+    for k, v in enumerate(meshes):
+        name = f"{body}_visual{k}"
+        file = f"{name}{Path(v.mesh).suffix.lower()}"
+        assets[file] = Path(v.mesh).read_bytes()
+        asset_xml.append(f'<mesh name="{name}" file="{file}" scale="{_vec(v.scale)}"/>')
+        out.append(f'<geom type="mesh" mesh="{name}" {_pose_attrs(v.T_joint_visual)} rgba="0.35 0.35 0.4 1" {flags}/>')
+    if meshes:
+        return "".join(out)
+    out.append(f'<geom type="sphere" size="0.02" rgba="0.2 0.2 0.25 1" {flags}/>')
+    if np.linalg.norm(next_origin) > 1e-6:
+        out.append(f'<geom type="capsule" fromto="0 0 0 {_vec(next_origin)}" size="0.012" rgba="0.35 0.35 0.4 1" {flags}/>')
+    elif sized_from_inertia:
+        # a solid ellipsoid of semi-axes a_i has I_i = m (a_j^2 + a_k^2) / 5 about its principal axes
+        moments, axes = np.linalg.eigh(np.asarray(link.inertia, dtype=float))
+        if np.linalg.det(axes) < 0:
+            axes[:, 2] = -axes[:, 2]
+        semi = np.sqrt(np.maximum(2.5 / link.mass * (moments.sum() - 2.0 * moments), 0.0))
+        semi = np.clip(semi, 0.005, 0.5)
+        T = make_transform(axes, link.com)
+        out.append(f'<geom type="ellipsoid" {_pose_attrs(T)} size="{_vec(semi)}" rgba="0.35 0.35 0.4 1" {flags}/>')
+    return "".join(out)
 
 
 def _object_xml(name: str, obj: ObjectDescription, T_parent_obj: Array, assets: dict[str, bytes], tex_xml: list[str],
