@@ -49,6 +49,9 @@ INPUTS: dict[str, Callable[[Path], Any]] = {
     "text-mass.toml": lambda p: p.write_text(_edit(VEHICLE, "mass = 3.85", 'mass = "heavy"')),
     "zero-mass.toml": lambda p: p.write_text(_edit(VEHICLE, "mass = 3.85", "mass = 0")),
     "no-mass.toml": lambda p: p.write_text(_edit(VEHICLE, "mass = 3.85", "")),
+    "yawless-rotors.toml": lambda p: p.write_text(_edit(_edit(
+        VEHICLE, 'layout = "quad-x"', "positions = [[0.2, 0.2, 0], [-0.2, 0.2, 0], [-0.2, -0.2, 0], [0.2, -0.2, 0]]\n"
+        "spin = [1, 1, 1, 1]\n"), "arm_length = 0.30", "")),
     "typo-topics.toml": lambda p: p.write_text(_edit((ROOT / "datasets/grasp-stack4/topics.toml").read_text(),
                                                      "[imu]\ntopic", "[imu]\ntopik")),
     "batch.toml": lambda p: p.write_text("[[simulate]]\n[simulate.set]\nduration = 1.0\n"),
