@@ -1,4 +1,4 @@
-"""``uamtool calib intrinsics|extrinsics|check``: camera calibration and its CI check mode."""
+"""``uamtool calib intrinsics|extrinsics|timeoffset|check``: camera calibration and its CI check mode."""
 
 from __future__ import annotations
 
@@ -8,9 +8,10 @@ from typing import Annotated, Any
 
 import typer
 
-from uamtool.cli._common import reports_errors
+from uamtool.cli._common import ProgressReporter, reports_errors
 
-calib_app = typer.Typer(help="Camera calibration: intrinsics, camera-to-body extrinsics, CI checks.",
+calib_app = typer.Typer(help="Camera calibration: intrinsics, camera-to-body extrinsics, camera time offset, "
+                        "CI checks.",
                         no_args_is_help=True)
 
 def register(app: typer.Typer) -> None:
@@ -152,6 +153,63 @@ def extrinsics(
         print(f"  t = {views.t[i]:8.3f} s / {views.t[j]:8.3f} s  {rot:8.4f} deg {trans:8.3f} mm")
     if out is not None:
         print(f"wrote {out}")
+
+
+@calib_app.command("timeoffset")
+@reports_errors
+def timeoffset(
+    log: Annotated[Path, typer.Argument(help="Log with camera images of a static marker object and the IMU or "
+                                        "mocap body pose (a simulate run folder too).")],
+    topics: TopicsOpt = None,
+    reference: Annotated[str, typer.Option("--reference", metavar="auto|imu|mocap", help="Compare with the gyro "
+                                           "([imu]), the mocap attitude ([base_pose]), or auto: the gyro when the "
+                                           "topic map names one.")] = "auto",
+    time_source: Annotated[str, typer.Option("--time-source", metavar="header|log", help="Time base of every "
+                                             "stream: header stamps (where clocks disagree) or log (receive) "
+                                             "times.")] = "header",
+    obj: Annotated[str | None, typer.Option("--object", help="Marker layout TOML, or FILE#NAME for "
+                                            "[objects.NAME] (default: the object replay uses).")] = None,
+    estimate_rotation: Annotated[bool, typer.Option("--estimate-rotation", help="Solve the camera's rotation in "
+                                                    "the body frame from the rates instead of taking the topic "
+                                                    "map's or the vehicle's.")] = False,
+    max_offset: Annotated[float, typer.Option("--max-offset", min=0.002, help="Search the offset within "
+                                              "\u00b1 this (s).")] = 0.2,
+    as_json: JsonOpt = False,
+) -> None:
+    """Camera-to-mocap/IMU time offset from the log alone: the angular rate implied by successive marker poses
+    against the gyro (or mocap), correlated over candidate offsets. Prints t_offset with t_mocap = t_camera +
+    t_offset (what replay --t-offset takes) and its uncertainty; refuses (exit 3) a log without enough motion."""
+    from uamtool.replay.calibration import parse_target
+    from uamtool.replay.timeoffset import time_offset_from_log
+
+    target = parse_target(None, obj) if obj is not None else None
+    name = f"{log.parent.name}/{log.name}" if log.stem == "recording" else log.name
+    kwargs: dict[str, Any] = dict(reference=reference, time_source=time_source, obj=target, max_offset=max_offset,
+                                  R_body_cam="estimate" if estimate_rotation else None)
+    with ProgressReporter("calib timeoffset") as bar:
+        bar.update(name, f"{name}: reading the reference rates")
+
+        def progress(n: int, total: int | None) -> None:
+            if n % 10 == 0 or n == total:
+                bar.update(name, f"{name}: {n}{'' if total is None else f' / {total}'} frames measured",
+                           completed=n, total=total)
+
+        res = time_offset_from_log(log, topics, progress=progress if bar.enabled else None, **kwargs)
+    if as_json:
+        print(json.dumps(res.to_dict(), indent=2))
+        return
+    second = "none" if res.second_peak is None else f"{res.second_peak:.2f}"
+    print(f"{log}: t_offset = {res.t_offset:+.4f} s \u00b1 {res.uncertainty:.4f} s "
+          f"(t_{res.reference} = t_camera + t_offset, {res.time_source} time)")
+    print(f"  correlation {res.correlation:.3f} at the peak (next best {second}), peak width {res.peak_width:.3f} s "
+          f"at half height; {res.pairs_used} frame pairs used ({res.pairs_rejected} outliers left out) of "
+          f"{res.frames_with_pose} frames with a pose in {res.frames}")
+    print(f"  reference: {res.reference} ({res.reference_samples} samples), rate std {res.rate_std:.3f} rad/s; "
+          f"camera rotation R_body_cam: {res.R_body_cam_source}")
+    if res.topic_map_t_offset:
+        print(f"  the topic map's [time] t_offset ({res.topic_map_t_offset:g} s) was not applied: this is the whole "
+              "offset")
+    print(f"use it: {res.command()}")
 
 
 @calib_app.command("check")
