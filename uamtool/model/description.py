@@ -26,6 +26,7 @@ from uamtool.model.rotors import ROTORS_TABLE, RotorDescription, rotor_descripti
 
 __all__ = [
     "BUILTIN_VEHICLES",
+    "MIN_ARM_JOINTS",
     "ArmDescription",
     "BaseDescription",
     "CameraDescription",
@@ -287,29 +288,37 @@ OBJECT_TABLE = config.Table({
     "markers": config.required(config.Array(_MARKER, min_length=1)),
     **_pose("grasp_"),
 })
-#: A vehicle description (see ``vehicles/*.toml``).
+#: A vehicle description (see ``vehicles/*.toml`` and docs/vehicles.md). Which keys a vehicle needs
+#: depends on where its arm comes from (a DH table, ``urdf`` or ``mjcf``); :func:`parse_description`
+#: checks that.
 VEHICLE_TABLE = config.Table({
     "name": config.required(config.String()),
     "description": config.optional(config.String(empty=True), ""),
-    "base": config.required(config.Table({"mass": config.required(_POSITIVE),
-                                          "inertia": config.required(config.vector(3, gt=0.0)),
-                                          "size": config.required(config.vector(3, gt=0.0))})),
+    "urdf": config.optional(config.String()),
+    "mjcf": config.optional(config.String()),
+    "package_dirs": config.optional(config.Array(config.String())),
+    "base": config.required(config.Table({"link": config.optional(config.String()),
+                                          "mass": config.optional(_POSITIVE),
+                                          "inertia": config.optional(config.vector(3, gt=0.0)),
+                                          "size": config.optional(config.vector(3, gt=0.0))})),
     "rotors": config.required(ROTORS_TABLE),
     "arm": config.required(config.Table({
         **_pose("mount_"),
-        "lengths": config.required(config.Table(extra=config.Number(ge=0.0))),
-        "dh": config.required(config.Array(config.Table({
+        "lengths": config.optional(config.Table(extra=config.Number(ge=0.0))),
+        "dh": config.optional(config.Array(config.Table({
             "theta_offset_deg": config.required(_ANY), "d": config.required(_LENGTH), "a": config.required(_LENGTH),
             "alpha_deg": config.required(_ANY)}), min_length=1)),
-        "masses": config.required(config.Array(_POSITIVE)),
-        "coms": config.required(config.Array(config.vector(3))),
-        "q_low_deg": config.required(_NUMBERS),
-        "q_high_deg": config.required(_NUMBERS),
+        "masses": config.optional(config.Array(_POSITIVE)),
+        "coms": config.optional(config.Array(config.vector(3))),
+        "q_low_deg": config.optional(_NUMBERS),
+        "q_high_deg": config.optional(_NUMBERS),
+        "tip_link": config.optional(config.String()),
         "q_initial_deg": config.optional(_NUMBERS),
         "max_joint_rate": config.optional(_POSITIVE, 2.0),
         **_pose("tool_"),
     })),
     "camera": config.required(config.Table({
+        "link": config.optional(config.String()),
         **_pose("mount_"),
         "width": config.required(config.Integer(gt=0)),
         "height": config.required(config.Integer(gt=0)),
@@ -320,6 +329,10 @@ VEHICLE_TABLE = config.Table({
     })),
     "objects": config.optional(config.Table(extra=OBJECT_TABLE), {}),
 })
+#: The arm keys of a DH vehicle (none of them with ``urdf``/``mjcf``).
+_DH_KEYS = ("lengths", "dh", "masses", "coms", "q_low_deg", "q_high_deg")
+#: Fewest arm joints for the main task, the full gripper pose: 4 + nu >= 6.
+MIN_ARM_JOINTS = 2
 
 
 def _transform(t: dict[str, Any], prefix: str) -> Array:
@@ -327,21 +340,109 @@ def _transform(t: dict[str, Any], prefix: str) -> Array:
 
 
 def parse_description(doc: dict[str, Any], source: str = "<memory>") -> VehicleDescription:
-    """Validate a parsed vehicle description document (see ``vehicles/*.toml``)."""
+    """Validate a parsed vehicle description document (see ``vehicles/*.toml`` and docs/vehicles.md).
+
+    ``urdf``/``mjcf`` paths and ``package_dirs`` are relative to the directory of ``source``
+    (the working directory for ``<memory>``).
+    """
     ctx = config.Context(source)
     v = config.validate(VEHICLE_TABLE, doc, ctx)
-    base_size = np.array(v["base"]["size"])
+    robot = [k for k in ("urdf", "mjcf") if k in v]
+    if len(robot) == 2:
+        raise ctx.fail("mjcf", "a vehicle takes its arm from urdf or from mjcf, not both")
+    if robot:
+        base, arm, T_body_cam_link = _robot_vehicle(ctx, v, doc, robot[0])
+    else:
+        base, arm, T_body_cam_link = _dh_vehicle(ctx, v)
+    if arm.dof < MIN_ARM_JOINTS:
+        raise ctx.fail("arm.tip_link" if robot else "arm.dh", f"the full gripper pose needs at least {MIN_ARM_JOINTS} "
+                       f"arm joints (4 + nu >= 6); this arm has {arm.dof}")
     return VehicleDescription(
         name=v["name"],
         description=v["description"],
-        base=BaseDescription(mass=v["base"]["mass"], inertia=np.array(v["base"]["inertia"]),
-                             size=np.array(v["base"]["size"])),
-        rotors=rotor_description(ctx, v["rotors"], base_size),
-        arm=_arm(ctx, v["arm"]),
-        camera=_camera(v["camera"]),
+        base=base,
+        rotors=rotor_description(ctx, v["rotors"], base.size),
+        arm=arm,
+        camera=_camera(v["camera"], T_body_cam_link),
         objects={k: _object(ctx, k, t) for k, t in v["objects"].items()},
         source=source,
     )
+
+
+def _dh_vehicle(ctx: config.Context, v: dict[str, Any]) -> tuple[BaseDescription, ArmDescription, Array]:
+    """Base, arm and camera link of a vehicle whose arm is a DH table."""
+    for table, keys in (("base", ("mass", "inertia", "size")), ("arm", _DH_KEYS)):
+        for key in keys:
+            if key not in v[table]:
+                raise ctx.fail(f"{table}.{key}", "missing required field")
+    for key in ("base.link", "arm.tip_link", "camera.link"):
+        table, name = key.split(".")
+        if name in v[table]:
+            raise ctx.fail(key, "names a link of a robot file: only with urdf or mjcf")
+    b = v["base"]
+    base = BaseDescription(mass=b["mass"], inertia=np.array(b["inertia"]), size=np.array(b["size"]))
+    return base, _arm(ctx, v["arm"]), np.eye(4)
+
+
+def _robot_vehicle(ctx: config.Context, v: dict[str, Any], doc: dict[str, Any],
+                   kind: str) -> tuple[BaseDescription, ArmDescription, Array]:
+    """Base, arm and camera link of a vehicle whose arm (and maybe base) comes from a URDF or MJCF file."""
+    t, b = v["arm"], v["base"]
+    for key in _DH_KEYS:
+        if key in t:
+            raise ctx.fail(f"arm.{key}", f"not used with {kind}: the {kind.upper()} file gives the arm")
+    if "tip_link" not in t:
+        raise ctx.fail("arm.tip_link", f"missing required field (the end effector's link in the {kind.upper()} file)")
+    alone = "link" not in b
+    mount_given = [k for k in ("mount_translation", "mount_rpy_deg") if k in doc.get("arm", {})]
+    if mount_given and not alone:
+        raise ctx.fail(f"arm.{mount_given[0]}", f"only for an arm alone (no base.link): the {kind.upper()} file "
+                       f"places the arm on base {b['link']!r}")
+    for key in ("mass", "inertia"):
+        if alone and key not in b:
+            raise ctx.fail(f"base.{key}", f"missing required field (without base.link the {kind.upper()} file is "
+                           f"the arm alone and does not describe the base)")
+    here = Path(ctx.source).parent if ctx.source != "<memory>" else Path.cwd()
+    path = here / v[kind]
+    package_dirs = [here / d for d in v.get("package_dirs", ["."])]
+    # imported here: the readers import this module, and bring Pinocchio/MuJoCo, which DH vehicles do not need
+    if kind == "urdf":
+        from uamtool.model.urdf import read_urdf_chain as read
+    else:
+        from uamtool.model.mjcf import read_mjcf_chain as read
+    chain = read(path, ctx, base_link=b.get("link"), tip_link=t["tip_link"], camera_link=v["camera"].get("link"),
+                 package_dirs=package_dirs, T_body_root=_transform(t, "mount_"), max_joint_rate=t["max_joint_rate"])
+    links = chain.links
+    nu = len(links)
+    q_low, q_high = np.array([ln.q_low for ln in links]), np.array([ln.q_high for ln in links])
+    if "q_initial_deg" in t and len(t["q_initial_deg"]) != nu:
+        raise ctx.fail("arm.q_initial_deg", f"must have {nu} entries, got {len(t['q_initial_deg'])} (one per joint "
+                       f"of {', '.join(ln.joint for ln in links)})")
+    q_initial = np.radians(t["q_initial_deg"]) if "q_initial_deg" in t else 0.5 * (q_low + q_high)
+    for i, ln in enumerate(links):
+        if not ln.q_low <= q_initial[i] <= ln.q_high:
+            raise ctx.fail(f"arm.q_initial_deg[{i}]", f"{math.degrees(q_initial[i]):g} is outside the limits of joint "
+                           f"{ln.joint!r} [{math.degrees(ln.q_low):g}, {math.degrees(ln.q_high):g}]")
+    arm = ArmDescription(links=links, T_flange_ee=chain.T_last_tip @ _transform(t, "tool_"), q_initial=q_initial,
+                         max_joint_rate=min([ln.max_rate for ln in links], default=t["max_joint_rate"]))
+    mass = b["mass"] if "mass" in b else chain.base_mass
+    if not mass > 0.0:
+        raise ctx.fail("base.link", f"link {b['link']!r} of {path.name} (with everything fixed to it) has zero mass; "
+                       f"give base.mass and base.inertia")
+    inertia = np.array(b["inertia"]) if "inertia" in b else np.diag(chain.base_inertia).copy()
+    if "inertia" not in b and not (inertia > 0.0).all():
+        raise ctx.fail("base.link", f"link {b['link']!r} of {path.name} has a degenerate inertia {inertia.tolist()}; "
+                       f"give base.inertia")
+    size = np.array(b["size"]) if "size" in b else _box_of_inertia(mass, inertia)
+    return BaseDescription(mass=mass, inertia=inertia, size=size), arm, (
+        np.eye(4) if chain.T_body_camera is None else chain.T_body_camera)
+
+
+def _box_of_inertia(mass: float, inertia: Array) -> Array:
+    """Sides (m) of the uniform box of this mass and principal inertia (0.05 m where it has none)."""
+    total = inertia.sum()
+    sq = np.array([6.0 * (total - 2.0 * inertia[k]) / mass for k in range(3)])
+    return np.sqrt(np.where(sq > 0.05**2, sq, 0.05**2))
 
 
 def parse_objects(doc: dict[str, Any], source: str = "<memory>") -> dict[str, ObjectDescription]:
@@ -406,9 +507,10 @@ def _length(ctx: config.Context, value: float | str, key: str, lengths: dict[str
     return -lengths[m.group(2)] if m.group(1) == "-" else lengths[m.group(2)]
 
 
-def _camera(t: dict[str, Any]) -> CameraDescription:
+def _camera(t: dict[str, Any], T_body_link: Array) -> CameraDescription:
+    """The camera: ``mount_*`` is the optical frame in B, or in ``camera.link`` (``T_body_link``)."""
     K = np.array([[t["fx"], 0.0, t["cx"]], [0.0, t["fy"], t["cy"]], [0.0, 0.0, 1.0]])
-    return CameraDescription(T_body_cam=_transform(t, "mount_"), width=t["width"], height=t["height"], K=K,
+    return CameraDescription(T_body_cam=T_body_link @ _transform(t, "mount_"), width=t["width"], height=t["height"], K=K,
                              distortion=np.array(t["distortion"]), rate_hz=t["rate_hz"])
 
 
