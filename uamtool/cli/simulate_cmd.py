@@ -26,6 +26,8 @@ def simulate(
     no_record: Annotated[bool, typer.Option("--no-record", help="Do not write recording.mcap.")] = False,
     duration: Annotated[float | None, typer.Option("--duration", help="Override the scenario's duration (s).")] = None,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an --out folder that holds a run.")] = False,
+    workers: Annotated[int, typer.Option("--workers", "-j", min=1, help="Stacks flown at once, one process each "
+                                         "(with --stack all; the runs are the same as one after the other).")] = 1,
 ) -> None:
     """Fly a scenario (Section VI grasp / Section VII plug) with each task stack and record everything."""
     from uamtool.errors import InputError
@@ -44,7 +46,7 @@ def simulate(
     out = out or Path("runs") / f"{sc.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     import functools
 
-    results = _run_with_progress(functools.partial(run_simulation, overwrite=overwrite), sc, stacks, out, vision, seed,
+    results = _run_with_progress(functools.partial(run_simulation, overwrite=overwrite, workers=workers), sc, stacks, out, vision, seed,
                                  not no_record, rerun)
     for run_dir, summary in results:
         status = "mission done" if summary.done else "mission not finished (scenario duration reached)"

@@ -1,11 +1,21 @@
-"""``uamtool simulate`` as a library call: run stacks of a scenario and write their run directories."""
+"""``uamtool simulate`` as a library call: run stacks of a scenario and write their run directories.
+
+With several stacks and ``workers`` > 1 the stacks fly in that many ``spawn`` processes at once
+(docs/design.md "Parallel replay"): each writes its own ``stack-N/`` exactly as when they run one
+after the other (same scenario, same seed, no state shared between stacks), and the main process
+writes the top-level manifest. A signal stops every running stack at its next frame.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
 import json
+import multiprocessing
+import queue
+import signal
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +24,8 @@ from uamtool.io.logs import topics as T
 from uamtool.io.logs.association import SIMULATOR_ASSOCIATION
 from uamtool.io.logs.topicmap import toml_value, topic_map_from_dict
 from uamtool.io.rundir import OutputFolder, RunWriter, output_folder, write_group_manifest
-from uamtool.io.stop import check_stop, frame_loop
+from uamtool.errors import Interrupted
+from uamtool.io.stop import check_stop, frame_loop, signal_guard
 from uamtool.sim.recording import SimulationSink
 from uamtool.sim.scenario import Scenario
 from uamtool.sim.simulation import Simulation, SimulationSummary, Vision
@@ -27,7 +38,7 @@ Progress = Callable[[str, float, float], None]  # stack label, sim time, scenari
 
 def simulate(scenario: Scenario, stacks: Sequence[str], out: str | Path | OutputFolder, *, vision: Vision = "rendered",
              seed: int = 0, record: bool = True, rerun: bool = False, progress: Progress | None = None,
-             overwrite: bool = False) -> list[tuple[Path, SimulationSummary]]:
+             overwrite: bool = False, workers: int = 1) -> list[tuple[Path, SimulationSummary]]:
     """Run each stack of ``scenario`` and write ``out`` (one run directory, or ``stack-N/`` each).
 
     With more than one stack, ``out/stack-<label>/`` holds each run and ``out/manifest.json``
@@ -37,21 +48,36 @@ def simulate(scenario: Scenario, stacks: Sequence[str], out: str | Path | Output
     run stops at the next frame, keeps every frame up to there and says why in its manifest, and
     the exception goes on. An :class:`~uamtool.io.rundir.OutputFolder` (a batch job's) is written
     into as it is. Returns each run folder (final path) with its summary.
+
+    ``workers`` > 1 flies up to that many stacks at once, each in its own process (the module
+    docstring); the folders are the same as one after the other, except their timing. When a
+    stack fails, the stacks not yet started are not run (the others finish) and the first failure
+    in stack order is raised.
     """
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
     if isinstance(out, OutputFolder):
         return _simulate_into(out, scenario, stacks, vision=vision, seed=seed, record=record, rerun=rerun,
-                              progress=progress)
+                              progress=progress, workers=workers)
     with output_folder(out, kind="simulate", overwrite=overwrite) as work:
         return _simulate_into(work, scenario, stacks, vision=vision, seed=seed, record=record, rerun=rerun,
-                              progress=progress)
+                              progress=progress, workers=workers)
 
 
 def _simulate_into(work: OutputFolder, scenario: Scenario, stacks: Sequence[str], *, vision: Vision, seed: int,
-                   record: bool, rerun: bool, progress: Progress | None) -> list[tuple[Path, SimulationSummary]]:
+                   record: bool, rerun: bool, progress: Progress | None,
+                   workers: int = 1) -> list[tuple[Path, SimulationSummary]]:
     results: list[tuple[Path, SimulationSummary]] = []
     config = {"scenario": scenario.raw, "scenario_source": scenario.source, "vision": vision, "stacks": list(stacks)}
     group = len(stacks) > 1
     started: list[str] = []
+    if group and workers > 1:
+        try:
+            return _simulate_parallel(work, scenario, stacks, config, started, vision=vision, seed=seed, record=record,
+                                      rerun=rerun, progress=progress, workers=workers)
+        finally:
+            _group_manifest(work, sorted(started, key=lambda n: stacks.index(n.removeprefix("stack-"))), config,
+                            seed, [f"stack-{s}" for s in stacks])
     try:
         for label in stacks:
             run_dir = work.path / f"stack-{label}" if group else work.path
@@ -62,6 +88,102 @@ def _simulate_into(work: OutputFolder, scenario: Scenario, stacks: Sequence[str]
     finally:
         if group:
             _group_manifest(work, started, config, seed, [f"stack-{s}" for s in stacks])
+    return results
+
+
+class _StackWorker:
+    """The state of one stack process: where it reports (start, frames) and the main process's requests."""
+
+    events: Any = None
+    stop: Any = None  # a signal number: stop at the next frame as that signal would
+    no_new: Any = None  # a stack failed: do not start another
+
+
+def _stack_worker_init(events: Any, stop: Any, no_new: Any) -> None:
+    _StackWorker.events, _StackWorker.stop, _StackWorker.no_new = events, stop, no_new
+
+
+def _stack_job(scenario: Scenario, label: str, run_dir: str, name: str, config: dict[str, Any], vision: Vision,
+               seed: int, record: bool, rerun: bool, report: bool) -> SimulationSummary | None:
+    """One stack in a worker process: :func:`_simulate_stack`, stopped by a signal or by the main process.
+
+    None when it was not to start any more (a stop or a failure came first): the stack is not run.
+    """
+    events, stop, no_new = _StackWorker.events, _StackWorker.stop, _StackWorker.no_new
+    if stop.value or no_new.value:
+        return None
+    events.put(("start", label, 0.0))
+
+    def tick(lbl: str, t: float, _duration: float) -> None:
+        if report:
+            events.put(("tick", lbl, t))
+        if stop.value:  # the main process received a signal: stop here as it would have
+            raise Interrupted(stop.value, f"at simulated time {t:.3f} s (stack {lbl})")
+
+    with signal_guard():
+        return _simulate_stack(scenario, label, Path(run_dir), name, config, vision=vision, seed=seed, record=record,
+                               rerun=rerun, progress=tick)
+
+
+def _simulate_parallel(work: OutputFolder, scenario: Scenario, stacks: Sequence[str], config: dict[str, Any],
+                       started: list[str], *, vision: Vision, seed: int, record: bool, rerun: bool,
+                       progress: Progress | None, workers: int) -> list[tuple[Path, SimulationSummary]]:
+    """The stacks in up to ``workers`` processes; ``started`` gets each stack's folder name as it starts."""
+    ctx = multiprocessing.get_context("spawn")  # MuJoCo's EGL contexts and OpenCV's threads do not survive fork
+    events = ctx.Queue()
+    stop, no_new = ctx.Value("i", 0), ctx.Value("i", 0)
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(stacks)), mp_context=ctx,
+                               initializer=_stack_worker_init, initargs=(events, stop, no_new))
+    futures: dict[str, Future[SimulationSummary | None]] = {
+        label: pool.submit(_stack_job, scenario, label, str(work.path / f"stack-{label}"), f"stack-{label}", config,
+                           vision, seed, record, rerun, progress is not None) for label in stacks}
+
+    def drain(timeout: float | None) -> bool:
+        try:
+            kind, label, t = events.get(timeout=timeout) if timeout else events.get_nowait()
+        except queue.Empty:
+            return False
+        if kind == "start":
+            started.append(f"stack-{label}")
+        elif progress is not None:
+            progress(label, t, scenario.duration)
+        return True
+
+    def halt(signum: int) -> None:
+        stop.value, no_new.value = signum, 1
+        for f in futures.values():
+            f.cancel()
+
+    try:
+        with frame_loop():
+            while not all(f.done() for f in futures.values()):
+                drain(0.05)
+                try:
+                    check_stop()
+                except Interrupted as exc:  # every running stack stops at its next frame, with this signal
+                    halt(exc.signum)
+                if any(f.done() and not f.cancelled() and f.exception() is not None for f in futures.values()):
+                    no_new.value = 1  # a stack failed: the others not started are not run, as one after the other
+    except BaseException as exc:  # a second signal, or an error here: stop the stacks, wait for their folders
+        halt(exc.signum if isinstance(exc, Interrupted) else int(signal.SIGINT))
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        while drain(None):  # the last start events
+            pass
+    results: list[tuple[Path, SimulationSummary]] = []
+    for label in stacks:
+        f = futures[label]
+        if f.cancelled():
+            continue
+        exc = f.exception()
+        if exc is not None:
+            raise exc
+        summary = f.result()
+        if summary is not None:
+            results.append((work.target / f"stack-{label}", summary))
+    if stop.value:  # the signal came when no stack was running any more: the rest are not run
+        raise Interrupted(stop.value, "before the remaining stacks started")
     return results
 
 
