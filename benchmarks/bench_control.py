@@ -178,7 +178,9 @@ def main() -> None:
     centroid = np.zeros(3)
     fns["uamtool Controller.step (stack 4)"] = lambda it: ctl.step(next(clock), it[0], it[1], T_grasp, centroid)
 
-    # uamtool: the five task classes + the law, as a user composes them
+    # uamtool: the five task classes + the law, as a user composes them, on a vehicle of its own: the
+    # kinematics of the last state are cached per vehicle, and the methods see the same states
+    user = UamModel.default()
     p_t = np.array([0.0, 0.0, 0.1])
     W = np.r_[np.ones(4), np.full(model.dof, 10.0)]
     pos, ori = tasks.GripperPosition(p_t), tasks.GripperOrientation(T_grasp[:3, :3])
@@ -186,9 +188,9 @@ def main() -> None:
 
     def reference(it: tuple[UamState, np.ndarray]) -> np.ndarray:
         s = it[0]
-        levels = [Level.of(pos.evaluate(model, s), ori.evaluate(model, s), name="main"),
-                  Level.of(fov.evaluate(model, s, p_world_centroid=centroid), name="fov"),
-                  Level.of(cog.evaluate(model, s), name="cog"), Level.of(lim.evaluate(model, s), name="joint_limits")]
+        levels = [Level.of(pos.evaluate(user, s), ori.evaluate(user, s), name="main"),
+                  Level.of(fov.evaluate(user, s, p_world_centroid=centroid), name="fov"),
+                  Level.of(cog.evaluate(user, s), name="cog"), Level.of(lim.evaluate(user, s), name="joint_limits")]
         return solve_priority(levels, it[1], weights=W).v
 
     fns["uamtool task classes + solve_priority"] = reference

@@ -38,6 +38,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
+from uamtool.control.tasks.base import TaskValue
 from uamtool.errors import InputError
 from uamtool.geometry import Array
 
@@ -48,8 +49,8 @@ Mode = Literal["exact", "robust"]
 Variant = Literal["paper", "siciliano-slotine"]
 
 
-class Level(NamedTuple):
-    """One priority level of the stack (immutable).
+class Level:
+    """One priority level of the stack (read-only by convention).
 
     Attributes:
         J: (mu, n) task Jacobian w.r.t. ``v = [o_b_dot, omega_z, q_dot]``.
@@ -63,16 +64,19 @@ class Level(NamedTuple):
         satisfied: (mu,) optional booleans; in robust mode these rows are dropped (the
             dead-zone of docs/math.md S.3.4 item 2).
         name: label for the diagnostics.
+        values: the task values of a level made by :meth:`of` (empty otherwise). Such a level
+            makes ``J``, ``Jbar``, ``error``, ``feedforward`` and ``rate`` from them on first
+            access, and :func:`solve_priority` stacks the values' ``jacobian`` buffers directly.
     """
 
-    J: ArrayLike
-    Jbar: ArrayLike
-    error: ArrayLike
-    gain: float | ArrayLike = 1.0
-    feedforward: ArrayLike | None = None
-    rate: ArrayLike | None = None
-    satisfied: ArrayLike | None = None
-    name: str = ""
+    __slots__ = ("_J", "_Jbar", "_error", "_feedforward", "_rate", "gain", "name", "satisfied", "values")
+
+    def __init__(self, J: ArrayLike, Jbar: ArrayLike, error: ArrayLike, gain: float | ArrayLike = 1.0,
+                 feedforward: ArrayLike | None = None, rate: ArrayLike | None = None,
+                 satisfied: ArrayLike | None = None, name: str = "") -> None:
+        self._J, self._Jbar, self._error, self.gain = J, Jbar, error, gain
+        self._feedforward, self._rate, self.satisfied, self.name = feedforward, rate, satisfied, name
+        self.values: tuple[TaskValueLike, ...] = ()
 
     @classmethod
     def of(cls, *values: TaskValueLike, gain: float | ArrayLike = 1.0, satisfied: ArrayLike | None = None,
@@ -80,29 +84,54 @@ class Level(NamedTuple):
         """The level of one or more evaluated tasks (:class:`~uamtool.control.tasks.TaskValue`), stacked.
 
         ``J``, ``Jbar`` and ``sigma~ = -value`` are the tasks' rows one after the other, and the
-        feed-forward is their ``dsigma_dt`` (docs/math.md S.3.8).
+        feed-forward is their ``dsigma_dt`` (docs/math.md S.3.8). With a scalar gain the requested
+        rate is ``-gain value - dsigma_dt``. Nothing is stacked here: the arrays are made on first
+        access, and :func:`solve_priority` reads the values themselves.
         """
-        g = type(gain)
-        if len(values) == 1:
-            tv = values[0]
-            J, Jbar, value, ff = tv.J, tv.Jbar, tv.value, tv.dsigma_dt
-            if (g is float or g is int) and value.shape == (1,):  # one row: float arithmetic, the same rounding
-                x = value.item()
-                return cls(J, Jbar, np.array([-x]), gain, ff, np.array([x * -float(gain) - ff.item()]), satisfied, name)
-        else:
-            J, Jbar = np.concatenate([tv.J for tv in values]), np.concatenate([tv.Jbar for tv in values])
-            if (g is float or g is int) and all(tv.value.shape == (1,) for tv in values):  # scalar tasks: floats
-                xs, fs, k = [tv.value.item() for tv in values], [tv.dsigma_dt.item() for tv in values], -float(gain)
-                return cls(J, Jbar, np.array([-x for x in xs]), gain, np.array(fs),
-                           np.array([x * k - f for x, f in zip(xs, fs, strict=True)]), satisfied, name)
-            value, ff = np.concatenate([tv.value for tv in values]), np.concatenate([tv.dsigma_dt for tv in values])
-        rate = value * -float(gain) - ff if g is float or g is int else None  # requested_rate(), once
-        return cls(J, Jbar, -value, gain, ff, rate, satisfied, name)
+        lvl = cls(None, None, None, gain, None, None, satisfied, name)
+        lvl.values = values
+        return lvl
+
+    @property
+    def J(self) -> ArrayLike:
+        if self._J is None:
+            self._J = self.values[0].J if len(self.values) == 1 else np.concatenate([tv.J for tv in self.values])
+        return self._J
+
+    @property
+    def Jbar(self) -> ArrayLike:
+        if self._Jbar is None:
+            vals = self.values
+            self._Jbar = vals[0].Jbar if len(vals) == 1 else np.concatenate([tv.Jbar for tv in vals])
+        return self._Jbar
+
+    @property
+    def error(self) -> ArrayLike:
+        if self._error is None:
+            self._error = -self._stacked_value()
+        return self._error
+
+    @property
+    def feedforward(self) -> ArrayLike | None:
+        if self._feedforward is None and self.values:
+            vals = self.values
+            self._feedforward = vals[0].dsigma_dt if len(vals) == 1 else np.concatenate([tv.dsigma_dt for tv in vals])
+        return self._feedforward
+
+    @property
+    def rate(self) -> ArrayLike | None:
+        if self._rate is None and self.values and _is_scalar(self.gain):
+            self._rate = np.array(_scalar_gain_rates(self.values, float(self.gain)))
+        return self._rate
+
+    def _stacked_value(self) -> Array:
+        vals = self.values
+        return vals[0].value if len(vals) == 1 else np.concatenate([tv.value for tv in vals])
 
     def requested_rate(self) -> Array:
         """``r_i`` (mu,): ``rate`` if given, else ``Lambda sigma~ - feedforward``."""
-        if self.rate is not None:
-            r = self.rate
+        r = self.rate
+        if r is not None:
             return r if type(r) is np.ndarray and r.ndim == 1 and r.dtype == np.float64 else (
                 np.asarray(r, dtype=float).reshape(-1))
         err = np.asarray(self.error, dtype=float).reshape(-1)
@@ -112,18 +141,37 @@ class Level(NamedTuple):
         else:
             g = np.asarray(g, dtype=float)
             r = g @ err if g.ndim == 2 else g * err
-        if self.feedforward is not None:
-            r = r - np.asarray(self.feedforward, dtype=float).reshape(-1)
+        ff = self.feedforward
+        if ff is not None:
+            r = r - np.asarray(ff, dtype=float).reshape(-1)
         return r
 
+    def __repr__(self) -> str:
+        return (f"Level(J={self.J!r}, Jbar={self.Jbar!r}, error={self.error!r}, gain={self.gain!r}, "
+                f"feedforward={self.feedforward!r}, rate={self.rate!r}, satisfied={self.satisfied!r}, "
+                f"name={self.name!r})")
 
-class TaskValueLike(Protocol):
-    """What :meth:`Level.of` reads of a task value (:class:`~uamtool.control.tasks.TaskValue`)."""
 
-    J: Array
-    Jbar: Array
-    value: Array
-    dsigma_dt: Array
+def _is_scalar(gain: object) -> bool:
+    """Whether a gain is one number (a Python int or float)."""
+    g = type(gain)
+    return g is float or g is int
+
+
+def _scalar_gain_rates(values: tuple[TaskValueLike, ...], gain: float) -> list[float]:
+    """The requested rates ``-gain value - dsigma_dt`` of task values with one gain, row by row (floats).
+
+    A scalar task contributes ``-gain sigma - dsigma_dt`` in float arithmetic, a vector one its
+    rows; :attr:`Level.rate` and :func:`solve_priority` both take the rates from here.
+    """
+    k = -gain
+    out: list[float] = []
+    for tv in values:
+        if type(tv) is TaskValue and tv.scalar:
+            out.append(tv.sigma * k - tv.feedforward)  # type: ignore[operator]
+        else:
+            out.extend((np.asarray(tv.value, dtype=float) * k - np.asarray(tv.dsigma_dt, dtype=float)).tolist())
+    return out
 
 
 class LevelDiagnostics(NamedTuple):
@@ -239,47 +287,95 @@ def solve_priority(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mo
     """
     if not levels:
         raise InputError("priority law: the stack is empty")
-    n = np.shape(levels[0].J)[-1]
-    Js, Jbs, rs, sizes, names = [], [], [], [], []
+    first = levels[0].values
+    n = first[0].jacobian.shape[1] - 2 if first and type(first[0]) is TaskValue else np.shape(levels[0].J)[-1]
+    width = n + 2
+    blocks: list[Array] = []  # [J | Jbar] row blocks, top level first
+    rates: list[float] = []
+    sizes: list[int] = []
+    names: list[str] = []
     keep: list[bool] | None = None
     for i, lvl in enumerate(levels):
-        J, Jb, r = lvl.J, lvl.Jbar, lvl.rate
-        if not (type(J) is np.ndarray and J.ndim == 2 and J.shape[1] == n and J.dtype == np.float64
-                and J.flags.c_contiguous):
-            J = np.ascontiguousarray(np.asarray(J, dtype=float).reshape(-1, n))
-        if not (type(Jb) is np.ndarray and Jb.ndim == 2 and Jb.shape[1] == 2 and Jb.dtype == np.float64
-                and Jb.flags.c_contiguous):
-            Jb = np.ascontiguousarray(np.asarray(Jb, dtype=float).reshape(-1, 2))
-        if not (type(r) is np.ndarray and r.ndim == 1 and r.dtype == np.float64 and r.flags.c_contiguous):
-            r = np.ascontiguousarray(lvl.requested_rate())
-        mu = J.shape[0]
-        if Jb.shape[0] != mu or r.shape[0] != mu:
-            raise InputError(f"priority law: level {i} ({lvl.name}): J {J.shape}, Jbar {Jb.shape} and rate "
-                             f"{r.shape} disagree on the number of rows")
+        values = lvl.values
+        mu = 0
+        if values and _is_scalar(lvl.gain):  # a level of task values: their buffers and float rates
+            for tv in values:
+                b = tv.jacobian if type(tv) is TaskValue else None
+                if b is None or b.shape[1] != width or b.dtype is not _F64 or not b.flags.c_contiguous:
+                    b = _block(tv.J, tv.Jbar, n, i, lvl.name)
+                blocks.append(b)
+                mu += b.shape[0]
+            rates += _scalar_gain_rates(values, float(lvl.gain))
+        else:
+            b = _block(lvl.J, lvl.Jbar, n, i, lvl.name)
+            r = lvl.requested_rate()
+            mu = b.shape[0]
+            if r.shape != (mu,):
+                raise InputError(f"priority law: level {i} ({lvl.name}): J has {mu} rows and the rate {r.shape}")
+            blocks.append(b)
+            rates += r.tolist()
         if lvl.satisfied is not None or keep is not None:
-            keep = ([True] * sum(sizes) if keep is None else keep) + (
+            keep = ([True] * (len(rates) - mu) if keep is None else keep) + (
                 [True] * mu if lvl.satisfied is None else [not bool(x) for x in np.ravel(lvl.satisfied)])
-        Js.append(J)
-        Jbs.append(Jb)
-        rs.append(r)
         sizes.append(mu)
         names.append(lvl.name)
+    m = len(rates)
+    r_all = np.array(rates)
     if mode != "robust":
-        return solve_stacked(np.concatenate(Js), np.concatenate(Jbs), np.concatenate(rs), sizes, varpi, mode=mode,
-                             variant=variant, names=names, keep=keep, comp_levels=comp_levels, clamp=clamp,
-                             dls_eps=dls_eps, dls_max=dls_max, rank_rtol=rank_rtol, weights=weights,
-                             diagnostics=diagnostics)
+        S = np.concatenate(blocks)
+        return solve_stacked(S[:, :n], S[:, n:], r_all, sizes, varpi, mode=mode, variant=variant, names=names,
+                             keep=keep, comp_levels=comp_levels, clamp=clamp, dls_eps=dls_eps, dls_max=dls_max,
+                             rank_rtol=rank_rtol, weights=weights, diagnostics=diagnostics)
     options = _robust_options(variant, comp_levels, clamp, dls_eps, dls_max, rank_rtol)
-    m = sum(sizes)
-    J, Jb, r, v, info = np.empty((m, n)), np.empty((m, 2)), np.empty(m), np.empty(n), np.empty((len(sizes), 6))
-    w = np.array(varpi, dtype=float).reshape(2)
-    keep_a = _ALL if keep is None and m <= _ALL.shape[0] else np.ones(m, dtype=np.bool_) if keep is None else (
-        np.asarray(keep, dtype=np.bool_))
-    _stack_robust(tuple(Js), tuple(Jbs), tuple(rs), keep_a, weight_scale(weights, n), w, *options, J, Jb, r,
-                  np.array(sizes, dtype=np.int64), v, info)
+    J, Jb, v, info = np.empty((m, n)), np.empty((m, 2)), np.empty(n), np.empty((len(sizes), 6))
+    w = varpi.copy() if type(varpi) is np.ndarray and varpi.shape == (2,) and varpi.dtype is _F64 else (
+        np.array(varpi, dtype=float).reshape(2))
+    if keep is None:
+        keep_a = _ALL if m <= _ALL.shape[0] else np.ones(m, dtype=np.bool_)
+    else:
+        if len(keep) != m:
+            raise InputError(f"priority law: {len(keep)} satisfied flags for {m} rows")
+        keep_a = np.array(keep, dtype=np.bool_)
+    _stack_robust(tuple(blocks), keep_a, weight_scale(weights, n), w, *options, J, Jb, r_all, _sizes_array(sizes),
+                  v, info)
     if not diagnostics:
         return PriorityResult(v, ())
-    return PriorityResult(v, None, (J, Jb, r, sizes, w, v, info, names))
+    return PriorityResult(v, None, (J, Jb, r_all, sizes, w, v, info, names))
+
+
+_F64 = np.dtype(np.float64)
+
+
+def _block(J: ArrayLike, Jbar: ArrayLike, n: int, i: int, name: str) -> Array:
+    """``[J | Jbar]`` (mu, n + 2) of level ``i`` as one C-contiguous float array.
+
+    Raises:
+        InputError: if the shapes disagree.
+    """
+    J = np.asarray(J, dtype=float)
+    Jb = np.asarray(Jbar, dtype=float)
+    if J.ndim == 1 and J.shape[0] == n:
+        J = J.reshape(1, n)
+    if Jb.ndim == 1 and Jb.shape[0] == 2:
+        Jb = Jb.reshape(1, 2)
+    if J.ndim != 2 or J.shape[1] != n or Jb.shape != (J.shape[0], 2):
+        raise InputError(f"priority law: level {i} ({name}): J {J.shape} and Jbar {Jb.shape} do not fit {n} "
+                         f"controlled velocities and the same number of rows")
+    return np.concatenate((J, Jb), axis=1)
+
+
+_sizes: dict[tuple[int, ...], Array] = {}
+
+
+def _sizes_array(sizes: list[int]) -> Array:
+    """``sizes`` as an int64 array, one per stack shape (cached)."""
+    key = tuple(sizes)
+    a = _sizes.get(key)
+    if a is None:
+        if len(_sizes) > 256:
+            _sizes.clear()
+        a = _sizes[key] = np.array(sizes, dtype=np.int64)
+    return a
 
 
 def _robust_options(variant: str, comp_levels: int | None, clamp: float | None, dls_eps: float, dls_max: float,
@@ -297,18 +393,19 @@ def _robust_options(variant: str, comp_levels: int | None, clamp: float | None, 
 
 
 @numba.njit(cache=True)
-def _stack_robust(Js: tuple[Array, ...], Jbs: tuple[Array, ...], rs: tuple[Array, ...], keep: Array, scale: Array,
-                  w: Array, ss: bool, ncomp: int, clamp: float, eps: float, dmax: float, rtol: float, J: Array,
-                  Jb: Array, r: Array, sizes: Array, v: Array, info: Array) -> None:
-    """Stack the levels' ``J``, ``Jbar`` and rates into ``J``, ``Jb``, ``r`` and run :func:`robust_law`
-    (one compiled call: no Python-level concatenation)."""
+def _stack_robust(blocks: tuple[Array, ...], keep: Array, scale: Array, w: Array, ss: bool, ncomp: int, clamp: float,
+                  eps: float, dmax: float, rtol: float, J: Array, Jb: Array, r: Array, sizes: Array, v: Array,
+                  info: Array) -> None:
+    """Split the ``[J | Jbar]`` row blocks into ``J`` and ``Jb`` and run :func:`robust_law` on them and the
+    rates ``r`` (one compiled call: no Python-level stacking)."""
+    n = J.shape[1]
     row = 0
-    for i in range(len(Js)):
-        Ji, Jbi, ri = Js[i], Jbs[i], rs[i]
-        for a in range(Ji.shape[0]):
-            J[row] = Ji[a]
-            Jb[row] = Jbi[a]
-            r[row] = ri[a]
+    for i in range(len(blocks)):
+        B = blocks[i]
+        for a in range(B.shape[0]):
+            for j in range(n):
+                J[row, j] = B[a, j]
+            Jb[row, 0], Jb[row, 1] = B[a, n], B[a, n + 1]
             row += 1
     robust_law(J, Jb, r, sizes, keep, scale, w, ss, ncomp, clamp, eps, dmax, rtol, v, info)
 

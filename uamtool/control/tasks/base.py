@@ -21,7 +21,7 @@ docs/math.md S.2 and is checked against central differences of the task function
 from __future__ import annotations
 
 import weakref
-from typing import NamedTuple, Protocol
+from typing import Protocol
 
 import numba
 import numpy as np
@@ -35,36 +35,78 @@ __all__ = ["Task", "TaskFrame", "TaskValue", "quaternion_of", "task_frame"]
 quaternion_of = numba.njit(cache=True)(shepperd)
 
 
-class TaskValue(NamedTuple):
-    """One evaluation of a task at a state.
+class TaskValue:
+    """One evaluation of a task at a state (read-only by convention).
+
+    The task's compiled row function fills ``jacobian`` = ``[J | Jbar]`` (mu, n + 2) in one
+    buffer; ``J`` and ``Jbar`` are views of it, and ``value`` / ``dsigma_dt`` of a scalar task are
+    made from the floats ``sigma`` / ``feedforward`` on first access. :meth:`Level.of
+    <uamtool.control.law.Level.of>` and :func:`~uamtool.control.law.solve_priority` read
+    ``jacobian``, ``sigma`` and ``feedforward`` directly, so composing tasks allocates no
+    per-task arrays beyond this buffer and ``error``.
 
     Attributes:
         name: the task's name (``"position"``, ``"orientation"``, ``"fov"``, ``"cog"``,
             ``"joint_limits"``, ``"joint_limit_3"``, ``"position_vector"``...).
         sigma: the scalar ``e^T e`` (``e^T Lambda_L e`` for joint limits): the task function of
             the paper for scalar tasks, the squared norm of ``value`` for the vector ones.
-        value: (mu,) the task function whose rate ``J``/``Jbar`` give: ``[sigma]`` for a scalar
-            task, the error vector itself for a vector (3-D) task (docs/math.md S.2.6).
-        J: (mu, n) Jacobian w.r.t. the controlled velocities ``v``.
-        Jbar: (mu, 2) Jacobian w.r.t. the uncontrolled rates ``varpi`` (world frame).
+        jacobian: (mu, n + 2) ``[J | Jbar]``, the Jacobian of ``value`` w.r.t. ``[v; varpi]``.
         error: the raw error vector ``e`` (e_p (3,) m, e_o (3,), e_c (2,), e_g (3,) m,
             e_q (nu,) rad).
-        dsigma_dt: (mu,) explicit time derivative of ``value`` from a moving target (the
-            feed-forward of docs/math.md S.3.8); zeros for a static target.
+        feedforward: ``dsigma_dt`` as a float for a scalar task, as the (mu,) array otherwise.
+        scalar: True for a scalar task (mu = 1, ``value == [sigma]``).
     """
 
-    name: str
-    sigma: float
-    value: Array
-    J: Array
-    Jbar: Array
-    error: Array
-    dsigma_dt: Array
+    __slots__ = ("_J", "_Jbar", "_dsigma_dt", "_value", "error", "feedforward", "jacobian", "name", "scalar", "sigma")
+
+    def __init__(self, name: str, sigma: float, jacobian: Array, error: Array, value: Array | None = None,
+                 dsigma_dt: float | Array = 0.0) -> None:
+        """Args:
+            name, sigma, jacobian, error: the attributes.
+            value: (mu,) the task function of a vector task; None for a scalar task (``[sigma]``).
+            dsigma_dt: the explicit time derivative of ``value`` (docs/math.md S.3.8): a float for a
+                scalar task, (mu,) for a vector one.
+        """
+        self.name, self.sigma, self.jacobian, self.error = name, sigma, jacobian, error
+        self.scalar = value is None
+        self._value, self.feedforward = value, dsigma_dt
+        self._J = self._Jbar = self._dsigma_dt = None
+
+    @property
+    def value(self) -> Array:
+        """(mu,) the task function whose rate ``J``/``Jbar`` give: ``[sigma]`` for a scalar task, the
+        error vector itself for a vector (3-D) task (docs/math.md S.2.6)."""
+        if self._value is None:
+            self._value = np.array([self.sigma])
+        return self._value
+
+    @property
+    def J(self) -> Array:
+        """(mu, n) Jacobian w.r.t. the controlled velocities ``v`` (a view of ``jacobian``)."""
+        if self._J is None:
+            self._J = self.jacobian[:, :self.jacobian.shape[1] - 2]
+        return self._J
+
+    @property
+    def Jbar(self) -> Array:
+        """(mu, 2) Jacobian w.r.t. the uncontrolled rates ``varpi`` (world frame; a view of ``jacobian``)."""
+        if self._Jbar is None:
+            self._Jbar = self.jacobian[:, self.jacobian.shape[1] - 2:]
+        return self._Jbar
+
+    @property
+    def dsigma_dt(self) -> Array:
+        """(mu,) explicit time derivative of ``value`` from a moving target (the feed-forward of
+        docs/math.md S.3.8); zeros for a static target."""
+        if self._dsigma_dt is None:
+            ff = self.feedforward
+            self._dsigma_dt = np.array([ff]) if self.scalar else ff
+        return self._dsigma_dt
 
     @property
     def rows(self) -> int:
         """Task dimension mu."""
-        return int(self.J.shape[0])
+        return int(self.jacobian.shape[0])
 
     @property
     def error_norm(self) -> float:
@@ -75,6 +117,10 @@ class TaskValue(NamedTuple):
     def sigma_tilde(self) -> Array:
         """``sigma* - value`` with ``sigma* = 0`` for every task of the paper, (mu,)."""
         return -self.value
+
+    def __repr__(self) -> str:
+        return (f"TaskValue(name={self.name!r}, sigma={self.sigma!r}, value={self.value!r}, J={self.J!r}, "
+                f"Jbar={self.Jbar!r}, error={self.error!r}, dsigma_dt={self.dsigma_dt!r})")
 
 
 class Task(Protocol):

@@ -36,10 +36,9 @@ class CenterOfGravity:
     def evaluate(self, model: UamModel, state: UamState) -> TaskValue:
         """Evaluate the task; ``error`` is ``e_g`` (3,) in m (z component 0)."""
         frame = task_frame(model, state)
-        n = frame.n
-        rows, e = np.empty((1, n + 2)), np.empty(3)
+        rows, e = np.empty((1, frame.n + 2)), np.empty(3)
         sigma = cog_rows(frame.jacobians, frame.points, rows, 0, e)
-        return TaskValue(self.name, sigma, np.array([sigma]), rows[:, :n], rows[:, n:], e, np.zeros(1))
+        return TaskValue(self.name, sigma, rows, e)
 
 
 @numba.njit(cache=True)

@@ -68,10 +68,9 @@ class FieldOfView:
         frame = task_frame(model, state)
         in_camera = p_cam_centroid is not None
         point = np.asarray(p_cam_centroid if in_camera else p_world_centroid, dtype=float).reshape(3)
-        n = frame.n
-        rows, e = np.empty((1, n + 2)), np.empty(2)
+        rows, e = np.empty((1, frame.n + 2)), np.empty(2)
         sigma = fov_rows(frame.jacobians, frame.points, point, in_camera, self._dx, self._dy, rows, 0, e)
-        return TaskValue(self.name, sigma, np.array([sigma]), rows[:, :n], rows[:, n:], e, np.zeros(1))
+        return TaskValue(self.name, sigma, rows, e)
 
 
 @numba.njit(cache=True)

@@ -122,7 +122,6 @@ class GripperOrientation:
             The :class:`TaskValue` (mu = 1); ``error`` is ``e_o`` with ``delta_eta >= 0``.
         """
         frame = task_frame(model, state)
-        n = frame.n
-        rows, e = np.empty((1, n + 2)), np.empty(3)
+        rows, e = np.empty((1, frame.n + 2)), np.empty(3)
         sigma = orientation_rows(frame.jacobians, gripper_rotation(frame, T_world_ee), self.q_target, rows, 0, e)
-        return TaskValue(self.name, sigma, np.array([sigma]), rows[:, :n], rows[:, n:], e, np.zeros(1))
+        return TaskValue(self.name, sigma, rows, e)

@@ -53,12 +53,11 @@ class GripperPosition:
             The :class:`TaskValue` (mu = 1); ``error`` is ``e_p`` (m).
         """
         frame = task_frame(model, state)
-        n = frame.n
-        rows, e = np.empty((1, n + 2)), np.empty(3)
+        rows, e = np.empty((1, frame.n + 2)), np.empty(3)
         moving = self.target_velocity is not None
         sigma, ff = position_rows(frame.jacobians, gripper_position(frame, T_world_ee), self.target,
                                   self.target_velocity if moving else self.target, moving, rows, 0, e)
-        return TaskValue(self.name, sigma, np.array([sigma]), rows[:, :n], rows[:, n:], e, np.array([ff]))
+        return TaskValue(self.name, sigma, rows, e, None, ff)
 
 
 def gripper_position(frame: TaskFrame, T_world_ee: ArrayLike | None) -> Array:

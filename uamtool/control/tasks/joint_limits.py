@@ -90,10 +90,9 @@ class JointLimits:
         """Evaluate; ``error`` is ``e_q`` (nu,) in rad (masked joints included)."""
         lim = joint_limit_terms(model)
         q = state.q
-        n = 4 + q.shape[0]
-        rows, e = np.empty((1, n + 2)), np.empty(q.shape[0])
+        rows, e = np.empty((1, q.shape[0] + 6)), np.empty(q.shape[0])
         sigma = joint_limits_rows(q, lim.mid, lim.weights if self.mask is None else lim.weights * self.mask, rows, 0, e)
-        return TaskValue(self.name, sigma, np.array([sigma]), rows[:, :n], rows[:, n:], e, np.zeros(1))
+        return TaskValue(self.name, sigma, rows, e)
 
     @staticmethod
     def extract(joint: int) -> JointLimit:
@@ -123,10 +122,9 @@ class JointLimit:
         if k >= model.dof:
             raise InputError(f"JointLimit: joint index {k} out of range for a {model.dof}-joint arm")
         lim = joint_limit_terms(model)
-        n = model.n_controlled
-        rows, e = np.empty((1, n + 2)), np.empty(model.dof)
+        rows, e = np.empty((1, model.n_controlled + 2)), np.empty(model.dof)
         sigma = joint_limits_rows(state.q, lim.mid, lim.weights * _one_hot(model.dof, k), rows, 0, e)
-        return TaskValue(self.name, sigma, np.array([sigma]), rows[:, :n], rows[:, n:], e[k:k + 1], np.zeros(1))
+        return TaskValue(self.name, sigma, rows, e[k:k + 1])
 
 
 def _one_hot(size: int, k: int) -> Array:

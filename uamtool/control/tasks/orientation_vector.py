@@ -35,10 +35,9 @@ class GripperOrientationVector:
     def evaluate(self, model: UamModel, state: UamState, T_world_ee: ArrayLike | None = None) -> TaskValue:
         """Evaluate; ``T_world_ee`` is an optional measured gripper pose (Section V-A)."""
         frame = task_frame(model, state)
-        n = frame.n
-        rows, e = np.empty((3, n + 2)), np.empty(3)
+        rows, e = np.empty((3, frame.n + 2)), np.empty(3)
         sigma = orientation_vector_rows(frame.jacobians, gripper_rotation(frame, T_world_ee), self.q_target, rows, 0, e)
-        return TaskValue(self.name, sigma, e.copy(), rows[:, :n], rows[:, n:], e, np.zeros(3))
+        return TaskValue(self.name, sigma, rows, e, e.copy(), np.zeros(3))
 
 
 @numba.njit(cache=True)

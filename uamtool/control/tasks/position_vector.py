@@ -38,11 +38,10 @@ class GripperPositionVector:
     def evaluate(self, model: UamModel, state: UamState, T_world_ee: ArrayLike | None = None) -> TaskValue:
         """Evaluate; ``T_world_ee`` is an optional measured gripper pose (see GripperPosition)."""
         frame = task_frame(model, state)
-        n = frame.n
-        rows, e = np.empty((3, n + 2)), np.empty(3)
+        rows, e = np.empty((3, frame.n + 2)), np.empty(3)
         sigma = position_vector_rows(frame.jacobians, gripper_position(frame, T_world_ee), self.target, rows, 0, e)
         ff = np.zeros(3) if self.target_velocity is None else self.target_velocity.copy()
-        return TaskValue(self.name, sigma, e.copy(), rows[:, :n], rows[:, n:], e, ff)
+        return TaskValue(self.name, sigma, rows, e, e.copy(), ff)
 
 
 @numba.njit(cache=True)
