@@ -127,3 +127,35 @@ def _extra(w: Written) -> int:
     # camera_info, groundtruth (2 per mocap), cmd_vel (1 per frame), control state (1 per frame), tf_static (1)
     n_cam = len(w.times[topics.IMAGE])
     return n_cam + 2 * len(w.times[topics.MOCAP_BASE]) + 2 * n_cam + 1
+
+
+def _joint_state_names(path: Path) -> list[list[str]]:
+    with AnyReader([path]) as r:
+        conns = [c for c in r.connections if c.topic == topics.JOINT_STATES]
+        return [list(r.deserialize(raw, c.msgtype).name) for c, _, raw in r.messages(connections=conns)]
+
+
+def test_joint_states_carry_the_models_joint_names(tmp_path: Path) -> None:
+    """A recorder given the model's joint names writes them in every JointState (the URDF's names of an arm
+    built from one); explicit names win; without either the names are joint1..N."""
+    from uamtool.model import UamModel
+
+    model_names = list(UamModel.default().joint_names)
+    urdf_like = ["shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2"]
+    with McapRecorder(tmp_path / "a.mcap", joint_names=urdf_like) as rec:
+        rec.joint_state(T0_NS, np.arange(5.0), np.zeros(5))
+        rec.joint_state(T0_NS + 1, np.arange(5.0), names=list(reversed(urdf_like)))
+    assert _joint_state_names(tmp_path / "a.mcap") == [urdf_like, list(reversed(urdf_like))]
+    with McapRecorder(tmp_path / "b.mcap", joint_names=UamModel.default().joint_names) as rec:
+        rec.joint_state(T0_NS, np.zeros(6))
+    with McapRecorder(tmp_path / "c.mcap") as rec:
+        rec.joint_state(T0_NS, np.zeros(3))
+    assert _joint_state_names(tmp_path / "b.mcap") == [model_names]
+    assert _joint_state_names(tmp_path / "c.mcap") == [["joint1", "joint2", "joint3"]]
+
+
+def test_joint_names_that_do_not_fit_are_refused(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="unique"):
+        McapRecorder(tmp_path / "d.mcap", joint_names=["a", "a"])
+    with McapRecorder(tmp_path / "e.mcap", joint_names=["a", "b"]) as rec, pytest.raises(ValueError, match="2 joint names for 3"):
+        rec.joint_state(T0_NS, np.zeros(3))

@@ -134,3 +134,38 @@ def test_proposal_uses_tf_pairs_for_the_base_pose() -> None:
                              tf_pairs={"/tf": [("odom", "base_link")]})
     assert prop.topic_map.base_pose == type(prop.topic_map.base_pose)("/tf", "odom", "base_link")
     assert prop.unambiguous
+
+
+def test_joint_names_round_trip_and_pick_the_joints_by_name(tmp_path: Path) -> None:
+    """The map's [joints] names survive to_toml/load, and a log's JointState is read in the map's order by
+    name, whatever order and extra joints the log has."""
+    import tomllib
+
+    from uamtool.io.logs import topics as T
+
+    tm = topic_map_from_dict({"camera": {"image": T.IMAGE, "info": T.CAMERA_INFO},
+                              "joints": {"topic": T.JOINT_STATES, "names": ["wrist", "shoulder"]}})
+    again = load_topic_map(_write(tmp_path / "map.toml", tm.to_toml()))
+    assert again.joint_names == ("wrist", "shoulder") == topic_map_from_dict(tomllib.loads(tm.to_toml())).joint_names
+    log = tmp_path / "log.mcap"
+    with McapRecorder(log, joint_names=["shoulder", "elbow", "wrist"]) as rec:
+        for k in range(3):
+            t = 1_000_000_000 + k * 40_000_000
+            rec.joint_state(t, [1.0 + k, 2.0, 3.0 + k], [0.1, 0.2, 0.3])
+            rec.camera_info(t, np.eye(3), width=8, height=6)
+            rec.image(t, np.zeros((6, 8), np.uint8))
+    with open_log(log, again, time_source="log", association="latest") as src:
+        frames = list(src.frames())
+    assert [f.joint_names for f in frames] == [("wrist", "shoulder")] * 3
+    np.testing.assert_array_equal([f.q for f in frames], [[3.0 + k, 1.0 + k] for k in range(3)])
+    np.testing.assert_array_equal(frames[0].dq, [0.3, 0.1])
+    missing = topic_map_from_dict({"camera": {"image": T.IMAGE, "info": T.CAMERA_INFO},
+                                   "joints": {"topic": T.JOINT_STATES, "names": ["wrist", "gripper"]}})
+    with open_log(log, missing, time_source="log", association="latest") as src:
+        assert list(src.frames()) == []
+        assert any("lacks joints wrist, gripper" in why for why in src.summary.dropped)
+
+
+def _write(path: Path, text: str) -> Path:
+    path.write_text(text, encoding="utf-8")
+    return path

@@ -18,7 +18,7 @@ Example (the simulator)::
         rec.imu(t_ns, gyro_body, accel_body)            # /uam/imu
         rec.pose(t_ns, T_world_body)                    # /mocap/uam/pose
         rec.pose(t_ns, T_world_obj, topic=topics.groundtruth_object("target"))
-        rec.joint_state(t_ns, q, dq)                    # /uam/joint_states
+        rec.joint_state(t_ns, q, dq)                    # /uam/joint_states (names: joint_names=)
         rec.command(t_ns, v_star)                       # /uam/cmd_vel + /uam/cmd
         rec.json(t_ns, {"stack": "4", "e_p_norm": 0.1}) # /uam/control/state
 
@@ -100,14 +100,20 @@ class McapRecorder:
         chunk_size: Bytes per chunk before it is compressed and written (1 MiB).
         metadata: Optional string key/values stored in an MCAP ``Metadata`` record named
             ``uamtool`` (e.g. scenario, seed).
+        joint_names: The names :meth:`joint_state` writes when it is given none: the model's
+            (:attr:`uamtool.model.UamModel.joint_names`, the URDF's names or ``joint1..N``); without
+            them ``joint1..jointN``.
 
     Use as a context manager, or call :meth:`close` (success) or :meth:`abort` yourself.
     """
 
     def __init__(self, path: str | Path, *, compression: str = "zstd", chunk_size: int = 1 << 20,
-                 metadata: Mapping[str, str] | None = None) -> None:
+                 metadata: Mapping[str, str] | None = None, joint_names: Sequence[str] | None = None) -> None:
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression must be one of {COMPRESSIONS}, got {compression!r}")
+        self.joint_names = None if joint_names is None else tuple(str(n) for n in joint_names)
+        if self.joint_names is not None and len(set(self.joint_names)) != len(self.joint_names):
+            raise ValueError(f"joint names must be unique, got {list(self.joint_names)}")
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".part", dir=self.path.parent)
@@ -320,10 +326,13 @@ class McapRecorder:
     def joint_state(self, t_ns: int, position: ArrayLike, velocity: ArrayLike | None = None,
                     effort: ArrayLike | None = None, *, names: Sequence[str] | None = None,
                     topic: str = T.JOINT_STATES, frame_id: str = "", stamp_ns: int | None = None) -> None:
-        """``sensor_msgs/JointState`` (rad, rad/s); names default to ``joint1..jointN``."""
+        """``sensor_msgs/JointState`` (rad, rad/s); names default to the recorder's ``joint_names``, else
+        ``joint1..jointN``."""
         pos = np.asarray(position, dtype=float).reshape(-1).copy()
         n = pos.size
-        names = [f"joint{i + 1}" for i in range(n)] if names is None else [str(x) for x in names]
+        if names is None:
+            names = self.joint_names if self.joint_names is not None else [f"joint{i + 1}" for i in range(n)]
+        names = [str(x) for x in names]
         if len(names) != n:
             raise ValueError(f"{len(names)} joint names for {n} positions")
 
