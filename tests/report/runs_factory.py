@@ -48,8 +48,15 @@ def _tum(path: Path, t: np.ndarray, p: np.ndarray, rpy: np.ndarray) -> None:
 
 
 def make_run(folder: Path, stack: str = "1", seed: int = 0, duration: float = 12.0, rate: float = 25.0,
-             plugging: bool = False, dropouts: tuple[int, ...] = (), status: str = "complete") -> Path:
-    """One run directory with ``duration`` s of control steps at ``rate`` Hz."""
+             plugging: bool = False, dropouts: tuple[int, ...] = (), status: str = "complete",
+             true_offset: tuple[float, float] | None = None, kind: str = "simulate",
+             carried: tuple[str, float] | None = None) -> Path:
+    """One run directory with ``duration`` s of control steps at ``rate`` Hz.
+
+    ``true_offset = (m, deg)`` adds the simulator's ``true_e_p_norm`` and ``true_e_o_deg``, the estimated
+    errors plus these; ``kind`` is the manifest's; ``carried = (name, m)`` adds the carried object's
+    ``poses/estimate_<name>.tum`` and ``poses/groundtruth_<name>.tum``, the estimate that many m off along x.
+    """
     rng = np.random.default_rng(seed)
     folder.mkdir(parents=True, exist_ok=True)
     n = int(duration * rate)
@@ -79,6 +86,9 @@ def make_run(folder: Path, stack: str = "1", seed: int = 0, duration: float = 12
         "base_roll": 0.02 * np.sin(t), "base_pitch": 0.02 * np.cos(t), "base_yaw": 0.1 * np.exp(-t),
         "log_time": 1.7e9 + t + 0.004 + 0.001 * rng.random(n), "header_time": 1.7e9 + t,
     }
+    if true_offset is not None:
+        ts["true_e_p_norm"] = e_p + true_offset[0]
+        ts["true_e_o_deg"] = e_o + true_offset[1]
     for i in range(DOF):
         ts[f"cmd_dq{i + 1}"] = 0.01 * np.cos(t + i)
         ts[f"q{i + 1}"] = 0.3 * np.sin(0.2 * t + i)
@@ -95,7 +105,12 @@ def make_run(folder: Path, stack: str = "1", seed: int = 0, duration: float = 12
     rpy_est = rpy_gt + np.radians(rng.normal(size=(n, 3)) * 0.5)
     _tum(folder / "poses" / "groundtruth.tum", t, p_gt, rpy_gt)
     _tum(folder / "poses" / "estimate.tum", t + 1e-4, p_est, rpy_est)
-    write_json(folder / "manifest.json", _manifest(folder.name, stack, status))
+    if carried is not None:
+        name, off = carried
+        p_bar = p_gt + np.array([0.3, 0.0, 0.4]) * np.exp(-t / 3.0)[:, None]
+        _tum(folder / "poses" / f"groundtruth_{name}.tum", t, p_bar, rpy_gt)
+        _tum(folder / "poses" / f"estimate_{name}.tum", t + 1e-4, p_bar + [off, 0.0, 0.0], rpy_gt)
+    write_json(folder / "manifest.json", _manifest(folder.name, stack, status, kind=kind))
     return folder
 
 

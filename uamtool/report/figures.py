@@ -19,6 +19,10 @@ What a reader can rely on in every figure:
   magenta / red / green / blue; dashed vertical lines at the end of the approach phase.
 * :func:`plot_section7_panel` — paper Fig. 6 (a)–(e) for a plugging run; the CoG activation band
   (15 ± 2 cm) on (d); dotted vertical line at the end of the approach.
+* In both panels (a) and (b) also show the true errors of a simulated run (``true_e_p_norm``,
+  ``true_e_o_deg``, docs/design.md) dashed in the run's colour beside its estimated ones; a run
+  without them is named on the axes ("no ground truth in a replayed log" for a replay), so an
+  absent curve is never silent.
 * :func:`plot_object_pose_error` — paper Fig. 5: object position and orientation error of the
   vision estimate against the ground truth over time.
 * :func:`plot_error_over_time`, :func:`plot_trajectory_colored_by_error`,
@@ -46,8 +50,12 @@ from matplotlib.figure import Figure  # noqa: E402
 from uamtool.io.files import atomic_path  # noqa: E402
 
 __all__ = [
+    "NO_TRUTH_REPLAY",
     "STACK_COLORS",
+    "TRUE_COLUMNS",
     "RunStyle",
+    "has_true_errors",
+    "no_truth_note",
     "plot_error_distributions",
     "plot_error_over_time",
     "plot_object_pose_error",
@@ -58,6 +66,7 @@ __all__ = [
     "plot_trajectory_colored_by_error",
     "run_styles",
     "save_figure",
+    "true_style",
 ]
 
 #: Fig. 2 colours: case 1) magenta, 2) red, 3) green, 4) blue.
@@ -252,6 +261,33 @@ _PANEL = [
 ]
 
 
+#: The true counterpart (simulate runs, docs/design.md) of an estimated error column.
+TRUE_COLUMNS = {"e_p_norm": "true_e_p_norm", "e_o_deg": "true_e_o_deg"}
+#: What a figure says of a run without true errors: a replay has no ground truth to compute them from.
+NO_TRUTH_REPLAY = "no ground truth in a replayed log"
+NO_TRUTH_OTHER = "no true error in the run files"
+
+
+def has_true_errors(df: Any, column: str = "e_p_norm") -> bool:
+    """Whether a time series holds the true counterpart of ``column`` with at least one value."""
+    y = _col(df, TRUE_COLUMNS[column])
+    return y is not None and bool(np.isfinite(y).any())
+
+
+def true_style(st: RunStyle) -> RunStyle:
+    """How the true error of a run is drawn: its colour, dashed (dash-dotted if the run itself is dashed)."""
+    return RunStyle(st.color, "-." if st.ls == "--" else "--", st.stack)
+
+
+def no_truth_note(runs: Sequence[Any], column: str = "e_p_norm") -> str:
+    """One line per kind of run without true errors (``NO_TRUTH_REPLAY: a, b``), or ``""``."""
+    missing = [r for r in runs if not has_true_errors(r.timeseries, column)]
+    replays = [r.label for r in missing if (r.manifest or {}).get("kind") == "replay"]
+    others = [r.label for r in missing if (r.manifest or {}).get("kind") != "replay"]
+    return "\n".join(f"{what}: {', '.join(labels)}" for what, labels in ((NO_TRUTH_REPLAY, replays),
+                                                                          (NO_TRUTH_OTHER, others)) if labels)
+
+
 def _task_panel(runs: Sequence[Any], stem: str | Path, band_row: int, band: tuple[float, float] | None,
                 title: str, vline: str, band_label: str, styles: Mapping[str, RunStyle] | None) -> list[Path]:
     fig, axes = plt.subplots(len(_PANEL), 1, figsize=(8, 10.5), sharex=True)
@@ -261,15 +297,29 @@ def _task_panel(runs: Sequence[Any], stem: str | Path, band_row: int, band: tupl
     orientation = "e_o_deg" if all("e_o_deg" in r.timeseries.columns for r in runs) else "e_o_norm"
     if orientation == "e_o_norm":
         labels[1] = r"$\|e_o\|$ [-]"
+    any_truth = False
     for row, (name, _ylabel) in enumerate(_PANEL):
         curves = []
+        column = orientation if name == "orientation" else name
         for k, run in enumerate(runs):
             df = run.timeseries
-            y = _col(df, orientation if name == "orientation" else name)
+            y = _col(df, column)
+            st = _style(styles, run.label, run.stack, k)
             if y is not None:
-                curves.append((run.label, np.asarray(df["t"], dtype=float), y, _style(styles, run.label,
-                                                                                      run.stack, k)))
+                curves.append((run.label, np.asarray(df["t"], dtype=float), y, st))
+            if column in TRUE_COLUMNS and has_true_errors(df, column):
+                curves.append((f"{run.label} true", np.asarray(df["t"], dtype=float), _col(df, TRUE_COLUMNS[column]),
+                               true_style(st)))
+                any_truth = True
         draw_curves(axes[row], curves, legend=row == 0)
+        if column in TRUE_COLUMNS:
+            note = no_truth_note(runs, column)
+            if note:
+                axes[row].text(0.005, 0.04, note + " (true error not drawn)", transform=axes[row].transAxes,
+                               fontsize=7, ha="left", va="bottom", color="0.25", zorder=10,
+                               bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "0.8", "alpha": 0.85})
+    if any_truth:
+        axes[0].set_title("dashed, in each run's colour: the true error (simulator state)", fontsize=8, loc="left")
     for k, run in enumerate(runs):
         end = approach_end(run.timeseries)
         if end is not None:
@@ -320,11 +370,13 @@ def plot_section7_panel(runs: Sequence[Any], stem: str | Path, cog_band: tuple[f
 
 
 def plot_object_pose_error(series: Sequence[tuple[str, str, Any, Any, Any]], stem: str | Path, *,
-                           styles: Mapping[str, RunStyle] | None = None, title: str | None = None) -> list[Path]:
+                           styles: Mapping[str, RunStyle] | None = None, title: str | None = None,
+                           obj: str | None = None) -> list[Path]:
     """Paper Fig. 5: ‖p_est − p_gt‖ in cm (a) and the rotation angle of ``R_est^T R_gt`` in deg (b).
 
     Args:
         series: ``(label, stack, t, position_error_m, orientation_error_deg)`` per run.
+        obj: the object, when the figure is of one object of several (the plugging base, the carried bar).
     """
     fig, axes = plt.subplots(2, 1, figsize=(8, 5.8), sharex=True)
     pos, ang = [], []
@@ -342,7 +394,8 @@ def plot_object_pose_error(series: Sequence[tuple[str, str, Any, Any, Any]], ste
         ax.text(0.005, 0.92, f"({tag})", transform=ax.transAxes, fontsize=9, va="top")
     if series:
         axes[0].legend(loc="upper right", fontsize=8, ncol=min(4, len(series)))
-    fig.suptitle(_title("Object pose estimate vs ground truth (paper Fig. 5)", title), fontsize=10)
+    what = "Object pose estimate vs ground truth" + (f": {obj}" if obj else "")
+    fig.suptitle(_title(f"{what} (paper Fig. 5)", title), fontsize=10)
     fig.tight_layout()
     return save_figure(fig, stem)
 

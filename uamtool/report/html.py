@@ -5,6 +5,11 @@ stacks), computes the task outcomes, the object pose-error statistics (estimate 
 APE without alignment: both are in the world frame) and the timing statistics, draws the
 figures of :mod:`uamtool.report.figures` into ``<out>/figures/`` and writes ``<out>/report.html``
 with every PNG inlined as base64, so the page opens anywhere without its folder.
+
+A simulated run's true errors (``true_e_p_norm``, ``true_e_o_deg``) are drawn beside the estimated
+ones and their final values tabled; a replayed log has none, and the page says so. A run that also
+estimated a carried object (``poses/estimate_<obj>.tum`` with ``poses/groundtruth_<obj>.tum``, the bar
+of the plugging scenario) gets its own Fig. 5 for that object.
 """
 
 from __future__ import annotations
@@ -25,10 +30,11 @@ from uamtool.metrics.pose_error import PoseErrorResult
 from uamtool.metrics.trajectory import Trajectory
 from uamtool.metrics.timing import normalize_stage_columns
 from uamtool.io.files import atomic_write
-from uamtool.io.rundir.reader import RunData, expand_runs, load_run
+from uamtool.io.rundir.reader import RunData, expand_runs, find_config, load_run
+from uamtool.io.trajectory import read_tum
 
-__all__ = ["PAGE_CSS", "STATIC_OBJECT_M", "Report", "build_report", "describe_runs", "figure_html", "html_table",
-           "is_static", "object_pose_errors", "run_description"]
+__all__ = ["PAGE_CSS", "STATIC_OBJECT_M", "Report", "build_report", "carried_trajectories", "describe_runs",
+           "figure_html", "final_true_errors", "html_table", "is_static", "object_pose_errors", "run_description"]
 
 #: An object whose ground-truth position stays within this distance (m) of its mean is static: no
 #: trajectory coloured by error is drawn for it.
@@ -52,10 +58,44 @@ def object_pose_errors(run: RunData) -> tuple[PoseErrorResult, PoseErrorResult, 
     Stamps are associated within half a camera period; no alignment (both are world-frame poses).
     Also returns the associated estimate (for the trajectory plot).
     """
-    if run.estimate is None or run.groundtruth is None or len(run.estimate) == 0 or len(run.groundtruth) == 0:
+    return _pose_errors(run.estimate, run.groundtruth, run.camera_period)
+
+
+def _pose_errors(estimate: Trajectory | None, groundtruth: Trajectory | None, period: float
+                 ) -> tuple[PoseErrorResult, PoseErrorResult, Trajectory] | None:
+    if estimate is None or groundtruth is None or len(estimate) == 0 or len(groundtruth) == 0:
         return None
-    gt, est = associate(run.groundtruth, run.estimate, max_diff=0.5 * run.camera_period)
+    gt, est = associate(groundtruth, estimate, max_diff=0.5 * period)
     return ape(gt, est, "trans"), ape(gt, est, "angle_deg"), est
+
+
+def carried_trajectories(run: RunData) -> dict[str, tuple[Trajectory, Trajectory]]:
+    """``{object: (estimate, ground truth)}`` of the other objects a run estimated (``poses/estimate_<obj>.tum``
+    beside ``poses/groundtruth_<obj>.tum``, docs/design.md), those with poses in both."""
+    out: dict[str, tuple[Trajectory, Trajectory]] = {}
+    for est_path in sorted((run.path / "poses").glob("estimate_*.tum")):
+        obj = est_path.stem[len("estimate_"):]
+        gt_path = est_path.with_name(f"groundtruth_{obj}.tum")
+        if not gt_path.is_file():
+            continue
+        try:
+            est, gt = read_tum(est_path), read_tum(gt_path)
+        except InputError as exc:
+            if "no poses found" not in str(exc):
+                run.warnings.append(f"{exc}; the {obj} pose errors skipped")
+            continue
+        out[obj] = (est, gt)
+    return out
+
+
+def final_true_errors(run: RunData) -> tuple[float | None, float | None]:
+    """The last finite ``true_e_p_norm`` (m) and ``true_e_o_deg`` (deg) of a run, None where it has none."""
+    out: list[float | None] = []
+    for col in ("true_e_p_norm", "true_e_o_deg"):
+        v = run.timeseries[col].to_numpy(dtype=float) if col in run.timeseries.columns else np.array([])
+        v = v[np.isfinite(v)]
+        out.append(float(v[-1]) if v.size else None)
+    return out[0], out[1]
 
 
 def is_static(run: RunData, tol: float = STATIC_OBJECT_M) -> bool:
@@ -181,15 +221,21 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
     rows = []
     for r in runs:
         s = summarize_task_errors(r.timeseries)
-        summary["runs"][r.label] = {"task": s.as_dict()}
+        true_p, true_o = final_true_errors(r)
+        summary["runs"][r.label] = {"task": s.as_dict(), "final_true": {"e_p_norm": true_p, "e_o_deg": true_o}}
         rows.append([r.label, r.stack, r.manifest.get("kind", "–"), s.duration, s.final.get("e_p_norm"),
-                     s.final.get("e_o_deg"), s.final.get("e_s_norm"), s.final.get("e_g_norm"),
+                     s.final.get("e_o_deg"), true_p, true_o, s.final.get("e_s_norm"), s.final.get("e_g_norm"),
                      s.min_joint_limit_distance, s.approach_end, s.time_to_converge.get("e_p_norm"),
                      100.0 * s.vision_ok_fraction if np.isfinite(s.vision_ok_fraction) else None, s.done_at])
     task_table = html_table(["run", "stack", "kind", "duration [s]", "final ‖e_p‖ [m]", "final e_o [deg]",
-                         "final ‖e_s‖ [-]", "final ‖e_g‖ [m]", "min joint-limit dist. [-]", "approach end [s]",
-                         "‖e_p‖<2 cm from [s]", "vision ok [%]", "done at [s]"], rows, "tasks",
+                             "final true ‖e_p‖ [m]", "final true e_o [deg]",
+                             "final ‖e_s‖ [-]", "final ‖e_g‖ [m]", "min joint-limit dist. [-]", "approach end [s]",
+                             "‖e_p‖<2 cm from [s]", "vision ok [%]", "done at [s]"], rows, "tasks",
                             [styles[r.label].color for r in runs])
+    no_truth = F.no_truth_note(runs)
+    if no_truth:
+        task_table += ("<p class='note'>No true error (–) for " + html.escape(no_truth.replace("\n", "; "))
+                       + ": the true columns come from the simulator's state.</p>")
     act_rows = []
     for r in runs:
         for task, ivs in summary["runs"][r.label]["task"]["activations"].items():
@@ -205,20 +251,31 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
     plug = [r for r in runs if _is_plugging(r)]
     panel_html = []
     same_note = "; coinciding curves are drawn dashed or dotted with markers and named in the panel"
+
+    def truth_note(group: list[RunData]) -> str:
+        text = ""
+        if any(F.has_true_errors(r.timeseries) for r in group):
+            text += ("; dashed (dash-dotted for a dashed run) in each run's colour on (a) and (b): the true error "
+                     "from the simulator's state (true_e_p_norm, true_e_o_deg)")
+        missing = F.no_truth_note(group)
+        if missing:
+            text += "; no true error drawn for " + missing.replace("\n", "; ")
+        return text
+
     if grasp:
         p = F.plot_section6_panel(grasp, fig_dir / "section6_task_errors", styles=styles, title=describe_runs(grasp))
         figs += p
         panel_html.append(figure_html(p[0], f"Section VI panel (paper Fig. 2 a–e), {describe_runs(grasp)}: ‖e_p‖ [m], "
                                      "orientation error [deg], ‖e_s‖ [-] with its activation band, ‖e_g‖ [m], "
-                                     "normalised joint-limit distance [-]; dashed: end of the approach phase"
-                                     + same_note))
+                                     "normalised joint-limit distance [-]; dashed vertical: end of the approach phase"
+                                     + truth_note(grasp) + same_note))
     if plug:
         p = F.plot_section7_panel(plug, fig_dir / "section7_task_errors", styles=styles, title=describe_runs(plug))
         figs += p
         panel_html.append(figure_html(p[0], f"Section VII panel (paper Fig. 6 a–e), {describe_runs(plug)}: ‖e_p‖ [m], "
                                      "orientation error [deg], ‖e_s‖ [-], ‖e_g‖ [m] with its activation band, "
-                                     "normalised joint-limit distance [-]; dotted: end of the approach phase"
-                                     + same_note))
+                                     "normalised joint-limit distance [-]; dotted vertical: end of the approach phase"
+                                     + truth_note(plug) + same_note))
     sections.append("<h2 id='panels'>Task errors</h2>" + "".join(panel_html))
 
     # Object pose estimate vs ground truth ---------------------------------------------------
@@ -241,11 +298,27 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
         if not is_static(r):
             traj_map.append((r.label, est_s.positions, tr.error))
         dist[r.label] = tr.error
+    # the other objects a run estimated (the carried bar): table rows now, one Fig. 5 per object below
+    carried: dict[str, list[tuple[RunData, PoseErrorResult, PoseErrorResult]]] = {}
+    row_colors = [styles[row[0]].color for row in pose_rows]
+    for r in runs:
+        for obj, (est_c, gt_c) in carried_trajectories(r).items():
+            res_c = _pose_errors(est_c, gt_c, r.camera_period)
+            if res_c is None:
+                continue
+            tr, an, _ = res_c
+            carried.setdefault(obj, []).append((r, tr, an))
+            summary["runs"][r.label].setdefault("carried_pose_error", {})[obj] = {
+                "translation_m": tr.as_dict(), "angle_deg": an.as_dict()}
+            pose_rows.append([f"{r.label} ({obj})", tr.info["n_poses"],
+                              *(100.0 * tr.stats[k] for k in ("rmse", "mean", "median", "std", "min", "max")),
+                              *(an.stats[k] for k in ("rmse", "mean", "median", "max"))])
+            row_colors.append(styles[r.label].color)
     pose_html = ""
     if pose_rows:
         pose_html += html_table(["run", "pairs", "rmse [cm]", "mean [cm]", "median [cm]", "std [cm]", "min [cm]",
                                  "max [cm]", "rmse [deg]", "mean [deg]", "median [deg]", "max [deg]"], pose_rows, "pose",
-                                [styles[row[0]].color for row in pose_rows])
+                                row_colors)
         pose_desc = describe_runs([r for r in runs if r.label in dist])
         map_desc = describe_runs([r for r in runs if r.label in {m[0] for m in traj_map}])
         plots = [
@@ -259,12 +332,26 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
             ("pose_error_distributions", F.plot_error_distributions, dist, pose_desc,
              "Distribution of the object position error across runs [cm] (box, violin)"),
         ]
+        observed = {find_config(r.manifest, "object") for r in runs if r.label in dist}
+        observed_name = observed.pop() if len(observed) == 1 and carried else None
         for name, fn, data, what, cap in plots:
             if not data:
                 continue
-            p = fn(data, fig_dir / name, styles=styles, title=what)
+            if name == "object_pose_error" and isinstance(observed_name, str):  # named beside the carried one's
+                p = fn(data, fig_dir / name, styles=styles, title=what, obj=f"observed {observed_name}")
+                cap = cap.replace("the vision estimate", f"the vision estimate of the {observed_name}")
+            else:
+                p = fn(data, fig_dir / name, styles=styles, title=what)
             figs += p
             pose_html += figure_html(p[0], f"{cap}, {what}")
+        for obj, items in carried.items():
+            what = describe_runs([r for r, _, _ in items])
+            p = F.plot_object_pose_error([(r.label, r.stack, tr.stamps, tr.error, an.error) for r, tr, an in items],
+                                         fig_dir / f"object_pose_error_{_safe(obj)}", styles=styles, title=what,
+                                         obj=f"carried {obj}")
+            figs += p
+            pose_html += figure_html(p[0], f"The carried {obj}: position (a, cm) and orientation (b, deg) error of "
+                                     f"its vision estimate vs ground truth (paper Fig. 5), {what}")
         static = [r.label for r in runs if r.label in dist and is_static(r)]
         if static:
             pose_html += (f"<p class='note'>No trajectory coloured by error for {html.escape(', '.join(static))}: "

@@ -34,7 +34,8 @@ class SimulationSink:
         self.sink = RunSink(run, sim.stack, recorder=recorder,
                             camera=CameraInfo(cam.K, cam.distortion, cam.width, cam.height),
                             T_body_cam=sim.model.T_body_cam, object_name=sim.scenario.object, scene=scene,
-                            camera_stamp_offset=sim.faults.camera_time_offset)
+                            camera_stamp_offset=sim.faults.camera_time_offset,
+                            carried_name=sim.scenario.carried)
         s = sim.scenario.sensors
         self.latency = {"imu": s.imu.latency, "mocap": s.mocap.latency, "groundtruth_base": 0.0,
                         "joints": s.joints.latency}
@@ -50,5 +51,6 @@ class SimulationSink:
                "true_base_y": y, "true_base_z": z, "gripper_closed": self.sim.plant.gripper_closed,
                "true_e_p_norm": rec.true_errors.e_p_norm, "true_e_o_deg": rec.true_errors.e_o_deg}
         self.sink.frame(r, image=rec.image, groundtruth=rec.T_world_obj_true, row=row,
+                        carried_groundtruth=rec.T_world_carried_true,
                         timing={"render": max(0.0, rec.wall_s - sum(r.durations.values()))})
         self.saturated_frames += int(rec.thrust_saturated)

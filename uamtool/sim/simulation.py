@@ -78,6 +78,7 @@ class FrameRecord:
     occluded: bool
     wall_s: float
     true_errors: TrueErrors = _NO_TRUE_ERRORS
+    T_world_carried_true: Array | None = None  # the carried object's true pose (MuJoCo), when one is carried
 
 
 class SimSink(Protocol):
@@ -265,14 +266,17 @@ class Simulation:
         With a carried object, the gripper pose its true pose implies (``T_world_obj T_obj_grasp``):
         the error of the carried object at its grasp point, what the plug is judged by.
         """
-        self.plant.sync_kinematics()
-        d = self.plant.d
         if self.scenario.carried:
-            body = d.body(f"object_{self.scenario.carried}")
-            T = make_transform(body.xmat.reshape(3, 3), body.xpos)
-            return T @ self.model.description.objects[self.scenario.carried].T_obj_grasp
-        site = d.site("ee")
+            return self.true_carried_pose() @ self.model.description.objects[self.scenario.carried].T_obj_grasp
+        self.plant.sync_kinematics()
+        site = self.plant.d.site("ee")
         return make_transform(site.xmat.reshape(3, 3), site.xpos)
+
+    def true_carried_pose(self) -> Array:
+        """(4, 4) the carried object's true pose in the world now (its MuJoCo body); needs ``scenario.carried``."""
+        self.plant.sync_kinematics()
+        body = self.plant.d.body(f"object_{self.scenario.carried}")
+        return make_transform(body.xmat.reshape(3, 3), body.xpos)
 
     def true_errors(self) -> TrueErrors:
         """The main task's true error now: :meth:`true_gripper_pose` against the controller's current
@@ -381,7 +385,8 @@ class Simulation:
         self.plant.saturated_steps = 0
         return FrameRecord(result=result, image=image, truth=truth, T_world_obj_true=T_world_obj_true,
                            thrust_saturated=saturated, occluded=occluded, wall_s=time.perf_counter() - w0,
-                           true_errors=true_errors)
+                           true_errors=true_errors,
+                           T_world_carried_true=self.true_carried_pose() if self.scenario.carried else None)
 
 
 def _true_errors(T_world_ee: Array, T_world_final: Array, phases: Any) -> TrueErrors:

@@ -72,6 +72,9 @@ class RunSink:
         camera_stamp_offset: s, added to the ``header.stamp`` of the recorded Image and CameraInfo
             messages (not to their log time): a camera whose clock is off (the simulator's
             ``[faults] camera_time_offset``).
+        carried_name: the object carried in the gripper whose markers the pipeline also sees: its
+            estimate (``StepResult.T_world_carried``) and ground truth go to
+            ``poses/estimate_<name>.tum`` and ``poses/groundtruth_<name>.tum``.
 
     Attributes:
         frames, frames_with_pose: frames written, and those with an object pose estimate.
@@ -80,12 +83,14 @@ class RunSink:
 
     def __init__(self, run: RunWriter, stack: str, *, recorder: McapRecorder | None = None,
                  camera: CameraInfo | None = None, T_body_cam: ArrayLike | None = None, object_name: str = "target",
-                 scene: SceneLog | None = None, camera_stamp_offset: float = 0.0) -> None:
+                 scene: SceneLog | None = None, camera_stamp_offset: float = 0.0,
+                 carried_name: str | None = None) -> None:
         if recorder is not None and camera is None:
             raise ValueError("a recording needs the camera model (camera=) for its CameraInfo messages")
         self.run, self.stack, self.recorder, self.camera, self.scene = run, stack, recorder, camera, scene
         self.object_name = object_name
         self.camera_stamp_offset = float(camera_stamp_offset)
+        self.carried_name = carried_name
         self.frames = 0
         self.frames_with_pose = 0
         self.min_joint_limit_distance = np.inf
@@ -120,13 +125,14 @@ class RunSink:
 
     def frame(self, result: StepResult, *, image: NDArray[Any] | None = None, groundtruth: Array | None = None,
               row: Mapping[str, Any] | None = None, timing: Mapping[str, float] | None = None,
-              log_time: float | None = None) -> None:
+              log_time: float | None = None, carried_groundtruth: Array | None = None) -> None:
         """Write one frame.
 
         Args:
             result: the pipeline's result.
             image: the camera image (recorded and logged to the scene when given).
             groundtruth: the true object pose ``T_world_obj``, when known.
+            carried_groundtruth: the carried object's true pose, when known (with ``carried_name``).
             row: the driver's extra ``timeseries.parquet`` columns (after the result's own).
             timing: the driver's extra ``timing.parquet`` stages in s (``decode``, ``render``...).
             log_time: the frame's log time (s), for the scene's ``log_time`` timeline.
@@ -144,6 +150,11 @@ class RunSink:
             self.frames_with_pose += 1
         if groundtruth is not None:
             self.run.add_groundtruth(result.t, groundtruth)
+        if self.carried_name is not None:
+            if result.T_world_carried is not None:
+                self.run.add_estimate(result.t, result.T_world_carried, obj=self.carried_name)
+            if carried_groundtruth is not None:
+                self.run.add_groundtruth(result.t, carried_groundtruth, obj=self.carried_name)
         self.frames += 1
         jl = float(values["joint_limit_distance"])
         self.min_joint_limit_distance = min(self.min_joint_limit_distance, jl)

@@ -7,6 +7,7 @@
       timeseries.parquet   one row per control step (REQUIRED_COLUMNS and more)
       poses/estimate.tum   object pose estimates (TUM: t x y z qx qy qz qw)
       poses/groundtruth.tum
+      poses/estimate_<obj>.tum, groundtruth_<obj>.tum   another object's (the carried bar), when given
       timing.parquet       per-step stage durations
       recording.mcap       (simulate) every stream, see uamtool.io.logs.topics
 
@@ -168,6 +169,7 @@ class RunWriter:
         self._timing: list[dict[str, Any]] = []
         self._estimate: list[tuple[float, Any]] = []
         self._groundtruth: list[tuple[float, Any]] = []
+        self._objects: dict[str, tuple[list[tuple[float, Any]], list[tuple[float, Any]]]] = {}  # name -> (est, gt)
         self._recorder: McapRecorder | None = None
         self._closed = False
         self.manifest: dict[str, Any] = {
@@ -222,13 +224,16 @@ class RunWriter:
         """One step of ``timing.parquet`` (e.g. ``{"t", "decode_s", "detect_s", "pnp_s", "control_s"}``)."""
         self._timing.append(dict(row))
 
-    def add_estimate(self, t: float, pose: Any) -> None:
-        """An object pose estimate (4x4 ``T_world_obj`` or ``(p, q_wxyz)``) for ``poses/estimate.tum``."""
-        self._estimate.append((float(t), _pose_pq(pose)))
+    def add_estimate(self, t: float, pose: Any, obj: str | None = None) -> None:
+        """An object pose estimate (4x4 ``T_world_obj`` or ``(p, q_wxyz)``) for ``poses/estimate.tum``; of
+        another object than the observed one (the carried bar) for ``poses/estimate_<obj>.tum``."""
+        rows = self._estimate if obj is None else self._objects.setdefault(obj, ([], []))[0]
+        rows.append((float(t), _pose_pq(pose)))
 
-    def add_groundtruth(self, t: float, pose: Any) -> None:
-        """A ground-truth object pose for ``poses/groundtruth.tum``."""
-        self._groundtruth.append((float(t), _pose_pq(pose)))
+    def add_groundtruth(self, t: float, pose: Any, obj: str | None = None) -> None:
+        """A ground-truth object pose for ``poses/groundtruth.tum`` (``poses/groundtruth_<obj>.tum``)."""
+        rows = self._groundtruth if obj is None else self._objects.setdefault(obj, ([], []))[1]
+        rows.append((float(t), _pose_pq(pose)))
 
     def recorder(self, name: str = "recording.mcap", **kwargs: Any) -> McapRecorder:
         """An :class:`~uamtool.io.logs.McapRecorder` on ``<run_dir>/<name>``, closed with the run."""
@@ -258,6 +263,10 @@ class RunWriter:
         write_tum(self.dir / "poses" / "estimate.tum", self._estimate)
         write_tum(self.dir / "poses" / "groundtruth.tum", self._groundtruth)
         outputs += ["poses/estimate.tum", "poses/groundtruth.tum"]
+        for obj, (est, gt) in self._objects.items():
+            for kind, rows in (("estimate", est), ("groundtruth", gt)):
+                write_tum(self.dir / "poses" / f"{kind}_{obj}.tum", rows)
+                outputs.append(f"poses/{kind}_{obj}.tum")
         if self._recorder is not None:
             self._recorder.close()
             outputs.append(str(self._recorder.path.relative_to(self.dir)))
