@@ -197,6 +197,13 @@ class ArmDescription:
     def joint_names(self) -> tuple[str, ...]:
         return tuple(ln.joint for ln in self.links)
 
+    @property
+    def reach(self) -> float:
+        """Length of the arm (m): the joint-to-joint offsets from the first joint to E, summed (the
+        farthest E can be from the first joint)."""
+        offsets = [ln.T_parent_joint[:3, 3] for ln in self.links[1:]] + [self.T_flange_ee[:3, 3]]
+        return float(sum(np.linalg.norm(t) for t in offsets))
+
 
 @dataclass(frozen=True)
 class CameraDescription:

@@ -195,8 +195,9 @@ def read_urdf_chain(path: Path, ctx: config.Context, *, base_link: str | None, t
     above_tip = list(full.supports[jt])
     if jb not in above_tip:
         fork = max(set(full.supports[jb]) & set(above_tip))
+        at = root if fork == 0 else next(k for k, v in child_of.items() if v == full.names[fork])
         raise ctx.fail("arm.tip_link", f"{name}: no chain from {base!r} down to {tip_link!r}: the tree branches at "
-                       f"joint {full.names[fork]!r} between them (the tip must hang below {base_key} {base!r})")
+                       f"link {at!r} above both (the tip must hang below {base_key} {base!r})")
     chain = above_tip[above_tip.index(jb) + 1:]
     for j in chain:
         why = _kind(full.joints[j].shortname())
@@ -211,7 +212,7 @@ def read_urdf_chain(path: Path, ctx: config.Context, *, base_link: str | None, t
                            f"arm.tip_link beyond it)")
     locked = [j for j in range(1, full.njoints) if j not in chain]
     if locked:
-        log.info("%s: joints off the arm chain are locked at 0: %s", name, ", ".join(full.names[j] for j in locked))
+        log.debug("%s: joints off the arm chain are locked at 0: %s", name, ", ".join(full.names[j] for j in locked))
     model = pin.buildReducedModel(full, locked, pin.neutral(full)) if locked else full
     fb = frame(model, base)
     T_body_univ = invert(fb.placement.homogeneous) if base_link is not None else T_body_root @ invert(
