@@ -517,38 +517,27 @@ def _solve_exact(J_all: Array, Jb_all: Array, r_all: Array, sizes: list[int], w:
 
 
 @numba.njit(cache=True)
-def _mm(A: Array, B: Array) -> Array:
-    """``A @ B`` for small matrices, without a BLAS call (its overhead exceeds the arithmetic here)."""
-    C = np.zeros((A.shape[0], B.shape[1]))
-    for i in range(A.shape[0]):
-        for k in range(A.shape[1]):
-            a = A[i, k]
-            for j in range(B.shape[1]):
-                C[i, j] += a * B[k, j]
-    return C
-
-
-@numba.njit(cache=True)
-def _mv(A: Array, x: Array) -> Array:
-    """``A @ x`` for a small matrix, without a BLAS call."""
-    y = np.zeros(A.shape[0])
-    for i in range(A.shape[0]):
-        for k in range(A.shape[1]):
-            y[i] += A[i, k] * x[k]
-    return y
-
-
-@numba.njit(cache=True)
 def _svd(A: Array) -> tuple[Array, Array, Array]:
-    """Thin SVD ``A = U diag(s) Vt`` of a short matrix (mu <= n), by one-sided Jacobi on its rows.
+    """Thin SVD ``A = U diag(s) Vt`` of a short matrix (mu <= n): :func:`_svd_into` on a copy."""
+    mu = A.shape[0]
+    B, U, s = A.copy(), np.empty((mu, mu)), np.empty(mu)
+    _svd_into(B, mu, U, s)
+    return U, s, B
+
+
+@numba.njit(cache=True)
+def _svd_into(B: Array, mu: int, U: Array, s: Array) -> None:
+    """Thin SVD of the first ``mu`` rows of ``B`` in place, by one-sided Jacobi on its rows:
+    ``B[:mu]`` becomes ``Vt``, ``U[:mu, :mu]`` and ``s[:mu]`` are filled.
 
     Plane rotations of row pairs (accumulated in ``U``) until every pair is orthogonal to rounding;
     then ``s`` are the row norms and ``Vt`` the normalised rows (zero rows for ``s = 0``). For the
     few rows of a task level this is cheaper than a LAPACK call and as accurate.
     """
-    mu, n = A.shape
-    B = A.copy()
-    U = np.eye(mu)
+    n = B.shape[1]
+    for a in range(mu):
+        for b in range(mu):
+            U[a, b] = 1.0 if a == b else 0.0
     for _ in range(60):  # sweeps; quadratic convergence, a handful suffice
         rotated = False
         for p in range(mu - 1):
@@ -573,22 +562,26 @@ def _svd(A: Array) -> tuple[Array, Array, Array]:
                     U[j, p], U[j, r] = c * up - sn * ur, sn * up + c * ur
         if not rotated:
             break
-    s = np.empty(mu)
     for a in range(mu):
-        norm = math.sqrt(np.sum(B[a] * B[a]))
+        norm = 0.0
+        for j in range(n):
+            norm += B[a, j] * B[a, j]
+        norm = math.sqrt(norm)
         s[a] = norm
         if norm > 0.0:
-            B[a] /= norm
-    return U, s, B
+            for j in range(n):
+                B[a, j] /= norm
 
 
 @numba.njit(cache=True)
 def robust_law(J: Array, Jb: Array, r: Array, sizes: Array, keep: Array, scale: Array, w: Array, ss: bool,
-                  ncomp: int, clamp: float, eps: float, dmax: float, rtol: float, v_out: Array, info: Array) -> None:
+               ncomp: int, clamp: float, eps: float, dmax: float, rtol: float, v_out: Array, info: Array) -> None:
     """The robust law (docs/math.md S.3.4-S.3.7) on stacked levels, into ``v_out`` and ``info``.
 
     The compiled routine behind :func:`solve_stacked` (``mode="robust"``), for callers that keep
-    their stacked arrays ready (the controller); it checks nothing.
+    their stacked arrays ready (the controller); it checks nothing. The products are loops into
+    work arrays allocated once per call (a small-matrix BLAS call, or an array per product, costs
+    more than the arithmetic).
 
     Args:
         J: (m, n) stacked Jacobians, highest level first. Jb: (m, 2). r: (m,) requested rates.
@@ -609,50 +602,112 @@ def robust_law(J: Array, Jb: Array, r: Array, sizes: Array, keep: Array, scale: 
     k = 0
     v = np.zeros(n)
     Jbc = np.zeros((n, 2))
+    big = 1
+    for i in range(sizes.shape[0]):
+        big = max(big, sizes[i])
+    # work arrays of a level: its normalised rows Jn, Jbn, rn; A = J_i N (becomes Vt), U, s of the SVD;
+    # the inverses of s, A^+ (n, mu), P = Jn Q^T, t (mu), the contribution c and T = Jbn - Jn Jbc
+    Jn, Jbn, rn = np.empty((big, n)), np.empty((big, 2)), np.empty(big)
+    A, U, s, inv = np.empty((big, n)), np.empty((big, big)), np.empty(big), np.empty(big)
+    Ainv, P, t, c, T = np.empty((n, big)), np.empty((big, n)), np.empty(big), np.empty(n), np.empty((big, 2))
     first = 0
     for i in range(sizes.shape[0]):
         # the level's kept rows, in the weighted coordinates and normalised (S.3.4 items 1-2)
-        Jn = np.empty((sizes[i], n))
-        Jbn = np.empty((sizes[i], 2))
-        rn = np.empty(sizes[i])
         mu = 0
         for a in range(first, first + sizes[i]):
-            row = J[a] * scale
-            norm = math.sqrt(np.sum(row * row))
+            norm = 0.0
+            for j in range(n):
+                x = J[a, j] * scale[j]
+                norm += x * x
+            norm = math.sqrt(norm)
             if keep[a] and norm > 1e-300:
-                Jn[mu] = row / norm
-                Jbn[mu] = Jb[a] / norm
+                for j in range(n):
+                    Jn[mu, j] = (J[a, j] * scale[j]) / norm
+                Jbn[mu, 0], Jbn[mu, 1] = Jb[a, 0] / norm, Jb[a, 1] / norm
                 rn[mu] = r[a] / norm
                 mu += 1
         first += sizes[i]
         if mu == 0:
             continue
-        Jn, Jbn, rn = Jn[:mu], Jbn[:mu], rn[:mu]
-        A = Jn - _mm(_mm(Jn, Q[:k].T), Q[:k]) if k else Jn.copy()  # J_i N
-        U, s, Vt = _svd(A)
+        if k:  # J_i N = Jn - (Jn Q^T) Q
+            for a in range(mu):
+                for b in range(k):
+                    acc = 0.0
+                    for j in range(n):
+                        acc += Jn[a, j] * Q[b, j]
+                    P[a, b] = acc
+            for a in range(mu):
+                for j in range(n):
+                    acc = 0.0
+                    for b in range(k):
+                        acc += P[a, b] * Q[b, j]
+                    A[a, j] = Jn[a, j] - acc
+        else:
+            for a in range(mu):
+                for j in range(n):
+                    A[a, j] = Jn[a, j]
+        _svd_into(A, mu, U, s)  # A <- Vt
         lower = i > 0
-        inv = np.zeros(s.shape[0])
         damped = False
         rank = 0
-        for a in range(s.shape[0]):
+        for a in range(mu):
             if s[a] > rtol:
                 inv[a], d = inverse_singular_value(s[a], eps if lower else 0.0, dmax)
                 damped |= d
-                Q[k + rank] = Vt[a]
+                for j in range(n):
+                    Q[k + rank, j] = A[a, j]
                 rank += 1
             else:
+                inv[a] = 0.0
                 damped |= lower
-        Ainv = _mm(Vt.T * inv, U.T)
-        c = _mv(Ainv, rn - _mv(Jn, v)) if ss else _mv(Ainv, rn)
-        cn = math.sqrt(np.sum(c * c))
+        for j in range(n):  # A^+ = Vt^T diag(inv) U^T
+            for b in range(mu):
+                acc = 0.0
+                for a in range(mu):
+                    acc += (A[a, j] * inv[a]) * U[b, a]
+                Ainv[j, b] = acc
+        for a in range(mu):  # the level's request: rn, or rn - Jn v (Siciliano-Slotine)
+            if ss:
+                acc = 0.0
+                for j in range(n):
+                    acc += Jn[a, j] * v[j]
+                t[a] = rn[a] - acc
+            else:
+                t[a] = rn[a]
+        cn = 0.0
+        for j in range(n):  # c = A^+ t
+            acc = 0.0
+            for b in range(mu):
+                acc += Ainv[j, b] * t[b]
+            c[j] = acc
+            cn += acc * acc
+        cn = math.sqrt(cn)
         clamped = lower and cn > clamp  # S.3.4 item 4
         if clamped:
-            c *= clamp / cn
+            f = clamp / cn
+            for j in range(n):
+                c[j] *= f
             cn = clamp
-        v += c
-        if i < ncomp:
-            Jbc += _mm(Ainv, Jbn - _mm(Jn, Jbc))  # (14)
+        for j in range(n):
+            v[j] += c[j]
+        if i < ncomp:  # (14): Jbc += A^+ (Jbn - Jn Jbc)
+            for a in range(mu):
+                for col in range(2):
+                    acc = 0.0
+                    for j in range(n):
+                        acc += Jn[a, j] * Jbc[j, col]
+                    T[a, col] = Jbn[a, col] - acc
+            for j in range(n):
+                for col in range(2):
+                    acc = 0.0
+                    for b in range(mu):
+                        acc += Ainv[j, b] * T[b, col]
+                    Jbc[j, col] += acc
         k += rank
-        info[i, 0], info[i, 1], info[i, 2] = mu, rank, s.min()
+        info[i, 0], info[i, 1], info[i, 2] = mu, rank, s[:mu].min()
         info[i, 3], info[i, 4], info[i, 5] = damped, clamped, cn
-    v_out[:] = (v - _mv(Jbc, w)) * scale
+    for j in range(n):  # v* = (v - Jbc varpi) W^-1/2
+        acc = 0.0
+        acc += Jbc[j, 0] * w[0]
+        acc += Jbc[j, 1] * w[1]
+        v_out[j] = (v[j] - acc) * scale[j]
