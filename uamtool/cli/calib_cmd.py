@@ -202,7 +202,7 @@ def timeoffset(
     print(f"{log}: t_offset = {res.t_offset:+.4f} s \u00b1 {res.uncertainty:.4f} s "
           f"(t_{res.reference} = t_camera + t_offset, {res.time_source} time)")
     print(f"  correlation {res.correlation:.3f} at the peak (next best {second}), peak width {res.peak_width:.3f} s "
-          f"at half height; {res.pairs_used} frame pairs used ({res.pairs_rejected} outliers left out) of "
+          f"at half prominence; {res.pairs_used} frame pairs used ({res.pairs_rejected} outliers left out) of "
           f"{res.frames_with_pose} frames with a pose in {res.frames}")
     print(f"  reference: {res.reference} ({res.reference_samples} samples), rate std {res.rate_std:.3f} rad/s; "
           f"camera rotation R_body_cam: {res.R_body_cam_source}")

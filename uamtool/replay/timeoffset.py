@@ -85,6 +85,8 @@ MIN_RATE_STD = 0.05
 MIN_FRAME_PAIRS = 20
 #: Least peak correlation between the camera and the reference rates.
 MIN_CORRELATION = 0.5
+#: Least rise of the correlation peak above the lowest correlation of the search window.
+MIN_PROMINENCE = 0.05
 #: A second correlation peak at this fraction of the main one or more makes the estimate ambiguous.
 MAX_SECOND_PEAK = 0.9
 #: Largest accepted 1-sigma uncertainty of the offset (s).
@@ -193,7 +195,8 @@ class TimeOffsetResult:
         uncertainty: its 1-sigma uncertainty (s), least squares (see the module docstring).
         correlation: the rates' correlation at the offset (1: identical up to noise).
         second_peak: the highest other local maximum of the correlation over the window (or None).
-        peak_width: full width (s) of the correlation peak at half its height.
+        peak_width: full width (s) of the correlation peak at half its prominence (halfway down to the
+            lowest correlation of the window; the window's width when it does not fall that far).
         frames: camera frames read; ``frames_with_pose``: those with an object pose;
             ``pairs_used``: successive pairs compared; ``pairs_rejected``: those left out as outliers.
         reference: ``"imu"`` or ``"mocap"``; ``reference_samples``: its messages.
@@ -295,9 +298,10 @@ class _Fit:
 
 
 def _peak(rho: Array) -> tuple[int, int, int]:
-    """The grid peak ``i`` and the contiguous run ``[a, b]`` around it above half its height."""
+    """The grid peak ``i`` and the contiguous run ``[a, b]`` around it above half its prominence
+    (halfway between the peak and the lowest correlation of the window)."""
     i = int(np.argmax(rho))
-    half = rho >= rho[i] / 2
+    half = rho >= (rho[i] + rho.min()) / 2
     a, b = i, i
     while a > 0 and half[a - 1]:
         a -= 1
@@ -387,17 +391,17 @@ def estimate_time_offset(t_cam: ArrayLike, R_cam_obj: ArrayLike, ref: RateSignal
     local = (padded[1:-1] >= padded[:-2]) & (padded[1:-1] >= padded[2:])
     local[a:b + 1] = False
     second = float(rho[local].max()) if local.any() else None
-    if i in (0, rho.size - 1):
-        raise CheckFailed(f"the camera-to-{ref.source} correlation peaks at the edge of the search window "
-                          f"({offsets[i]:+.3f} s): the offset may be larger; widen --max-offset")
-    if a == 0 and b == rho.size - 1:
-        raise CheckFailed(f"the camera-to-{ref.source} correlation is flat over the search window (±{max_offset:g} s, "
-                          f"never below half its peak {peak:.2f}): the angular rate changes too slowly; record motion "
-                          "with changing roll, pitch or yaw rate with the markers in view")
     if not peak >= MIN_CORRELATION:
         raise CheckFailed(f"the camera and {ref.source} angular rates do not agree (best correlation {peak:.2f} < "
                           f"{MIN_CORRELATION}): check the topic map (camera, [imu]/[base_pose]) and that the object "
                           "does not move; with too little motion the marker noise dominates")
+    if peak - float(rho.min()) < MIN_PROMINENCE:
+        raise CheckFailed(f"the camera-to-{ref.source} correlation is flat over the search window (±{max_offset:g} s: "
+                          f"{rho.min():.2f} to {peak:.2f}): the angular rate changes too slowly; record motion "
+                          "with changing roll, pitch or yaw rate with the markers in view")
+    if i in (0, rho.size - 1):
+        raise CheckFailed(f"the camera-to-{ref.source} correlation peaks at the edge of the search window "
+                          f"({offsets[i]:+.3f} s): the offset may be larger; widen --max-offset")
     if second is not None and second >= MAX_SECOND_PEAK * peak:
         raise CheckFailed(f"the camera-to-{ref.source} correlation is ambiguous: peaks {peak:.2f} at "
                           f"{offsets[i]:+.3f} s and {second:.2f} elsewhere within ±{max_offset:g} s; the motion is "
