@@ -23,6 +23,12 @@ GRASP = (ROOT / "uamtool/sim/scenarios/grasp.toml").read_text()
 VEHICLE = (ROOT / "uamtool/model/vehicles/section6_quadrotor.toml").read_text()
 RECORDING = ROOT / "datasets/grasp-stack4/recording.mcap"
 TUM = "".join(f"{0.1 * i:.1f} {i} 0 0 0 0 0 1\n" for i in range(4))
+ARM_URDF = (ROOT / "tests/model/data/uam5.urdf").read_text()
+ARM_TOML = (ROOT / "tests/model/data/uam5.toml").read_text().replace('urdf = "uam5.urdf"', 'urdf = "arm.urdf"')
+SIDE_JOINT = ('<joint name="side" type="revolute"><parent link="upper_arm"/><child link="side_link"/>'
+              '<axis xyz="1 0 0"/><limit lower="-1" upper="1" velocity="1" effort="1"/></joint><link name="side_link">'
+              '<inertial><mass value="0.1"/><inertia ixx="1e-5" iyy="1e-5" izz="1e-5" ixy="0" ixz="0" iyz="0"/>'
+              '</inertial></link></robot>')
 
 
 def _hold_lock(path: Path) -> IO[str]:
@@ -53,6 +59,14 @@ INPUTS: dict[str, Callable[[Path], Any]] = {
     "yawless-rotors.toml": lambda p: p.write_text(_edit(_edit(
         VEHICLE, 'layout = "quad-x"', "positions = [[0.2, 0.2, 0], [-0.2, 0.2, 0], [-0.2, -0.2, 0], [0.2, -0.2, 0]]\n"
         "spin = [1, 1, 1, 1]\n"), "arm_length = 0.30", "")),
+    "arm.urdf": lambda p: p.write_text(ARM_URDF),
+    "continuous.urdf": lambda p: p.write_text(_edit(ARM_URDF, '"elbow" type="revolute"', '"elbow" type="continuous"')),
+    "branch.urdf": lambda p: p.write_text(_edit(ARM_URDF, "</robot>", SIDE_JOINT)),
+    "urdf-tip.toml": lambda p: p.write_text(_edit(ARM_TOML, 'tip_link = "gripper"', 'tip_link = "griper"')),
+    "continuous.toml": lambda p: p.write_text(_edit(ARM_TOML, 'urdf = "arm.urdf"', 'urdf = "continuous.urdf"')),
+    "branch.toml": lambda p: p.write_text(_edit(ARM_TOML, 'urdf = "arm.urdf"', 'urdf = "branch.urdf"')),
+    "short-arm.toml": lambda p: p.write_text(_edit(_edit(ARM_TOML, 'tip_link = "gripper"', 'tip_link = "turret"'),
+                                                   "q_initial_deg = [0.0, -40.0, 60.0, -20.0, 0.0]", "")),
     "typo-topics.toml": lambda p: p.write_text(_edit((ROOT / "datasets/grasp-stack4/topics.toml").read_text(),
                                                      "[imu]\ntopic", "[imu]\ntopik")),
     "batch.toml": lambda p: p.write_text("[[simulate]]\n[simulate.set]\nduration = 1.0\n"),
