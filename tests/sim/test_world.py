@@ -18,8 +18,13 @@ from uamtool.model import UamModel, UamState
 from uamtool.model.description import ArmDescription, LinkDescription, VehicleDescription, Visual
 from uamtool.sim.world import build_world
 
-MODELS = {name: UamModel.from_file(name) for name in ("section6-quadrotor", "arcas-octorotor")}
-COMPILED = {name: build_world(m.description, {}).compile() for name, m in MODELS.items()}
+DATA = Path(__file__).resolve().parents[1] / "model" / "data"
+#: the DH built-ins and URDF vehicles: the Section VI arm as URDF (with meshes), a 5-DoF and a 7-DoF arm
+VEHICLES = {"section6-quadrotor": "section6-quadrotor", "arcas-octorotor": "arcas-octorotor",
+            "section6-urdf": DATA / "section6_urdf.toml", "uam5": DATA / "uam5.toml", "uam7": DATA / "uam7.toml"}
+MODELS = {name: UamModel.from_file(path) for name, path in VEHICLES.items()}
+WORLDS = {name: build_world(m.description, {}) for name, m in MODELS.items()}
+COMPILED = {name: w.compile() for name, w in WORLDS.items()}
 
 
 def put(mm, d, state: UamState) -> None:
@@ -35,7 +40,7 @@ def put(mm, d, state: UamState) -> None:
 def test_mujoco_and_pinocchio_agree_on_ee_camera_and_arm_cog(name, data):
     model, mm = MODELS[name], COMPILED[name]
     lo, hi = model.joint_limits
-    u = np.array(data.draw(st.lists(st.floats(0, 1), min_size=6, max_size=6)))
+    u = np.array(data.draw(st.lists(st.floats(0, 1), min_size=model.dof, max_size=model.dof)))
     rpy = data.draw(st.tuples(st.floats(-0.6, 0.6), st.floats(-0.6, 0.6), st.floats(-3.1, 3.1)))
     pos = data.draw(st.tuples(*[st.floats(-3, 3)] * 3))
     state = UamState(pos, rpy, lo + u * (hi - lo))
@@ -47,7 +52,7 @@ def test_mujoco_and_pinocchio_agree_on_ee_camera_and_arm_cog(name, data):
     np.testing.assert_allclose(d.site_xmat[ee].reshape(3, 3), T_ee[:3, :3], atol=1e-9)
     np.testing.assert_allclose(d.site_xpos[cam], T_cam[:3, 3], atol=1e-9)
     np.testing.assert_allclose(d.site_xmat[cam].reshape(3, 3), T_cam[:3, :3], atol=1e-9)
-    links = [mm.body(f"link{i + 1}").id for i in range(model.dof)]  # a DH arm's bodies keep their names
+    links = [mm.body(b).id for b in WORLDS[name].arm_bodies]
     masses = mm.body_mass[links]
     cog = (masses[:, None] * d.xipos[links]).sum(0) / masses.sum()
     np.testing.assert_allclose(cog, model.arm_cog(state).world, atol=1e-9)
