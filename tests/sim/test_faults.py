@@ -176,3 +176,26 @@ def test_camera_time_offset_shifts_the_camera_header_stamps_only(tmp_path):
     np.testing.assert_array_equal(ta.cmd_vx.to_numpy(), tb.cmd_vx.to_numpy())
     manifest = json.loads((shifted / "manifest.json").read_text())
     assert manifest["config"]["scenario"]["faults"]["camera_time_offset"] == d
+
+
+def test_the_documented_calibration_sweep_is_plug_stack_4_up_to_2_deg_and_10_mm_both_error_paths():
+    """docs/ci/calibration_sweep.toml (docs/batch.md "What calibration does") loads and expands as it says."""
+    from pathlib import Path
+
+    from uamtool.batch import load_batch
+
+    spec = load_batch(Path(__file__).resolve().parents[2] / "docs" / "ci" / "calibration_sweep.toml")
+    assert len(spec.jobs) == 18
+    combos = set()
+    for job in spec.jobs:
+        p = job.params
+        assert (p["scenario"], p["stack"], p["vision"]) == ("plug", "4", "ideal")
+        ov = p["overrides"]
+        E = _error_transform({"translation": ov["faults.camera_extrinsics_error.translation"],
+                              "rpy_deg": ov["faults.camera_extrinsics_error.rpy_deg"]})
+        mm = 1000.0 * float(np.linalg.norm(E[:3, 3]))
+        deg = float(np.degrees(Rotation.from_matrix(E[:3, :3]).magnitude()))
+        assert mm <= 10.0 + 1e-9 and deg <= 2.0 + 1e-9
+        combos.add((round(mm, 3), round(deg, 2), ov["mission.relative"]))
+    assert {c[2] for c in combos} == {True, False} and max(c[0] for c in combos) == 10.0
+    assert max(c[1] for c in combos) == 2.0 and len(combos) == 18
