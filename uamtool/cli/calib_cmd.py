@@ -183,7 +183,7 @@ def timeoffset(
     from uamtool.replay.timeoffset import time_offset_from_log
 
     target = parse_target(None, obj) if obj is not None else None
-    name = f"{log.parent.name}/{log.name}" if log.stem == "recording" else log.name
+    name = f"{log.resolve().parent.name}/{log.name}" if log.stem == "recording" else log.name
     kwargs: dict[str, Any] = dict(reference=reference, time_source=time_source, obj=target, max_offset=max_offset,
                                   R_body_cam="estimate" if estimate_rotation else None)
     with ProgressReporter("calib timeoffset") as bar:
