@@ -141,3 +141,19 @@ def test_the_loops_interpreted_by_python_give_the_compiled_bits(tmp_path: Path) 
                    env={**os.environ, "NUMBA_DISABLE_JIT": "1"})
     mine = np.concatenate([np.ravel(a) for a in _random_flight(_hovering_plant())])
     assert np.array_equal(np.load(out), mine)
+
+
+@pytest.mark.parametrize("arm", ["uam5", "uam7"])
+def test_the_servos_of_an_arm_of_any_length_integrate_their_own_joint_rates(arm: str) -> None:
+    """Plant.command's ``q_dot`` part drives joint i's servo and nothing else: after 0.3 s each servo's position
+    reference moved by rate_i * t exactly (MuJoCo's integrated activation), and each joint follows its own."""
+    model = UamModel.from_file(Path(__file__).resolve().parents[1] / "model" / "data" / f"{arm}.toml")
+    plant = Plant(model, build_world(model.description, {}))
+    plant.reset(UamState([0, 0, 1.5], [0, 0, 0], model.q_initial))
+    rates = 0.05 * (np.arange(model.dof) + 1) * (-1.0) ** np.arange(model.dof)
+    plant.command(np.r_[0.0, 0.0, 0.0, 0.0, rates])
+    plant.advance(300, NO_SNAPSHOTS)
+    np.testing.assert_allclose(plant.q_ref - model.q_initial, rates * 0.3, atol=1e-12)
+    followed = (plant.truth().q - model.q_initial) / (rates * 0.3)  # the servos lag a little (kv / kp), gravity
+    assert np.all((followed > 0.7) & (followed < 1.0)), followed
+    assert plant.arm_qpos == slice(7, 7 + model.dof) and plant.servo_ctrl.stop - plant.servo_ctrl.start == model.dof
