@@ -27,36 +27,10 @@ from uamtool.model import UamModel
 from uamtool.model.description import builtin_path, load_description, parse_description
 from uamtool.model.urdf import write_urdf
 
-DATA = Path(__file__).parent / "data"
-DH = UamModel.default()
+from .helpers import DATA, DH, assert_same_model, configs
+
 SECTION6_URDF = UamModel.from_file(DATA / "section6_urdf.toml")
 ARMS = {n: UamModel.from_file(DATA / f"uam{n}.toml") for n in (5, 7)}
-
-
-def configs(model: UamModel):
-    lo, hi = model.joint_limits
-    return st.lists(st.floats(0.0, 1.0), min_size=model.dof, max_size=model.dof).map(
-        lambda u: lo + np.array(u) * (hi - lo))
-
-
-def joint_jacobians(model: UamModel, q: np.ndarray) -> list[np.ndarray]:
-    """Each joint frame's Jacobian in B (LOCAL_WORLD_ALIGNED), from Pinocchio."""
-    m, d = model.pin_model, model.pin_model.createData()
-    pin.computeJointJacobians(m, d, q)
-    return [pin.getJointJacobian(m, d, i, pin.LOCAL_WORLD_ALIGNED) for i in range(1, m.njoints)]
-
-
-def assert_same_model(a: UamModel, b: UamModel, q: np.ndarray, atol: float = 1e-12) -> None:
-    """FK (E and every joint frame), frame Jacobians, arm CoG and its Jacobian agree at q."""
-    ka, kb = a.arm(q), b.arm(q)
-    np.testing.assert_allclose(kb.T_body_ee, ka.T_body_ee, atol=atol)
-    np.testing.assert_allclose(kb.J_body_ee, ka.J_body_ee, atol=atol)
-    np.testing.assert_allclose(kb.p_body_cog, ka.p_body_cog, atol=atol)
-    np.testing.assert_allclose(kb.J_body_cog, ka.J_body_cog, atol=atol)
-    for Ta, Tb in zip(a.link_poses(q), b.link_poses(q), strict=True):
-        np.testing.assert_allclose(Tb, Ta, atol=atol)
-    for Ja, Jb in zip(joint_jacobians(a, q), joint_jacobians(b, q), strict=True):
-        np.testing.assert_allclose(Jb, Ja, atol=atol)
 
 
 @settings(max_examples=100, deadline=None)
@@ -270,7 +244,8 @@ def retype(joint: str, kind: str):
          r"base\.mass: missing required field \(without base\.link the URDF file is the arm alone"),
         (None, lambda t: t.replace("q_initial_deg = [0.0, -40.0, 60.0,", "q_initial_deg = [0.0, -40.0, 170.0,"),
          r"arm\.q_initial_deg\[2\]: 170 is outside the limits of joint 'elbow' \[-10, 150\]"),
-        (None, lambda t: t.replace('urdf = "uam5.urdf"', 'urdf = "nope.urdf"'), r"uam5\.toml: urdf: cannot read .*nope"),
+        (None, lambda t: t.replace('urdf = "uam5.urdf"', 'urdf = "nope.urdf"'),
+         r"uam5\.toml: urdf: cannot read .*nope"),
         (lambda t: t.replace("<robot", "<robot><oops/>", 1).replace("</robot>", "", 1), None,
          r"uam5\.toml: urdf: uam5\.urdf: not"),
     ],
@@ -285,10 +260,12 @@ def test_bad_urdf_vehicles_give_one_line_errors_naming_link_or_joint(tmp_path, u
 
 
 def test_a_tip_on_another_branch_is_refused_naming_the_fork(tmp_path):
-    toml = (DATA / "section6_urdf.toml").read_text().replace('link = "base_link"', 'link = "upper_arm"').replace(
-        'tip_link = "gripper"', 'tip_link = "rotor1"').replace("q_initial_deg = [10.0, 76.54, -23.24, 0.0, 36.65, 30.0]",
-                                                             "")
-    (tmp_path / "v.toml").write_text(toml.replace('urdf = "section6.urdf"', f'urdf = "{DATA / "section6.urdf"}"'))
+    toml = (DATA / "section6_urdf.toml").read_text()
+    for old, new in (('link = "base_link"', 'link = "upper_arm"'), ('tip_link = "gripper"', 'tip_link = "rotor1"'),
+                     ("q_initial_deg = [10.0, 76.54, -23.24, 0.0, 36.65, 30.0]", ""),
+                     ('urdf = "section6.urdf"', f'urdf = "{DATA / "section6.urdf"}"')):
+        toml = toml.replace(old, new)
+    (tmp_path / "v.toml").write_text(toml)
     with pytest.raises(ConfigError, match=r"arm\.tip_link: section6\.urdf: no chain from 'upper_arm' down to 'rotor1': "
                                           r"the tree branches at link 'base_link' above both"):
         load_description(tmp_path / "v.toml")
@@ -320,7 +297,8 @@ def test_missing_and_collada_meshes_fall_back_to_primitives_with_one_warning(tmp
     assert len(records) == 1
     msg = records[0].getMessage()
     assert "\n" not in msg and msg.startswith("uam5.urdf: 6 mesh(es) replaced by primitive shapes")
-    assert "meshes/nothing.stl (link 'turret': not found)" in msg and "arm.dae (link 'forearm': MuJoCo cannot read .dae)" in msg
+    assert "meshes/nothing.stl (link 'turret': not found)" in msg
+    assert "arm.dae (link 'forearm': MuJoCo cannot read .dae)" in msg
     vis = desc.arm.links[2].visuals
     assert [v.mesh for v in vis] == [None, None]
     np.testing.assert_allclose(vis[1].T_joint_visual[:3, 3], [0, 0, -0.1])

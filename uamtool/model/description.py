@@ -517,7 +517,8 @@ def _length(ctx: config.Context, value: float | str, key: str, lengths: dict[str
 def _camera(t: dict[str, Any], T_body_link: Array) -> CameraDescription:
     """The camera: ``mount_*`` is the optical frame in B, or in ``camera.link`` (``T_body_link``)."""
     K = np.array([[t["fx"], 0.0, t["cx"]], [0.0, t["fy"], t["cy"]], [0.0, 0.0, 1.0]])
-    return CameraDescription(T_body_cam=T_body_link @ _transform(t, "mount_"), width=t["width"], height=t["height"], K=K,
+    return CameraDescription(T_body_cam=T_body_link @ _transform(t, "mount_"), width=t["width"], height=t["height"],
+                             K=K,
                              distortion=np.array(t["distortion"]), rate_hz=t["rate_hz"])
 
 

@@ -69,7 +69,8 @@ class Chain:
     T_body_camera: Array | None
 
 
-def _nearest(name: str, names: Sequence[str]) -> str:
+def nearest(name: str, names: Sequence[str]) -> str:
+    """`` (did you mean 'x'?)`` for the closest of ``names``, or an empty string."""
     close = difflib.get_close_matches(name, list(names), n=1)
     return f" (did you mean {close[0]!r}?)" if close else ""
 
@@ -119,8 +120,8 @@ def _visuals(robot: ET.Element, urdf_dir: Path, package_dirs: Sequence[Path]) ->
                 fallback.append(f"{filename} (link {link.get('name')!r}: MuJoCo cannot read {path.suffix})")
                 path = None
             scale = np.array([float(x) for x in mesh.get("scale", "1 1 1").split()])
-            out.setdefault(link.get("name", ""), []).append(Visual(mesh=path, T_joint_visual=_origin(vis.find("origin")),
-                                                                   scale=scale))
+            visual = Visual(mesh=path, T_joint_visual=_origin(vis.find("origin")), scale=scale)
+            out.setdefault(link.get("name", ""), []).append(visual)
     return out, fallback
 
 
@@ -184,7 +185,7 @@ def read_urdf_chain(path: Path, ctx: config.Context, *, base_link: str | None, t
     root = next((ln for ln in links if ln not in child_of), links[0])
     for key, link in (("base.link", base_link), ("arm.tip_link", tip_link), ("camera.link", camera_link)):
         if link is not None and link not in links:
-            raise ctx.fail(key, f"{link!r} is not a link of {name}{_nearest(link, links)}")
+            raise ctx.fail(key, f"{link!r} is not a link of {name}{nearest(link, links)}")
     base = root if base_link is None else base_link
     base_key = "arm.tip_link" if base_link is None else "base.link"
 
