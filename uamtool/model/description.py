@@ -5,6 +5,12 @@ strict reader of :mod:`uamtool.config`) and returns a frozen :class:`VehicleDesc
 error is a :class:`~uamtool.errors.ConfigError` that names the file and the offending field
 (``arm.masses[2]: must be > 0, got -0.1``; ``rotors.time_constnt: unknown key (did you mean
 'time_constant'?)``).
+
+The arm is a chain of :class:`LinkDescription` (joint placement, axis, limits, mass, CoG,
+inertia, visuals), the one thing Pinocchio, the MuJoCo world and the exports build from. It comes
+from a modified-DH table (:func:`dh_arm`, the only conversion of one), a URDF
+(:mod:`uamtool.model.urdf`) or an MJCF file (:mod:`uamtool.model.mjcf`); docs/vehicles.md has
+the keys of each.
 """
 
 from __future__ import annotations
