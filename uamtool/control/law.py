@@ -121,7 +121,7 @@ class Level:
     @property
     def rate(self) -> ArrayLike | None:
         if self._rate is None and self.values and _is_scalar(self.gain):
-            self._rate = np.array(_scalar_gain_rates(self.values, float(self.gain)))
+            self._rate = np.array(_scalar_gain_rates(self.values, float(self.gain), []))
         return self._rate
 
     def _stacked_value(self) -> Array:
@@ -158,14 +158,14 @@ def _is_scalar(gain: object) -> bool:
     return g is float or g is int
 
 
-def _scalar_gain_rates(values: tuple[TaskValueLike, ...], gain: float) -> list[float]:
-    """The requested rates ``-gain value - dsigma_dt`` of task values with one gain, row by row (floats).
+def _scalar_gain_rates(values: tuple[TaskValueLike, ...], gain: float, out: list[float]) -> list[float]:
+    """The requested rates ``-gain value - dsigma_dt`` of task values with one gain, row by row (floats),
+    appended to ``out`` (returned).
 
     A scalar task contributes ``-gain sigma - dsigma_dt`` in float arithmetic, a vector one its
     rows; :attr:`Level.rate` and :func:`solve_priority` both take the rates from here.
     """
     k = -gain
-    out: list[float] = []
     for tv in values:
         if type(tv) is TaskValue and tv.scalar:
             out.append(tv.sigma * k - tv.feedforward)  # type: ignore[operator]
@@ -296,16 +296,17 @@ def solve_priority(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mo
     names: list[str] = []
     keep: list[bool] | None = None
     for i, lvl in enumerate(levels):
-        values = lvl.values
+        values, gain = lvl.values, lvl.gain
         mu = 0
-        if values and _is_scalar(lvl.gain):  # a level of task values: their buffers and float rates
+        if values and (type(gain) is float or type(gain) is int):  # task values: their buffers, float rates
             for tv in values:
+                # a TaskValue's buffer as it is (numba types it; the width guards the compiled reads)
                 b = tv.jacobian if type(tv) is TaskValue else None
-                if b is None or b.shape[1] != width or b.dtype is not _F64 or not b.flags.c_contiguous:
+                if b is None or b.ndim != 2 or b.shape[1] != width:
                     b = _block(tv.J, tv.Jbar, n, i, lvl.name)
                 blocks.append(b)
                 mu += b.shape[0]
-            rates += _scalar_gain_rates(values, float(lvl.gain))
+            _scalar_gain_rates(values, float(gain), rates)
         else:
             b = _block(lvl.J, lvl.Jbar, n, i, lvl.name)
             r = lvl.requested_rate()

@@ -213,12 +213,13 @@ class TaskFrame:
 class _Constants:
     """Per-model constants of :func:`task_frame`, and its last result (``key``, ``frame``)."""
 
-    __slots__ = ("description", "frame", "key", "model", "mount", "template")
+    __slots__ = ("description", "frame", "key", "model", "mount", "n", "template")
 
     def __init__(self, model: weakref.ref[UamModel], description: object, template: Array, mount: Array) -> None:
         self.model = model
         self.description = description
         self.template = template  # (15, n + 2): the identity blocks of o_b_dot and omega
+        self.n = template.shape[1] - 2
         self.mount = mount  # (3, 4): [t_bc | R_bc]
         self.key: bytes | None = None
         self.frame: TaskFrame | None = None
@@ -258,15 +259,17 @@ def task_frame(model: UamModel, state: UamState) -> TaskFrame:
     The cache key is the bytes of the state, so a different or mutated state never returns stale
     values.
     """
-    const = _constants(model)
+    const = _last[0]
+    if const is None or const.description is not model.description or const.model() is not model:
+        const = _constants(model)
     position, rpy, q = state.position, state.rpy, state.q
     key = position.tobytes() + rpy.tobytes() + q.tobytes()
-    if const.key == key and const.frame is not None:
-        return const.frame
+    if const.key == key:
+        return const.frame  # type: ignore[return-value]
     arm = model.arm(q)
     R, G, V = np.empty((3, 3)), const.template.copy(), np.empty((3, 11))
     _compose(rpy, position, arm.J_body_ee, arm.J_body_cog, arm.T_body_ee, arm.p_body_cog, const.mount, R, G, V)
-    frame = TaskFrame(G.shape[1] - 2, R, arm, G, V)
+    frame = TaskFrame(const.n, R, arm, G, V)
     const.key, const.frame = key, frame
     return frame
 
