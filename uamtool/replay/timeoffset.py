@@ -29,10 +29,15 @@ Method (docs/conventions.md, "Camera time offset"):
    inner product of the stacked 3-vectors) is computed. Without known extrinsics, the rotation
    ``R_body_cam`` that fits best is solved for at each offset (Kabsch), so the correlation is
    then that of the rates up to a rotation.
-4. The grid's peak is refined with a bounded scalar search between its neighbours. The
-   uncertainty is the least-squares one of the offset: residual rate variance over the
-   rate's sensitivity to the offset (``sum |d a / d offset|^2``), conservative for the
-   difference noise of poses.
+4. The grid's peak is refined with a bounded scalar search between its neighbours. Pairs whose
+   residual is over :data:`OUTLIER_FACTOR` times the median one (a wrong pose spoils the two
+   pairs around it) are left out and the fit repeated. The uncertainty is the least-squares one
+   of the offset: residual rate variance over the rates' sensitivity to the offset
+   (``sum |d a / d offset|^2``), conservative for the difference noise of poses.
+
+A frame whose pose the estimator could not disambiguate alone (one small marker: ``ambiguous``;
+two markers that disagree) is used when its attitude is within :data:`TRACK_GATE_DEG` of the pose
+accepted just before, as the pipeline's tracking does.
 
 What it needs: angular motion while the camera sees the object, with changing rate (an
 angular acceleration; a constant rate has no timing information): a few tenths of rad/s over
