@@ -315,3 +315,30 @@ def test_limits_given_to_the_arm_replace_the_links_limits():
     m = UamModel(dataclasses.replace(DH.description, arm=wider))
     np.testing.assert_allclose(m.pin_model.lowerPositionLimit, arm.q_low - 0.1)
     assert math.isclose(wider.links[0].q_low, arm.q_low[0] - 0.1)
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda t: t.replace('name = "section6-quadrotor"', 'name = "x"\npackage_dirs = ["."]'),
+         r"package_dirs: where a URDF's meshes resolve: only with urdf$"),
+        (lambda t: t.replace("[camera]", '[camera]\nlink = "cam"'),
+         r"camera\.link: names a link of a robot file: only with urdf or mjcf$"),
+        (lambda t: t.replace("[arm]", '[arm]\ntip_link = "tip"'),
+         r"arm\.tip_link: names a link of a robot file: only with urdf or mjcf$"),
+    ],
+)
+def test_robot_file_keys_in_a_dh_vehicle_are_refused(tmp_path, edit, message):
+    text = builtin_path("section6-quadrotor").read_text()
+    (tmp_path / "v.toml").write_text(edit(text))
+    with pytest.raises(ConfigError, match=message):
+        load_description(tmp_path / "v.toml")
+
+
+def test_mount_keys_with_a_base_link_are_refused(tmp_path):
+    text = (DATA / "section6_urdf.toml").read_text().replace('tip_link = "gripper"',
+                                                             'tip_link = "gripper"\nmount_rpy_deg = [0.0, 0.0, 1.0]')
+    (tmp_path / "v.toml").write_text(text.replace('urdf = "section6.urdf"', f'urdf = "{DATA / "section6.urdf"}"'))
+    with pytest.raises(ConfigError, match=r"v\.toml: arm\.mount_rpy_deg: only for an arm alone \(no base\.link\): the "
+                                          r"URDF file places the arm on base 'base_link'$"):
+        load_description(tmp_path / "v.toml")

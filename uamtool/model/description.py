@@ -392,6 +392,8 @@ def _dh_vehicle(ctx: config.Context, v: dict[str, Any]) -> tuple[BaseDescription
         table, name = key.split(".")
         if name in v[table]:
             raise ctx.fail(key, "names a link of a robot file: only with urdf or mjcf")
+    if "package_dirs" in v:
+        raise ctx.fail("package_dirs", "where a URDF's meshes resolve: only with urdf")
     b = v["base"]
     base = BaseDescription(mass=b["mass"], inertia=np.array(b["inertia"]), size=np.array(b["size"]))
     return base, _arm(ctx, v["arm"]), np.eye(4)
@@ -401,6 +403,8 @@ def _robot_vehicle(ctx: config.Context, v: dict[str, Any], doc: dict[str, Any],
                    kind: str) -> tuple[BaseDescription, ArmDescription, Array]:
     """Base, arm and camera link of a vehicle whose arm (and maybe base) comes from a URDF or MJCF file."""
     t, b = v["arm"], v["base"]
+    if kind == "mjcf" and "package_dirs" in v:
+        raise ctx.fail("package_dirs", "only with urdf (an MJCF file resolves its meshes through its own meshdir)")
     for key in _DH_KEYS:
         if key in t:
             raise ctx.fail(f"arm.{key}", f"not used with {kind}: the {kind.upper()} file gives the arm")
