@@ -342,3 +342,19 @@ def test_mount_keys_with_a_base_link_are_refused(tmp_path):
     with pytest.raises(ConfigError, match=r"v\.toml: arm\.mount_rpy_deg: only for an arm alone \(no base\.link\): the "
                                           r"URDF file places the arm on base 'base_link'$"):
         load_description(tmp_path / "v.toml")
+
+
+def test_meshes_of_links_the_arm_does_not_carry_give_no_warning(tmp_path, caplog):
+    """A base link's mesh is not drawn from the chain, so its absence is not reported."""
+    urdf = (DATA / "section6.urdf").read_text().replace(
+        '<inertia ixx="0.075" iyy="0.075" izz="0.13" ixy="0" ixz="0" iyz="0"/></inertial>',
+        '<inertia ixx="0.075" iyy="0.075" izz="0.13" ixy="0" ixz="0" iyz="0"/></inertial>'
+        '<visual><geometry><mesh filename="meshes/frame.dae"/></geometry></visual>')
+    (tmp_path / "section6.urdf").write_text(urdf)
+    (tmp_path / "meshes").symlink_to(DATA / "meshes")
+    (tmp_path / "v.toml").write_text((DATA / "section6_urdf.toml").read_text().replace(
+        'package_dirs = [".."]', f'package_dirs = ["{DATA.parent}"]'))
+    with caplog.at_level(logging.WARNING, logger="uamtool"):
+        desc = load_description(tmp_path / "v.toml")
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
+    assert desc.arm.links[0].visuals[0].mesh == (DATA / "meshes" / "box.stl").resolve()

@@ -102,11 +102,11 @@ def _resolve_mesh(filename: str, urdf_dir: Path, package_dirs: Sequence[Path]) -
     return next((c.resolve() for c in candidates if c.is_file()), None)
 
 
-def _visuals(robot: ET.Element, urdf_dir: Path, package_dirs: Sequence[Path]) -> tuple[dict[str, list[Visual]],
-                                                                                      list[str]]:
-    """Mesh visuals per link name (pose in the link frame), and the meshes that fall back to primitives."""
+def _visuals(robot: ET.Element, urdf_dir: Path,
+             package_dirs: Sequence[Path]) -> tuple[dict[str, list[Visual]], dict[str, list[str]]]:
+    """Mesh visuals per link name (pose in the link frame), and per link the meshes that fall back to primitives."""
     out: dict[str, list[Visual]] = {}
-    fallback: list[str] = []
+    fallback: dict[str, list[str]] = {}
     for link in robot.iter("link"):
         for vis in link.iter("visual"):
             mesh = vis.find("geometry/mesh")
@@ -114,10 +114,10 @@ def _visuals(robot: ET.Element, urdf_dir: Path, package_dirs: Sequence[Path]) ->
                 continue
             filename = mesh.get("filename", "")
             path = _resolve_mesh(filename, urdf_dir, package_dirs)
-            if path is None:
-                fallback.append(f"{filename} (link {link.get('name')!r}: not found)")
-            elif path.suffix.lower() not in MESH_SUFFIXES:
-                fallback.append(f"{filename} (link {link.get('name')!r}: MuJoCo cannot read {path.suffix})")
+            why = "not found" if path is None else (
+                None if path.suffix.lower() in MESH_SUFFIXES else f"MuJoCo cannot read {path.suffix}")
+            if why is not None:
+                fallback.setdefault(link.get("name", ""), []).append(f"{filename} (link {link.get('name')!r}: {why})")
                 path = None
             scale = np.array([float(x) for x in mesh.get("scale", "1 1 1").split()])
             visual = Visual(mesh=path, T_joint_visual=_origin(vis.find("origin")), scale=scale)
@@ -131,9 +131,11 @@ def _kind(shortname: str) -> str | None:
         return None
     if "RevoluteUnbounded" in shortname or shortname.startswith("JointModelRUB"):
         return "continuous"
-    if shortname.startswith("JointModelP"):
+    if shortname.startswith("JointModelPrismatic") or shortname in ("JointModelPX", "JointModelPY", "JointModelPZ"):
         return "prismatic"
-    return f"{shortname.removeprefix('JointModel').lower()} (floating)"
+    if shortname in ("JointModelFreeFlyer", "JointModelPlanar", "JointModelSpherical"):
+        return f"floating ({shortname.removeprefix('JointModel')})"
+    return f"a {shortname.removeprefix('JointModel')} joint"
 
 
 def read_urdf_chain(path: Path, ctx: config.Context, *, base_link: str | None, tip_link: str,
@@ -180,9 +182,9 @@ def read_urdf_chain(path: Path, ctx: config.Context, *, base_link: str | None, t
     except (ValueError, RuntimeError) as exc:
         raise ctx.fail("urdf", f"{name}: not a URDF Pinocchio can read ({str(exc).strip().splitlines()[0]})") from exc
     links = [ln.get("name", "") for ln in robot.iter("link")]
-    child_of = {j.find("child").get("link"): j.get("name") for j in robot.iter("joint")  # type: ignore[union-attr]
-                if j.find("child") is not None}
-    root = next((ln for ln in links if ln not in child_of), links[0])
+    moves = {j.get("name", ""): child.get("link", "") for j in robot.iter("joint")  # joint -> the link it moves
+             if (child := j.find("child")) is not None}
+    root = next((ln for ln in links if ln not in moves.values()), links[0])
     for key, link in (("base.link", base_link), ("arm.tip_link", tip_link), ("camera.link", camera_link)):
         if link is not None and link not in links:
             raise ctx.fail(key, f"{link!r} is not a link of {name}{nearest(link, links)}")
@@ -196,7 +198,7 @@ def read_urdf_chain(path: Path, ctx: config.Context, *, base_link: str | None, t
     above_tip = list(full.supports[jt])
     if jb not in above_tip:
         fork = max(set(full.supports[jb]) & set(above_tip))
-        at = root if fork == 0 else next(k for k, v in child_of.items() if v == full.names[fork])
+        at = root if fork == 0 else moves[full.names[fork]]
         raise ctx.fail("arm.tip_link", f"{name}: no chain from {base!r} down to {tip_link!r}: the tree branches at "
                        f"link {at!r} above both (the tip must hang below {base_key} {base!r})")
     chain = above_tip[above_tip.index(jb) + 1:]
@@ -207,10 +209,9 @@ def read_urdf_chain(path: Path, ctx: config.Context, *, base_link: str | None, t
                            f"{why}; the arm's joints must be revolute with limits")
     for j in range(1, full.njoints):
         if j not in chain and full.parents[j] in chain[:-1]:
-            moved = frame(full, next(k for k, v in child_of.items() if v == full.names[j])).name
             raise ctx.fail("arm.tip_link", f"{name}: the arm branches between {base!r} and {tip_link!r}: joint "
-                           f"{full.names[j]!r} moves link {moved!r} off the chain (make it fixed, or choose "
-                           f"arm.tip_link beyond it)")
+                           f"{full.names[j]!r} moves link {moves[full.names[j]]!r} off the chain (make it fixed, or "
+                           f"choose arm.tip_link beyond it)")
     locked = [j for j in range(1, full.njoints) if j not in chain]
     if locked:
         log.debug("%s: joints off the arm chain are locked at 0: %s", name, ", ".join(full.names[j] for j in locked))
@@ -219,12 +220,11 @@ def read_urdf_chain(path: Path, ctx: config.Context, *, base_link: str | None, t
     T_body_univ = invert(fb.placement.homogeneous) if base_link is not None else T_body_root @ invert(
         fb.placement.homogeneous)
     visuals, fallback = _visuals(robot, path.parent, package_dirs)
-    if fallback:
-        log.warning("%s: %d mesh(es) replaced by primitive shapes: %s", name, len(fallback), "; ".join(fallback))
+    drawn: list[str] = []  # the links whose meshes the arm carries
     out: list[LinkDescription] = []
     for i in range(1, model.njoints):
         jname = model.names[i]
-        body = next(k for k, v in child_of.items() if v == jname)
+        body = moves[jname]
         inertia = model.inertias[i]
         if not inertia.mass > 0.0:
             raise ctx.fail("arm.tip_link", f"{name}: link {body!r} (moved by joint {jname!r}) has zero mass; every "
@@ -236,13 +236,17 @@ def read_urdf_chain(path: Path, ctx: config.Context, *, base_link: str | None, t
         if not lo < hi:
             raise ctx.fail("arm.tip_link", f"{name}: joint {jname!r} has limits lower {lo:g} >= upper {hi:g}")
         rate = float(model.velocityLimit[jm.idx_v])
+        on_link = [f for f in model.frames if f.type == pin.FrameType.BODY and f.parentJoint == i]
+        drawn += [f.name for f in on_link]
         vis = tuple(Visual(mesh=v.mesh, T_joint_visual=f.placement.homogeneous @ v.T_joint_visual, scale=v.scale)
-                    for f in model.frames if f.type == pin.FrameType.BODY and f.parentJoint == i
-                    for v in visuals.get(f.name, ()))
+                    for f in on_link for v in visuals.get(f.name, ()))
         out.append(LinkDescription(
             joint=jname, body=body, T_parent_joint=T_body_univ @ M if i == 1 else M, axis=axis / np.linalg.norm(axis),
             q_low=lo, q_high=hi, max_rate=rate if 0.0 < rate <= MAX_PLAUSIBLE_RATE else float(max_joint_rate),
             mass=float(inertia.mass), com=inertia.lever.copy(), inertia=inertia.inertia.copy(), visuals=vis))
+    lost = [m for link in drawn for m in fallback.get(link, ())]
+    if lost:
+        log.warning("%s: %d mesh(es) replaced by primitive shapes: %s", name, len(lost), "; ".join(lost))
     ft = frame(model, tip_link)
     T_body_camera = None
     if camera_link is not None:
