@@ -13,6 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from uamtool.errors import ConfigError
 from uamtool.geometry import invert, make_transform, matrix_to_quat, quat_to_matrix, rotz
 from uamtool.model import UamModel, UamState
 from uamtool.model.description import ArmDescription, LinkDescription, VehicleDescription, Visual
@@ -231,3 +232,31 @@ def test_link_meshes_are_mesh_assets_at_their_visual_pose_and_names_the_world_us
     assert len(got) == 8
     dist = np.linalg.norm(got[:, None] - want[None], axis=2)
     assert dist.min(axis=0).max() < 1e-6 and dist.min(axis=1).max() < 1e-6
+
+
+@pytest.mark.parametrize(("moments", "fine"), [((1e-3, 1e-3, 2e-3), True), ((1e-3, 1e-3, 2.1e-3), False),
+                                               ((0.0, 1e-3, 1e-3), False)])
+def test_an_inertia_no_rigid_body_has_is_refused_naming_the_link(moments, fine):
+    """MuJoCo's own check (A + B >= C, all > 0) is the oracle: what the world accepts compiles, what it refuses
+    MuJoCo refuses too, and the error names the link instead of MuJoCo's element id."""
+    desc = random_chain(11, 2)
+    R = rotz(0.7)
+    links = list(desc.arm.links)
+    links[1] = dataclasses.replace(links[1], body="forearm", inertia=R @ np.diag(moments) @ R.T)
+    desc = dataclasses.replace(desc, arm=dataclasses.replace(desc.arm, links=tuple(links)), source="v.toml")
+    if fine:
+        build_world(desc, {}).compile()
+        return
+    with pytest.raises(ConfigError, match=r"^v\.toml: arm link 'forearm': its inertia \(principal moments .*\) is not a "
+                                          r"rigid body's"):
+        build_world(desc, {})
+    xml = build_world(random_chain(11, 2), {}).xml  # the same inertia written without the check: MuJoCo refuses it
+    bad = dataclasses.replace(links[1], body="b1")
+    I = bad.inertia
+    full = " ".join(f"{x:.17g}" for x in (I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]))
+    start = xml.index('<body name="b1"')
+    k = xml.index("<inertial", start)
+    end = xml.index("/>", k)
+    patched = xml[:k] + f'<inertial pos="0 0 0" mass="0.3" fullinertia="{full}"' + xml[end:]
+    with pytest.raises(ValueError, match="inertia"):
+        mujoco.MjModel.from_xml_string(patched)

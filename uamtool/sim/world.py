@@ -23,6 +23,7 @@ import cv2
 import mujoco
 import numpy as np
 
+from uamtool.errors import ConfigError
 from uamtool.geometry import Array, make_transform, matrix_to_quat, rotx
 from uamtool.model.description import LinkDescription, ObjectDescription, VehicleDescription
 
@@ -112,7 +113,7 @@ def build_world(
             f'<body name="{bodies[i]}" {_pose_attrs(link.T_parent_joint)}>'
             f'<joint name="{joints[i]}" type="hinge" axis="{_vec(link.axis)}" range="{link.q_low:.17g} {link.q_high:.17g}" '
             'damping="0.05" armature="0.01"/>'
-            f"{_inertial_xml(link)}{_link_visuals_xml(link, bodies[i], nxt, arm.dh is None, assets, tex_xml)}"
+            f"{_inertial_xml(link, desc.source)}{_link_visuals_xml(link, bodies[i], nxt, arm.dh is None, assets, tex_xml)}"
             f"{inner}</body>"
         )
 
@@ -231,10 +232,20 @@ def arm_names(desc: VehicleDescription) -> tuple[tuple[str, ...], tuple[str, ...
             tuple(free(ln.joint, _OWN_JOINTS) for ln in desc.arm.links))
 
 
-def _inertial_xml(link: LinkDescription) -> str:
+def _inertial_xml(link: LinkDescription, source: str) -> str:
     """The link's mass, CoM and inertia (about the CoM, joint-frame axes): ``diaginertia`` when the
-    matrix is diagonal in the joint frame, ``fullinertia`` otherwise."""
+    matrix is diagonal in the joint frame, ``fullinertia`` otherwise.
+
+    Raises:
+        ConfigError: naming the link, for an inertia no rigid body has (a principal moment <= 0, or
+            one larger than the sum of the other two), which MuJoCo refuses to simulate.
+    """
     I = np.asarray(link.inertia, dtype=float)
+    moments = np.linalg.eigvalsh(0.5 * (I + I.T))
+    if moments[0] <= max(1e-15, 1e-12 * moments[2]) or moments[2] > (moments[0] + moments[1]) * (1.0 + 1e-9):
+        raise ConfigError(f"{source}: arm link {link.body!r}: its inertia (principal moments "
+                          f"{', '.join(f'{x:.6g}' for x in moments)} kg m^2) is not a rigid body's (each must be > 0 "
+                          "and at most the sum of the other two); the simulator cannot fly it (fix the link's inertia)")
     if np.array_equal(I, np.diag(np.diag(I))):
         inertia = f'diaginertia="{_vec(np.diag(I))}"'
     else:
