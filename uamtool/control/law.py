@@ -211,19 +211,21 @@ class PriorityResult:
             law ran with ``diagnostics=False``).
     """
 
-    __slots__ = ("_args", "_levels", "v")
+    __slots__ = ("_args", "_levels", "_make", "v")
 
     def __init__(self, v: Array, levels: tuple[LevelDiagnostics, ...] | None = None,
-                 _args: tuple[object, ...] | None = None) -> None:
+                 _args: tuple[object, ...] | None = None, _make: object = None) -> None:
         self.v = v
         self._levels = levels
         self._args = _args
+        self._make = _make  # what builds the levels from _args (None: _diagnostics)
 
     @property
     def levels(self) -> tuple[LevelDiagnostics, ...]:
         if self._levels is None:
-            self._levels = () if self._args is None else _diagnostics(*self._args)  # type: ignore[arg-type]
-            self._args = None
+            make = _diagnostics if self._make is None else self._make
+            self._levels = () if self._args is None else make(*self._args)  # type: ignore[operator]
+            self._args = self._make = None
         return self._levels
 
     def __repr__(self) -> str:
@@ -242,6 +244,14 @@ def _diagnostics(J: Array, Jbar: Array, rate: Array, sizes: list[int], w: Array,
                                       cn))
         row += size
     return tuple(diags)
+
+
+def _block_diagnostics(blocks: tuple[Array, ...], rate: Array, sizes: list[int], w: Array, v: Array, info: Array,
+                       levels: tuple[Level, ...]) -> tuple[LevelDiagnostics, ...]:
+    """:func:`_diagnostics` of :func:`solve_priority`'s ``[J | Jbar]`` row blocks and levels."""
+    S = np.concatenate(blocks)
+    n = S.shape[1] - 2
+    return _diagnostics(S[:, :n], S[:, n:], rate, sizes, w, v, info, [lvl.name for lvl in levels])
 
 
 def priority_velocity(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mode: Mode = "robust",
@@ -293,7 +303,6 @@ def solve_priority(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mo
     blocks: list[Array] = []  # [J | Jbar] row blocks, top level first
     rates: list[float] = []
     sizes: list[int] = []
-    names: list[str] = []
     keep: list[bool] | None = None
     for i, lvl in enumerate(levels):
         values, gain = lvl.values, lvl.gain
@@ -319,16 +328,16 @@ def solve_priority(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mo
             keep = ([True] * (len(rates) - mu) if keep is None else keep) + (
                 [True] * mu if lvl.satisfied is None else [not bool(x) for x in np.ravel(lvl.satisfied)])
         sizes.append(mu)
-        names.append(lvl.name)
     m = len(rates)
     r_all = np.array(rates)
     if mode != "robust":
         S = np.concatenate(blocks)
-        return solve_stacked(S[:, :n], S[:, n:], r_all, sizes, varpi, mode=mode, variant=variant, names=names,
+        return solve_stacked(S[:, :n], S[:, n:], r_all, sizes, varpi, mode=mode, variant=variant,
+                             names=[lvl.name for lvl in levels],
                              keep=keep, comp_levels=comp_levels, clamp=clamp, dls_eps=dls_eps, dls_max=dls_max,
                              rank_rtol=rank_rtol, weights=weights, diagnostics=diagnostics)
     options = _robust_options(variant, comp_levels, clamp, dls_eps, dls_max, rank_rtol)
-    J, Jb, v, info = np.empty((m, n)), np.empty((m, 2)), np.empty(n), np.empty((len(sizes), 6))
+    v, info = np.empty(n), np.empty((len(sizes), 6))
     w = varpi.copy() if type(varpi) is np.ndarray and varpi.shape == (2,) and varpi.dtype is _F64 else (
         np.array(varpi, dtype=float).reshape(2))
     if keep is None:
@@ -337,11 +346,11 @@ def solve_priority(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mo
         if len(keep) != m:
             raise InputError(f"priority law: {len(keep)} satisfied flags for {m} rows")
         keep_a = np.array(keep, dtype=np.bool_)
-    _stack_robust(tuple(blocks), keep_a, weight_scale(weights, n), w, *options, J, Jb, r_all, _sizes_array(sizes),
-                  v, info)
+    row_blocks = tuple(blocks)
+    _stack_robust(row_blocks, keep_a, weight_scale(weights, n), w, *options, r_all, _sizes_array(sizes), v, info)
     if not diagnostics:
         return PriorityResult(v, ())
-    return PriorityResult(v, None, (J, Jb, r_all, sizes, w, v, info, names))
+    return PriorityResult(v, None, (row_blocks, r_all, sizes, w, v, info, tuple(levels)), _block_diagnostics)
 
 
 _F64 = np.dtype(np.float64)
@@ -395,11 +404,11 @@ def _robust_options(variant: str, comp_levels: int | None, clamp: float | None, 
 
 @numba.njit(cache=True)
 def _stack_robust(blocks: tuple[Array, ...], keep: Array, scale: Array, w: Array, ss: bool, ncomp: int, clamp: float,
-                  eps: float, dmax: float, rtol: float, J: Array, Jb: Array, r: Array, sizes: Array, v: Array,
-                  info: Array) -> None:
-    """Split the ``[J | Jbar]`` row blocks into ``J`` and ``Jb`` and run :func:`robust_law` on them and the
+                  eps: float, dmax: float, rtol: float, r: Array, sizes: Array, v: Array, info: Array) -> None:
+    """Stack the ``[J | Jbar]`` row blocks into ``J`` and ``Jbar`` and run :func:`robust_law` on them and the
     rates ``r`` (one compiled call: no Python-level stacking)."""
-    n = J.shape[1]
+    m, n = r.shape[0], v.shape[0]
+    J, Jb = np.empty((m, n)), np.empty((m, 2))
     row = 0
     for i in range(len(blocks)):
         B = blocks[i]
