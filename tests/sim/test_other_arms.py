@@ -42,14 +42,16 @@ def _vehicle(name: str, folder: Path) -> Path:
         urdf = f'{head}<joint name="{joint}"{old}<axis xyz="{axis}"{rest[rest.index("/>"):]}'
     (folder / "uam5.urdf").write_text(urdf, encoding="utf-8")
     toml = (DATA / "uam5.toml").read_text(encoding="utf-8")
-    assert "q_initial_deg = [0.0, -40.0, 60.0, -20.0, 0.0]" in toml
-    toml = toml.replace("q_initial_deg = [0.0, -40.0, 60.0, -20.0, 0.0]", "q_initial_deg = [0.0, -40.0, 60.0, 0.0, -20.0]")
+    old, new = "q_initial_deg = [0.0, -40.0, 60.0, -20.0, 0.0]", "q_initial_deg = [0.0, -40.0, 60.0, 0.0, -20.0]"
+    assert old in toml
+    toml = toml.replace(old, new)
     (folder / "uam5-tilt.toml").write_text(toml, encoding="utf-8")
     return folder / "uam5-tilt.toml"
 
 
 @pytest.fixture(scope="module", params=[pytest.param(n, marks=SINGULAR) if n == "uam5" else n for n in ARMS])
-def arm_runs(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> tuple[str, dict[str, pd.DataFrame]]:
+def arm_runs(request: pytest.FixtureRequest,
+             tmp_path_factory: pytest.TempPathFactory) -> tuple[str, dict[str, pd.DataFrame]]:
     name = request.param
     out = tmp_path_factory.mktemp(name)
     vehicle = _vehicle(name, out)

@@ -146,12 +146,14 @@ def random_chain(seed: int, n: int, visuals: dict[int, tuple[Visual, ...]] | Non
         moments = mass / 3.0 * np.array([half[1]**2 + half[2]**2, half[0]**2 + half[2]**2, half[0]**2 + half[1]**2])
         R = _random_rotation(rng)
         links.append(LinkDescription(
-            joint=f"j{i}", body=f"b{i}", T_parent_joint=make_transform(_random_rotation(rng), rng.uniform(-0.2, 0.2, 3)),
+            joint=f"j{i}", body=f"b{i}",
+            T_parent_joint=make_transform(_random_rotation(rng), rng.uniform(-0.2, 0.2, 3)),
             axis=axis / np.linalg.norm(axis), q_low=-rng.uniform(0.1, 2.5), q_high=rng.uniform(0.1, 2.5),
-            max_rate=rng.uniform(1.0, 3.0), mass=mass, com=rng.uniform(-0.1, 0.1, 3), inertia=R @ np.diag(moments) @ R.T,
+            max_rate=rng.uniform(1.0, 3.0), mass=mass, com=rng.uniform(-0.1, 0.1, 3),
+            inertia=R @ np.diag(moments) @ R.T,
             visuals=(visuals or {}).get(i, ())))
-    arm = ArmDescription(links=tuple(links), T_flange_ee=make_transform(_random_rotation(rng), rng.uniform(-0.1, 0.1, 3)),
-                         q_initial=np.zeros(n), max_joint_rate=2.0)
+    T_flange_ee = make_transform(_random_rotation(rng), rng.uniform(-0.1, 0.1, 3))
+    arm = ArmDescription(links=tuple(links), T_flange_ee=T_flange_ee, q_initial=np.zeros(n), max_joint_rate=2.0)
     return dataclasses.replace(MODELS["section6-quadrotor"].description, arm=arm)
 
 
@@ -247,8 +249,8 @@ def test_an_inertia_no_rigid_body_has_is_refused_naming_the_link(moments, fine):
     if fine:
         build_world(desc, {}).compile()
         return
-    with pytest.raises(ConfigError, match=r"^v\.toml: arm link 'forearm': its inertia \(principal moments .*\) is not a "
-                                          r"rigid body's"):
+    with pytest.raises(ConfigError, match=r"^v\.toml: arm link 'forearm': its inertia \(principal moments .*\) "
+                                          r"is not a rigid body's"):
         build_world(desc, {})
     xml = build_world(random_chain(11, 2), {}).xml  # the same inertia written without the check: MuJoCo refuses it
     bad = dataclasses.replace(links[1], body="b1")

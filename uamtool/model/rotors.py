@@ -165,7 +165,8 @@ def rotor_description(ctx: config.Context, t: dict[str, Any], base_size: Array) 
     if "spin" not in t:
         raise ctx.fail("rotors.spin", "missing required field (one +1 or -1 per rotors.positions entry)")
     if len(t["spin"]) != len(pos):
-        raise ctx.fail("rotors.spin", f"must have {len(pos)} entries (one per rotors.positions entry), got {len(t['spin'])}")
+        raise ctx.fail("rotors.spin",
+                       f"must have {len(pos)} entries (one per rotors.positions entry), got {len(t['spin'])}")
     for i, s in enumerate(t["spin"]):
         if s not in (1.0, -1.0):
             raise ctx.fail(f"rotors.spin[{i}]", f"must be +1 (counter-clockwise) or -1 (clockwise), got {s:g}")

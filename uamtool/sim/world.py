@@ -111,9 +111,11 @@ def build_world(
         inner = link_xml(i + 1) if i + 1 < arm.dof else gripper_xml()
         return (
             f'<body name="{bodies[i]}" {_pose_attrs(link.T_parent_joint)}>'
-            f'<joint name="{joints[i]}" type="hinge" axis="{_vec(link.axis)}" range="{link.q_low:.17g} {link.q_high:.17g}" '
+            f'<joint name="{joints[i]}" type="hinge" axis="{_vec(link.axis)}" '
+            f'range="{link.q_low:.17g} {link.q_high:.17g}" '
             'damping="0.05" armature="0.01"/>'
-            f"{_inertial_xml(link, desc.source)}{_link_visuals_xml(link, bodies[i], nxt, arm.dh is None, assets, tex_xml)}"
+            f"{_inertial_xml(link, desc.source)}"
+            f"{_link_visuals_xml(link, bodies[i], nxt, arm.dh is None, assets, tex_xml)}"
             f"{inner}</body>"
         )
 
@@ -272,7 +274,8 @@ def _link_visuals_xml(link: LinkDescription, body: str, next_origin: Array, size
         return "".join(out)
     out.append(f'<geom type="sphere" size="0.02" rgba="0.2 0.2 0.25 1" {flags}/>')
     if np.linalg.norm(next_origin) > 1e-6:
-        out.append(f'<geom type="capsule" fromto="0 0 0 {_vec(next_origin)}" size="0.012" rgba="0.35 0.35 0.4 1" {flags}/>')
+        out.append(f'<geom type="capsule" fromto="0 0 0 {_vec(next_origin)}" size="0.012" rgba="0.35 0.35 0.4 1" '
+                   f'{flags}/>')
     elif sized_from_inertia:
         # a solid ellipsoid of semi-axes a_i has I_i = m (a_j^2 + a_k^2) / 5 about its principal axes
         moments, axes = np.linalg.eigh(np.asarray(link.inertia, dtype=float))
