@@ -318,7 +318,8 @@ class Pipeline:
         detect = 0.0 if pose is None else float(pose.t_detect_s)
         nan3 = np.full(3, np.nan)
         return StepResult(t, UamState(nan3, nan3, np.full(nu, np.nan)), np.full(2, np.nan), pose, detections, None,
-                          None, {"detect": detect, "pose": max(0.0, time.perf_counter() - t0 - detect), "control": 0.0})
+                          None, {"detect": detect, "pose": max(0.0, time.perf_counter() - t0 - detect), "control": 0.0},
+                          m.carried_pose)
 
     def step(self, inputs: FrameInputs, measurement: Measurement | None = None) -> StepResult:
         """Run detection → pose → control on one frame.
