@@ -262,3 +262,26 @@ def test_an_inertia_no_rigid_body_has_is_refused_naming_the_link(moments, fine):
     patched = xml[:k] + f'<inertial pos="0 0 0" mass="0.3" fullinertia="{full}"' + xml[end:]
     with pytest.raises(ValueError, match="inertia"):
         mujoco.MjModel.from_xml_string(patched)
+
+
+def test_a_link_without_length_or_mesh_is_drawn_as_the_ellipsoid_of_its_mass_and_inertia():
+    """The oracle is MuJoCo's own inertia of a solid ellipsoid: a body holding only that geom, with the link's mass,
+    has the link's CoM and inertia."""
+    desc = random_chain(3, 3)
+    links = list(desc.arm.links)
+    links[1] = dataclasses.replace(links[1], T_parent_joint=make_transform(rotz(0.3), [0.0, 0.0, 0.0]))
+    desc = dataclasses.replace(desc, arm=dataclasses.replace(desc.arm, links=tuple(links)))
+    mm = build_world(desc, {}).compile()
+    body = mm.body(links[0].body).id
+    [g] = [g for g in range(mm.ngeom) if mm.geom_type[g] == mujoco.mjtGeom.mjGEOM_ELLIPSOID]
+    assert mm.geom_bodyid[g] == body
+    def vec(v: np.ndarray) -> str:
+        return " ".join(f"{x:.17g}" for x in v)
+
+    solid = mujoco.MjModel.from_xml_string(
+        f'<mujoco><worldbody><body><freejoint/><geom type="ellipsoid" size="{vec(mm.geom_size[g])}" '
+        f'pos="{vec(mm.geom_pos[g])}" quat="{vec(mm.geom_quat[g])}" mass="{links[0].mass:.17g}"/>'
+        '</body></worldbody></mujoco>')
+    np.testing.assert_allclose(solid.body_ipos[1], links[0].com, atol=1e-12)
+    R = quat_to_matrix(solid.body_iquat[1])
+    np.testing.assert_allclose(R @ np.diag(solid.body_inertia[1]) @ R.T, links[0].inertia, rtol=0, atol=1e-9)
