@@ -180,11 +180,23 @@ def test_urdf_arms_match_their_urdf_product_and_finite_differences(n, data):
         np.testing.assert_allclose(Jg[:, k], (cp - cm) / (2 * h), atol=1e-7)
 
 
+def main_task_singular_values(model: UamModel, q: np.ndarray) -> np.ndarray:
+    """Singular values of the gripper twist's Jacobian in v = [o_b_dot, omega_z, q_dot] (base level)."""
+    kin = model.arm(q)
+    base = np.zeros((6, 4))
+    base[:3, :3] = np.eye(3)
+    base[:3, 3] = np.cross([0.0, 0.0, 1.0], kin.T_body_ee[:3, 3])
+    base[5, 3] = 1.0
+    return np.linalg.svd(np.hstack([base, kin.J_body_ee]), compute_uv=False)
+
+
 @pytest.mark.parametrize("n", ARMS)
 def test_test_arms_are_plausible_and_can_reach_below_the_vehicle(n):
-    """0.1-0.4 kg links, about 0.5 m reach, gripper pointing down ahead of the base at q_initial, joints
-    within limits, velocity limits from the URDF or max_joint_rate."""
+    """0.1-0.4 kg links, about 0.5 m reach, gripper pointing down ahead of the base at q_initial and every
+    gripper twist reachable there (the main task is not singular), joints within limits, velocity limits
+    from the URDF or max_joint_rate."""
     model = ARMS[n]
+    assert main_task_singular_values(model, model.q_initial).min() > 0.5
     arm = model.description.arm
     assert all(0.1 <= m <= 0.4 for m in arm.masses)
     assert arm.reach == pytest.approx(0.51, abs=0.02)
@@ -237,7 +249,7 @@ def retype(joint: str, kind: str):
          r"uam5\.toml: arm\.tip_link: the full gripper pose needs at least 2 arm joints \(4 \+ nu >= 6\); this arm "
          r"has 1$"),
         (None, lambda t: t.replace("[camera]", '[camera]\nlink = "hand"'),
-         r"camera\.link: uam5\.urdf: 'hand' moves with joint 'wrist_roll'; the camera must be fixed to the base"),
+         r"camera\.link: uam5\.urdf: 'hand' moves with joint 'wrist_yaw'; the camera must be fixed to the base"),
         (None, lambda t: t.replace('tip_link = "gripper"', 'tip_link = "gripper"\nmasses = [0.1]'),
          r"arm\.masses: not used with urdf: the URDF file gives the arm"),
         (None, lambda t: t.replace("mass = 3.85", ""),

@@ -1,10 +1,10 @@
 <?xml version="1.0"?>
-<!-- A 5-DoF arm (yaw, three pitches, roll), 1.1 kg, 0.51 m reach, hanging down at q = 0; root link 'mount' is placed by [arm] mount_* of uam5.toml. Generated once, kept as data. -->
+<!-- A 5-DoF arm (shoulder roll about x, three pitches about y, wrist yaw about the gripper axis: with the base's x, y, z and yaw they span every gripper twist with the gripper pointing down), 1.1 kg, 0.51 m reach, hanging down at q = 0; root link 'mount' is placed by [arm] mount_* of uam5.toml. Generated once, kept as data. -->
 <robot name="uam5-arm">
   <link name="mount"/>
-  <joint name="base_yaw" type="revolute"><parent link="mount"/><child link="turret"/>
-    <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/><axis xyz="0.0 0.0 1.0"/>
-    <limit lower="-2.617993877991494" upper="2.617993877991494" velocity="3.0" effort="5"/></joint>
+  <joint name="shoulder_roll" type="revolute"><parent link="mount"/><child link="turret"/>
+    <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/><axis xyz="1.0 0.0 0.0"/>
+    <limit lower="-1.570796326794897" upper="1.570796326794897" velocity="3.0" effort="5"/></joint>
   <link name="turret">
     <inertial><origin xyz="0.0 0.0 -0.02" rpy="0 0 0"/><mass value="0.2"/><inertia ixx="4.66667e-05" iyy="4.66667e-05" izz="4e-05" ixy="0" ixz="0" iyz="0"/></inertial>
     <visual><origin xyz="0.0 0.0 -0.02"/><geometry><cylinder radius="0.02" length="0.04"/></geometry></visual>
@@ -30,7 +30,7 @@
     <inertial><origin xyz="0.0 0.0 -0.025" rpy="0 0 0"/><mass value="0.15"/><inertia ixx="4.625e-05" iyy="4.625e-05" izz="3e-05" ixy="0" ixz="0" iyz="0"/></inertial>
     <visual><origin xyz="0.0 0.0 -0.025"/><geometry><cylinder radius="0.02" length="0.05"/></geometry></visual>
   </link>
-  <joint name="wrist_roll" type="revolute"><parent link="wrist"/><child link="hand"/>
+  <joint name="wrist_yaw" type="revolute"><parent link="wrist"/><child link="hand"/>
     <origin xyz="0.0 0.0 -0.05" rpy="0.0 0.0 0.0"/><axis xyz="0.0 0.0 1.0"/>
     <limit lower="-2.96705972839036" upper="2.96705972839036" velocity="3.0" effort="5"/></joint>
   <link name="hand">
