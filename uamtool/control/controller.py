@@ -235,11 +235,12 @@ class Controller:
                                 c.gain_joint_extract, c.v_cruise])
         self._fov_desired = tuple(float(x) for x in np.asarray(c.fov_desired, dtype=float).reshape(2))
         nu = model.dof
+        self._nu, self._n = nu, model.n_controlled
         self._out = np.empty((_JOINT + nu, model.n_controlled + 2))  # the task buffer of _task_rows
         self._sig, self._err = np.empty(_JOINT + nu), np.empty(6)
         self._plans: dict[tuple[tuple[str, ...], str], _Plan] = {}
         self._masked: tuple[tuple[int, ...], Array] = ((), np.ones(nu))
-        self._still = np.zeros(3)
+        self._still = np.zeros(3)  # a target velocity of zero as compiled code takes it (writable; never written)
         # the robust law's arguments after (keep): W^-1/2 and then (w), the options
         self._direct = None if c.mode != "robust" or c.corrector_iterations else (
             weight_scale(self._weights, model.n_controlled),)
@@ -335,7 +336,7 @@ class Controller:
             keep = keep.copy()
             keep[plan.i_p] = e_p >= c.dead_zone_position or any(target.velocity.tolist())
             keep[plan.i_o] = ev.e_o_deg >= c.dead_zone_angle_deg
-        m, n = plan.idx.shape[0], self.model.n_controlled
+        m, n = plan.idx.shape[0], self._n
         J, Jb, rates = np.empty((m, n)), np.empty((m, 2)), np.empty(m)
         level_names = plan.level_names
         if self._direct is not None:  # robust law, no corrector: rows, rates and law in one compiled call
@@ -397,9 +398,9 @@ class Controller:
             goal, velocity = self._final[0], self._still
         else:  # compiled code takes writable arrays (a read-only one is another compiled type)
             goal, velocity = target.position, target.velocity
-            if not velocity.flags.writeable:
-                velocity = velocity.copy()
-        d = np.empty(m.dof)
+            if not velocity.flags.writeable:  # the phases' read-only zero velocity
+                velocity = self._still if not any(velocity.tolist()) else velocity.copy()
+        d = np.empty(self._nu)
         sig = self._sig
         _task_rows(frame.jacobians, frame.points, state.q, o_e, R_e, goal, velocity, self._orientation.q_target,
                    point, has_fov, self._fov_desired[0], self._fov_desired[1], lim.mid, lim.weights, lim.low,
