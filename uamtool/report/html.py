@@ -88,11 +88,12 @@ def carried_trajectories(run: RunData) -> dict[str, tuple[Trajectory, Trajectory
     return out
 
 
-def final_true_errors(run: RunData) -> tuple[float | None, float | None]:
-    """The last finite ``true_e_p_norm`` (m) and ``true_e_o_deg`` (deg) of a run, None where it has none."""
+def final_true_errors(timeseries: Any) -> tuple[float | None, float | None]:
+    """The last finite ``true_e_p_norm`` (m) and ``true_e_o_deg`` (deg) of a run's time series (a DataFrame),
+    None where it has none (a replay)."""
     out: list[float | None] = []
     for col in ("true_e_p_norm", "true_e_o_deg"):
-        v = run.timeseries[col].to_numpy(dtype=float) if col in run.timeseries.columns else np.array([])
+        v = timeseries[col].to_numpy(dtype=float) if col in timeseries.columns else np.array([])
         v = v[np.isfinite(v)]
         out.append(float(v[-1]) if v.size else None)
     return out[0], out[1]
@@ -221,7 +222,7 @@ def build_report(paths: list[str | Path], out_dir: str | Path | None = None, rer
     rows = []
     for r in runs:
         s = summarize_task_errors(r.timeseries)
-        true_p, true_o = final_true_errors(r)
+        true_p, true_o = final_true_errors(r.timeseries)
         summary["runs"][r.label] = {"task": s.as_dict(), "final_true": {"e_p_norm": true_p, "e_o_deg": true_o}}
         rows.append([r.label, r.stack, r.manifest.get("kind", "–"), s.duration, s.final.get("e_p_norm"),
                      s.final.get("e_o_deg"), true_p, true_o, s.final.get("e_s_norm"), s.final.get("e_g_norm"),
