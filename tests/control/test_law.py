@@ -252,3 +252,37 @@ def test_the_laws_small_svd_matches_lapack_on_full_rank_and_rank_deficient_level
             np.testing.assert_allclose(U.T @ U, np.eye(mu), atol=1e-12)
             big = s > 1e-10
             np.testing.assert_allclose(Vt[big] @ Vt[big].T, np.eye(int(big.sum())), atol=1e-12)
+
+
+def test_levels_of_task_values_and_hand_built_levels_give_the_same_command(model: UamModel) -> None:
+    """solve_priority reads Level.of's task values directly (their [J | Jbar] buffers, float rates); the
+    command and the diagnostics are those of the same stack built by hand from J, Jbar, sigma~, the
+    gain and the feed-forward, bit for bit, in both modes, with dead-zone flags, a vector level
+    and a diagonal gain (which goes through the arrays)."""
+    rng = np.random.default_rng(39)
+    for state in states(model, 20, seed=40):
+        tp = tasks.GripperPosition(rng.normal(size=3), rng.normal(scale=0.1, size=3)).evaluate(model, state)
+        to = tasks.GripperOrientation(random_rotation(rng)).evaluate(model, state)
+        pv = tasks.GripperPositionVector(rng.normal(size=3), rng.normal(scale=0.1, size=3)).evaluate(model, state)
+        tc = tasks.FieldOfView().evaluate(model, state, p_world_centroid=visible_point(model, state, rng))
+        tg, tl = tasks.CenterOfGravity().evaluate(model, state), tasks.JointLimits().evaluate(model, state)
+        assert tp.jacobian.shape == (1, 12) and np.array_equal(tp.jacobian, np.hstack([tp.J, tp.Jbar]))
+        sat = [bool(rng.random() < 0.3), False]
+        of = [Level.of(tp, to, gain=1.5, satisfied=sat, name="main"), Level.of(pv, gain=0.5, name="vector"),
+              Level.of(tc, gain=np.array([2.0]), name="fov"), Level.of(tg, tl, gain=0.7, name="lower")]
+        hand = [Level(np.vstack([tp.J, to.J]), np.vstack([tp.Jbar, to.Jbar]), np.r_[tp.sigma_tilde, to.sigma_tilde],
+                      1.5, np.r_[tp.dsigma_dt, to.dsigma_dt], satisfied=sat, name="main"),
+                Level(pv.J, pv.Jbar, pv.sigma_tilde, 0.5, pv.dsigma_dt, name="vector"),
+                Level(tc.J, tc.Jbar, tc.sigma_tilde, np.array([2.0]), name="fov"),
+                Level(np.vstack([tg.J, tl.J]), np.vstack([tg.Jbar, tl.Jbar]), np.r_[tg.sigma_tilde, tl.sigma_tilde],
+                      0.7, name="lower")]
+        for lo, lh in zip(of, hand, strict=True):
+            np.testing.assert_array_equal(lo.J, lh.J)
+            np.testing.assert_array_equal(lo.requested_rate(), lh.requested_rate())
+        w = rng.normal(scale=0.2, size=2)
+        for mode in ("exact", "robust"):
+            a, b = solve_priority(of, w, mode=mode), solve_priority(hand, w, mode=mode)
+            np.testing.assert_array_equal(a.v, b.v)
+            for da, db in zip(a.levels, b.levels, strict=True):
+                assert (da.name, da.rows, da.rank, da.sigma_min) == (db.name, db.rows, db.rank, db.sigma_min)
+                np.testing.assert_array_equal(da.achieved, db.achieved)

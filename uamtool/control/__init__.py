@@ -11,7 +11,8 @@ Pure: arrays and dataclasses in, arrays and dataclasses out (no I/O).
 * :class:`Hysteresis`, :class:`SmoothTransition` (eq. 17), :class:`TaskStackManager`,
   :class:`MissionPhases`: the state machines of docs/math.md S.4.
 * :class:`Controller` (configured by :class:`ControllerConfig`, returns :class:`ControlOutput`):
-  what the simulator and the replay call; it evaluates the task classes and stacks their rows.
+  what the simulator and the replay call; it calls the task modules' row functions (the ones the
+  task classes call) for every task in one compiled call and stacks their rows.
 """
 
 from uamtool.control import tasks

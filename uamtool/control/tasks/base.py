@@ -7,8 +7,11 @@ and the explicit time dependence of a moving target::
 
     sigma_dot = J v + Jbar varpi + dsigma_dt
 
-:class:`TaskValue` carries ``sigma``, ``J`` (mu, n), ``Jbar`` (mu, 2), the raw error vector and
-``dsigma_dt``. Every task computes its rows as its gradient times a Jacobian of
+:class:`TaskValue` carries ``sigma``, the rows ``jacobian = [J | Jbar]`` (mu, n + 2) in one
+buffer, the raw error vector and ``dsigma_dt``; ``J``, ``Jbar`` and, for a scalar task,
+``value = [sigma]`` are made from them on access, so that :meth:`Level.of
+<uamtool.control.law.Level.of>` and :func:`~uamtool.control.law.solve_priority` compose tasks
+without new arrays per task. Every task computes its rows as its gradient times a Jacobian of
 :class:`TaskFrame` (the gripper, the camera, the arm CoG), which :func:`task_frame` builds once
 per state from Pinocchio's arm Jacobians (the products are compiled with numba). Each task's
 formula is written once, as a compiled (numba) function of plain arrays in its module
@@ -55,21 +58,25 @@ class TaskValue:
             e_q (nu,) rad).
         feedforward: ``dsigma_dt`` as a float for a scalar task, as the (mu,) array otherwise.
         scalar: True for a scalar task (mu = 1, ``value == [sigma]``).
+
+    Args:
+        name, sigma, jacobian, error: the attributes (``jacobian`` a C-contiguous float array).
+        value: (mu,) the task function of a vector task; None for a scalar task (``[sigma]``).
+        dsigma_dt: the explicit time derivative of ``value`` (docs/math.md S.3.8): a float for a
+            scalar task, (mu,) for a vector one.
     """
 
     __slots__ = ("_J", "_Jbar", "_dsigma_dt", "_value", "error", "feedforward", "jacobian", "name", "scalar", "sigma")
 
     def __init__(self, name: str, sigma: float, jacobian: Array, error: Array, value: Array | None = None,
                  dsigma_dt: float | Array = 0.0) -> None:
-        """Args:
-            name, sigma, jacobian, error: the attributes.
-            value: (mu,) the task function of a vector task; None for a scalar task (``[sigma]``).
-            dsigma_dt: the explicit time derivative of ``value`` (docs/math.md S.3.8): a float for a
-                scalar task, (mu,) for a vector one.
-        """
-        self.name, self.sigma, self.jacobian, self.error = name, sigma, jacobian, error
+        self.name = name
+        self.sigma = sigma
+        self.jacobian = jacobian
+        self.error = error
         self.scalar = value is None
-        self._value, self.feedforward = value, dsigma_dt
+        self._value = value
+        self.feedforward = dsigma_dt
         self._J = self._Jbar = self._dsigma_dt = None
 
     @property
