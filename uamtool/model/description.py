@@ -156,7 +156,8 @@ class ArmDescription:
         Joint rate bound of the controller (rad/s).
     q_low, q_high : (nu,) arrays
         The joint limits. Derived from ``links`` when not given; given (``dataclasses.replace(arm,
-        q_low=...)``), they replace the links' limits, so the two always agree.
+        q_low=...)``), they replace the links' limits, so the two always agree. (To replace the
+        links with their own limits, pass ``q_low=None, q_high=None`` too.)
     dh : (nu, 4) array or None
         Modified (Craig) DH rows ``(theta_offset, d, a_{i-1}, alpha_{i-1})`` of a DH arm (rad, m).
     lengths : dict or None
@@ -367,9 +368,6 @@ def parse_description(doc: dict[str, Any], source: str = "<memory>") -> VehicleD
         base, arm, T_body_cam_link = _robot_vehicle(ctx, v, doc, robot[0])
     else:
         base, arm, T_body_cam_link = _dh_vehicle(ctx, v)
-    if arm.dof < MIN_ARM_JOINTS:
-        raise ctx.fail("arm.tip_link" if robot else "arm.dh", f"the full gripper pose needs at least {MIN_ARM_JOINTS} "
-                       f"arm joints (4 + nu >= 6); this arm has {arm.dof}")
     return VehicleDescription(
         name=v["name"],
         description=v["description"],
@@ -431,6 +429,7 @@ def _robot_vehicle(ctx: config.Context, v: dict[str, Any], doc: dict[str, Any],
                  package_dirs=package_dirs, T_body_root=_transform(t, "mount_"), max_joint_rate=t["max_joint_rate"])
     links = chain.links
     nu = len(links)
+    _check_dof(ctx, "arm.tip_link", nu)
     q_low, q_high = np.array([ln.q_low for ln in links]), np.array([ln.q_high for ln in links])
     if "q_initial_deg" in t and len(t["q_initial_deg"]) != nu:
         raise ctx.fail("arm.q_initial_deg", f"must have {nu} entries, got {len(t['q_initial_deg'])} (one per joint "
@@ -455,6 +454,13 @@ def _robot_vehicle(ctx: config.Context, v: dict[str, Any], doc: dict[str, Any],
         np.eye(4) if chain.T_body_camera is None else chain.T_body_camera)
 
 
+def _check_dof(ctx: config.Context, key: str, nu: int) -> None:
+    """Refuse an arm too short for the main task, the full gripper pose (4 + nu >= 6)."""
+    if nu < MIN_ARM_JOINTS:
+        raise ctx.fail(key, f"the full gripper pose needs at least {MIN_ARM_JOINTS} arm joints (4 + nu >= 6); this "
+                       f"arm has {nu}")
+
+
 def _box_of_inertia(mass: float, inertia: Array) -> Array:
     """Sides (m) of the uniform box of this mass and principal inertia (0.05 m where it has none)."""
     total = inertia.sum()
@@ -472,6 +478,7 @@ def parse_objects(doc: dict[str, Any], source: str = "<memory>") -> dict[str, Ob
 def _arm(ctx: config.Context, t: dict[str, Any]) -> ArmDescription:
     lengths = t["lengths"]
     nu = len(t["dh"])
+    _check_dof(ctx, "arm.dh", nu)
     dh = np.array([[math.radians(row["theta_offset_deg"]), _length(ctx, row["d"], f"arm.dh[{i}].d", lengths),
                     _length(ctx, row["a"], f"arm.dh[{i}].a", lengths), math.radians(row["alpha_deg"])]
                    for i, row in enumerate(t["dh"])])
