@@ -44,7 +44,7 @@ from uamtool.pipeline import Measurement, PoseEstimator, build_estimator, measur
 from uamtool.vision import ObjectModel, PinholeCamera
 
 __all__ = ["FRAMES_PER_WORKER", "CameraTrack", "FramePool", "Measured", "WorkerLost", "camera_model",
-           "default_workers"]
+           "default_workers", "exit_with_parent"]
 
 #: Frames queued or being measured per worker at any time (the bound on memory in flight).
 FRAMES_PER_WORKER = 4
@@ -120,18 +120,37 @@ class _Worker:
 
 
 def _watch_parent(ppid: int) -> None:
-    """Exit this worker when its parent is gone (it was reparented): no orphan outlives a killed replay."""
     while True:
         time.sleep(_WATCH_S)
         if os.getppid() != ppid:
             os._exit(1)
 
 
-def _init_worker(obj: ObjectModel, estimator_kwargs: Mapping[str, Any]) -> None:
-    """Worker start-up: SIGINT ignored (the main process decides when to stop), the parent watched."""
+def exit_with_parent(main_pid: int) -> None:
+    """In a ``spawn`` worker: exit as soon as the main process ``main_pid`` (its parent) is gone.
+
+    Checked now (the main process may have been killed while this one was importing) and then
+    every :data:`_WATCH_S` s by a daemon thread: no orphan outlives a killed main process.
+    """
+    if os.getppid() != main_pid:
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(main_pid,), daemon=True, name="uamtool-parent-watch").start()
+
+
+def _init_worker(main_pid: int, obj: ObjectModel, estimator_kwargs: Mapping[str, Any]) -> None:
+    """Worker start-up: SIGINT ignored (the main process decides when to stop), the main process watched.
+
+    ``main_pid`` is the pool's creator, this process's parent (``spawn``): compared with
+    ``os.getppid()``, so that a main process killed while this one was still importing is seen too.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    exit_with_parent(main_pid)
     _Worker.obj, _Worker.kwargs, _Worker.estimators = obj, dict(estimator_kwargs), {}
-    threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True, name="uamtool-parent-watch").start()
+
+
+def _ready() -> int:
+    """A first, empty task: done once a worker has started (imported uamtool, run its initializer)."""
+    return os.getpid()
 
 
 def _measure_job(job: _Job) -> Measured:
@@ -160,16 +179,23 @@ class FramePool:
         workers: the number of worker processes (>= 1).
         keep_images: send the decoded images back (for the Rerun scene).
         estimator_kwargs: further keyword arguments of :func:`uamtool.pipeline.build_estimator`.
+        measure_while_starting: leave the frames that come before the workers have started to the
+            caller (:meth:`measured`); False waits for them (every frame is measured by a worker).
     """
 
     def __init__(self, obj: ObjectModel, workers: int, *, keep_images: bool = False,
-                 estimator_kwargs: Mapping[str, Any] | None = None) -> None:
+                 estimator_kwargs: Mapping[str, Any] | None = None, measure_while_starting: bool = True) -> None:
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
         self.workers, self.keep_images = workers, keep_images
+        self.measure_while_starting = measure_while_starting
+        #: Frames measured by the workers so far (the others were left to the caller).
+        self.frames_measured = 0
         self.capacity = workers * FRAMES_PER_WORKER
         self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                         initializer=_init_worker, initargs=(obj, dict(estimator_kwargs or {})))
+                                         initializer=_init_worker,
+                                         initargs=(os.getpid(), obj, dict(estimator_kwargs or {})))
+        self._starting = [self._pool.submit(_ready) for _ in range(workers)]  # start every worker now
 
     def __enter__(self) -> FramePool:
         return self
@@ -182,12 +208,25 @@ class FramePool:
         """Cancel the frames not started and wait for the workers to exit (idempotent)."""
         self._pool.shutdown(wait=True, cancel_futures=True)
 
-    def measured(self, frames: Iterator[LogFrame]) -> Iterator[tuple[LogFrame, PinholeCamera | None, Measured, float]]:
+    @property
+    def started(self) -> bool:
+        """Whether every worker has started (until then :meth:`measured` leaves frames to the caller)."""
+        if self._starting and all(f.done() for f in self._starting):
+            for f in self._starting:
+                f.result()  # a worker that could not start raises here
+            self._starting = []
+        return not self._starting
+
+    def measured(self, frames: Iterator[LogFrame]) -> Iterator[tuple[LogFrame, PinholeCamera | None, Measured | None,
+                                                                      float]]:
         """``(frame, new camera model or None, its measurement, read time in s)`` in log order.
 
-        Reads ahead at most :attr:`capacity` frames. An error reading the log is raised after the
-        frames read before it have been given, as a single process would; a signal or an error
-        of the caller stops the read-ahead at once.
+        While the workers are starting (a second or so: each imports uamtool) the frames come
+        decoded (``frame.image``) with no measurement, for the caller's pipeline to measure itself,
+        as with one process; the result is the same either way. Reads ahead at most
+        :attr:`capacity` frames. An error reading the log is raised after the frames read before
+        it have been given, as a single process would; a signal or an error of the caller stops
+        the read-ahead at once.
         """
         track = CameraTrack()
         flight: deque[tuple[LogFrame, PinholeCamera | None, Future[Measured], float]] = deque()
@@ -206,6 +245,11 @@ class FramePool:
                     break
                 new_camera = track.update(frame)
                 assert frame.encoded is not None and track.camera is not None
+                if not flight and self.measure_while_starting and not self.started:  # measured here meanwhile
+                    frame.image, frame.encoded = frame.encoded.decode(), None
+                    t_read = time.perf_counter() - d0
+                    yield frame, new_camera, None, t_read
+                    continue
                 job = _Job(track.generation, track.camera, frame.encoded, self.keep_images)
                 frame.encoded = None  # the pixels travel with the job only
                 flight.append((frame, new_camera, self._pool.submit(_measure_job, job), time.perf_counter() - d0))
@@ -219,6 +263,7 @@ class FramePool:
                 raise WorkerLost(f"a replay worker process ended before measuring the frame at log time "
                                  f"{frame.log_ns * 1e-9:.3f} s (killed, or out of memory); run again with "
                                  "--workers 1 to replay in one process") from None
+            self.frames_measured += 1
             yield frame, new_camera, result, t_read
         if read_error is not None:
             raise read_error

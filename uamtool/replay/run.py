@@ -60,9 +60,11 @@ class ReplayResult:
     """What a replay produced: the run folder, the source's summary and frame counts."""
 
     def __init__(self, run_dir: Path, summary: ReplaySummary, frames: int, with_pose: int, wall_s: float,
-                 incomplete: str | None = None) -> None:
+                 incomplete: str | None = None, frames_in_workers: int = 0) -> None:
         self.run_dir, self.summary, self.frames, self.with_pose = run_dir, summary, frames, with_pose
         self.wall_s = wall_s
+        #: Frames measured by worker processes (``workers`` > 1; the main process measures the others).
+        self.frames_in_workers = frames_in_workers
         #: Where a damaged log stopped being readable (one sentence), None when it was read whole.
         self.incomplete = incomplete
 
@@ -132,7 +134,8 @@ def replay(log: str | Path, out: str | Path | OutputFolder, *, topic_map: str | 
            time_source: str | None = None, association: str | dict[str, str] | None = None,
            t_offset: float | None = None, t_max_diff: float | None = None, start: float | None = None,
            end: float | None = None, rerun: bool = False, progress: Progress | None = None,
-           overwrite: bool = False, max_pixels: int | None = None, workers: int = 1) -> ReplayResult:
+           overwrite: bool = False, max_pixels: int | None = None, workers: int = 1,
+           wait_for_workers: bool = False) -> ReplayResult:
     """Replay ``log`` into the run directory ``out``; see the module docstring.
 
     ``out`` is written as a transaction (:func:`uamtool.io.rundir.output_folder`): refused when it
@@ -144,6 +147,8 @@ def replay(log: str | Path, out: str | Path | OutputFolder, *, topic_map: str | 
 
     ``workers`` > 1 decodes and measures the frames in that many processes
     (:mod:`uamtool.replay.parallel`); the tables are the same as with one, except the timing columns.
+    The main process measures the frames that come before the workers have started, unless
+    ``wait_for_workers`` (then every frame is measured in a worker: for tests and benchmarks).
     """
     log = Path(log)
     if not log.exists():
@@ -169,7 +174,7 @@ def replay(log: str | Path, out: str | Path | OutputFolder, *, topic_map: str | 
     if workers < 1:
         raise ConfigError(f"workers must be at least 1, got {workers}")
     run_args = (log, tm, options, model, obj, obj_name, config, stack, inputs, manifest_config, rerun, progress, limit,
-                workers)
+                workers, wait_for_workers)
     if isinstance(out, OutputFolder):
         return _replay_into(out, *run_args)
     with output_folder(out, kind="replay", overwrite=overwrite) as work:
@@ -179,7 +184,7 @@ def replay(log: str | Path, out: str | Path | OutputFolder, *, topic_map: str | 
 def _replay_into(work: OutputFolder, log: Path, tm: TopicMap | None, options: dict[str, Any], model: UamModel,
                  obj: ObjectModel, obj_name: str, config: ControllerConfig, stack: str, inputs: list[Path],
                  manifest_config: dict[str, Any], rerun: bool, progress: Progress | None,
-                 max_pixels: int, workers: int) -> ReplayResult:
+                 max_pixels: int, workers: int, wait_for_workers: bool) -> ReplayResult:
     t0 = time.perf_counter()
     with RunWriter(work.path, kind="replay", config=manifest_config, inputs=inputs, dof=model.dof,
                    name=work.name) as run, open_log(log, tm, max_pixels=max_pixels, **options) as src, \
@@ -187,8 +192,10 @@ def _replay_into(work: OutputFolder, log: Path, tm: TopicMap | None, options: di
         scene = SceneLogger(work.path / "scene.rrd", model, stack=stack) if rerun else None
         sink = RunSink(run, stack, object_name=obj_name, scene=scene)
         pipeline: Pipeline | None = None
+        pool: FramePool | None = None
         if workers > 1:
-            pool = stack_ctx.enter_context(FramePool(obj, workers, keep_images=rerun))
+            pool = stack_ctx.enter_context(FramePool(obj, workers, keep_images=rerun,
+                                                     measure_while_starting=not wait_for_workers))
             stream = pool.measured(src.frames(encoded=True))
         else:
             stream = _in_process(src.frames())
@@ -227,7 +234,7 @@ def _replay_into(work: OutputFolder, log: Path, tm: TopicMap | None, options: di
                   status="incomplete" if incomplete else "complete", reason=incomplete)
         summary = src.summary
     return ReplayResult(work.target, summary, sink.frames, sink.frames_with_pose, time.perf_counter() - t0,
-                        incomplete=incomplete)
+                        incomplete=incomplete, frames_in_workers=0 if pool is None else pool.frames_measured)
 
 
 def _in_process(frames: Iterator[LogFrame]) -> Iterator[tuple[LogFrame, PinholeCamera | None, None, float]]:

@@ -12,6 +12,7 @@ import contextlib
 import dataclasses
 import json
 import multiprocessing
+import os
 import queue
 import signal
 from collections.abc import Callable, Sequence
@@ -26,6 +27,7 @@ from uamtool.io.logs.topicmap import toml_value, topic_map_from_dict
 from uamtool.io.rundir import OutputFolder, RunWriter, output_folder, write_group_manifest
 from uamtool.errors import Interrupted
 from uamtool.io.stop import check_stop, frame_loop, signal_guard
+from uamtool.replay.parallel import exit_with_parent
 from uamtool.sim.recording import SimulationSink
 from uamtool.sim.scenario import Scenario
 from uamtool.sim.simulation import Simulation, SimulationSummary, Vision
@@ -99,7 +101,8 @@ class _StackWorker:
     no_new: Any = None  # a stack failed: do not start another
 
 
-def _stack_worker_init(events: Any, stop: Any, no_new: Any) -> None:
+def _stack_worker_init(main_pid: int, events: Any, stop: Any, no_new: Any) -> None:
+    exit_with_parent(main_pid)  # a killed main process leaves no stack process behind
     _StackWorker.events, _StackWorker.stop, _StackWorker.no_new = events, stop, no_new
 
 
@@ -133,7 +136,7 @@ def _simulate_parallel(work: OutputFolder, scenario: Scenario, stacks: Sequence[
     events = ctx.Queue()
     stop, no_new = ctx.Value("i", 0), ctx.Value("i", 0)
     pool = ProcessPoolExecutor(max_workers=min(workers, len(stacks)), mp_context=ctx,
-                               initializer=_stack_worker_init, initargs=(events, stop, no_new))
+                               initializer=_stack_worker_init, initargs=(os.getpid(), events, stop, no_new))
     futures: dict[str, Future[SimulationSummary | None]] = {
         label: pool.submit(_stack_job, scenario, label, str(work.path / f"stack-{label}"), f"stack-{label}", config,
                            vision, seed, record, rerun, progress is not None) for label in stacks}

@@ -1,0 +1,235 @@
+"""``replay --workers N`` gives the tables of one process (issue 15).
+
+The oracle is ``--workers 1``, today's single process: with two workers the time series, the
+poses and the manifest are the same bit for bit, apart from the wall-clock timing columns and
+times, on both shipped datasets and on a messy simulated log (marker losses from the simulator's
+``[faults] occlude``, camera frames dropped from the recording, a gap in every stream and a
+mocap outage). Stopping a run keeps the frames committed up to there, in log order without
+holes, and leaves no worker process behind, also when the main process is killed outright.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
+
+from uamtool.errors import Interrupted
+from uamtool.io.logs import load_topic_map, open_log
+from uamtool.io.stop import signal_guard
+from uamtool.replay.parallel import CameraTrack, FramePool, default_workers
+from uamtool.replay.run import replay
+from uamtool.sim.run import simulate
+from uamtool.sim.scenario import load_scenario
+
+REPO = Path(__file__).resolve().parents[2]
+DATASETS = REPO / "datasets"
+#: Manifest keys that hold wall-clock times or the command line.
+CLOCK_KEYS = {"start", "end", "command"}
+#: timing.parquet columns that are not wall-clock durations.
+TIMING_KEPT = ["t", "latency"]
+
+
+def _children(pid: int, *, workers_only: bool = False) -> set[int]:
+    """The live processes whose parent is ``pid`` (from /proc); ``workers_only``: the spawned workers
+    (not multiprocessing's resource tracker, which lives as long as its parent)."""
+    kids = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            cmdline = (stat.parent / "cmdline").read_bytes()
+        except (OSError, IndexError):
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z" and (not workers_only or b"spawn_main" in cmdline):
+            kids.add(int(stat.parent.name))
+    return kids
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def assert_same_run(a: Path, b: Path) -> None:
+    """Two replay folders hold the same tables, poses and manifest, apart from wall-clock times."""
+    pd.testing.assert_frame_equal(pd.read_parquet(a / "timeseries.parquet"), pd.read_parquet(b / "timeseries.parquet"),
+                                  check_exact=True)
+    ta, tb = pd.read_parquet(a / "timing.parquet"), pd.read_parquet(b / "timing.parquet")
+    assert list(ta.columns) == list(tb.columns)
+    pd.testing.assert_frame_equal(ta[TIMING_KEPT], tb[TIMING_KEPT], check_exact=True)
+    assert sorted(p.name for p in (a / "poses").iterdir()) == sorted(p.name for p in (b / "poses").iterdir())
+    for p in (a / "poses").iterdir():
+        assert p.read_bytes() == (b / "poses" / p.name).read_bytes(), p.name
+    ma, mb = (json.loads((d / "manifest.json").read_text()) for d in (a, b))
+    assert {k: v for k, v in ma.items() if k not in CLOCK_KEYS} == {k: v for k, v in mb.items() if k not in CLOCK_KEYS}
+
+
+def _cli(log: Path, out: Path, workers: int) -> None:
+    res = subprocess.run([sys.executable, "-m", "uamtool", "-q", "replay", str(log), "--workers", str(workers),
+                          "--out", str(out)], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+
+
+# -- fast ------------------------------------------------------------------------------------------------
+def test_default_workers_are_the_usable_cores() -> None:
+    assert default_workers() == len(os.sched_getaffinity(0))
+
+
+def test_encoded_frames_pickle_and_decode_to_the_pixels_of_a_decoded_read() -> None:
+    log, tm = DATASETS / "plug-stack4" / "recording.bag", load_topic_map(DATASETS / "plug-stack4" / "topics.toml")
+    with open_log(log, tm, end=1.0) as a, open_log(log, tm, end=1.0) as b:
+        decoded, encoded = list(a.frames()), list(b.frames(encoded=True))
+    assert len(decoded) == len(encoded) > 5
+    track = CameraTrack()
+    for d, e in zip(decoded, encoded):
+        assert e.image is None and e.encoded is not None and d.encoded is None
+        img = pickle.loads(pickle.dumps(e.encoded)).decode()
+        assert img.dtype == d.image.dtype and np.array_equal(img, d.image)
+        assert (d.t_ns, d.index) == (e.t_ns, e.index) and np.array_equal(d.T_world_body, e.T_world_body)
+        new = track.update(e)
+        assert (new is not None) == (e is encoded[0])  # one camera model throughout this log
+    assert a.summary.as_dict() == b.summary.as_dict()
+
+
+def test_a_worker_count_below_one_is_refused() -> None:
+    with pytest.raises(ValueError, match="workers must be >= 1"):
+        FramePool(None, 0)  # type: ignore[arg-type]
+
+
+# -- the shipped datasets, a messy log ------------------------------------------------------------------
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["grasp-stack4", "plug-stack4"])
+def test_two_workers_give_the_tables_of_one_process_on_the_shipped_datasets(name: str, tmp_path: Path) -> None:
+    folder = DATASETS / name
+    log = next(p for p in (folder / "recording.mcap", folder / "recording.bag") if p.is_file())
+    one = replay(log, tmp_path / "w1" / "run", workers=1)
+    two = replay(log, tmp_path / "w2" / "run", workers=2, wait_for_workers=True)
+    assert two.frames_in_workers == two.frames == one.frames > 150 and one.frames_in_workers == 0
+    assert_same_run(one.run_dir, two.run_dir)
+    _cli(folder, tmp_path / "cli2" / "run", 2)  # the command line too (the first frames may be measured in-process)
+    assert_same_run(one.run_dir, tmp_path / "cli2" / "run")
+
+
+def _filtered(src: Path, dst: Path, keep) -> dict[str, int]:  # noqa: ANN001 - keep(topic, log_s, k) -> bool
+    """Copy an MCAP file keeping the messages ``keep`` accepts; returns the messages left out per topic."""
+    dropped: dict[str, int] = {}
+    with open(src, "rb") as fin, open(dst, "wb") as fout:
+        reader = make_reader(fin)
+        w = Writer(fout)
+        w.start(profile=reader.get_header().profile, library="tests")
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        counts: dict[str, int] = {}
+        t0 = None
+        for schema, channel, msg in reader.iter_messages(log_time_order=True):
+            t0 = msg.log_time if t0 is None else t0
+            k = counts[channel.topic] = counts.get(channel.topic, -1) + 1
+            if not keep(channel.topic, (msg.log_time - t0) * 1e-9, k):
+                dropped[channel.topic] = dropped.get(channel.topic, 0) + 1
+                continue
+            if schema.id not in schemas:
+                schemas[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = w.register_channel(channel.topic, channel.message_encoding,
+                                                          schemas[schema.id], channel.metadata)
+            w.add_message(channels[channel.id], msg.log_time, msg.data, msg.publish_time, msg.sequence)
+        w.finish()
+    return dropped
+
+
+@pytest.fixture(scope="module")
+def messy_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A simulated grasp (stack 4, rendered) with the markers hidden for 1 s, every 9th camera frame dropped,
+    nothing at all logged for 0.4 s and the mocap lost for 0.3 s."""
+    root = tmp_path_factory.mktemp("messy")
+    sc = load_scenario("grasp").with_overrides({"duration": 7.0, "faults.occlude": [[2.5, 3.5]]})
+    [(run_dir, _)] = simulate(sc, ["4"], root / "sim", vision="rendered", seed=1)
+    folder = root / "messy"
+    folder.mkdir()
+    (folder / "topics.toml").write_text((run_dir / "topics.toml").read_text())
+
+    def keep(topic: str, t: float, k: int) -> bool:
+        if 5.0 <= t < 5.4:
+            return False  # a gap in every stream
+        if topic == "/uam/camera/image_raw" and k % 9 == 4:
+            return False  # dropped camera frames
+        return not (topic == "/mocap/uam/pose" and 1.5 <= t < 1.8)  # a mocap outage: frames dropped with a reason
+
+    dropped = _filtered(run_dir / "recording.mcap", folder / "recording.mcap", keep)
+    assert dropped["/uam/camera/image_raw"] > 15 and dropped["/mocap/uam/pose"] > 30
+    return folder / "recording.mcap"
+
+
+@pytest.mark.slow
+def test_two_workers_give_the_tables_of_one_process_on_a_messy_log(messy_log: Path, tmp_path: Path) -> None:
+    one = replay(messy_log, tmp_path / "w1" / "run", workers=1)
+    two = replay(messy_log, tmp_path / "w2" / "run", workers=2, wait_for_workers=True)
+    assert_same_run(one.run_dir, two.run_dir)
+    assert two.frames_in_workers == two.frames
+    s = one.summary
+    assert any("no base pose" in why for why in s.dropped) and s.frame_interval.hi > 0.4  # the outage, the gap
+    ts = pd.read_parquet(one.run_dir / "timeseries.parquet")
+    lost = ts[(ts.t >= 2.6) & (ts.t < 3.4)]
+    assert len(lost) > 10 and (lost.n_markers == 0).all() and not lost.vision_ok.any()  # the marker losses
+    assert ts[ts.t < 1.4].vision_ok.all() and ts.vision_prior.any()  # seen before, and tracked through ambiguity
+
+
+# -- stopping ------------------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_a_stop_keeps_the_committed_frames_in_log_order_and_leaves_no_worker(tmp_path: Path) -> None:
+    """SIGTERM at frame 120 (sent by the progress callback, as a user would): the run is interrupted there,
+    its rows are the first 120 of a full replay, and every worker has exited."""
+    log = DATASETS / "grasp-stack4" / "recording.mcap"
+    full = replay(log, tmp_path / "full", workers=1)
+    workers: set[int] = set()
+
+    def progress(n: int, _total: int | None) -> None:
+        if n == 120:
+            workers.update(_children(os.getpid(), workers_only=True))
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    with signal_guard(), pytest.raises(Interrupted, match="interrupted by SIGTERM at log time"):
+        replay(log, tmp_path / "stopped", workers=2, wait_for_workers=True, progress=progress)
+    assert len(workers) == 2
+    deadline = time.monotonic() + 10
+    while any(_alive(p) for p in workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not any(_alive(p) for p in workers)
+    m = json.loads((tmp_path / "stopped" / "manifest.json").read_text())
+    assert m["status"] == "interrupted" and m["rows"] == 120
+    ts = pd.read_parquet(tmp_path / "stopped" / "timeseries.parquet")
+    pd.testing.assert_frame_equal(ts, pd.read_parquet(full.run_dir / "timeseries.parquet").iloc[:120],
+                                  check_exact=True)
+    assert f"at log time {ts['log_time'].iloc[-1]:.3f} s" in m["reason"]
+
+
+@pytest.mark.slow
+def test_killing_the_main_process_leaves_no_orphan_worker(tmp_path: Path) -> None:
+    proc = subprocess.Popen([sys.executable, "-m", "uamtool", "-q", "replay", str(DATASETS / "grasp-stack4"),
+                             "--workers", "2", "--out", str(tmp_path / "run")], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)  # no pipe an orphan could hold open
+    deadline = time.monotonic() + 60
+    kids: set[int] = set()
+    while len(kids) < 2 and proc.poll() is None and time.monotonic() < deadline:
+        kids = _children(proc.pid)  # the two workers, and multiprocessing's resource tracker
+        time.sleep(0.02)
+    assert len(kids) >= 2, proc.wait(timeout=60)
+    proc.kill()  # SIGKILL: nothing of the main process runs any more; the workers are on their own
+    proc.wait(timeout=60)
+    deadline = time.monotonic() + 10
+    while any(_alive(p) for p in kids) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not [p for p in kids if _alive(p)]
