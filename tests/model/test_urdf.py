@@ -370,3 +370,17 @@ def test_meshes_of_links_the_arm_does_not_carry_give_no_warning(tmp_path, caplog
         desc = load_description(tmp_path / "v.toml")
     assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
     assert desc.arm.links[0].visuals[0].mesh == (DATA / "meshes" / "box.stl").resolve()
+
+
+def test_a_base_whose_cog_is_off_its_link_origin_is_warned_about(tmp_path, caplog):
+    urdf = (DATA / "section6.urdf").read_text().replace('<inertial><mass value="3.81"/>',
+                                                        '<inertial><origin xyz="0.05 0 0"/><mass value="3.81"/>')
+    (tmp_path / "section6.urdf").write_text(urdf)
+    (tmp_path / "meshes").symlink_to(DATA / "meshes")
+    (tmp_path / "v.toml").write_text((DATA / "section6_urdf.toml").read_text().replace(
+        'package_dirs = [".."]', f'package_dirs = ["{DATA.parent}"]'))
+    with caplog.at_level(logging.WARNING, logger="uamtool"):
+        load_description(tmp_path / "v.toml")
+    assert [r.getMessage() for r in caplog.records] == [
+        f"{tmp_path / 'v.toml'}: the base's centre of mass in section6.urdf is 4.9 cm from link 'base_link'; uamtool "
+        "takes the body frame B at the base's CoG (move the link's origin there, or give base.mass and base.inertia)"]

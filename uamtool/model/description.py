@@ -15,6 +15,7 @@ the keys of each.
 
 from __future__ import annotations
 
+import logging
 import math
 import re
 import tomllib
@@ -52,6 +53,8 @@ __all__ = [
     "parse_description",
     "parse_objects",
 ]
+
+log = logging.getLogger(__name__)
 
 BUILTIN_VEHICLES = {"section6-quadrotor": "section6_quadrotor.toml", "arcas-octorotor": "arcas_octorotor.toml"}
 _LENGTH_REF = re.compile(r"^\s*([+-]?)\s*([A-Za-z_][A-Za-z0-9_]*)\s*$")
@@ -347,6 +350,8 @@ VEHICLE_TABLE = config.Table({
 _DH_KEYS = ("lengths", "dh", "masses", "coms", "q_low_deg", "q_high_deg")
 #: Fewest arm joints for the main task, the full gripper pose: 4 + nu >= 6.
 MIN_ARM_JOINTS = 2
+#: A URDF/MJCF base whose CoG is farther than this (m) from its link's origin is warned about.
+BASE_COG_TOLERANCE = 0.01
 
 
 def _transform(t: dict[str, Any], prefix: str) -> Array:
@@ -442,6 +447,11 @@ def _robot_vehicle(ctx: config.Context, v: dict[str, Any], doc: dict[str, Any],
     arm = ArmDescription(links=links, T_flange_ee=chain.T_last_tip @ _transform(t, "tool_"), q_initial=q_initial,
                          max_joint_rate=min([ln.max_rate for ln in links], default=t["max_joint_rate"]))
     mass = b["mass"] if "mass" in b else chain.base_mass
+    offset = float(np.linalg.norm(chain.base_com))
+    if not alone and "mass" not in b and offset > BASE_COG_TOLERANCE:
+        log.warning("%s: the base's centre of mass in %s is %.1f cm from link %r; uamtool takes the body frame B at "
+                    "the base's CoG (move the link's origin there, or give base.mass and base.inertia)", ctx.source,
+                    path.name, 100 * offset, b["link"])
     if not mass > 0.0:
         raise ctx.fail("base.link", f"link {b['link']!r} of {path.name} (with everything fixed to it) has zero mass; "
                        f"give base.mass and base.inertia")
