@@ -1,0 +1,98 @@
+"""``simulate --stack all --workers N`` flies the stacks at once and writes what one after the other writes (issue 15).
+
+The oracle is four single-stack runs with the same seed: each ``stack-N/`` of a parallel run has
+the same time series, poses, recording (every MCAP message, byte for byte) and topic map, and a
+manifest equal apart from the wall-clock times and the group's stack list. A signal stops every
+running stack at its next frame; the stacks not started are not run, and the top-level manifest
+says so.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from mcap.reader import make_reader
+
+from uamtool.sim.run import simulate
+from uamtool.sim.scenario import load_scenario
+
+pytestmark = pytest.mark.slow
+
+#: Manifest entries that hold wall-clock times, the command line, or which stacks the command ran.
+CLOCK_KEYS = {"start", "end", "command", "name"}
+SUMMARY_CLOCK = {"wall_s", "real_time_factor"}
+
+
+def _messages(path: Path) -> list[tuple[str, int, int, bytes]]:
+    with open(path, "rb") as f:
+        return [(c.topic, m.log_time, m.publish_time, bytes(m.data)) for _, c, m in make_reader(f).iter_messages()]
+
+
+def _manifest(run: Path) -> dict:
+    m = {k: v for k, v in json.loads((run / "manifest.json").read_text()).items() if k not in CLOCK_KEYS}
+    m["summary"] = {k: v for k, v in m["summary"].items() if k not in SUMMARY_CLOCK}
+    m["config"] = {k: v for k, v in m["config"].items() if k != "stacks"}
+    return m
+
+
+def assert_same_stack(a: Path, b: Path) -> None:
+    """Two stack folders hold the same run apart from wall-clock times."""
+    assert sorted(p.relative_to(a) for p in a.rglob("*")) == sorted(p.relative_to(b) for p in b.rglob("*"))
+    pd.testing.assert_frame_equal(pd.read_parquet(a / "timeseries.parquet"), pd.read_parquet(b / "timeseries.parquet"),
+                                  check_exact=True)
+    ta, tb = pd.read_parquet(a / "timing.parquet"), pd.read_parquet(b / "timing.parquet")
+    assert list(ta.columns) == list(tb.columns) and ta["t"].tolist() == tb["t"].tolist()
+    for name in ("topics.toml", "poses/estimate.tum", "poses/groundtruth.tum"):
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    assert _messages(a / "recording.mcap") == _messages(b / "recording.mcap")
+    assert _manifest(a) == _manifest(b)
+
+
+def test_stack_all_with_two_workers_equals_four_single_stack_runs(tmp_path: Path) -> None:
+    sc = load_scenario("grasp").with_overrides({"duration": 2.0})
+    results = simulate(sc, list(sc.stacks), tmp_path / "all", vision="rendered", seed=3, workers=2)
+    assert [p.name for p, _ in results] == [f"stack-{s}" for s in sc.stacks]
+    top = json.loads((tmp_path / "all" / "manifest.json").read_text())
+    assert top["status"] == "complete" and [r["path"] for r in top["runs"]] == [f"stack-{s}" for s in sc.stacks]
+    for label, (run_dir, summary) in zip(sc.stacks, results):
+        [(single, single_summary)] = simulate(sc, [label], tmp_path / f"single-{label}", vision="rendered", seed=3)
+        assert_same_stack(run_dir, single)
+        assert (summary.frames, summary.t_end, summary.done) == (single_summary.frames, single_summary.t_end,
+                                                                 single_summary.done) and summary.frames > 40
+    first, second = (json.loads((tmp_path / "all" / f"stack-{s}" / "manifest.json").read_text()) for s in "12")
+    assert second["start"] < first["end"]  # flown at the same time, not one after the other
+
+
+def test_a_signal_stops_every_running_stack_and_the_rest_are_not_run(tmp_path: Path) -> None:
+    out = tmp_path / "runs" / "all"
+    proc = subprocess.Popen([sys.executable, "-m", "uamtool", "-q", "simulate", "--stack", "all", "--vision", "rendered",
+                             "--duration", "60", "--workers", "2", "--out", str(out)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 180
+    hidden = None
+    while proc.poll() is None and time.monotonic() < deadline:  # both stacks writing
+        hidden = next(iter(out.parent.glob(f".{out.name}.partial-*")), None)
+        if hidden is not None and all((hidden / f"stack-{s}").is_dir() for s in "12"):
+            break
+        time.sleep(0.05)
+    time.sleep(2.0)
+    assert proc.poll() is None and hidden is not None
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=180)
+    assert proc.returncode == 143, err
+    assert err.strip().startswith("uamtool: interrupted by SIGTERM at simulated time ")
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["status"] == "interrupted" and m["reason"].endswith("; not run: stack-3, stack-4")
+    assert {r["path"]: r["status"] for r in m["runs"]} == {"stack-1": "interrupted", "stack-2": "interrupted"}
+    for s in "12":
+        st = json.loads((out / f"stack-{s}" / "manifest.json").read_text())
+        assert st["status"] == "interrupted" and f"(stack {s})" in st["reason"]
+        ts = pd.read_parquet(out / f"stack-{s}" / "timeseries.parquet")
+        assert len(ts) == st["rows"] > 0 and ts["t"].iloc[-1] == pytest.approx(st["t_last"])
