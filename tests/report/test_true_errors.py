@@ -108,21 +108,17 @@ def test_a_plugging_run_gets_fig5_for_the_base_and_for_the_carried_bar(tmp_path,
     assert "plug (bar)</td>" in page and "The carried bar" in page
 
 
-def test_a_batch_comparison_reads_each_job_s_final_true_error_from_its_folder(tmp_path):
-    import pandas as pd
-
-    from uamtool.report.batch import METRICS, with_true_errors
+def test_the_batch_summary_carries_each_job_s_final_true_error(tmp_path):
+    from uamtool.batch.spec import Job
+    from uamtool.batch.summary import summarize_run
+    from uamtool.report.batch import METRICS
 
     sim = runs_factory.make_run(tmp_path / "jobs" / "a", stack="4", duration=2.0, true_offset=(0.03, 1.5))
-    runs_factory.make_run(tmp_path / "jobs" / "b", stack="4", duration=2.0, kind="replay")
-    df = pd.DataFrame({"job": ["a", "b", "c"], "kind": ["simulate", "replay", "simulate"],
-                       "status": ["complete", "complete", "failed"], "run_dir": ["jobs/a", "jobs/b", "jobs/c"]})
-    out = with_true_errors(df, tmp_path)
+    rep = runs_factory.make_run(tmp_path / "jobs" / "b", stack="4", duration=2.0, kind="replay")
+    row = summarize_run(sim, Job(id="a", kind="simulate", params={"stack": "4"}), 1.0)
     last = load_run(sim).timeseries.iloc[-1]
-    assert out.final_true_e_p_norm[0] == pytest.approx(last.true_e_p_norm)
-    assert out.final_true_e_o_deg[0] == pytest.approx(last.true_e_o_deg)
-    assert out.final_true_e_p_norm[1:].isna().all() and out.final_true_e_o_deg[1:].isna().all()
-    assert "final_true_e_p_norm" not in df.columns  # the summary read is left as it is
+    assert row["final_true_e_p_norm"] == pytest.approx(last.true_e_p_norm)
+    assert row["final_true_e_o_deg"] == pytest.approx(last.true_e_o_deg)
+    row = summarize_run(rep, Job(id="b", kind="replay", params={"stack": "4"}), 1.0)
+    assert np.isnan(row["final_true_e_p_norm"]) and np.isnan(row["final_true_e_o_deg"])  # a replay has no truth
     assert METRICS["final_true_e_p_norm"].endswith("[m]") and METRICS["final_true_e_o_deg"].endswith("[deg]")
-    given = df.assign(final_true_e_p_norm=[1.0, 2.0, 3.0], final_true_e_o_deg=[4.0, 5.0, 6.0])
-    assert with_true_errors(given, tmp_path) is given  # a summary that has them is taken as it is

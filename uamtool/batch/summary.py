@@ -7,6 +7,7 @@ Columns (NaN or empty where a job kind has no such value):
   folder), ``source`` (log or scenario), ``stack``, ``seed``, and ``param.<key>`` for each swept key;
 * task outcome (:func:`uamtool.metrics.summarize_task_errors`): ``n_steps``, ``duration_s``,
   ``final_e_p_norm`` (m), ``final_e_o_deg``, ``final_e_s_norm``, ``final_e_g_norm`` (m),
+  ``final_true_e_p_norm`` (m), ``final_true_e_o_deg`` (the simulator's true errors; NaN for a replay),
   ``max_e_p_norm``, ``min_joint_limit_distance``, ``approach_end_s``, ``t_converge_s``
   (‖e_p‖ < 2 cm from), ``t_converge_o_s`` (e_o < 2 deg from), ``vision_ok_fraction``, ``done``,
   ``done_at_s``, ``cmd_diff_max`` (replay: computed vs recorded command);
@@ -37,8 +38,8 @@ __all__ = ["COLUMNS", "NUMERIC_COLUMNS", "comparable", "failure_row", "summarize
 
 IDENTITY = ("job", "kind", "status", "reason", "this_run", "run_dir", "source", "stack", "seed")
 NUMERIC_COLUMNS = (
-    "n_steps", "duration_s", "final_e_p_norm", "final_e_o_deg", "final_e_s_norm", "final_e_g_norm", "max_e_p_norm",
-    "min_joint_limit_distance", "approach_end_s", "t_converge_s", "t_converge_o_s", "vision_ok_fraction",
+    "n_steps", "duration_s", "final_e_p_norm", "final_e_o_deg", "final_e_s_norm", "final_e_g_norm",
+    "final_true_e_p_norm", "final_true_e_o_deg", "max_e_p_norm", "min_joint_limit_distance", "approach_end_s", "t_converge_s", "t_converge_o_s", "vision_ok_fraction",
     "done_at_s", "cmd_diff_max",
     "pose_n", "pose_rmse_m", "pose_mean_m", "pose_max_m", "pose_rmse_deg", "pose_max_deg",
     "calib_rot_deg", "calib_trans_mm", "calib_reproj_px", "calib_f_px", "calib_c_px",
@@ -116,7 +117,7 @@ def _task(row: dict[str, Any], ts: Any) -> None:
                approach_end_s=s.approach_end, vision_ok_fraction=s.vision_ok_fraction,
                t_converge_s=s.time_to_converge.get("e_p_norm", NAN),
                t_converge_o_s=s.time_to_converge.get("e_o_deg", NAN), max_e_p_norm=s.max.get("e_p_norm", NAN))
-    for name in ("e_p_norm", "e_o_deg", "e_s_norm", "e_g_norm"):
+    for name in ("e_p_norm", "e_o_deg", "e_s_norm", "e_g_norm", "true_e_p_norm", "true_e_o_deg"):
         row[f"final_{name}"] = s.final.get(name, NAN)
     t = ts["t"].to_numpy(dtype=float)
     done = None

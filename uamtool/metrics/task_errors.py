@@ -30,9 +30,10 @@ __all__ = [
     "time_to_converge",
 ]
 
-#: Error columns and their units, in the order of the paper's panels (a)-(e).
+#: Error columns and their units, in the order of the paper's panels (a)-(e), then the simulator's
+#: true errors beside panels (a)-(b) (docs/design.md; a replay has none).
 ERROR_COLUMNS = {"e_p_norm": "m", "e_o_deg": "deg", "e_o_norm": "", "e_s_norm": "", "e_g_norm": "m",
-                 "joint_limit_distance": ""}
+                 "joint_limit_distance": "", "true_e_p_norm": "m", "true_e_o_deg": "deg"}
 
 
 @dataclass(frozen=True)

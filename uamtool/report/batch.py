@@ -10,9 +10,9 @@ a *Batch comparison* section built from the batch's ``summary.parquet`` (one row
 * :func:`plot_metric_vs_parameter`: each metric against each numeric swept parameter, every job
   a point and the mean over seeds a line.
 
-The simulated jobs' final true errors (``final_true_e_p_norm``, ``final_true_e_o_deg``: the last
-``true_e_*`` of each job's time series, docs/design.md) are compared beside the estimated ones,
-read from the job folders where the summary does not carry them (:func:`with_true_errors`).
+The simulated jobs' final true errors (``final_true_e_p_norm``, ``final_true_e_o_deg`` of the
+summary: the last ``true_e_*`` of each job's time series, docs/design.md) are compared beside the
+estimated ones.
 
 A batch folder without such runs (only calibration checks) gets a page with this section alone.
 """
@@ -21,19 +21,17 @@ from __future__ import annotations
 
 import html
 import json
-import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow.parquet as pq
 
 from uamtool.io.files import atomic_write
 from uamtool.io.rundir import output_folder
 
 __all__ = ["METRICS", "batch_section", "build_report", "is_batch_folder", "parameter_label",
-           "plot_metric_distributions", "plot_metric_vs_parameter", "with_true_errors"]
+           "plot_metric_distributions", "plot_metric_vs_parameter"]
 
 #: Summary columns compared across jobs (those with values are drawn), with their axis labels.
 METRICS = {
@@ -93,35 +91,6 @@ def _na(v: Any) -> bool:
         return bool(pd.isna(v))
     except (TypeError, ValueError):
         return False
-
-
-def with_true_errors(df: Any, batch_dir: Path) -> Any:
-    """The summary with ``final_true_e_p_norm`` and ``final_true_e_o_deg`` per job: the summary's own when it has
-    them, else the last true errors of each complete job's ``timeseries.parquet`` (NaN for replays, which have
-    none)."""
-    import pandas as pd
-
-    from uamtool.report.html import final_true_errors
-
-    if {"final_true_e_p_norm", "final_true_e_o_deg"} <= set(df.columns):
-        return df
-    values: list[tuple[float, float]] = []
-    for _, r in df.iterrows():
-        p = o = math.nan
-        run_dir = r.get("run_dir")
-        ts_path = batch_dir / str(run_dir) / "timeseries.parquet" if isinstance(run_dir, str) else None
-        if r.get("status") == "complete" and ts_path is not None and ts_path.is_file():
-            try:
-                cols = [c for c in ("true_e_p_norm", "true_e_o_deg") if c in pq.read_schema(ts_path).names]
-                true_p, true_o = final_true_errors(pd.read_parquet(ts_path, columns=cols)) if cols else (None, None)
-            except Exception:  # noqa: BLE001 - a damaged job folder loses these two cells, not the report
-                true_p = true_o = None
-            p, o = (math.nan if v is None else v for v in (true_p, true_o))
-        values.append((p, o))
-    out = df.copy()
-    out["final_true_e_p_norm"] = [v[0] for v in values]
-    out["final_true_e_o_deg"] = [v[1] for v in values]
-    return out
 
 
 def _metrics(df: Any) -> list[str]:
@@ -199,7 +168,6 @@ def batch_section(batch_dir: str | Path, fig_dir: str | Path) -> tuple[str, list
     except Exception as exc:  # pyarrow raises several types for a damaged file
         raise InputError(f"{path}: cannot read the batch summary ({type(exc).__name__}: {exc}); "
                          "re-run the batch to rewrite it") from None
-    df = with_true_errors(df, batch_dir)
     name = batch_dir.name
     counts = df["status"].value_counts().to_dict()
     parts = [f"<h2 id='batch-{html.escape(name)}'>Batch comparison: {html.escape(name)}</h2>",

@@ -18,6 +18,7 @@ import base64
 import datetime as _dt
 import html
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,7 @@ import numpy as np
 
 from uamtool.errors import InputError
 from uamtool.metrics import ape, associate, summarize_task_errors, timing_report
+from uamtool.metrics.task_errors import final_value
 from uamtool.metrics.pose_error import PoseErrorResult
 from uamtool.metrics.trajectory import Trajectory
 from uamtool.metrics.timing import normalize_stage_columns
@@ -93,9 +95,8 @@ def final_true_errors(timeseries: Any) -> tuple[float | None, float | None]:
     None where it has none (a replay)."""
     out: list[float | None] = []
     for col in ("true_e_p_norm", "true_e_o_deg"):
-        v = timeseries[col].to_numpy(dtype=float) if col in timeseries.columns else np.array([])
-        v = v[np.isfinite(v)]
-        out.append(float(v[-1]) if v.size else None)
+        v = final_value(timeseries["t"], timeseries[col]) if col in timeseries.columns else math.nan
+        out.append(None if math.isnan(v) else v)
     return out[0], out[1]
 
 
