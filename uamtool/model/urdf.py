@@ -269,7 +269,7 @@ def urdf_rpy(R: Array) -> Array:
     """URDF ``rpy`` of a rotation (``R = Rz(yaw) Ry(pitch) Rx(roll)``), accurate near pitch = +-90 deg too.
 
     Pitch comes from ``atan2`` (not ``asin``), and roll from what is left after yaw and pitch, so
-    the URDF reproduces ``R`` to rounding wherever the yaw is determined; in gimbal lock, yaw = 0.
+    the URDF reproduces ``R`` to rounding, near gimbal lock too (exactly in it, yaw = 0).
     """
     c = math.hypot(R[0, 0], R[1, 0])
     pitch = math.atan2(-R[2, 0], c)
