@@ -125,6 +125,8 @@ CASES = [
      "faults.camera_time_offset: must be a number, got '20 ms'"),
     ("scenario", "[stacks]", "[faults]\ncamera_time_offset = nan\n[stacks]",
      "faults.camera_time_offset: must be finite, got nan"),
+    ("scenario", "[stacks]", "[faults]\ncamera_time_offset = -0.04\n[stacks]",
+     "faults.camera_time_offset: -0.04 s would stamp the first camera frame (at 0.04 s) at or before time 0"),
     ("scenario", "[start]", "[strat]", "strat: unknown key (did you mean 'start'?)"),
     ("scenario", "gripper_offset = [0.70, 0.45, 0.95]", "gripper_offset = [0.70, 0.45]",
      "start.gripper_offset: must have 3 entries, got 2"),

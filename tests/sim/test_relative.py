@@ -179,3 +179,20 @@ def test_relative_plug_holds_1cm_1deg_of_true_error_under_an_extrinsics_error(pl
         assert last_kin.true_e_p_norm > 0.01, (vision, s, record[s])
         assert rel.joint_limit_distance.min() > 0.2  # Fig. 6: the joint-limit margin stays > 20 %
     print(vision, record)
+
+
+def test_a_scenario_whose_observed_and_carried_objects_share_a_marker_id_is_refused(tmp_path):
+    import tomllib
+    from pathlib import Path
+
+    from uamtool.errors import ConfigError
+    from uamtool.model.description import builtin_path
+    from uamtool.sim.scenario import parse_scenario
+
+    vehicle = tmp_path / "shared_ids.toml"
+    vehicle.write_text(builtin_path("arcas-octorotor").read_text().replace("{ id = 3,", "{ id = 1,"))
+    doc = tomllib.loads(Path(SCENARIO.source).read_text())
+    doc["vehicle"] = str(vehicle)
+    with pytest.raises(ConfigError, match=r"carried: objects 'base' and 'target' of vehicle 'arcas-octorotor' "
+                                          r"share marker id\(s\) \[1\]; give each object its own ids"):
+        parse_scenario(doc, source="plug.toml")

@@ -326,6 +326,17 @@ def parse_scenario(doc: dict[str, Any], source: str = "<memory>", origins: Mappi
         if name is not None and name not in model.description.objects:
             raise ctx.fail(key, f"{name!r} is not an object of vehicle {model.description.name!r} "
                            f"({', '.join(model.description.objects)})")
+    if scenario.carried is not None and scenario.carried != scenario.object:
+        objects = model.description.objects
+        shared = sorted({m.id for m in objects[scenario.object].markers} & {m.id for m in objects[scenario.carried].markers})
+        if shared:
+            raise ctx.fail("carried", f"objects {scenario.object!r} and {scenario.carried!r} of vehicle "
+                           f"{model.description.name!r} share marker id(s) {shared}; give each object its own ids")
+    first_frame = 1.0 / model.description.camera.rate_hz
+    offset = float(v["faults"].get("camera_time_offset", 0.0))
+    if offset <= -first_frame:
+        raise ctx.fail("faults.camera_time_offset", f"{offset:g} s would stamp the first camera frame (at "
+                       f"{first_frame:g} s) at or before time 0; use an offset above {-first_frame:g} s")
     offsets = v["faults"].get("joint_offsets_deg")
     if offsets is not None and len(offsets) != model.dof:
         raise ctx.fail("faults.joint_offsets_deg", f"must have one offset per arm joint ({model.dof} for vehicle "
