@@ -20,6 +20,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from uamtool.model.rotors import rotor_layout
+
 __all__ = ["ENTITY_PATHS", "TIMELINES", "SceneLogger", "default_blueprint", "from_run_dir"]
 
 #: Every entity path a full recording has (docs/rerun.md).
@@ -135,16 +137,12 @@ class SceneLogger:
         g = np.linspace(-2, 2, 9)
         lines = [[[x, -2, 0], [x, 2, 0]] for x in g] + [[[-2, y, 0], [2, y, 0]] for y in g]
         rec.log("world/ground", rr.LineStrips3D(lines, colors=[[180, 180, 180]], radii=0.002), static=True)
-        arm_len = 0.4
         base_half = [0.25, 0.25, 0.05]
-        rotors = 4
+        rotor_pts = rotor_layout("quad-x", 0.4, np.array(base_half))[0] + [0.0, 0.0, 0.05]
         if self.model is not None:
             d = self.model.description
-            rotors = d.rotors.count
-            arm_len = float(d.rotors.arm_length)
+            rotor_pts = d.rotors.positions + [0.0, 0.0, 0.05]
             base_half = list(np.asarray(d.base.size, dtype=float) / 2)
-        ang = np.arange(rotors) * 2 * np.pi / rotors + np.pi / rotors
-        rotor_pts = np.column_stack([arm_len * np.cos(ang), arm_len * np.sin(ang), np.full(rotors, 0.05)])
         rec.log("world/vehicle/base", rr.Boxes3D(half_sizes=[base_half], colors=[[90, 90, 90]]), static=True)
         rec.log("world/vehicle/base/rotors", rr.Points3D(rotor_pts, radii=0.06, colors=[[60, 60, 200]]), static=True)
         rec.log("world/vehicle/gripper/axes",
