@@ -21,7 +21,8 @@ from uamtool.control.law import PriorityResult, robust_law, solve_stacked, weigh
 from uamtool.control.output import ControlOutput
 from uamtool.control.phases import DONE, MissionPhases, PhaseTarget
 from uamtool.control.stack import StackLayout, TaskStackManager
-from uamtool.control.tasks import GripperOrientation, GripperOrientationVector, GripperPosition, task_frame
+from uamtool.control.tasks import GripperOrientation, GripperOrientationVector, GripperPosition
+from uamtool.control.tasks.base import compose_frame, frame_arrays
 from uamtool.control.tasks.center_of_gravity import cog_rows
 from uamtool.control.tasks.field_of_view import fov_rows
 from uamtool.control.tasks.gripper_orientation import orientation_rows
@@ -91,17 +92,21 @@ class _Plan(NamedTuple):
 
 
 @numba.njit(cache=True)
-def _task_rows(G: Array, V: Array, q: Array, o_e: Array, R_e: Array, target: Array, velocity: Array,
+def _task_rows(rpy: Array, o_b: Array, J_ee: Array, J_cog: Array, T_ee: Array, p_cog: Array, mount: Array, R: Array,
+               G: Array, V: Array, q: Array, o_e: Array, R_e: Array, target: Array, velocity: Array,
                q_target: Array, point: Array, has_fov: bool, dx: float, dy: float, mid: Array, weights: Array,
                low: Array, high: Array, out: Array, sig: Array, err: Array, d: Array) -> None:
-    """Every task the controller can stack, at one frame (``G``, ``V``: :class:`TaskFrame`), by the
-    task modules' row functions, into the buffer rows of ``_POSITION``.. ``_JOINT + k``: ``out``
-    (rows, n + 2) ``[J, Jbar]``, ``sig`` the scalar values (the position feed-forward in
-    ``sig[_POSITION_VECTOR]``), ``err`` ``[e_p (3), e_o (3), ...]`` and the joint distances ``d``.
+    """The task frame (:func:`~uamtool.control.tasks.base.compose_frame` of the arm quantities into
+    ``R``, ``G``, ``V``, as :func:`~uamtool.control.tasks.task_frame` makes it) and then every task
+    the controller can stack, by the task modules' row functions, into the buffer rows of
+    ``_POSITION``.. ``_JOINT + k``: ``out`` (rows, n + 2) ``[J, Jbar]``, ``sig`` the scalar values
+    (the position feed-forward in ``sig[_POSITION_VECTOR]``), ``err`` ``[e_p (3), e_o (3), ...]``
+    and the joint distances ``d``. ``o_e``, ``R_e`` and ``point`` may be views of ``V``.
 
     ``weights`` is ``diag Lambda_L`` of the whole joint-limit task (all joints); the joint
     components are the task with the other joints' weights zeroed.
     """
+    compose_frame(rpy, o_b, J_ee, J_cog, T_ee, p_cog, mount, R, G, V)
     nu = q.shape[0]
     sig[_POSITION], sig[_POSITION_VECTOR] = position_rows(G, o_e, target, velocity, True, out, _POSITION, err[0:3])
     sig[_ORIENTATION] = orientation_rows(G, R_e, q_target, out, _ORIENTATION, err[3:6])
@@ -237,6 +242,7 @@ class Controller:
         nu = model.dof
         self._nu, self._n = nu, model.n_controlled
         self._out = np.empty((_JOINT + nu, model.n_controlled + 2))  # the task buffer of _task_rows
+        self._frame_arrays()
         self._sig, self._err = np.empty(_JOINT + nu), np.empty(6)
         self._plans: dict[tuple[tuple[str, ...], str], _Plan] = {}
         self._masked: tuple[tuple[int, ...], Array] = ((), np.ones(nu))
@@ -367,6 +373,13 @@ class Controller:
 
     # -- internals ---------------------------------------------------------------------------
 
+    def _frame_arrays(self) -> None:
+        """The task frame's work arrays (filled anew at every step), the views of V the rows read, and the
+        camera mount, for the model's description (made again if it is replaced)."""
+        self._frame_of = self.model.description
+        self._R, self._G, self._V, self._mount = frame_arrays(self.model)
+        self._p_ee, self._R_ee, self._p_cam = self._V[:, 9], self._V[:, 3:6], self._V[:, 10]
+
     def _final_pose(self) -> tuple[Array, Array]:
         """``(p, R)`` of ``T_world_obj @ T_obj_grasp``; it and the orientation tasks are rebuilt only when
         the object moves."""
@@ -385,15 +398,17 @@ class Controller:
         """Every task at ``state`` into the task buffer (:func:`_task_rows`); the gripper norms only with a
         target, the FoV only with a centroid."""
         m = self.model
-        frame = task_frame(m, state)
+        if m.description is not self._frame_of:
+            self._frame_arrays()
+        arm = m.arm(state.q)
         lim = joint_limit_terms(m)
-        if T_world_ee is None:
-            o_e, R_e = frame.p_ee, frame.R_world_ee
+        if T_world_ee is None:  # the kinematic gripper pose: views of the frame _task_rows composes
+            o_e, R_e = self._p_ee, self._R_ee
         else:
             T = np.asarray(T_world_ee, dtype=float)
             o_e, R_e = T[0:3, 3], T[0:3, 0:3]
         has_fov = p_world_centroid is not None
-        point = np.asarray(p_world_centroid, dtype=float).reshape(3) if has_fov else frame.p_cam
+        point = np.asarray(p_world_centroid, dtype=float).reshape(3) if has_fov else self._p_cam
         if target is None:  # no target yet: the gripper rows are computed against a placeholder
             goal, velocity = self._final[0], self._still
         else:  # compiled code takes writable arrays (a read-only one is another compiled type)
@@ -402,9 +417,10 @@ class Controller:
                 velocity = self._still if not any(velocity.tolist()) else velocity.copy()
         d = np.empty(self._nu)
         sig = self._sig
-        _task_rows(frame.jacobians, frame.points, state.q, o_e, R_e, goal, velocity, self._orientation.q_target,
-                   point, has_fov, self._fov_desired[0], self._fov_desired[1], lim.mid, lim.weights, lim.low,
-                   lim.high, self._out, sig, self._err, d)
+        _task_rows(state.rpy, state.position, arm.J_body_ee, arm.J_body_cog, arm.T_body_ee, arm.p_body_cog,
+                   self._mount, self._R, self._G, self._V, state.q, o_e, R_e, goal, velocity,
+                   self._orientation.q_target, point, has_fov, self._fov_desired[0], self._fov_desired[1], lim.mid,
+                   lim.weights, lim.low, lim.high, self._out, sig, self._err, d)
         sigma_p, sigma_o, sigma_c, sigma_g = sig[0:4].tolist()
         e_p = e_o = e_deg = math.nan
         if target is not None:

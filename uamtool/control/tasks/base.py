@@ -32,7 +32,7 @@ import numpy as np
 from uamtool.geometry import Array, fill_rpy_matrix, shepperd
 from uamtool.model import ArmKinematics, UamModel, UamState
 
-__all__ = ["Task", "TaskFrame", "TaskValue", "quaternion_of", "task_frame"]
+__all__ = ["Task", "TaskFrame", "TaskValue", "compose_frame", "frame_arrays", "quaternion_of", "task_frame"]
 
 #: :func:`uamtool.geometry.shepperd` compiled (numba): ``(w, x, y, z)`` of the nine entries of a rotation.
 quaternion_of = numba.njit(cache=True)(shepperd)
@@ -275,18 +275,30 @@ def task_frame(model: UamModel, state: UamState) -> TaskFrame:
         return const.frame  # type: ignore[return-value]
     arm = model.arm(q)
     R, G, V = np.empty((3, 3)), const.template.copy(), np.empty((3, 11))
-    _compose(rpy, position, arm.J_body_ee, arm.J_body_cog, arm.T_body_ee, arm.p_body_cog, const.mount, R, G, V)
+    compose_frame(rpy, position, arm.J_body_ee, arm.J_body_cog, arm.T_body_ee, arm.p_body_cog, const.mount, R, G, V)
     frame = TaskFrame(const.n, R, arm, G, V)
     const.key, const.frame = key, frame
     return frame
+
+
+def frame_arrays(model: UamModel) -> tuple[Array, Array, Array, Array]:
+    """New work arrays of :func:`compose_frame` for ``model``: ``R`` (3, 3), ``G`` (15, n + 2) with the
+    identity blocks of ``o_b_dot`` and ``omega`` already in place (:func:`compose_frame` never writes
+    them), ``V`` (3, 11), and the camera mount ``[t_bc | R_bc]`` (3, 4) it reads (shared, read it only).
+
+    For a caller that keeps its own buffers across states (the controller); :func:`task_frame`
+    makes new ones per state.
+    """
+    const = _constants(model)
+    return np.empty((3, 3)), const.template.copy(), np.empty((3, 11)), const.mount
 
 
 _rpy_matrix = numba.njit(cache=True)(fill_rpy_matrix)  # geometry's source, compiled
 
 
 @numba.njit(cache=True)
-def _compose(rpy: Array, o_b: Array, J_ee: Array, J_cog: Array, T_ee: Array, p_cog: Array, mount: Array, R: Array,
-             G: Array, V: Array) -> None:
+def compose_frame(rpy: Array, o_b: Array, J_ee: Array, J_cog: Array, T_ee: Array, p_cog: Array, mount: Array,
+                  R: Array, G: Array, V: Array) -> None:
     """Fill ``R = R_b`` from ``rpy``, ``G`` (15, n + 2), the world-frame Jacobians of :class:`TaskFrame`
     (it holds the identity blocks already), and ``V = [R_b [o_e^b | t_bc | p_g^b | R_e^b | R_bc] | o_e | o_c]``
     (3, 11).
