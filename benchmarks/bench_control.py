@@ -13,7 +13,8 @@ Times, per step, over ``--steps`` states (median and 99th percentile, microsecon
   the robust hierarchical law with roll/pitch compensation, the (17) transition and the output.
 * ``uamtool task classes + solve_priority``: only the five tasks and the robust law (eqs. 13-16),
   as a user composes them: one ``evaluate`` per task class, one ``Level.of(...)`` per priority
-  level, :func:`solve_priority`.
+  level, :func:`solve_priority`; on a vehicle of its own, so that it never finds the kinematics
+  the controller computed for the same state in the vehicle's cache.
 * ``pink``: ``Configuration`` (forward kinematics) + ``solve_ik`` with a FrameTask on the
   gripper, a ComTask (horizontal), a PostureTask (mid-range joints) and pink's default
   configuration/velocity limits, QP solver daqp.
