@@ -11,14 +11,20 @@ one process: the tracking prior, the controller, the recording and the tables
 compute itself (the same function on the same pixels), the tables are the same bit for bit.
 
 At most :data:`FRAMES_PER_WORKER` frames per worker are in flight, so memory stays bounded
-whatever the length of the log. The workers are started with ``spawn`` (a fresh interpreter: no
-OpenCV or numba threads inherited from a fork), ignore SIGINT (a Ctrl-C reaches the whole process
-group; the main process stops at the next frame and shuts them down) and exit by themselves when
-the main process disappears (a watcher thread sees their parent change).
+whatever the length of the log. The pixels go through one shared-memory slot per frame in
+flight, the rest (a small job, a small result) through a pipe per worker, written and read by
+the main thread alone: no helper threads competing for the interpreter lock of the main
+process, whose part is the one that does not shrink with more workers. The workers are started
+with ``spawn`` (a fresh interpreter: no OpenCV or numba threads inherited from a fork), run
+OpenCV on one thread, ignore SIGINT (a Ctrl-C reaches the whole process group; the main process
+stops at the next frame and stops them) and exit by themselves when the main process
+disappears (their pipe closes; a watcher thread sees their parent change).
 """
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import multiprocessing
 import os
 import signal
@@ -26,12 +32,13 @@ import threading
 import time
 from collections import deque
 from collections.abc import Iterator, Mapping
-from concurrent.futures import Future, ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from multiprocessing.shared_memory import SharedMemory
 from types import TracebackType
 from typing import Any
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -90,10 +97,18 @@ class CameraTrack:
 
 @dataclass(frozen=True)
 class _Job:
+    """One frame for a worker: its camera model (numbered), its image without pixels, and where they are."""
+
     generation: int
     camera: PinholeCamera
-    image: EncodedImage
+    image: EncodedImage  # ``data`` empty: the pixels are in shared-memory slot ``slot``
     keep_image: bool
+    slot: int = -1
+    shm_name: str = ""
+    nbytes: int = 0
+
+
+_NO_PIXELS = np.zeros(0, dtype=np.uint8)
 
 
 @dataclass(frozen=True)
@@ -110,15 +125,8 @@ class WorkerLost(UamtoolError):
     """A worker process ended without its result (killed, out of memory)."""
 
 
+
 # -- the worker side -------------------------------------------------------------------------------------
-class _Worker:
-    """The state of one worker process: the object, its estimator keyword arguments, an estimator per camera."""
-
-    obj: ObjectModel | None = None
-    kwargs: dict[str, Any] = {}
-    estimators: dict[int, PoseEstimator] = {}
-
-
 def _watch_parent(ppid: int) -> None:
     while True:
         time.sleep(_WATCH_S)
@@ -137,42 +145,119 @@ def exit_with_parent(main_pid: int) -> None:
     threading.Thread(target=_watch_parent, args=(main_pid,), daemon=True, name="uamtool-parent-watch").start()
 
 
-def _init_worker(main_pid: int, obj: ObjectModel, estimator_kwargs: Mapping[str, Any]) -> None:
-    """Worker start-up: SIGINT ignored (the main process decides when to stop), the main process watched.
+class _Slots:
+    """The worker's view of the main process's shared-memory slots (attached by name, again when replaced)."""
 
-    ``main_pid`` is the pool's creator, this process's parent (``spawn``): compared with
-    ``os.getppid()``, so that a main process killed while this one was still importing is seen too.
-    """
+    def __init__(self) -> None:
+        self.attached: dict[int, SharedMemory] = {}
+
+    def pixels(self, slot: int, name: str, nbytes: int) -> np.ndarray:
+        shm = self.attached.get(slot)
+        if shm is None or shm.name != name:
+            if shm is not None:
+                shm.close()
+            shm = self.attached[slot] = SharedMemory(name=name)
+        return np.frombuffer(shm.buf, dtype=np.uint8, count=nbytes).copy()  # no view outlives the slot's turn
+
+    def close(self) -> None:
+        for shm in self.attached.values():
+            shm.close()
+
+
+def _worker_main(conn: Connection, main_pid: int, obj: ObjectModel, estimator_kwargs: Mapping[str, Any]) -> None:
+    """A worker: jobs from ``conn`` in order, a :class:`Measured` (or the exception) back for each; None ends it."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     exit_with_parent(main_pid)
-    _Worker.obj, _Worker.kwargs, _Worker.estimators = obj, dict(estimator_kwargs), {}
+    cv2.setNumThreads(1)  # N workers on N cores, not N x cores OpenCV threads (the results do not depend on it)
+    estimators: dict[int, PoseEstimator] = {}
+    slots = _Slots()
+    conn.send(("ready", os.getpid()))
+    try:
+        while True:
+            try:
+                job = conn.recv()
+            except EOFError:  # the main process is gone
+                return
+            if job is None:
+                return
+            try:
+                conn.send(("ok", _measure_job(job, slots, estimators, obj, estimator_kwargs)))
+            except Exception as exc:  # noqa: BLE001 - raised in the main process at this frame's turn
+                try:
+                    conn.send(("error", exc))
+                except Exception:  # noqa: BLE001 - an exception that does not pickle
+                    conn.send(("error", RuntimeError(f"{type(exc).__name__}: {exc}")))
+    finally:
+        slots.close()
+        conn.close()
 
 
-def _ready() -> int:
-    """A first, empty task: done once a worker has started (imported uamtool, run its initializer)."""
-    return os.getpid()
-
-
-def _measure_job(job: _Job) -> Measured:
-    """Decode and measure one frame in a worker (raises the decoding's LogError as the main process would)."""
+def _measure_job(job: _Job, slots: _Slots, estimators: dict[int, PoseEstimator], obj: ObjectModel,
+                 estimator_kwargs: Mapping[str, Any]) -> Measured:
+    """Decode and measure one frame (raises the decoding's LogError as the main process would)."""
     t0 = time.perf_counter()
-    image = job.image.decode()
+    image = dataclasses.replace(job.image, data=slots.pixels(job.slot, job.shm_name, job.nbytes)).decode()
     t1 = time.perf_counter()
-    est = _Worker.estimators.get(job.generation)
-    if est is None:
-        assert _Worker.obj is not None
-        _Worker.estimators = {job.generation: build_estimator(_Worker.obj, job.camera, **_Worker.kwargs)}
-        est = _Worker.estimators[job.generation]
+    est = estimators.get(job.generation)
+    if est is None:  # a new camera model (jobs come in log order: the older models are done with)
+        estimators.clear()
+        est = estimators[job.generation] = build_estimator(obj, job.camera, **estimator_kwargs)
     m = measure(est, image)
     return Measured(m, image if job.keep_image else None, t1 - t0, time.perf_counter() - t1)
 
 
 # -- the main side ---------------------------------------------------------------------------------------
+class _WorkerHandle:
+    """One worker process, the main process's end of its pipe, and how many of its results are due."""
+
+    def __init__(self, ctx: Any, main_pid: int, obj: ObjectModel, estimator_kwargs: Mapping[str, Any]) -> None:
+        self.conn, child = ctx.Pipe(duplex=True)
+        self.process = ctx.Process(target=_worker_main, args=(child, main_pid, obj, dict(estimator_kwargs)),
+                                   daemon=True, name="uamtool-replay-worker")
+        self.process.start()
+        child.close()
+        self.ready = False
+        self.outstanding = 0
+
+    def poll_ready(self) -> bool:
+        """Whether the worker has started (its first message, ``ready``, consumed here)."""
+        if not self.ready and self.conn.poll():
+            self._take_ready(self.conn.recv())
+        return self.ready
+
+    def _take_ready(self, msg: Any) -> None:
+        if msg[0] != "ready":  # pragma: no cover - the protocol's first message
+            raise RuntimeError(f"replay worker: unexpected first message {msg[0]!r}")
+        self.ready = True
+
+    def send(self, job: _Job) -> None:
+        self.conn.send(job)
+        self.outstanding += 1
+
+    def receive(self) -> tuple[str, Any]:
+        """The worker's next result, ``("ok", Measured)`` or ``("error", exception)``; EOFError if it died."""
+        if not self.ready:
+            self._take_ready(self.conn.recv())
+        msg = self.conn.recv()
+        self.outstanding -= 1
+        return msg
+
+    def stop(self, timeout: float) -> None:
+        """Ask the worker to end (after the frames it holds), terminate it if it does not, close the pipe."""
+        with contextlib.suppress(OSError, ValueError):
+            self.conn.send(None)
+        self.process.join(timeout)
+        if self.process.is_alive():
+            self.process.terminate()
+            self.process.join(timeout)
+        self.conn.close()
+
+
 class FramePool:
     """``workers`` processes measuring frames; :meth:`measured` gives them back in log order.
 
-    Use as a context manager: leaving it (normally, on an error or on a signal) cancels what is
-    queued and waits for the workers to exit.
+    Use as a context manager: leaving it (normally, on an error or on a signal) stops the workers
+    (each finishes the few frames it holds, within a second) and frees the shared memory.
 
     Args:
         obj: the observed object's markers.
@@ -191,11 +276,18 @@ class FramePool:
         self.measure_while_starting = measure_while_starting
         #: Frames measured by the workers so far (the others were left to the caller).
         self.frames_measured = 0
+        #: Frames in flight at most: :data:`FRAMES_PER_WORKER` per worker, one shared-memory slot each.
         self.capacity = workers * FRAMES_PER_WORKER
-        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                         initializer=_init_worker,
-                                         initargs=(os.getpid(), obj, dict(estimator_kwargs or {})))
-        self._starting = [self._pool.submit(_ready) for _ in range(workers)]  # start every worker now
+        self._slots: list[SharedMemory | None] = [None] * self.capacity
+        self._next_slot = 0
+        self._handles: list[_WorkerHandle] = []
+        ctx = multiprocessing.get_context("spawn")
+        try:
+            for _ in range(workers):
+                self._handles.append(_WorkerHandle(ctx, os.getpid(), obj, estimator_kwargs or {}))
+        except BaseException:
+            self.close()
+            raise
 
     def __enter__(self) -> FramePool:
         return self
@@ -205,17 +297,36 @@ class FramePool:
         self.close()
 
     def close(self) -> None:
-        """Cancel the frames not started and wait for the workers to exit (idempotent)."""
-        self._pool.shutdown(wait=True, cancel_futures=True)
+        """Stop the workers and free the shared memory (idempotent)."""
+        handles, self._handles = self._handles, []
+        for h in handles:
+            h.stop(timeout=10.0)
+        for i, shm in enumerate(self._slots):
+            if shm is not None:
+                shm.close()
+                shm.unlink()
+                self._slots[i] = None
 
     @property
     def started(self) -> bool:
-        """Whether every worker has started (until then :meth:`measured` leaves frames to the caller)."""
-        if self._starting and all(f.done() for f in self._starting):
-            for f in self._starting:
-                f.result()  # a worker that could not start raises here
-            self._starting = []
-        return not self._starting
+        """Whether every worker has started (until then :meth:`measured` may leave frames to the caller)."""
+        return all(h.poll_ready() for h in self._handles)
+
+    def _submit(self, job: _Job, pixels: np.ndarray) -> _WorkerHandle:
+        """Copy the pixels into the next slot (its frame of :attr:`capacity` frames ago is back) and send the job
+        to the worker with the fewest frames due."""
+        i = self._next_slot
+        self._next_slot = (i + 1) % self.capacity
+        shm = self._slots[i]
+        if shm is None or shm.size < pixels.size:
+            if shm is not None:
+                shm.close()
+                shm.unlink()
+            shm = self._slots[i] = SharedMemory(create=True, size=max(int(pixels.size), 1 << 20))
+        np.frombuffer(shm.buf, dtype=np.uint8, count=pixels.size)[:] = pixels
+        h = min(self._handles, key=lambda w: w.outstanding)
+        h.send(dataclasses.replace(job, slot=i, shm_name=shm.name, nbytes=int(pixels.size)))
+        return h
 
     def measured(self, frames: Iterator[LogFrame]) -> Iterator[tuple[LogFrame, PinholeCamera | None, Measured | None,
                                                                       float]]:
@@ -229,7 +340,7 @@ class FramePool:
         the read-ahead at once.
         """
         track = CameraTrack()
-        flight: deque[tuple[LogFrame, PinholeCamera | None, Future[Measured], float]] = deque()
+        flight: deque[tuple[LogFrame, PinholeCamera | None, _WorkerHandle, float]] = deque()
         read_error: Exception | None = None
         done = False
         while True:
@@ -244,26 +355,29 @@ class FramePool:
                     done = True
                     break
                 new_camera = track.update(frame)
-                assert frame.encoded is not None and track.camera is not None
+                encoded = frame.encoded
+                assert encoded is not None and track.camera is not None
+                frame.encoded = None
                 if not flight and self.measure_while_starting and not self.started:  # measured here meanwhile
-                    frame.image, frame.encoded = frame.encoded.decode(), None
-                    t_read = time.perf_counter() - d0
-                    yield frame, new_camera, None, t_read
+                    frame.image = encoded.decode()
+                    yield frame, new_camera, None, time.perf_counter() - d0
                     continue
-                job = _Job(track.generation, track.camera, frame.encoded, self.keep_images)
-                frame.encoded = None  # the pixels travel with the job only
-                flight.append((frame, new_camera, self._pool.submit(_measure_job, job), time.perf_counter() - d0))
+                job = _Job(track.generation, track.camera, dataclasses.replace(encoded, data=_NO_PIXELS),
+                           self.keep_images)
+                flight.append((frame, new_camera, self._submit(job, encoded.data), time.perf_counter() - d0))
             if not flight:
                 break
-            frame, new_camera, future, t_read = flight.popleft()
+            frame, new_camera, handle, t_read = flight.popleft()
             try:
-                result = future.result()
-            except BrokenProcessPool:
+                kind, value = handle.receive()
+            except (EOFError, OSError):
                 check_stop(f"at log time {frame.log_ns * 1e-9:.3f} s")  # killed with the main process: a stop
                 raise WorkerLost(f"a replay worker process ended before measuring the frame at log time "
                                  f"{frame.log_ns * 1e-9:.3f} s (killed, or out of memory); run again with "
                                  "--workers 1 to replay in one process") from None
+            if kind == "error":
+                raise value
             self.frames_measured += 1
-            yield frame, new_camera, result, t_read
+            yield frame, new_camera, value, t_read
         if read_error is not None:
             raise read_error
