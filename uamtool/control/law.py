@@ -266,6 +266,10 @@ def solve_priority(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mo
                    weights: ArrayLike | None = None, diagnostics: bool = True) -> PriorityResult:
     """Hierarchical task-priority velocity with varpi compensation (eqs. 13-16, docs/math.md S.3.1).
 
+    A level made by :meth:`Level.of` with a scalar gain is read from its task values directly (their
+    ``jacobian`` buffers and float rates, no stacked arrays in between); any other level from its
+    ``J``, ``Jbar`` and :meth:`Level.requested_rate`. Both give the same command to the bit.
+
     Args:
         levels: the stack, highest priority first. All J have the same n columns.
         varpi: (2,) measured ``[omega_x, omega_y]`` in the world frame (rad/s).
