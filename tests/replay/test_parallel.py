@@ -28,7 +28,7 @@ from mcap.writer import Writer
 from uamtool.errors import Interrupted
 from uamtool.io.logs import load_topic_map, open_log
 from uamtool.io.stop import signal_guard
-from uamtool.replay.parallel import CameraTrack, FramePool, default_workers
+from uamtool.replay.parallel import CameraTrack, FramePool, auto_workers, default_workers
 from uamtool.replay.run import replay
 from uamtool.sim.run import simulate
 from uamtool.sim.scenario import load_scenario
@@ -84,8 +84,11 @@ def _cli(log: Path, out: Path, workers: int) -> None:
 
 
 # -- fast ------------------------------------------------------------------------------------------------
-def test_default_workers_are_the_usable_cores() -> None:
-    assert default_workers() == len(os.sched_getaffinity(0))
+def test_default_workers_are_the_usable_cores_one_per_500_frames_at_most() -> None:
+    cores = len(os.sched_getaffinity(0))
+    assert default_workers() == cores
+    assert auto_workers(0) == auto_workers(999) == 1 and auto_workers(1000) == min(cores, 2)  # short: one process
+    assert auto_workers(10**6) == cores and auto_workers(500 * cores + 499) == cores
 
 
 def test_encoded_frames_pickle_and_decode_to_the_pixels_of_a_decoded_read() -> None:

@@ -31,8 +31,9 @@ def replay(
     max_pixels: Annotated[int | None, typer.Option("--max-pixels", min=1, help="Refuse larger images "
                                                    "(default 4096x4096 = 16777216).")] = None,
     workers: Annotated[int | None, typer.Option("--workers", "-j", min=1, help="Processes decoding and measuring "
-                                                "frames (default: the usable cores; 1: one process). The tables "
-                                                "are the same for any number.")] = None,
+                                                "frames (default: the usable cores, one per 500 camera frames of "
+                                                "the log at most; 1: one process). The tables are the same for any "
+                                                "number.")] = None,
 ) -> None:
     """Replay camera, IMU, mocap and joint streams through detection, PnP and the task-priority law."""
     from uamtool import config
@@ -47,13 +48,12 @@ def replay(
             if (log / name).is_file():
                 log = log / name
                 break
-    from uamtool.replay.parallel import default_workers
     from uamtool.replay.run import default_out
 
     out = out or default_out(log)
     kwargs = dict(topic_map=topics, time_source=time_source, association=association, t_offset=t_offset,
                   t_max_diff=t_max_diff, start=start, end=end, rerun=rerun, overwrite=overwrite, max_pixels=max_pixels,
-                  workers=default_workers() if workers is None else workers)
+                  workers=workers)
     name = f"{log.parent.name}/{log.name}" if log.stem == "recording" else log.name  # the dataset, not the file
     with ProgressReporter("replay") as bar:
         bar.update(name, f"{name}: opening the log")

@@ -50,13 +50,16 @@ from uamtool.io.stop import check_stop
 from uamtool.pipeline import Measurement, PoseEstimator, build_estimator, measure
 from uamtool.vision import ObjectModel, PinholeCamera
 
-__all__ = ["FRAMES_PER_WORKER", "CameraTrack", "FramePool", "Measured", "WorkerLost", "camera_model",
-           "default_workers", "exit_with_parent"]
+__all__ = ["FRAMES_PER_AUTO_WORKER", "FRAMES_PER_WORKER", "CameraTrack", "FramePool", "Measured", "WorkerLost",
+           "auto_workers", "camera_model", "default_workers", "exit_with_parent"]
 
 #: Frames queued or being measured per worker at any time (the bound on memory in flight).
 FRAMES_PER_WORKER = 4
 #: How often a worker checks that the main process is still there (s).
 _WATCH_S = 0.5
+#: Camera frames per worker that :func:`auto_workers` asks for: a worker costs about a second of
+#: start-up (a fresh interpreter importing uamtool), a few hundred frames of one process.
+FRAMES_PER_AUTO_WORKER = 500
 
 
 def default_workers() -> int:
@@ -65,6 +68,12 @@ def default_workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux
         return max(1, os.cpu_count() or 1)
+
+
+def auto_workers(camera_frames: int) -> int:
+    """The workers for a log of ``camera_frames`` frames when none are asked for: the usable cores,
+    but one per :data:`FRAMES_PER_AUTO_WORKER` frames at most (1: one process, no worker)."""
+    return max(1, min(default_workers(), camera_frames // FRAMES_PER_AUTO_WORKER))
 
 
 def camera_model(info: M.CameraInfo) -> PinholeCamera:

@@ -47,7 +47,7 @@ from uamtool.io.stop import check_stop, frame_loop
 from uamtool.model import UamModel
 from uamtool.model.description import parse_objects
 from uamtool.pipeline import Pipeline, build_pipeline
-from uamtool.replay.parallel import CameraTrack, FramePool
+from uamtool.replay.parallel import CameraTrack, FramePool, auto_workers
 from uamtool.vision import ObjectModel, PinholeCamera
 from uamtool.viz import SceneLogger
 
@@ -134,7 +134,7 @@ def replay(log: str | Path, out: str | Path | OutputFolder, *, topic_map: str | 
            time_source: str | None = None, association: str | dict[str, str] | None = None,
            t_offset: float | None = None, t_max_diff: float | None = None, start: float | None = None,
            end: float | None = None, rerun: bool = False, progress: Progress | None = None,
-           overwrite: bool = False, max_pixels: int | None = None, workers: int = 1,
+           overwrite: bool = False, max_pixels: int | None = None, workers: int | None = 1,
            wait_for_workers: bool = False) -> ReplayResult:
     """Replay ``log`` into the run directory ``out``; see the module docstring.
 
@@ -147,6 +147,8 @@ def replay(log: str | Path, out: str | Path | OutputFolder, *, topic_map: str | 
 
     ``workers`` > 1 decodes and measures the frames in that many processes
     (:mod:`uamtool.replay.parallel`); the tables are the same as with one, except the timing columns.
+    ``workers=None`` chooses (:func:`uamtool.replay.parallel.auto_workers`: the usable cores, one
+    per 500 camera frames of the log at most).
     The main process measures the frames that come before the workers have started, unless
     ``wait_for_workers`` (then every frame is measured in a worker: for tests and benchmarks).
     """
@@ -171,7 +173,7 @@ def replay(log: str | Path, out: str | Path | OutputFolder, *, topic_map: str | 
     manifest_config = {"log": str(log), "topic_map": str(tm_path) if tm_path else None, "control": control,
                        "options": options}
     limit = MAX_PIXELS if max_pixels is None else int(max_pixels)
-    if workers < 1:
+    if workers is not None and workers < 1:
         raise ConfigError(f"workers must be at least 1, got {workers}")
     run_args = (log, tm, options, model, obj, obj_name, config, stack, inputs, manifest_config, rerun, progress, limit,
                 workers, wait_for_workers)
@@ -184,7 +186,7 @@ def replay(log: str | Path, out: str | Path | OutputFolder, *, topic_map: str | 
 def _replay_into(work: OutputFolder, log: Path, tm: TopicMap | None, options: dict[str, Any], model: UamModel,
                  obj: ObjectModel, obj_name: str, config: ControllerConfig, stack: str, inputs: list[Path],
                  manifest_config: dict[str, Any], rerun: bool, progress: Progress | None,
-                 max_pixels: int, workers: int, wait_for_workers: bool) -> ReplayResult:
+                 max_pixels: int, workers: int | None, wait_for_workers: bool) -> ReplayResult:
     t0 = time.perf_counter()
     with RunWriter(work.path, kind="replay", config=manifest_config, inputs=inputs, dof=model.dof,
                    name=work.name) as run, open_log(log, tm, max_pixels=max_pixels, **options) as src, \
@@ -193,6 +195,8 @@ def _replay_into(work: OutputFolder, log: Path, tm: TopicMap | None, options: di
         sink = RunSink(run, stack, object_name=obj_name, scene=scene)
         pipeline: Pipeline | None = None
         pool: FramePool | None = None
+        if workers is None:
+            workers = auto_workers(src.topics[src.topic_map.camera.image][1])
         if workers > 1:
             pool = stack_ctx.enter_context(FramePool(obj, workers, keep_images=rerun,
                                                      measure_while_starting=not wait_for_workers))
