@@ -72,9 +72,9 @@ def test_stack_all_with_two_workers_equals_four_single_stack_runs(tmp_path: Path
 
 def test_a_signal_stops_every_running_stack_and_the_rest_are_not_run(tmp_path: Path) -> None:
     out = tmp_path / "runs" / "all"
-    proc = subprocess.Popen([sys.executable, "-m", "uamtool", "-q", "simulate", "--stack", "all", "--vision", "rendered",
-                             "--duration", "60", "--workers", "2", "--out", str(out)], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, "-m", "uamtool", "-q", "simulate", "--stack", "all", "--vision",
+                             "rendered", "--duration", "60", "--workers", "2", "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 180
     hidden = None
     while proc.poll() is None and time.monotonic() < deadline:  # both stacks writing
