@@ -20,12 +20,14 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+import cv2
+
+from uamtool.errors import Interrupted
 from uamtool.io.files import atomic_write
 from uamtool.io.logs import topics as T
 from uamtool.io.logs.association import SIMULATOR_ASSOCIATION
 from uamtool.io.logs.topicmap import toml_value, topic_map_from_dict
 from uamtool.io.rundir import OutputFolder, RunWriter, output_folder, write_group_manifest
-from uamtool.errors import Interrupted
 from uamtool.io.stop import check_stop, frame_loop, signal_guard
 from uamtool.replay.parallel import exit_with_parent
 from uamtool.sim.recording import SimulationSink
@@ -103,6 +105,7 @@ class _StackWorker:
 
 def _stack_worker_init(main_pid: int, events: Any, stop: Any, no_new: Any) -> None:
     exit_with_parent(main_pid)  # a killed main process leaves no stack process behind
+    cv2.setNumThreads(1)  # N stacks on N cores (detection gives the same markers on any number of threads)
     _StackWorker.events, _StackWorker.stop, _StackWorker.no_new = events, stop, no_new
 
 
