@@ -151,7 +151,8 @@ def _promised(cwd: Path, words: list[str], stdout: str) -> None:
         if "ideal" in words:  # an ideal-vision run records no images, and says so
             assert "[camera]" not in (folder / "stack-1" / "topics.toml").read_text()
     elif cmd == "replay":
-        folder = _one(cwd, "runs/replay-grasp-stack4-*")  # named after the dataset folder
+        # named after the dataset folder unless --out names it
+        folder = cwd / out if out is not None else _one(cwd, f"runs/replay-{Path(words[2]).name}-*")
         for f in ("manifest.json", "timeseries.parquet", "timing.parquet", "poses/estimate.tum"):
             assert (folder / f).is_file(), f
         assert "frames replayed" in stdout
@@ -159,6 +160,10 @@ def _promised(cwd: Path, words: list[str], stdout: str) -> None:
         assert "proposed topic map" in stdout and "problems: none" in stdout
     elif cmd == "report":
         assert out is not None and (cwd / out / "report.html").is_file()
+    elif cmd == "model":
+        assert out is None and "chain" in stdout and "joint6" in stdout
+        urdf = cwd / words[words.index("--urdf-out") + 1]
+        assert urdf.read_text().lstrip().startswith("<?xml") and "<robot" in urdf.read_text()
     elif cmd == "metrics":
         assert re.search(r"rmse\s+\d", stdout), stdout
     elif cmd == "calib":
