@@ -55,6 +55,8 @@ __all__ = ["FRAMES_PER_AUTO_WORKER", "FRAMES_PER_WORKER", "CameraTrack", "FrameP
 
 #: Frames queued or being measured per worker at any time (the bound on memory in flight).
 FRAMES_PER_WORKER = 4
+#: How much lower the workers' scheduling priority is than the main process's (``os.nice``).
+WORKER_NICE = 10
 #: How often a worker checks that the main process is still there (s).
 _WATCH_S = 0.5
 #: Camera frames per worker that :func:`auto_workers` asks for: a worker costs about a second of
@@ -178,6 +180,7 @@ def _worker_main(conn: Connection, main_pid: int, obj: ObjectModel, estimator_kw
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     exit_with_parent(main_pid)
     cv2.setNumThreads(1)  # N workers on N cores, not N x cores OpenCV threads (the results do not depend on it)
+    os.nice(WORKER_NICE)  # the main process's part is the one that does not shrink: it goes first for a core
     estimators: dict[int, PoseEstimator] = {}
     slots = _Slots()
     conn.send(("ready", os.getpid()))
