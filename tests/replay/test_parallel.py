@@ -10,6 +10,7 @@ holes, and leaves no worker process behind, also when the main process is killed
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import pickle
@@ -24,6 +25,7 @@ import pandas as pd
 import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
+from rosbags.typesys import Stores, get_typestore
 
 from uamtool.errors import Interrupted
 from uamtool.io.logs import load_topic_map, open_log
@@ -126,8 +128,9 @@ def test_two_workers_give_the_tables_of_one_process_on_the_shipped_datasets(name
     assert_same_run(one.run_dir, tmp_path / "cli2" / "run")
 
 
-def _filtered(src: Path, dst: Path, keep) -> dict[str, int]:  # noqa: ANN001 - keep(topic, log_s, k) -> bool
-    """Copy an MCAP file keeping the messages ``keep`` accepts; returns the messages left out per topic."""
+def _filtered(src: Path, dst: Path, keep, change=None) -> dict[str, int]:  # noqa: ANN001
+    """Copy an MCAP file keeping the messages ``keep(topic, log_s, k)`` accepts, their data replaced by
+    ``change(topic, log_s, data)`` when given; returns the messages left out per topic."""
     dropped: dict[str, int] = {}
     with open(src, "rb") as fin, open(dst, "wb") as fout:
         reader = make_reader(fin)
@@ -148,7 +151,8 @@ def _filtered(src: Path, dst: Path, keep) -> dict[str, int]:  # noqa: ANN001 - k
             if channel.id not in channels:
                 channels[channel.id] = w.register_channel(channel.topic, channel.message_encoding,
                                                           schemas[schema.id], channel.metadata)
-            w.add_message(channels[channel.id], msg.log_time, msg.data, msg.publish_time, msg.sequence)
+            data = msg.data if change is None else change(channel.topic, (msg.log_time - t0) * 1e-9, msg.data)
+            w.add_message(channels[channel.id], msg.log_time, data, msg.publish_time, msg.sequence)
         w.finish()
     return dropped
 
@@ -188,6 +192,35 @@ def test_two_workers_give_the_tables_of_one_process_on_a_messy_log(messy_log: Pa
     lost = ts[(ts.t >= 2.6) & (ts.t < 3.4)]
     assert len(lost) > 10 and (lost.n_markers == 0).all() and not lost.vision_ok.any()  # the marker losses
     assert ts[ts.t < 1.4].vision_ok.all() and ts.vision_prior.any()  # seen before, and tracked through ambiguity
+
+
+@pytest.mark.slow
+def test_new_intrinsics_mid_log_reach_the_workers(tmp_path: Path) -> None:
+    """The CameraInfo changes at 13 s (fx, fy 3 % larger): the workers measure each frame with the camera
+    model the main process's pipeline switches to, so the tables stay those of one process."""
+    ts2 = get_typestore(Stores.ROS2_HUMBLE)
+    info_type = "sensor_msgs/msg/CameraInfo"
+
+    def change(topic: str, t: float, data: bytes) -> bytes:
+        if topic != "/uam/camera/camera_info" or t < 13.0:
+            return data
+        msg = ts2.deserialize_cdr(data, info_type)
+        k = msg.k.copy()
+        k[[0, 4]] *= 1.03
+        return bytes(ts2.serialize_cdr(dataclasses.replace(msg, k=k), info_type))
+
+    folder = tmp_path / "log"
+    folder.mkdir()
+    (folder / "topics.toml").write_text((DATASETS / "grasp-stack4" / "topics.toml").read_text())
+    _filtered(DATASETS / "grasp-stack4" / "recording.mcap", folder / "recording.mcap", lambda *_: True, change)
+    one = replay(folder / "recording.mcap", tmp_path / "w1" / "run", workers=1)
+    two = replay(folder / "recording.mcap", tmp_path / "w2" / "run", workers=2, wait_for_workers=True)
+    assert_same_run(one.run_dir, two.run_dir)
+    base = replay(DATASETS / "grasp-stack4" / "recording.mcap", tmp_path / "base", workers=1)
+    a, b = (pd.read_parquet(r.run_dir / "timeseries.parquet") for r in (one, base))
+    early, late = (a.t_rel < 12.8).to_numpy(), (a.t_rel > 13.2).to_numpy()
+    assert (a.reprojection_rms_px[early] == b.reprojection_rms_px[early]).all()
+    assert (a.reprojection_rms_px[late] != b.reprojection_rms_px[late]).mean() > 0.9  # the new model was used
 
 
 # -- stopping ------------------------------------------------------------------------------------------
