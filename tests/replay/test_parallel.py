@@ -252,6 +252,63 @@ def test_a_stop_keeps_the_committed_frames_in_log_order_and_leaves_no_worker(tmp
     assert f"at log time {ts['log_time'].iloc[-1]:.3f} s" in m["reason"]
 
 
+def _looped(src: Path, dst: Path, copies: int) -> None:
+    """``src``'s messages ``copies`` times one after the other (log times shifted; the topic map uses log time)."""
+    with open(src, "rb") as fin:
+        msgs = [(schema, channel, m) for schema, channel, m in make_reader(fin).iter_messages(log_time_order=True)]
+    span = msgs[-1][2].log_time - msgs[0][2].log_time + 10_000_000
+    with open(dst, "wb") as fout:
+        w = Writer(fout)
+        w.start(profile="ros2", library="tests")
+        schemas: dict[int, int] = {}
+        channels: dict[int, int] = {}
+        for k in range(copies):
+            for schema, channel, m in msgs:
+                if schema.id not in schemas:
+                    schemas[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+                if channel.id not in channels:
+                    channels[channel.id] = w.register_channel(channel.topic, channel.message_encoding,
+                                                              schemas[schema.id], channel.metadata)
+                w.add_message(channels[channel.id], m.log_time + k * span, m.data, m.publish_time + k * span)
+        w.finish()
+
+
+@pytest.mark.slow
+def test_ctrl_c_to_the_process_group_stops_the_replay_and_its_workers(tmp_path: Path) -> None:
+    """SIGINT to the whole process group, as a terminal's Ctrl-C: the workers ignore it, the main process
+    stops at the next frame (exit 130, run interrupted, the committed rows in log order) and the workers exit."""
+    folder = tmp_path / "log"
+    folder.mkdir()
+    (folder / "topics.toml").write_text((DATASETS / "grasp-stack4" / "topics.toml").read_text())
+    _looped(DATASETS / "grasp-stack4" / "recording.mcap", folder / "recording.mcap", 4)
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "uamtool", "-q", "replay", str(folder), "--workers", "2",
+                             "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    deadline = time.monotonic() + 60
+    kids: set[int] = set()
+    while len(kids) < 2 and proc.poll() is None and time.monotonic() < deadline:
+        kids = _children(proc.pid, workers_only=True)
+        time.sleep(0.02)
+    time.sleep(2.0)  # the workers started and measuring
+    assert len(kids) == 2 and proc.poll() is None
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert err.strip().startswith("uamtool: interrupted by SIGINT at log time ")
+    deadline = time.monotonic() + 10
+    while any(_alive(p) for p in kids) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not [p for p in kids if _alive(p)]
+    m = json.loads((out / "manifest.json").read_text())
+    ts = pd.read_parquet(out / "timeseries.parquet")
+    assert m["status"] == "interrupted" and 0 < len(ts) == m["rows"] < 4 * 660
+    assert ts["log_time"].is_monotonic_increasing and f"at log time {ts['log_time'].iloc[-1]:.3f} s" in m["reason"]
+    full = replay(folder / "recording.mcap", tmp_path / "full", workers=1, end=float(ts["t_rel"].iloc[-1]) + 0.5)
+    pd.testing.assert_frame_equal(ts, pd.read_parquet(full.run_dir / "timeseries.parquet").iloc[:len(ts)],
+                                  check_exact=True)  # the frames up to the stop, none missing
+
+
 @pytest.mark.slow
 def test_killing_the_main_process_leaves_no_orphan_worker(tmp_path: Path) -> None:
     proc = subprocess.Popen([sys.executable, "-m", "uamtool", "-q", "replay", str(DATASETS / "grasp-stack4"),
