@@ -15,6 +15,8 @@ import multiprocessing
 import os
 import queue
 import signal
+import threading
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
@@ -29,7 +31,6 @@ from uamtool.io.logs.association import SIMULATOR_ASSOCIATION
 from uamtool.io.logs.topicmap import toml_value, topic_map_from_dict
 from uamtool.io.rundir import OutputFolder, RunWriter, output_folder, write_group_manifest
 from uamtool.io.stop import check_stop, frame_loop, signal_guard
-from uamtool.replay.parallel import exit_with_parent
 from uamtool.sim.recording import SimulationSink
 from uamtool.sim.scenario import Scenario
 from uamtool.sim.simulation import Simulation, SimulationSummary, Vision
@@ -103,8 +104,16 @@ class _StackWorker:
     no_new: Any = None  # a stack failed: do not start another
 
 
+def _watch_parent(main_pid: int) -> None:
+    while os.getppid() == main_pid:
+        time.sleep(0.5)
+    os._exit(1)
+
+
 def _stack_worker_init(main_pid: int, events: Any, stop: Any, no_new: Any) -> None:
-    exit_with_parent(main_pid)  # a killed main process leaves no stack process behind
+    if os.getppid() != main_pid:  # a killed main process leaves no stack process behind (killed while we imported)
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(main_pid,), daemon=True, name="uamtool-parent-watch").start()
     cv2.setNumThreads(1)  # N stacks on N cores (detection gives the same markers on any number of threads)
     _StackWorker.events, _StackWorker.stop, _StackWorker.no_new = events, stop, no_new
 
