@@ -27,7 +27,7 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 from rosbags.typesys import Stores, get_typestore
 
-from uamtool.errors import Interrupted
+from uamtool.errors import Interrupted, LogError
 from uamtool.io.logs import load_topic_map, open_log
 from uamtool.io.stop import signal_guard
 from uamtool.replay.parallel import CameraTrack, FramePool, auto_workers, default_workers
@@ -221,6 +221,40 @@ def test_new_intrinsics_mid_log_reach_the_workers(tmp_path: Path) -> None:
     early, late = (a.t_rel < 12.8).to_numpy(), (a.t_rel > 13.2).to_numpy()
     assert (a.reprojection_rms_px[early] == b.reprojection_rms_px[early]).all()
     assert (a.reprojection_rms_px[late] != b.reprojection_rms_px[late]).mean() > 0.9  # the new model was used
+
+
+@pytest.mark.slow
+def test_an_error_reading_the_log_mid_way_keeps_the_same_frames(tmp_path: Path) -> None:
+    """Header stamps going backwards at the 300th camera frame: both replays fail there with the same error,
+    after the same frames (the workers' read-ahead is given back before the error is raised)."""
+    ts2 = get_typestore(Stores.ROS2_HUMBLE)
+    image_type = "sensor_msgs/msg/Image"
+
+    def change(topic: str, _t: float, data: bytes) -> bytes:
+        change.k = getattr(change, "k", -1) + (topic == "/uam/camera/image_raw")
+        if topic != "/uam/camera/image_raw" or change.k != 300:
+            return data
+        msg = ts2.deserialize_cdr(data, image_type)
+        stamp = dataclasses.replace(msg.header.stamp, sec=msg.header.stamp.sec - 5)
+        return bytes(ts2.serialize_cdr(dataclasses.replace(msg, header=dataclasses.replace(msg.header, stamp=stamp)),
+                                       image_type))
+
+    folder = tmp_path / "log"
+    folder.mkdir()
+    (folder / "topics.toml").write_text((DATASETS / "grasp-stack4" / "topics.toml").read_text())
+    _filtered(DATASETS / "grasp-stack4" / "recording.mcap", folder / "recording.mcap", lambda *_: True, change)
+    errors = []
+    for w in (1, 2):
+        with pytest.raises(LogError, match="stamps go backwards") as err:
+            replay(folder / "recording.mcap", tmp_path / f"w{w}", workers=w, wait_for_workers=True,
+                   time_source="header")
+        errors.append(str(err.value))
+    assert errors[0] == errors[1]
+    a, b = (pd.read_parquet(tmp_path / f"w{w}" / "timeseries.parquet") for w in (1, 2))
+    assert 250 < len(a) <= 300  # the frames emitted before the bad stamp was read
+    pd.testing.assert_frame_equal(a, b, check_exact=True)
+    ma, mb = (json.loads((tmp_path / f"w{w}" / "manifest.json").read_text()) for w in (1, 2))
+    assert ma["status"] == mb["status"] == "failed" and ma["reason"] == mb["reason"] and ma["rows"] == mb["rows"]
 
 
 # -- stopping ------------------------------------------------------------------------------------------
