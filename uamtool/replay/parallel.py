@@ -14,11 +14,16 @@ At most :data:`FRAMES_PER_WORKER` frames per worker are in flight, so memory sta
 whatever the length of the log. The pixels go through one shared-memory slot per frame in
 flight, the rest (a small job, a small result) through a pipe per worker, written and read by
 the main thread alone: no helper threads competing for the interpreter lock of the main
-process, whose part is the one that does not shrink with more workers. The workers are started
-with ``spawn`` (a fresh interpreter: no OpenCV or numba threads inherited from a fork), run
-OpenCV on one thread, ignore SIGINT (a Ctrl-C reaches the whole process group; the main process
-stops at the next frame and stops them) and exit by themselves when the main process
-disappears (their pipe closes; a watcher thread sees their parent change).
+process, whose part is the one that does not shrink with more workers (the workers run at a
+lower priority, :data:`WORKER_NICE`, so that it gets a core first). Until the workers have
+started (each imports uamtool, about a second) the main process measures the frames itself.
+
+The workers are started with ``spawn`` (a fresh interpreter: no OpenCV or numba threads
+inherited from a fork; a script calling :func:`uamtool.replay.run.replay` with workers needs the
+usual ``if __name__ == "__main__":`` guard), run OpenCV on one thread, ignore SIGINT (a Ctrl-C
+reaches the whole process group; the main process stops at the next frame and stops them) and
+exit by themselves when the main process disappears (their pipe closes; a watcher thread sees
+their parent change).
 """
 
 from __future__ import annotations
