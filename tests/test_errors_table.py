@@ -52,7 +52,7 @@ INPUTS: dict[str, Callable[[Path], Any]] = {
     "typo-scenario.toml": lambda p: p.write_text(_edit(GRASP, "noise = 0.003, bias", "noize = 0.003, bias")),
     "nan-rate.toml": lambda p: p.write_text(_edit(GRASP, "imu = { rate_hz = 250.0", "imu = { rate_hz = nan")),
     "offsets.toml": lambda p: p.write_text(_edit(GRASP, "[stacks]", "[faults]\njoint_offsets_deg = [0.5, 0.5]\n[stacks]")),
-    "early-stamps.toml": lambda p: p.write_text(_edit(GRASP, "[stacks]", "[faults]\ncamera_time_offset = -0.04\n[stacks]")),
+    "early-stamps.toml": lambda p: p.write_text(_edit(GRASP, "[stacks]", "[faults]\ncamera_time_offset = -0.05\n[stacks]")),
     "typo-vehicle.toml": lambda p: p.write_text(_edit(VEHICLE, "time_constant =", "time_constnt =")),
     "text-mass.toml": lambda p: p.write_text(_edit(VEHICLE, "mass = 3.85", 'mass = "heavy"')),
     "zero-mass.toml": lambda p: p.write_text(_edit(VEHICLE, "mass = 3.85", "mass = 0")),

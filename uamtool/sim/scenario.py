@@ -334,9 +334,9 @@ def parse_scenario(doc: dict[str, Any], source: str = "<memory>", origins: Mappi
                            f"{model.description.name!r} share marker id(s) {shared}; give each object its own ids")
     first_frame = 1.0 / model.description.camera.rate_hz
     offset = float(v["faults"].get("camera_time_offset", 0.0))
-    if offset <= -first_frame:
+    if offset < -first_frame:
         raise ctx.fail("faults.camera_time_offset", f"{offset:g} s would stamp the first camera frame (at "
-                       f"{first_frame:g} s) at or before time 0; use an offset above {-first_frame:g} s")
+                       f"{first_frame:g} s) before time 0; use an offset of at least {-first_frame:g} s")
     offsets = v["faults"].get("joint_offsets_deg")
     if offsets is not None and len(offsets) != model.dof:
         raise ctx.fail("faults.joint_offsets_deg", f"must have one offset per arm joint ({model.dof} for vehicle "
