@@ -180,12 +180,14 @@ class _Slots:
             shm.close()
 
 
-def _worker_main(conn: Connection, main_pid: int, obj: ObjectModel, estimator_kwargs: Mapping[str, Any]) -> None:
+def _worker_main(conn: Connection, main_pid: int, obj: ObjectModel, estimator_kwargs: Mapping[str, Any],
+                 nice: int) -> None:
     """A worker: jobs from ``conn`` in order, a :class:`Measured` (or the exception) back for each; None ends it."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     exit_with_parent(main_pid)
     cv2.setNumThreads(1)  # N workers on N cores, not N x cores OpenCV threads (the results do not depend on it)
-    os.nice(WORKER_NICE)  # the main process's part is the one that does not shrink: it goes first for a core
+    if nice:
+        os.nice(nice)  # the main process's part is the one that does not shrink: it goes first for a core
     estimators: dict[int, PoseEstimator] = {}
     slots = _Slots()
     conn.send(("ready", os.getpid()))
@@ -227,9 +229,10 @@ def _measure_job(job: _Job, slots: _Slots, estimators: dict[int, PoseEstimator],
 class _WorkerHandle:
     """One worker process, the main process's end of its pipe, and how many of its results are due."""
 
-    def __init__(self, ctx: Any, main_pid: int, obj: ObjectModel, estimator_kwargs: Mapping[str, Any]) -> None:
+    def __init__(self, ctx: Any, main_pid: int, obj: ObjectModel, estimator_kwargs: Mapping[str, Any],
+                 nice: int) -> None:
         self.conn, child = ctx.Pipe(duplex=True)
-        self.process = ctx.Process(target=_worker_main, args=(child, main_pid, obj, dict(estimator_kwargs)),
+        self.process = ctx.Process(target=_worker_main, args=(child, main_pid, obj, dict(estimator_kwargs), nice),
                                    daemon=True, name="uamtool-replay-worker")
         self.process.start()
         child.close()
@@ -283,10 +286,12 @@ class FramePool:
         estimator_kwargs: further keyword arguments of :func:`uamtool.pipeline.build_estimator`.
         measure_while_starting: leave the frames that come before the workers have started to the
             caller (:meth:`measured`); False waits for them (every frame is measured by a worker).
+        nice: how much lower the workers' scheduling priority is (``os.nice``; 0: the same).
     """
 
     def __init__(self, obj: ObjectModel, workers: int, *, keep_images: bool = False,
-                 estimator_kwargs: Mapping[str, Any] | None = None, measure_while_starting: bool = True) -> None:
+                 estimator_kwargs: Mapping[str, Any] | None = None, measure_while_starting: bool = True,
+                 nice: int = WORKER_NICE) -> None:
         if workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
         self.workers, self.keep_images = workers, keep_images
@@ -301,7 +306,7 @@ class FramePool:
         ctx = multiprocessing.get_context("spawn")
         try:
             for _ in range(workers):
-                self._handles.append(_WorkerHandle(ctx, os.getpid(), obj, estimator_kwargs or {}))
+                self._handles.append(_WorkerHandle(ctx, os.getpid(), obj, estimator_kwargs or {}, nice))
         except BaseException:
             self.close()
             raise
