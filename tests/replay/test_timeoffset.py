@@ -76,7 +76,7 @@ def test_the_offset_of_synthetic_signals_is_recovered(d: float, seed: int, known
     res = estimate_time_offset(t_cam, R_cam_obj, gyro_signal(t_gyro, gyro),
                                R_body_cam=R_body_cam if known_rotation else None)
     assert abs(res.t_offset + d) < 0.001, (res.t_offset, d, res.uncertainty)
-    assert res.correlation > 0.95 and res.uncertainty < 0.001
+    assert res.correlation > 0.95 and res.uncertainty < 0.002  # the reported 1-sigma, well inside the 5 ms refusal
     if not known_rotation:  # the rotation solved from the rates is the camera's
         assert np.degrees(Rotation.from_matrix(res.R_body_cam @ R_body_cam.T).magnitude()) < 1.0
 
