@@ -56,7 +56,7 @@ from uamtool.pipeline import Measurement, PoseEstimator, build_estimator, measur
 from uamtool.vision import ObjectModel, PinholeCamera
 
 __all__ = ["FRAMES_PER_AUTO_WORKER", "FRAMES_PER_WORKER", "CameraTrack", "FramePool", "Measured", "WorkerLost",
-           "auto_workers", "camera_model", "default_workers", "exit_with_parent"]
+           "auto_workers", "camera_model", "default_workers", "exit_with_parent", "sigint_ignored_by_children"]
 
 #: Frames queued or being measured per worker at any time (the bound on memory in flight).
 FRAMES_PER_WORKER = 4
@@ -161,6 +161,26 @@ def exit_with_parent(main_pid: int) -> None:
     threading.Thread(target=_watch_parent, args=(main_pid,), daemon=True, name="uamtool-parent-watch").start()
 
 
+@contextlib.contextmanager
+def sigint_ignored_by_children() -> Iterator[None]:
+    """Processes started in this block ignore SIGINT from their first instruction on.
+
+    An ignored signal stays ignored across ``exec`` (a blocked one does not: ``spawn`` resets the
+    mask) and Python keeps it so, so a Ctrl-C to the process group while a worker still imports
+    uamtool leaves no KeyboardInterrupt traceback; the main process handles it. A SIGINT that
+    arrives within the block itself (the few milliseconds of starting a process) is lost. Only
+    in the main thread (elsewhere signal handlers cannot be set, and nothing changes).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 class _Slots:
     """The worker's view of the main process's shared-memory slots (attached by name, again when replaced)."""
 
@@ -183,7 +203,7 @@ class _Slots:
 def _worker_main(conn: Connection, main_pid: int, obj: ObjectModel, estimator_kwargs: Mapping[str, Any],
                  nice: int) -> None:
     """A worker: jobs from ``conn`` in order, a :class:`Measured` (or the exception) back for each; None ends it."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # already, since sigint_ignored_by_children
     exit_with_parent(main_pid)
     cv2.setNumThreads(1)  # N workers on N cores, not N x cores OpenCV threads (the results do not depend on it)
     if nice:
@@ -234,7 +254,8 @@ class _WorkerHandle:
         self.conn, child = ctx.Pipe(duplex=True)
         self.process = ctx.Process(target=_worker_main, args=(child, main_pid, obj, dict(estimator_kwargs), nice),
                                    daemon=True, name="uamtool-replay-worker")
-        self.process.start()
+        with sigint_ignored_by_children():
+            self.process.start()
         child.close()
         self.ready = False
         self.outstanding = 0

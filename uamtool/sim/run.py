@@ -149,9 +149,17 @@ def _simulate_parallel(work: OutputFolder, scenario: Scenario, stacks: Sequence[
     stop, no_new = ctx.Value("i", 0), ctx.Value("i", 0)
     pool = ProcessPoolExecutor(max_workers=min(workers, len(stacks)), mp_context=ctx,
                                initializer=_stack_worker_init, initargs=(os.getpid(), events, stop, no_new))
-    futures: dict[str, Future[SimulationSummary | None]] = {
-        label: pool.submit(_stack_job, scenario, label, str(work.path / f"stack-{label}"), f"stack-{label}", config,
-                           vision, seed, record, rerun, progress is not None) for label in stacks}
+    # the processes start on submit, with SIGINT ignored (kept across exec): a Ctrl-C while they import leaves
+    # no KeyboardInterrupt traceback; the main process stops them (a SIGINT in these milliseconds is lost)
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if threading.current_thread() is threading.main_thread() \
+        else None
+    try:
+        futures: dict[str, Future[SimulationSummary | None]] = {
+            label: pool.submit(_stack_job, scenario, label, str(work.path / f"stack-{label}"), f"stack-{label}",
+                               config, vision, seed, record, rerun, progress is not None) for label in stacks}
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
 
     def drain(timeout: float | None) -> bool:
         try:
