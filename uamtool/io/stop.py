@@ -24,14 +24,20 @@ Example::
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import threading
+import time
 from collections.abc import Iterator
 from types import FrameType
 
 from uamtool.errors import Interrupted
 
-__all__ = ["check_stop", "frame_loop", "shield", "signal_guard", "stop_requested"]
+__all__ = ["check_stop", "exit_with_parent", "frame_loop", "shield", "sigint_ignored_by_children", "signal_guard",
+           "stop_requested"]
+
+#: How often a worker process checks that its main process is still there (s).
+_WATCH_S = 0.5
 
 #: The signals turned into :class:`Interrupted`.
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -121,3 +127,42 @@ def check_stop(where: str | None = None) -> None:
     if signum is not None:
         _State.pending = None
         raise Interrupted(signum, where)
+
+
+# -- worker processes ------------------------------------------------------------------------------
+def _watch_parent(ppid: int) -> None:
+    while True:
+        time.sleep(_WATCH_S)
+        if os.getppid() != ppid:
+            os._exit(1)
+
+
+def exit_with_parent(main_pid: int) -> None:
+    """In a ``spawn`` worker: exit as soon as the main process ``main_pid`` (its parent) is gone.
+
+    Checked now (the main process may have been killed while this one was importing) and then
+    every :data:`_WATCH_S` s by a daemon thread: no orphan outlives a killed main process.
+    """
+    if os.getppid() != main_pid:
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(main_pid,), daemon=True, name="uamtool-parent-watch").start()
+
+
+@contextlib.contextmanager
+def sigint_ignored_by_children() -> Iterator[None]:
+    """Processes started in this block ignore SIGINT from their first instruction on.
+
+    An ignored signal stays ignored across ``exec`` (a blocked one does not: ``spawn`` resets the
+    mask) and Python keeps it so, so a Ctrl-C to the process group while a worker still imports
+    uamtool leaves no KeyboardInterrupt traceback; the main process handles it. A SIGINT that
+    arrives within the block itself (the few milliseconds of starting a process) is lost. Only
+    in the main thread (elsewhere signal handlers cannot be set, and nothing changes).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)

@@ -33,7 +33,6 @@ import dataclasses
 import multiprocessing
 import os
 import signal
-import threading
 import time
 from collections import deque
 from collections.abc import Iterator, Mapping
@@ -51,19 +50,17 @@ from uamtool.errors import UamtoolError
 from uamtool.io.logs import LogFrame
 from uamtool.io.logs import messages as M
 from uamtool.io.logs.emission import EncodedImage
-from uamtool.io.stop import check_stop
+from uamtool.io.stop import check_stop, exit_with_parent, sigint_ignored_by_children
 from uamtool.pipeline import Measurement, PoseEstimator, build_estimator, measure
 from uamtool.vision import ObjectModel, PinholeCamera
 
 __all__ = ["FRAMES_PER_AUTO_WORKER", "FRAMES_PER_WORKER", "CameraTrack", "FramePool", "Measured", "WorkerLost",
-           "auto_workers", "camera_model", "default_workers", "exit_with_parent", "sigint_ignored_by_children"]
+           "auto_workers", "camera_model", "default_workers"]
 
 #: Frames queued or being measured per worker at any time (the bound on memory in flight).
 FRAMES_PER_WORKER = 4
 #: How much lower the workers' scheduling priority is than the main process's (``os.nice``).
 WORKER_NICE = 10
-#: How often a worker checks that the main process is still there (s).
-_WATCH_S = 0.5
 #: Camera frames per worker that :func:`auto_workers` asks for: a worker costs about a second of
 #: start-up (a fresh interpreter importing uamtool), a few hundred frames of one process.
 FRAMES_PER_AUTO_WORKER = 500
@@ -143,44 +140,6 @@ class WorkerLost(UamtoolError):
 
 
 # -- the worker side -------------------------------------------------------------------------------------
-def _watch_parent(ppid: int) -> None:
-    while True:
-        time.sleep(_WATCH_S)
-        if os.getppid() != ppid:
-            os._exit(1)
-
-
-def exit_with_parent(main_pid: int) -> None:
-    """In a ``spawn`` worker: exit as soon as the main process ``main_pid`` (its parent) is gone.
-
-    Checked now (the main process may have been killed while this one was importing) and then
-    every :data:`_WATCH_S` s by a daemon thread: no orphan outlives a killed main process.
-    """
-    if os.getppid() != main_pid:
-        os._exit(1)
-    threading.Thread(target=_watch_parent, args=(main_pid,), daemon=True, name="uamtool-parent-watch").start()
-
-
-@contextlib.contextmanager
-def sigint_ignored_by_children() -> Iterator[None]:
-    """Processes started in this block ignore SIGINT from their first instruction on.
-
-    An ignored signal stays ignored across ``exec`` (a blocked one does not: ``spawn`` resets the
-    mask) and Python keeps it so, so a Ctrl-C to the process group while a worker still imports
-    uamtool leaves no KeyboardInterrupt traceback; the main process handles it. A SIGINT that
-    arrives within the block itself (the few milliseconds of starting a process) is lost. Only
-    in the main thread (elsewhere signal handlers cannot be set, and nothing changes).
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
 class _Slots:
     """The worker's view of the main process's shared-memory slots (attached by name, again when replaced)."""
 

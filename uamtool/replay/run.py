@@ -45,13 +45,13 @@ from uamtool.io.logs import messages as M
 from uamtool.io.rundir import OutputFolder, RunSink, RunWriter, output_folder
 from uamtool.io.stop import check_stop, frame_loop
 from uamtool.model import UamModel
-from uamtool.model.description import parse_objects
-from uamtool.pipeline import Pipeline, build_pipeline
+from uamtool.model.description import ObjectDescription, parse_objects
+from uamtool.pipeline import CarriedObject, Pipeline, build_pipeline
 from uamtool.replay.parallel import CameraTrack, FramePool, auto_workers
 from uamtool.vision import ObjectModel, PinholeCamera
 from uamtool.viz import SceneLogger
 
-__all__ = ["ReplayResult", "default_out", "find_topic_map", "replay"]
+__all__ = ["ReplayResult", "default_out", "find_topic_map", "observed_object", "replay"]
 
 Progress = Callable[[int, int | None], None]  # frames done, frames expected (or None)
 
@@ -92,15 +92,23 @@ def _controller_config(control: Mapping[str, Any], source: str) -> ControllerCon
         raise ConfigError(f"{source}: [control.config]: {exc} (fields of uamtool.control.ControllerConfig)") from exc
 
 
-def _object(model: UamModel, tm: TopicMap | None, name: str, source: str) -> ObjectModel:
-    """The observed object's marker layout: the topic map's ``[objects]`` first, then the vehicle's."""
+def _objects(model: UamModel, tm: TopicMap | None, source: str, names: dict[str, str | None]
+             ) -> dict[str, ObjectDescription]:
+    """The objects ``[control]`` names (``object``, ``carried``): the topic map's ``[objects]`` first, then the
+    vehicle's; a name that is neither is a :class:`ConfigError`."""
     objects = dict(model.description.objects)
     if tm is not None and tm.objects:
         objects.update(parse_objects(tm.objects, source))
-    if name not in objects:
-        raise ConfigError(f"{source}: [control] object {name!r} is not an object of vehicle "
-                          f"{model.description.name!r} nor of the topic map's [objects] ({', '.join(objects)})")
-    return ObjectModel.from_description(objects[name])
+    for key, name in names.items():
+        if name is not None and name not in objects:
+            raise ConfigError(f"{source}: [control] {key} {name!r} is not an object of vehicle "
+                              f"{model.description.name!r} nor of the topic map's [objects] ({', '.join(objects)})")
+    return objects
+
+
+def observed_object(model: UamModel, tm: TopicMap | None, name: str, source: str) -> ObjectModel:
+    """The marker layout of the object ``[control] object`` names (the topic map's ``[objects]`` first)."""
+    return ObjectModel.from_description(_objects(model, tm, source, {"object": name})[name])
 
 
 def default_out(log: str | Path, now: str | None = None) -> Path:
@@ -161,7 +169,10 @@ def replay(log: str | Path, out: str | Path | OutputFolder, *, topic_map: str | 
     control = dict(tm.control) if tm is not None else {}
     model = UamModel.from_file(control.get("vehicle", "section6-quadrotor"))
     obj_name = control.get("object", "target")
-    obj = _object(model, tm, obj_name, str(tm_path or log))
+    carried_name = control.get("carried")
+    objects = _objects(model, tm, str(tm_path or log), {"object": obj_name, "carried": carried_name})
+    obj = ObjectModel.from_description(objects[obj_name])
+    carried = CarriedObject.from_description(objects, carried_name) if carried_name else None
     config = _controller_config(control, str(tm_path))
     options: dict[str, Any] = {}  # defaults from the topic map's [time]
     for key, value in (("time_source", time_source), ("association", association), ("t_offset", t_offset),
@@ -175,8 +186,8 @@ def replay(log: str | Path, out: str | Path | OutputFolder, *, topic_map: str | 
     limit = MAX_PIXELS if max_pixels is None else int(max_pixels)
     if workers is not None and workers < 1:
         raise ConfigError(f"workers must be at least 1, got {workers}")
-    run_args = (log, tm, options, model, obj, obj_name, config, stack, inputs, manifest_config, rerun, progress, limit,
-                workers, wait_for_workers)
+    run_args = (log, tm, options, model, obj, obj_name, carried, carried_name, config, stack, inputs, manifest_config,
+                rerun, progress, limit, workers, wait_for_workers)
     if isinstance(out, OutputFolder):
         return _replay_into(out, *run_args)
     with output_folder(out, kind="replay", overwrite=overwrite) as work:
@@ -184,7 +195,8 @@ def replay(log: str | Path, out: str | Path | OutputFolder, *, topic_map: str | 
 
 
 def _replay_into(work: OutputFolder, log: Path, tm: TopicMap | None, options: dict[str, Any], model: UamModel,
-                 obj: ObjectModel, obj_name: str, config: ControllerConfig, stack: str, inputs: list[Path],
+                 obj: ObjectModel, obj_name: str, carried: CarriedObject | None, carried_name: str | None,
+                 config: ControllerConfig, stack: str, inputs: list[Path],
                  manifest_config: dict[str, Any], rerun: bool, progress: Progress | None,
                  max_pixels: int, workers: int | None, wait_for_workers: bool) -> ReplayResult:
     t0 = time.perf_counter()
@@ -192,20 +204,21 @@ def _replay_into(work: OutputFolder, log: Path, tm: TopicMap | None, options: di
                    name=work.name) as run, open_log(log, tm, max_pixels=max_pixels, **options) as src, \
             contextlib.ExitStack() as stack_ctx, frame_loop():
         scene = SceneLogger(work.path / "scene.rrd", model, stack=stack) if rerun else None
-        sink = RunSink(run, stack, object_name=obj_name, scene=scene)
+        sink = RunSink(run, stack, object_name=obj_name, scene=scene, carried_name=carried_name)
         pipeline: Pipeline | None = None
         pool: FramePool | None = None
         if workers is None:
             workers = auto_workers(src.topics[src.topic_map.camera.image][1])
         if workers > 1:
-            pool = stack_ctx.enter_context(FramePool(obj, workers, keep_images=rerun,
-                                                     measure_while_starting=not wait_for_workers))
+            pool = stack_ctx.enter_context(FramePool(
+                obj, workers, keep_images=rerun, measure_while_starting=not wait_for_workers,
+                estimator_kwargs={"carried": None if carried is None else carried.model}))
             stream = pool.measured(src.frames(encoded=True))
         else:
             stream = _in_process(src.frames())
         for frame, new_camera, measured, t_decode in stream:
             if new_camera is not None:  # intrinsics from the log's CameraInfo; new ones: the same controller goes on
-                pipeline = (build_pipeline(model, obj, config, new_camera, T_body_cam=frame.T_body_cam)
+                pipeline = (build_pipeline(model, obj, config, new_camera, T_body_cam=frame.T_body_cam, carried=carried)
                             if pipeline is None else pipeline.with_camera(new_camera, T_body_cam=frame.T_body_cam))
             assert pipeline is not None
             m = None if measured is None else measured.measurement

@@ -74,7 +74,7 @@ from uamtool.io.logs import messages as M
 from uamtool.io.logs.reader import message_time, open_reader, read_messages
 from uamtool.model import UamModel
 from uamtool.pipeline import build_estimator, measure
-from uamtool.replay.run import _object, find_topic_map
+from uamtool.replay.run import find_topic_map, observed_object
 from uamtool.vision import ObjectModel, PinholeCamera
 
 __all__ = ["MIN_FRAME_PAIRS", "MIN_RATE_STD", "RateSignal", "TimeOffsetResult", "camera_rates",
@@ -476,7 +476,7 @@ def _replay_object(tm: TopicMap, source: str) -> tuple[ObjectModel, UamModel]:
     """The observed object's layout and the vehicle, as replay finds them ([control] and [objects])."""
     control = dict(tm.control)
     model = UamModel.from_file(control.get("vehicle", "section6-quadrotor"))
-    return _object(model, tm, control.get("object", "target"), source), model
+    return observed_object(model, tm, control.get("object", "target"), source), model
 
 
 def time_offset_from_log(path: str | Path, topic_map: TopicMap | str | Path | None = None, *,

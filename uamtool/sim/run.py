@@ -15,8 +15,6 @@ import multiprocessing
 import os
 import queue
 import signal
-import threading
-import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
@@ -30,7 +28,7 @@ from uamtool.io.logs import topics as T
 from uamtool.io.logs.association import SIMULATOR_ASSOCIATION
 from uamtool.io.logs.topicmap import toml_value, topic_map_from_dict
 from uamtool.io.rundir import OutputFolder, RunWriter, output_folder, write_group_manifest
-from uamtool.io.stop import check_stop, frame_loop, signal_guard
+from uamtool.io.stop import check_stop, exit_with_parent, frame_loop, sigint_ignored_by_children, signal_guard
 from uamtool.sim.recording import SimulationSink
 from uamtool.sim.scenario import Scenario
 from uamtool.sim.simulation import Simulation, SimulationSummary, Vision
@@ -104,16 +102,8 @@ class _StackWorker:
     no_new: Any = None  # a stack failed: do not start another
 
 
-def _watch_parent(main_pid: int) -> None:
-    while os.getppid() == main_pid:
-        time.sleep(0.5)
-    os._exit(1)
-
-
 def _stack_worker_init(main_pid: int, events: Any, stop: Any, no_new: Any) -> None:
-    if os.getppid() != main_pid:  # a killed main process leaves no stack process behind (killed while we imported)
-        os._exit(1)
-    threading.Thread(target=_watch_parent, args=(main_pid,), daemon=True, name="uamtool-parent-watch").start()
+    exit_with_parent(main_pid)  # a killed main process leaves no stack process behind
     cv2.setNumThreads(1)  # N stacks on N cores (detection gives the same markers on any number of threads)
     _StackWorker.events, _StackWorker.stop, _StackWorker.no_new = events, stop, no_new
 
@@ -151,15 +141,10 @@ def _simulate_parallel(work: OutputFolder, scenario: Scenario, stacks: Sequence[
                                initializer=_stack_worker_init, initargs=(os.getpid(), events, stop, no_new))
     # the processes start on submit, with SIGINT ignored (kept across exec): a Ctrl-C while they import leaves
     # no KeyboardInterrupt traceback; the main process stops them (a SIGINT in these milliseconds is lost)
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if threading.current_thread() is threading.main_thread() \
-        else None
-    try:
+    with sigint_ignored_by_children():
         futures: dict[str, Future[SimulationSummary | None]] = {
             label: pool.submit(_stack_job, scenario, label, str(work.path / f"stack-{label}"), f"stack-{label}",
                                config, vision, seed, record, rerun, progress is not None) for label in stacks}
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
 
     def drain(timeout: float | None) -> bool:
         try:
@@ -240,8 +225,8 @@ def _simulate_stack(scenario: Scenario, label: str, run_dir: Path, name: str, co
     with RunWriter(run_dir, kind="simulate", config={**config, "stack": label, "tasks": list(scenario.stacks[label])},
                    seed=seed, inputs=[] if scenario.source.startswith("<") else [scenario.source],
                    dof=sim.model.dof, name=name) as run:
-        rec = run.recorder(metadata={"scenario": scenario.name, "stack": label, "seed": str(seed), "vision": vision}) \
-            if record else None
+        rec = run.recorder(metadata={"scenario": scenario.name, "stack": label, "seed": str(seed), "vision": vision},
+                           joint_names=sim.model.joint_names) if record else None
         if record:  # written first, so that a run stopped early can be replayed too
             with atomic_write(run_dir / "topics.toml", encoding="utf-8") as f:
                 f.write(replay_topic_map(scenario, label, camera=vision == "rendered"))
@@ -289,7 +274,7 @@ def replay_topic_map(scenario: Scenario, stack: str, *, camera: bool = True) -> 
         "camera": {"image": T.IMAGE, "info": T.CAMERA_INFO},
         "imu": {"topic": T.IMU},
         "base_pose": {"topic": T.MOCAP_BASE},
-        "joints": {"topic": T.JOINT_STATES},
+        "joints": {"topic": T.JOINT_STATES, "names": list(scenario.model().joint_names)},
         "command": {"twist": T.CMD_VEL, "array": T.CMD},
         "control_state": {"topic": T.CONTROL_STATE},
         "groundtruth": {"base": T.GROUNDTRUTH_BASE, scenario.object: T.groundtruth_object(scenario.object)},
@@ -305,6 +290,7 @@ def replay_topic_map(scenario: Scenario, stack: str, *, camera: bool = True) -> 
                           *_without_table(text.split("\n"), "camera")])
     lines = [text, "", "[control]",
              f"vehicle = {toml_value(scenario.vehicle)}", f"object = {toml_value(scenario.object)}",
+             *([f"carried = {toml_value(scenario.carried)}"] if scenario.carried else []),
              f"stack = {toml_value(stack)}",
              "", "[control.config]  # uamtool.control.ControllerConfig"]
     lines += [f"{k} = {toml_value(v)}" for k, v in config.items() if v is not None]

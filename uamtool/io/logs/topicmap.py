@@ -280,7 +280,7 @@ def _schema() -> config.Table:
             "association": opt(ASSOCIATION, "interpolate"),
         }), {}),
         "objects": opt(config.Table(extra=OBJECT_TABLE), {}),
-        "control": opt(config.Table({"vehicle": opt(s), "object": opt(s),
+        "control": opt(config.Table({"vehicle": opt(s), "object": opt(s), "carried": opt(s),
                                      "stack": opt(config.Either((s, config.Integer()))),
                                      "config": opt(config.controller_table())}), {}),
     })
