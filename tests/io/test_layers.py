@@ -1,8 +1,8 @@
 """The package's layers (docs/design.md "Layers"), read from the import statements of every module.
 
 ``io`` owns the on-disk formats and sits on the core and the pipeline contract; the core imports
-neither ``io`` nor a driver; the drivers ``sim`` and ``replay`` are siblings; nothing imports a
-private name from another package.
+neither ``io`` nor a driver, nor at module level the simulator, viewer, plotting or CLI packages;
+the drivers ``sim`` and ``replay`` are siblings; nothing imports a private name from another package.
 """
 
 from __future__ import annotations
@@ -15,6 +15,11 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[2] / "uamtool"
 CORE = {"geometry", "errors", "config", "model", "vision", "control", "metrics", "pipeline"}
 ABOVE_IO = {"sim", "replay", "batch", "cli", "report", "viz"}
+#: Third-party packages the core must not import at module level (simulator, viewer, plots, CLI).
+NOT_IN_CORE = {"mujoco", "rerun", "matplotlib", "typer"}
+#: The one known exception: the MJCF reader compiles the file with MuJoCo (Pinocchio 4.1's MJCF
+#: parser silently drops ``<frame>`` elements and everything in them). Remove it when that goes.
+CORE_EXCEPTIONS = {("uamtool.model.mjcf", "mujoco")}
 
 
 def _imports() -> list[tuple[str, str, str]]:
@@ -33,6 +38,24 @@ def _imports() -> list[tuple[str, str, str]]:
     return out
 
 
+def _module_level_imports() -> list[tuple[str, str]]:
+    """``(module, top-level imported package)`` for every import outside a function body, any package."""
+    out = []
+    for f in sorted(PACKAGE.rglob("*.py")):
+        mod = ".".join(f.relative_to(PACKAGE.parent).with_suffix("").parts).removesuffix(".__init__")
+        todo: list[ast.AST] = [ast.parse(f.read_text(encoding="utf-8"))]
+        while todo:
+            node = todo.pop()
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
+                continue  # a local import, paid only when the function runs
+            if isinstance(node, ast.Import):
+                out += [(mod, a.name.split(".")[0]) for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                out.append((mod, node.module.split(".")[0]))
+            todo.extend(ast.iter_child_nodes(node))
+    return out
+
+
 def _package(module: str) -> str:
     """``uamtool.io.logs.reader`` → ``io``; ``uamtool`` itself → ``""``."""
     parts = module.split(".")
@@ -40,6 +63,7 @@ def _package(module: str) -> str:
 
 
 IMPORTS = _imports()
+MODULE_LEVEL = _module_level_imports()
 
 
 def test_the_scan_sees_the_package() -> None:
@@ -67,3 +91,22 @@ def test_no_module_imports_another_packages_private_names() -> None:
     bad = [(m, i, n) for m, i, n in IMPORTS
            if n.startswith("_") and not n.startswith("__") and _package(i) and _package(i) != _package(m)]
     assert not bad, bad
+
+
+def test_the_module_level_scan_sees_third_party_imports_and_skips_local_ones() -> None:
+    assert ("uamtool.model.urdf", "pinocchio") in MODULE_LEVEL
+    assert ("uamtool.sim.world", "mujoco") in MODULE_LEVEL
+    assert ("uamtool.cli._common", "typer") in MODULE_LEVEL
+    assert ("uamtool.cli._common", "enum") not in MODULE_LEVEL  # imported inside _metavar only
+
+
+@pytest.mark.parametrize("layer", sorted(CORE))
+def test_the_core_imports_no_simulator_viewer_plotting_or_cli_package(layer: str) -> None:
+    bad = [(m, i) for m, i in MODULE_LEVEL
+           if _package(m) == layer and i in NOT_IN_CORE and (m, i) not in CORE_EXCEPTIONS]
+    assert not bad, bad
+
+
+def test_the_cores_exceptions_are_still_needed() -> None:
+    stale = CORE_EXCEPTIONS - set(MODULE_LEVEL)
+    assert not stale, f"{stale}: no longer imported; remove them from CORE_EXCEPTIONS"
