@@ -35,34 +35,14 @@ from uamtool.replay.run import replay
 from uamtool.sim.run import simulate
 from uamtool.sim.scenario import load_scenario
 
+from procs import alive, children
+
 REPO = Path(__file__).resolve().parents[2]
 DATASETS = REPO / "datasets"
 #: Manifest keys that hold wall-clock times or the command line.
 CLOCK_KEYS = {"start", "end", "command"}
 #: timing.parquet columns that are not wall-clock durations.
 TIMING_KEPT = ["t", "latency"]
-
-
-def _children(pid: int, *, workers_only: bool = False) -> set[int]:
-    """The live processes whose parent is ``pid`` (from /proc); ``workers_only``: the spawned workers
-    (not multiprocessing's resource tracker, which lives as long as its parent)."""
-    kids = set()
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-            cmdline = (stat.parent / "cmdline").read_bytes()
-        except (OSError, IndexError):
-            continue
-        if int(fields[1]) == pid and fields[0] != "Z" and (not workers_only or b"spawn_main" in cmdline):
-            kids.add(int(stat.parent.name))
-    return kids
-
-
-def _alive(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 def assert_same_run(a: Path, b: Path) -> None:
@@ -268,16 +248,16 @@ def test_a_stop_keeps_the_committed_frames_in_log_order_and_leaves_no_worker(tmp
 
     def progress(n: int, _total: int | None) -> None:
         if n == 120:
-            workers.update(_children(os.getpid(), workers_only=True))
+            workers.update(children(os.getpid(), spawned_only=True))
             os.kill(os.getpid(), signal.SIGTERM)
 
     with signal_guard(), pytest.raises(Interrupted, match="interrupted by SIGTERM at log time"):
         replay(log, tmp_path / "stopped", workers=2, wait_for_workers=True, progress=progress)
     assert len(workers) == 2
     deadline = time.monotonic() + 10
-    while any(_alive(p) for p in workers) and time.monotonic() < deadline:
+    while any(alive(p) for p in workers) and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert not any(_alive(p) for p in workers)
+    assert not any(alive(p) for p in workers)
     m = json.loads((tmp_path / "stopped" / "manifest.json").read_text())
     assert m["status"] == "interrupted" and m["rows"] == 120
     ts = pd.read_parquet(tmp_path / "stopped" / "timeseries.parquet")
@@ -322,7 +302,7 @@ def test_ctrl_c_to_the_process_group_stops_the_replay_and_its_workers(tmp_path: 
     deadline = time.monotonic() + 60
     kids: set[int] = set()
     while len(kids) < 2 and proc.poll() is None and time.monotonic() < deadline:
-        kids = _children(proc.pid, workers_only=True)
+        kids = children(proc.pid, spawned_only=True)
         time.sleep(0.02)
     time.sleep(2.0)  # the workers started and measuring
     assert len(kids) == 2 and proc.poll() is None
@@ -331,9 +311,9 @@ def test_ctrl_c_to_the_process_group_stops_the_replay_and_its_workers(tmp_path: 
     assert proc.returncode == 130, err
     assert err.strip().startswith("uamtool: interrupted by SIGINT at log time ")
     deadline = time.monotonic() + 10
-    while any(_alive(p) for p in kids) and time.monotonic() < deadline:
+    while any(alive(p) for p in kids) and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert not [p for p in kids if _alive(p)]
+    assert not [p for p in kids if alive(p)]
     m = json.loads((out / "manifest.json").read_text())
     ts = pd.read_parquet(out / "timeseries.parquet")
     assert m["status"] == "interrupted" and 0 < len(ts) == m["rows"] < 4 * 660
@@ -351,12 +331,12 @@ def test_killing_the_main_process_leaves_no_orphan_worker(tmp_path: Path) -> Non
     deadline = time.monotonic() + 60
     kids: set[int] = set()
     while len(kids) < 2 and proc.poll() is None and time.monotonic() < deadline:
-        kids = _children(proc.pid)  # the two workers, and multiprocessing's resource tracker
+        kids = children(proc.pid)  # the two workers, and multiprocessing's resource tracker
         time.sleep(0.02)
     assert len(kids) >= 2, proc.wait(timeout=60)
     proc.kill()  # SIGKILL: nothing of the main process runs any more; the workers are on their own
     proc.wait(timeout=60)
     deadline = time.monotonic() + 10
-    while any(_alive(p) for p in kids) and time.monotonic() < deadline:
+    while any(alive(p) for p in kids) and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert not [p for p in kids if _alive(p)]
+    assert not [p for p in kids if alive(p)]

@@ -9,7 +9,6 @@
 
 from __future__ import annotations
 
-import mujoco
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -21,25 +20,14 @@ from uamtool.sim.flight import (X_COLLECTIVE, X_INT, X_R_DES, FlightController, 
 from uamtool.sim.plant import Plant
 from uamtool.sim.world import build_world
 
+from sim_helpers import mujoco_wrench
+
 VEHICLES = ["section6-quadrotor", "arcas-octorotor"]
 
 
 def _plant(name: str, **kwargs: int) -> Plant:
     model = UamModel.from_file(name)
     return Plant(model, build_world(model.description, {}), **kwargs)
-
-
-def _mujoco_wrench(plant: Plant, thrusts: np.ndarray) -> np.ndarray:
-    """[collective, body torque] that MuJoCo's actuators apply to the base for these rotor thrusts
-    (base level at the origin: the free joint's generalized force is the world force and the body torque)."""
-    m, d = plant.m, plant.d
-    mujoco.mj_resetData(m, d)
-    d.qpos[2] = 1.0
-    d.act[:plant.n_rotors] = thrusts  # the motor filters' states are the thrusts
-    mujoco.mj_forward(m, d)
-    f = d.qfrc_actuator[:6]
-    assert abs(f[0]) < 1e-12 and abs(f[1]) < 1e-12
-    return np.r_[f[2], f[3:6]]
 
 
 @pytest.mark.parametrize("name", VEHICLES)
@@ -51,7 +39,7 @@ def test_mixer_thrusts_give_the_commanded_wrench_in_mujoco(name: str) -> None:
         w = np.r_[fc.mass * 9.81 * rng.uniform(0.8, 1.2), rng.normal(scale=0.3, size=3)]
         f = fc.mixer @ w
         assert np.all(f > 0.0) and np.all(f < fc.max_thrust)
-        np.testing.assert_allclose(_mujoco_wrench(plant, f), w, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(mujoco_wrench(plant, f), w, rtol=0, atol=1e-9)
 
 
 def _vee(S: np.ndarray) -> np.ndarray:
@@ -88,7 +76,7 @@ def test_attitude_loop_torque_is_the_geometric_pd_and_the_thrusts_apply_it(name:
         a = -k_R * e_R - k_w * e_w - g.k_att_int * np.r_[i, 0.0]
         J = fc.inertia
         tau = J @ a + np.cross(w, J @ w) + tff
-        np.testing.assert_allclose(_mujoco_wrench(plant, f), np.r_[collective, tau], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(mujoco_wrench(plant, f), np.r_[collective, tau], rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("name", VEHICLES)

@@ -23,6 +23,8 @@ from mcap.reader import make_reader
 from uamtool.sim.run import simulate
 from uamtool.sim.scenario import load_scenario
 
+from procs import alive, children
+
 pytestmark = pytest.mark.slow
 
 #: Manifest entries that hold wall-clock times, the command line, or which stacks the command ran.
@@ -98,27 +100,6 @@ def test_a_signal_stops_every_running_stack_and_the_rest_are_not_run(tmp_path: P
         assert len(ts) == st["rows"] > 0 and ts["t"].iloc[-1] == pytest.approx(st["t_last"])
 
 
-def _stack_processes(pid: int) -> set[int]:
-    """The live spawned processes whose parent is ``pid`` (from /proc)."""
-    kids = set()
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-            spawned = b"spawn_main" in (stat.parent / "cmdline").read_bytes()
-        except (OSError, IndexError):
-            continue
-        if int(fields[1]) == pid and fields[0] != "Z" and spawned:
-            kids.add(int(stat.parent.name))
-    return kids
-
-
-def _alive(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
 def test_killing_the_main_process_leaves_no_stack_process(tmp_path: Path) -> None:
     proc = subprocess.Popen([sys.executable, "-m", "uamtool", "-q", "simulate", "--stack", "all", "--vision",
                              "rendered", "--duration", "60", "--workers", "2", "--out", str(tmp_path / "all")],
@@ -126,13 +107,13 @@ def test_killing_the_main_process_leaves_no_stack_process(tmp_path: Path) -> Non
     deadline = time.monotonic() + 120
     kids: set[int] = set()
     while len(kids) < 2 and proc.poll() is None and time.monotonic() < deadline:
-        kids = _stack_processes(proc.pid)
+        kids = children(proc.pid, spawned_only=True)
         time.sleep(0.05)
     time.sleep(3.0)  # flying
     assert len(kids) == 2 and proc.poll() is None
     proc.kill()
     proc.wait(timeout=60)
     deadline = time.monotonic() + 15
-    while any(_alive(p) for p in kids) and time.monotonic() < deadline:
+    while any(alive(p) for p in kids) and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert not [p for p in kids if _alive(p)]
+    assert not [p for p in kids if alive(p)]

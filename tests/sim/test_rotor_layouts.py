@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 import tomllib
 
-import mujoco
 import numpy as np
 import pytest
 
@@ -20,6 +19,8 @@ from uamtool.model.description import VehicleDescription, builtin_path, parse_de
 from uamtool.model.rotors import ROTOR_LAYOUTS
 from uamtool.sim.plant import Plant
 from uamtool.sim.world import build_world
+
+from sim_helpers import mujoco_wrench
 
 SECTION6 = tomllib.loads(builtin_path("section6-quadrotor").read_text(encoding="utf-8"))
 
@@ -38,18 +39,6 @@ def _named(layout: str) -> VehicleDescription:
 
 def _plant(desc: VehicleDescription) -> Plant:
     return Plant(UamModel(desc), build_world(desc, {}))
-
-
-def _mujoco_wrench(plant: Plant, thrusts: np.ndarray) -> np.ndarray:
-    """[collective, body torque] MuJoCo's rotor actuators apply to the level base at the origin."""
-    m, d = plant.m, plant.d
-    mujoco.mj_resetData(m, d)
-    d.qpos[2] = 1.0
-    d.act[:plant.n_rotors] = thrusts  # the motor filters' states are the thrusts
-    mujoco.mj_forward(m, d)
-    f = d.qfrc_actuator[:6]
-    assert abs(f[0]) < 1e-12 and abs(f[1]) < 1e-12
-    return np.r_[f[2], f[3:6]]
 
 
 HEX_X = [[0.3 * math.cos(math.radians(a)), 0.3 * math.sin(math.radians(a)), 0.0] for a in range(30, 360, 60)]
@@ -130,7 +119,7 @@ def test_mixer_thrusts_reproduce_the_commanded_wrench(layout: str) -> None:
         f = fc.mixer @ w
         assert np.all(f > 0.0) and np.all(f < fc.max_thrust)
         np.testing.assert_allclose(desc.rotors.allocation @ f, w, rtol=0, atol=1e-9)
-        np.testing.assert_allclose(_mujoco_wrench(plant, f), w, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(mujoco_wrench(plant, f), w, rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("layout", [*ROTOR_LAYOUTS, "explicit"])
