@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
@@ -85,10 +86,10 @@ class DelayedSensor(Generic[T]):
         self.queue: collections.deque[tuple[float, T]] = collections.deque()
         self.current: tuple[float, T] | None = None
 
-    def push(self, t: float, value: T) -> None:
-        """A sample taken at ``t`` (the simulator's loop decides when, from :attr:`next_sample`)."""
-        self.queue.append((t, value))
-        self.next_sample += self.period
+    def extend(self, samples: Iterable[tuple[float, T]]) -> None:
+        """Samples ``(t, value)`` taken at ``t``, oldest first (the simulator's loop decides when, from
+        :attr:`next_sample`, and advances it)."""
+        self.queue.extend(samples)
 
     def latest(self, t: float) -> tuple[float, T] | None:
         """(stamp, value) of the newest sample that has arrived by time t."""

@@ -47,7 +47,7 @@ from uamtool.vision.synthetic import project_marker_corners
 __all__ = ["FrameRecord", "SimSink", "Simulation", "SimulationSummary", "TrueErrors", "Vision"]
 
 Vision = Literal["rendered", "ideal"]
-Samples = tuple[list[tuple[int, float]], list[tuple[int, float]], list[tuple[int, float]]]  # IMU, mocap, joints
+Samples = tuple[list[tuple[int, float]], list[tuple[int, float]], list[tuple[int, float]]]  # IMU, mocap, joints: (row, t)
 
 
 class TrueErrors(NamedTuple):
@@ -177,13 +177,17 @@ class Simulation:
         self._max_thrust = self.plant.flight.max_thrust
 
     # -- sensors ---------------------------------------------------------------------------
-    def _plan(self, t: float, next_frame: float, duration: float) -> tuple[int, Samples, bool]:
+    def _plan(self, t: float, next_frame: float, duration: float
+              ) -> tuple[int, list[int], Samples, tuple[float, float, float], bool]:
         """The physics steps from ``t`` to the next camera frame (or the end of the run).
 
-        Returns ``(steps, samples, frame_due)``: after ``steps`` physics steps the frame is due
-        (or the run ends); ``samples`` holds, per sensor (IMU, mocap, joints), the ``(step offset,
-        time)`` of each sample in the order they are taken. Times advance by exact float additions
-        of the physics step, as MuJoCo's clock does, and a sensor is due at ``t + 1e-9 >= next_sample``.
+        Returns ``(steps, at, samples, next_samples, frame_due)``: after ``steps`` physics steps the
+        frame is due (or the run ends); ``at`` holds the step offsets of the state snapshots the
+        sensors need (increasing, ``steps`` last: :meth:`Plant.advance`), ``samples``, per sensor
+        (IMU, mocap, joints), the ``(row of at, time)`` of each sample in the order they are taken,
+        and ``next_samples`` each sensor's next sampling time after them. Times advance by exact
+        float additions of the physics step, as MuJoCo's clock does, and a sensor is due at
+        ``t + 1e-9 >= next_sample``.
         """
         dt, end = self.plant.dt, duration - 1e-9
         (p0, p1, p2), (n0, n1, n2) = self._periods, (self.imu.next_sample, self.mocap.next_sample,
@@ -191,58 +195,76 @@ class Simulation:
         s0: list[tuple[int, float]] = []
         s1: list[tuple[int, float]] = []
         s2: list[tuple[int, float]] = []
+        at: list[int] = []
         k, tk = 0, t
+        frame_due = False
         while tk < end:
             due = tk + 1e-9
-            if due >= n0:
-                s0.append((k, tk))
-                n0 += p0
-            if due >= n1:
-                s1.append((k, tk))
-                n1 += p1
-            if due >= n2:
-                s2.append((k, tk))
-                n2 += p2
+            if due >= n0 or due >= n1 or due >= n2:
+                row = len(at)
+                at.append(k)
+                if due >= n0:
+                    s0.append((row, tk))
+                    n0 += p0
+                if due >= n1:
+                    s1.append((row, tk))
+                    n1 += p1
+                if due >= n2:
+                    s2.append((row, tk))
+                    n2 += p2
             if due >= next_frame:
-                return k, (s0, s1, s2), True
+                frame_due = True
+                break
             tk += dt
             k += 1
-        return k, (s0, s1, s2), False
+        if not at or at[-1] != k:
+            at.append(k)
+        return k, at, (s0, s1, s2), (n0, n1, n2), frame_due
 
-    def _sample_sensors(self, samples: Samples, snaps: Array, row: dict[int, int], sink: SimSink | None) -> None:
-        """The IMU, mocap and joint samples of one interval from the plant's snapshots (``row``: the
-        snapshot of each step offset; noise drawn per sensor for the whole interval)."""
+    def _sample_sensors(self, samples: Samples, next_samples: tuple[float, float, float], snaps: Array,
+                        sink: SimSink | None) -> None:
+        """The IMU, mocap and joint samples of one interval from the plant's snapshots (the rows
+        that :meth:`_plan` gave each sample), with their noise.
+
+        The noise of the whole interval is one draw of standard normals, in the order IMU gyro,
+        IMU accelerometer, mocap position, mocap attitude, joints (``(samples, axes)`` blocks),
+        scaled per block: the same numbers, bit for bit, as ``rng.normal(0, std, block)`` per block.
+        """
         s = self.scenario.sensors
-        nq, nv = self.plant.m.nq, self.plant.m.nv
-        arm_q, arm_v = self.plant.arm_qpos, self.plant.arm_qvel
+        nq, nv, dof = self.plant.m.nq, self.plant.m.nv, self.model.dof
         imu, mocap, joints = samples
-        rng = self.rng
-        if imu:
-            X = snaps[[row[k] for k, _ in imu]]
-            gyro = X[:, nq + 3:nq + 6] + self.gyro_bias + rng.normal(0.0, s.imu.noise, (len(X), 3))
-            accel = X[:, nq + nv + 3:nq + nv + 6] + rng.normal(0.0, s.accel.noise, (len(X), 3))
+        ni, nm, nj = len(imu), len(mocap), len(joints)
+        self.imu.next_sample, self.mocap.next_sample, self.joints.next_sample = next_samples
+        z = self.rng.standard_normal(6 * (ni + nm) + dof * nj)
+        if ni:
+            X = snaps[[r for r, _ in imu]]
+            gyro = X[:, nq + 3:nq + 6] + self.gyro_bias + s.imu.noise * z[:3 * ni].reshape(ni, 3)
             self._gyro_sum += gyro.sum(axis=0)
-            self._gyro_n += len(X)
-            for _ in imu:  # one addition per sample, as _plan counts
-                self.imu.next_sample += self.imu.period
+            self._gyro_n += ni
             if sink is not None:
+                accel = X[:, nq + nv + 3:nq + nv + 6] + s.accel.noise * z[3 * ni:6 * ni].reshape(ni, 3)
                 for (_, tk), g, a in zip(imu, gyro, accel, strict=True):
                     sink.sensor("imu", tk, (g, a))
-        if mocap:
-            X = snaps[[row[k] for k, _ in mocap]]
-            p = X[:, 0:3] + rng.normal(0.0, s.mocap.noise, (len(X), 3))
-            rotvecs = rng.normal(0.0, s.mocap.angle_noise, (len(X), 3)).tolist()
-            for (_, tk), pk, rv, q_true, xk in zip(mocap, p, rotvecs, X[:, 3:7].tolist(), X, strict=True):
-                self.mocap.push(tk, (pk, q_true, rv))  # the quaternion is made when it is read (_frame)
-                if sink is not None:
+        if nm:
+            X = snaps[[r for r, _ in mocap]]
+            o = 6 * ni
+            p = X[:, 0:3] + s.mocap.noise * z[o:o + 3 * nm].reshape(nm, 3)
+            rotvecs = (s.mocap.angle_noise * z[o + 3 * nm:o + 6 * nm]).reshape(nm, 3).tolist()
+            # the quaternion is made when it is read (_frame)
+            self.mocap.extend((tk, (pk, q_true, rv)) for (_, tk), pk, rv, q_true
+                              in zip(mocap, p, rotvecs, X[:, 3:7].tolist(), strict=True))
+            if sink is not None:
+                for (_, tk), pk, rv, q_true, xk in zip(mocap, p, rotvecs, X[:, 3:7].tolist(), X, strict=True):
                     sink.sensor("mocap", tk, (pk, perturbed_quaternion(q_true, rv)))
                     sink.sensor("groundtruth_base", tk, make_transform(quat_to_matrix(q_true), xk[0:3]))
-        if joints:
-            X = snaps[[row[k] for k, _ in joints]]
-            q = X[:, arm_q] + rng.normal(0.0, s.joints.noise, (len(X), self.model.dof)) + self.faults.joint_offsets
-            for (_, tk), qk, xk in zip(joints, q, X, strict=True):
-                self.joints.push(tk, qk)
-                if sink is not None:
+        if nj:
+            X = snaps[[r for r, _ in joints]]
+            o = 6 * (ni + nm)
+            q = X[:, self.plant.arm_qpos] + s.joints.noise * z[o:].reshape(nj, dof) + self.faults.joint_offsets
+            self.joints.extend(zip([tk for _, tk in joints], q))
+            if sink is not None:
+                arm_v = self.plant.arm_qvel
+                for (_, tk), qk, xk in zip(joints, q, X, strict=True):
                     sink.sensor("joints", tk, (qk, xk[nq:][arm_v]))
 
     def _render(self) -> Any:
@@ -306,11 +328,10 @@ class Simulation:
         done_at: float | None = None
         try:
             while plant.time < duration - 1e-9:
-                steps_to, samples, frame_due = self._plan(plant.time, next_frame, duration)
-                at = sorted({k for sensor in samples for k, _ in sensor} | {steps_to})
+                steps_to, at, samples, next_samples, frame_due = self._plan(plant.time, next_frame, duration)
                 snaps = plant.advance(steps_to, at)
                 steps += steps_to
-                self._sample_sensors(samples, snaps, {k: i for i, k in enumerate(at)}, sink)
+                self._sample_sensors(samples, next_samples, snaps, sink)
                 if not frame_due:
                     break
                 t = plant.time
