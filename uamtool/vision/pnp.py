@@ -1,58 +1,41 @@
-"""Small PnP kernels of the object pose estimator: contour mid-points, hypothesis scoring, refinement.
+"""Small PnP kernels of the object pose estimator: contour mid-points, hypotheses, scoring, refinement.
 
 All in the normalised image plane (``K = I``, undistorted), for the handful of points of a few
-markers per frame. They are written for that size: scalar math where numpy's per-call overhead
-would dominate, one batched numpy expression where there are several hypotheses.
+markers per frame. Each kernel is written once, in scalar loops, and compiled by numba
+(``cache=True``; the interpreted original is each function's ``.py_func``, and
+``NUMBA_DISABLE_JIT=1`` runs them as written); the functions without a leading underscore are
+the Python-facing entry points.
 
-- :func:`marker_contour_and_poses`: a marker's four corners, the images of its edge mid-points
+- :func:`contours_and_poses`: every marker's four corners, the images of its edge mid-points
   through the square-to-quad homography (exact under perspective) and both IPPE-square poses
-  (OpenCV's ``SOLVEPNP_IPPE_SQUARE``, written out); :func:`contour_image_points`: the points only.
+  (OpenCV's ``SOLVEPNP_IPPE_SQUARE``, written out); :func:`marker_contour_and_poses` for one
+  marker, :func:`contour_image_points` the points only.
 - :func:`score_poses`: reprojection errors of every contour point for several poses at once, and
   the marker-level consensus of :func:`uamtool.vision.pose.estimate_object_pose`.
 - :func:`refine_pose`: Gauss-Newton on the squared reprojection error (the cost OpenCV's
   ``solvePnPRefineLM`` minimises), run to convergence; ``None`` when it does not converge, so that
   the caller can fall back to Levenberg-Marquardt.
 
-``tests/vision/test_fast_path.py`` checks them against OpenCV (``solvePnPGeneric`` with
-IPPE-square, ``solvePnPRefineLM``, ``projectPoints``) and exact projections.
+All compiled code of the estimator sits in this one file because numba invalidates a cache only
+when its own source file changes (a fresh clone compiles it once, a few seconds, on the first
+frame). ``tests/vision/test_fast_path.py`` checks the kernels against OpenCV (``solvePnPGeneric``
+with IPPE-square, ``solvePnPRefineLM``, ``projectPoints``, ``Rodrigues``) and exact projections.
 """
 
 from __future__ import annotations
 
 import math
-import threading
 
-import cv2
 import numpy as np
+from numba import njit
 
 from uamtool.geometry import Array
 
-__all__ = ["contour_image_points", "marker_contour_and_poses", "refine_pose", "score_poses"]
+__all__ = ["contour_image_points", "contours_and_poses", "marker_contour_and_poses", "refine_pose", "score_poses"]
 
-
-def _jacobian_map() -> Array:
-    """``C`` with ``F = C W``: the image Jacobian rows and the residuals from products of ``V``.
-
-    ``V = (1/z, x, y, 1, e_x, e_y)`` per point and ``W[4 a + b] = V[a] V[b]`` (``b < 4``); rows
-    ``2 j`` and ``2 j + 1`` of ``F`` are the x- and y-rows of Jacobian column ``j`` of
-    ``(dt, w)``, rows 12 and 13 the residuals (see :func:`refine_pose`).
-    """
-    iz, x, y, one, ex, ey = range(6)
-    C = np.zeros((14, 24))
-    terms = {0: [(iz, one, 1.0)], 3: [(iz, one, 1.0)],
-             4: [(x, iz, -1.0)], 5: [(y, iz, -1.0)],
-             6: [(x, y, -1.0)], 7: [(one, one, -1.0), (y, y, -1.0)],
-             8: [(one, one, 1.0), (x, x, 1.0)], 9: [(x, y, 1.0)],
-             10: [(y, one, -1.0)], 11: [(x, one, 1.0)],
-             12: [(ex, one, 1.0)], 13: [(ey, one, 1.0)]}
-    for row, ts in terms.items():
-        for a, b, c in ts:
-            C[row, 4 * a + b] += c
-    return C
-
-
-_C = _jacobian_map()
-_LAST_ROW = np.array([[0.0, 0.0, 0.0, 1.0]])
+#: the pose [R | t] a marker without IPPE solutions contributes to the hypotheses' batch: every
+#: point behind the camera (so it scores no inlier)
+BEHIND = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, -1.0]])
 
 
 def contour_image_points(corners_norm: Array) -> tuple[list[float], list[float]]:
@@ -65,36 +48,15 @@ def contour_image_points(corners_norm: Array) -> tuple[list[float], list[float]]
     Args:
         corners_norm: ``(4, 2)`` corners in the normalised image plane.
     """
-    xs, ys, _ = marker_contour_and_poses(corners_norm.tolist(), 1.0, poses=False)
+    xs, ys, _ = marker_contour_and_poses(np.asarray(corners_norm, dtype=float).tolist(), 1.0, poses=False)
     return xs, ys
-
-
-def _square_homography(c: list[list[float]]) -> tuple[float, ...] | None:
-    """Heckbert's closed form of the homography taking the unit square ``(0, 0), (1, 0), (1, 1), (0, 1)``
-    onto the quad ``c`` (TL, TR, BR, BL): ``x = (a u + b v + x0) / w``, ``y = (d u + e v + y0) / w``,
-    ``w = g u + h v + 1``. Returns ``(a, b, d, e, g, h)``, or None for a degenerate quad."""
-    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = c
-    dx1, dx2, dy1, dy2 = x1 - x2, x3 - x2, y1 - y2, y3 - y2
-    sx, sy = x0 - x1 + x2 - x3, y0 - y1 + y2 - y3
-    den = dx1 * dy2 - dx2 * dy1
-    if den == 0.0:
-        return None
-    g = (sx * dy2 - dx2 * sy) / den
-    h = (dx1 * sy - sx * dy1) / den
-    return x1 - x0 + g * x1, x3 - x0 + h * x3, y1 - y0 + g * y1, y3 - y0 + h * y3, g, h
 
 
 def marker_contour_and_poses(c: list[list[float]], half: float, *, poses: bool = True
                              ) -> tuple[list[float], list[float], list[float] | None]:
-    """A marker's 8 image contour points and both IPPE-square poses ``T_cam_marker``, in scalar math.
+    """A marker's 8 image contour points and both IPPE-square poses ``T_cam_marker``.
 
-    The contour points are the corners TL, TR, BR, BL and the images of the top, right, bottom
-    and left edge mid-points through the square's homography ``H`` (exact under perspective).
-    The poses are IPPE's (Collins & Bartoli 2014; the algorithm of OpenCV's
-    ``SOLVEPNP_IPPE_SQUARE``): from the Jacobian ``J`` of ``H`` at the marker centre and the
-    centre's image ``(p, q)``, the two rotations whose first two columns map to ``J`` up to scale
-    (the planar ambiguity), and for each the translation that minimises the algebraic error
-    of the four corners. Written out for four points, it costs a fraction of the OpenCV call.
+    One marker of :func:`contours_and_poses` (see there).
 
     Args:
         c: corners ``[[x, y] x 4]`` in the normalised image plane, TL, TR, BR, BL, of a marker
@@ -108,30 +70,89 @@ def marker_contour_and_poses(c: list[list[float]], half: float, *, poses: bool =
         degenerate (three corners on a line: NaN mid-points; diagonals nearly parallel, where
         OpenCV finds no solution either) or ``poses`` is False.
     """
-    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = c
-    hom = _square_homography(c)
-    if hom is None:
-        nan = math.nan
-        return [x0, x1, x2, x3, nan, nan, nan, nan], [y0, y1, y2, y3, nan, nan, nan, nan], None
-    a, b, d, e, g, h = hom
-    # (u, v) = (1/2, 0) top, (1, 1/2) right, (1/2, 1) bottom, (0, 1/2) left
-    wt, wr, wb, wl = 1.0 + 0.5 * g, 1.0 + g + 0.5 * h, 1.0 + 0.5 * g + h, 1.0 + 0.5 * h
-    xs = [x0, x1, x2, x3, (0.5 * a + x0) / wt, (a + 0.5 * b + x0) / wr, (0.5 * a + b + x0) / wb, (0.5 * b + x0) / wl]
-    ys = [y0, y1, y2, y3, (0.5 * d + y0) / wt, (d + 0.5 * e + y0) / wr, (0.5 * d + e + y0) / wb, (0.5 * e + y0) / wl]
+    img = np.empty((2, 8))
+    A = np.empty((2, 3, 4))
+    n = _marker_contour_and_poses(np.asarray(c, dtype=float).reshape(4, 2), float(half), poses, img, 0, 8, A, 0)
+    xs, ys = img.tolist()
+    return xs, ys, A.reshape(24).tolist() if n else None
+
+
+def contours_and_poses(corners_norm: Array, halves: Array, npm: int) -> tuple[Array, Array, list[int]]:
+    """Every marker's image contour points and both IPPE-square poses ``T_cam_marker``.
+
+    The contour points are the corners TL, TR, BR, BL and the images of the top, right, bottom
+    and left edge mid-points through the square's homography ``H`` (exact under perspective).
+    The poses are IPPE's (Collins & Bartoli 2014; the algorithm of OpenCV's
+    ``SOLVEPNP_IPPE_SQUARE``): from the Jacobian ``J`` of ``H`` at the marker centre and the
+    centre's image ``(p, q)``, the two rotations whose first two columns map to ``J`` up to scale
+    (the planar ambiguity), and for each the translation that minimises the algebraic error
+    of the four corners.
+
+    Args:
+        corners_norm: ``(M, 4, 2)`` corners TL, TR, BR, BL in the normalised image plane.
+        halves: ``(M,)`` half the side of each marker (m).
+        npm: contour points kept per marker: 8, or 4 (the corners only).
+
+    Returns:
+        ``(img_t, A, n_sols)``: ``(2, M npm)`` the image points, marker after marker; ``(2 M, 3, 4)``
+        the poses ``[R | t]``, rows ``2 k`` and ``2 k + 1`` marker ``k``'s two solutions (in no
+        particular order; :data:`BEHIND` twice for a marker without: a degenerate quad, see
+        :func:`marker_contour_and_poses`); per marker its number of solutions, 2 or 0.
+    """
+    corners = np.ascontiguousarray(corners_norm, dtype=float).reshape(-1, 4, 2)
+    M = corners.shape[0]
+    img = np.empty((2, M * npm))
+    A = np.empty((2 * M, 3, 4))
+    n_sols = np.empty(M, dtype=np.int64)
+    _contours_and_poses(corners, np.ascontiguousarray(halves, dtype=float), npm, img, A, n_sols)
+    return img, A, n_sols.tolist()
+
+
+@njit(cache=True)
+def _contours_and_poses(corners: Array, halves: Array, npm: int, img: Array, A: Array, n_sols: Array) -> None:
+    """:func:`contours_and_poses` into its preallocated outputs."""
+    for k in range(corners.shape[0]):
+        n = _marker_contour_and_poses(corners[k], halves[k], True, img, k * npm, npm, A, 2 * k)
+        n_sols[k] = n
+        if n == 0:
+            A[2 * k] = BEHIND
+            A[2 * k + 1] = BEHIND
+
+
+@njit(cache=True, error_model="numpy")
+def _marker_contour_and_poses(c: Array, half: float, poses: bool, img: Array, col: int, npm: int, A: Array,
+                              row: int) -> int:
+    """One marker of :func:`contours_and_poses`: its first ``npm`` (8 or 4) contour points into
+    ``img[:, col:col + npm]`` and, with ``poses``, its two poses into ``A[row]``, ``A[row + 1]``;
+    returns the number of poses (2, or 0 for a degenerate quad or without ``poses``). Divisions by
+    zero give infinities here (numba's numpy error model), which the last test turns into 0 poses."""
+    x0, y0, x1, y1, x2, y2, x3, y3 = c[0, 0], c[0, 1], c[1, 0], c[1, 1], c[2, 0], c[2, 1], c[3, 0], c[3, 1]
+    # Heckbert's closed form of the homography taking the unit square (0, 0), (1, 0), (1, 1), (0, 1)
+    # onto the quad (TL, TR, BR, BL): x = (a u + b v + x0) / w, y = (d u + e v + y0) / w, w = g u + h v + 1
+    dx1, dx2, dy1, dy2 = x1 - x2, x3 - x2, y1 - y2, y3 - y2
+    sx, sy = x0 - x1 + x2 - x3, y0 - y1 + y2 - y3
+    den = dx1 * dy2 - dx2 * dy1
+    xs = (x0, x1, x2, x3)
+    ys = (y0, y1, y2, y3)
+    for i in range(min(npm, 4)):
+        img[0, col + i], img[1, col + i] = xs[i], ys[i]
+    if den == 0.0:  # three corners on a line: no mid-points, no poses
+        for i in range(4, npm):
+            img[0, col + i], img[1, col + i] = math.nan, math.nan
+        return 0
+    g = (sx * dy2 - dx2 * sy) / den
+    h = (dx1 * sy - sx * dy1) / den
+    a, b, d, e = x1 - x0 + g * x1, x3 - x0 + h * x3, y1 - y0 + g * y1, y3 - y0 + h * y3
+    if npm == 8:  # (u, v) = (1/2, 0) top, (1, 1/2) right, (1/2, 1) bottom, (0, 1/2) left
+        wt, wr, wb, wl = 1.0 + 0.5 * g, 1.0 + g + 0.5 * h, 1.0 + 0.5 * g + h, 1.0 + 0.5 * h
+        img[0, col + 4], img[1, col + 4] = (0.5 * a + x0) / wt, (0.5 * d + y0) / wt
+        img[0, col + 5], img[1, col + 5] = (a + 0.5 * b + x0) / wr, (d + 0.5 * e + y0) / wr
+        img[0, col + 6], img[1, col + 6] = (0.5 * a + b + x0) / wb, (0.5 * d + e + y0) / wb
+        img[0, col + 7], img[1, col + 7] = (0.5 * b + x0) / wl, (0.5 * e + y0) / wl
     # OpenCV gives no solution when the quad's diagonals are nearly parallel (its square homography's
     # determinant, half the side times the diagonals' cross product, below 1e-9): nor does this
     if not poses or abs(half * ((x0 - x2) * (y1 - y3) - (y0 - y2) * (x1 - x3))) < 1e-9:
-        return xs, ys, None
-    try:
-        return xs, ys, _ippe_square(c, half, a, b, d, e, g, h)
-    except ZeroDivisionError:  # a degenerate homography the test above let through
-        return xs, ys, None
-
-
-def _ippe_square(c: list[list[float]], half: float, a: float, b: float, d: float, e: float, g: float,
-                 h: float) -> list[float]:
-    """Both IPPE poses (24 values) of the quad ``c`` with unit-square homography ``(a, b, d, e, g, h)``."""
-    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = c
+        return 0
     # H in marker-plane coordinates (X, Y) = (half (2u - 1), half (1 - 2v)), scaled to H22 = 1: the
     # centre's image (p, q) and the Jacobian J of the homography there.
     w0 = 1.0 + 0.5 * (g + h)
@@ -191,10 +212,20 @@ def _ippe_square(c: list[list[float]], half: float, a: float, b: float, d: float
     tVx = det_inv * (s00 * d0 + s01 * d1 + s02 * d2)
     tVy = det_inv * (s01 * d0 + s11 * d1 + s12 * d2)
     tVz = det_inv * (s02 * d0 + s12 * d1 + s22 * d2)
-    return [S00 + V00, S01 + V01, W0 + U0, tSx + tVx, S10 + V10, S11 + V11, W1 + U1, tSy + tVy,
-            S20 + V20, S21 + V21, W2 + U2, tSz + tVz,
-            S00 - V00, S01 - V01, W0 - U0, tSx - tVx, S10 - V10, S11 - V11, W1 - U1, tSy - tVy,
-            S20 - V20, S21 - V21, W2 - U2, tSz - tVz]
+    P = A[row]
+    P[0, 0], P[0, 1], P[0, 2], P[0, 3] = S00 + V00, S01 + V01, W0 + U0, tSx + tVx
+    P[1, 0], P[1, 1], P[1, 2], P[1, 3] = S10 + V10, S11 + V11, W1 + U1, tSy + tVy
+    P[2, 0], P[2, 1], P[2, 2], P[2, 3] = S20 + V20, S21 + V21, W2 + U2, tSz + tVz
+    P = A[row + 1]
+    P[0, 0], P[0, 1], P[0, 2], P[0, 3] = S00 - V00, S01 - V01, W0 - U0, tSx - tVx
+    P[1, 0], P[1, 1], P[1, 2], P[1, 3] = S10 - V10, S11 - V11, W1 - U1, tSy - tVy
+    P[2, 0], P[2, 1], P[2, 2], P[2, 3] = S20 - V20, S21 - V21, W2 - U2, tSz - tVz
+    for i in range(2):  # a degenerate homography the test above let through (a division by zero)
+        for j in range(3):
+            for m in range(4):
+                if not math.isfinite(A[row + i, j, m]):
+                    return 0
+    return 2
 
 
 def score_poses(P: Array, img_t: Array, n_markers: int, npm: int, th: float
@@ -216,66 +247,49 @@ def score_poses(P: Array, img_t: Array, n_markers: int, npm: int, th: float
         markers are inliers; ``r2 (H, N)`` the squared errors (NaN behind the camera) and
         ``front (H, N)`` which points are in front of the camera.
     """
-    z = P[:, 2]
-    front = z > 1e-9
-    d = P[:, :2] / np.where(front, z, np.nan)[:, None] - img_t
-    d *= d
-    r2 = d[:, 0] + d[:, 1]
-    r2m = r2.reshape(-1, npm)  # (H * n_markers, npm)
+    H, N = P.shape[0], P.shape[2]
+    n = np.empty(H, dtype=np.int64)
+    cost = np.empty(H)
+    good = np.empty((H, n_markers), dtype=np.bool_)
+    r2 = np.empty((H, N))
+    front = np.empty((H, N), dtype=np.bool_)
+    _score_poses(np.ascontiguousarray(P, dtype=float), np.ascontiguousarray(img_t, dtype=float), npm, th,
+                 n, cost, good, r2, front)
+    return n.tolist(), cost.tolist(), [tuple(g) for g in good.tolist()], r2, front
+
+
+@njit(cache=True, error_model="numpy")
+def _score_poses(P: Array, img_t: Array, npm: int, th: float, n: Array, cost: Array, good: Array, r2: Array,
+                 front: Array) -> None:
+    """:func:`score_poses` into its preallocated outputs."""
+    H, N = P.shape[0], P.shape[2]
     th2 = th * th
-    ok = (r2m.max(axis=1) < th2).tolist()  # NaN (behind the camera) is not < th2
-    sums = r2m.sum(axis=1).tolist()
-    n_all = r2.shape[1]
-    ns: list[int] = []
-    costs: list[float] = []
-    goods: list[tuple[bool, ...]] = []
-    for h in range(0, len(ok), n_markers):
-        g = tuple(ok[h:h + n_markers])
-        n = npm * g.count(True)
-        cost = (n_all - n) * th2
-        for j in range(h, h + n_markers):
-            if ok[j]:
-                cost += sums[j]
-        ns.append(n)
-        costs.append(cost)
-        goods.append(g)
-    return ns, costs, goods, r2, front
-
-
-class _Buffers:
-    """:func:`refine_pose`'s arrays for ``n`` points and their views, made once per ``n`` and thread."""
-
-    def __init__(self, n: int) -> None:
-        self.P = np.empty((3, n))
-        self.z, self.xy = self.P[2], self.P[:2]
-        self.V = np.empty((6, n))  # (1/z, x, y, 1, e_x, e_y)
-        self.V[3] = 1.0
-        self.iz, self.q, self.e = self.V[0], self.V[1:3], self.V[4:6]
-        self.Va, self.Vb = self.V[:, None], self.V[None, :4]
-        self.W = np.empty((6, 4, n))
-        self.W2 = self.W.reshape(24, n)
-        self.F = np.empty((14, n))
-        self.F2 = self.F.reshape(7, 2 * n)
-        self.F2T = self.F2.T
-        self.G = np.empty((7, 7))
-        self.G6, self.g = self.G[:6, :6], self.G[:6, 6:]
-        self.step = np.empty((6, 1))
-        self.dt, self.w = self.step[:3, 0], self.step[3:]
-
-
-_local = threading.local()
-
-
-def _buffers(n: int) -> _Buffers:
-    cache: dict[int, _Buffers] | None = getattr(_local, "buffers", None)
-    if cache is None:
-        cache = _local.buffers = {}
-    b = cache.get(n)
-    if b is None:
-        if len(cache) > 64:
-            cache.clear()
-        b = cache[n] = _Buffers(n)
-    return b
+    for h in range(H):
+        n_in = 0
+        c = 0.0
+        for k in range(N // npm):
+            worst = 0.0
+            s = 0.0
+            for i in range(k * npm, (k + 1) * npm):
+                z = P[h, 2, i]
+                f = z > 1e-9
+                front[h, i] = f
+                if f:
+                    dx, dy = P[h, 0, i] / z - img_t[0, i], P[h, 1, i] / z - img_t[1, i]
+                    e = dx * dx + dy * dy
+                else:
+                    e = math.nan
+                r2[h, i] = e
+                s += e
+                if not e <= worst:  # also NaN: behind the camera, or a NaN mid-point
+                    worst = e
+            g = worst < th2  # NaN is not < th2
+            good[h, k] = g
+            if g:
+                n_in += npm
+                c += s
+        n[h] = n_in
+        cost[h] = c + (N - n_in) * th2
 
 
 def refine_pose(obj_h: Array, img_t: Array, A: Array, *, tol: float = 1e-7,
@@ -286,11 +300,12 @@ def refine_pose(obj_h: Array, img_t: Array, A: Array, *, tol: float = 1e-7,
     OpenCV's ``solvePnPRefineLM``. The update is left-multiplicative, ``R <- exp([w]x) R``,
     ``t <- exp([w]x) t + dt``, with the image Jacobian of a point ``(x, y) = pi(p)``, ``a = 1/z``:
     ``dx = [a, 0, -a x, -x y, 1 + x^2, -y] (dt, w)`` and ``dy = [0, a, -a y, -(1 + y^2), x y, x] (dt, w)``;
-    a step that increases the cost is halved until it does not. Gauss-Newton converges linearly near a minimum with residuals, at a rate ``rho`` of about
-    ``s_k / s_(k-1)`` (step norms), so the distance left after step ``s_k`` is about
-    ``s_k rho / (1 - rho)``; it stops when that is below ``tol`` (m and rad), or after a step
-    below ``1e-3 tol`` (exact data). With the default, the pose is typically within
-    1e-8 of the minimum (OpenCV's LM, 30 iterations to 1e-12, stops within ~3e-8, at times 1e-5).
+    the step solves the normal equations ``J^T J (dt, w) = J^T e`` (Cholesky), and a step that
+    increases the cost is halved until it does not. Gauss-Newton converges linearly near a minimum
+    with residuals, at a rate ``rho`` of about ``s_k / s_(k-1)`` (step norms), so the distance left
+    after step ``s_k`` is about ``s_k rho / (1 - rho)``; it stops when that is below ``tol`` (m and
+    rad), or after a step below ``1e-3 tol`` (exact data). With the default, the pose is typically
+    within 1e-8 of the minimum (OpenCV's LM, 30 iterations to 1e-12, stops within ~3e-8, at times 1e-5).
 
     Args:
         obj_h: ``(4, N)`` homogeneous object points, ``N >= 3``.
@@ -302,55 +317,155 @@ def refine_pose(obj_h: Array, img_t: Array, A: Array, *, tol: float = 1e-7,
         there (to first order in the last step); ``None`` when a step increased the cost, the system was singular, a point ended
         behind the camera or it did not converge in ``max_iter`` steps.
     """
+    T = np.empty((4, 4))
+    r2 = np.empty(obj_h.shape[1])
+    ok = _refine_pose(np.ascontiguousarray(obj_h, dtype=float), np.ascontiguousarray(img_t, dtype=float),
+                      np.ascontiguousarray(A[:3], dtype=float), tol, max_iter, T, r2)
+    return (T, r2) if ok else None
+
+
+@njit(cache=True, error_model="numpy")
+def _rotation_exp(w: Array, R: Array) -> None:
+    """``R = exp([w]x) = I + s [w]x + c1 [w]x^2``, Rodrigues' formula with ``s = sin(theta) / theta`` and
+    ``c1 = (1 - cos(theta)) / theta^2 = (sin(theta / 2) / (theta / 2))^2 / 2``, ``theta = |w|`` (OpenCV's
+    ``Rodrigues``; the half-angle form keeps ``c1`` accurate for small angles)."""
+    theta = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    if theta < 1e-150:
+        s, c1 = 1.0, 0.5
+    else:
+        h = math.sin(0.5 * theta) / (0.5 * theta)
+        s, c1 = math.sin(theta) / theta, 0.5 * h * h
+    x, y, z = w[0], w[1], w[2]
+    R[0, 0], R[0, 1], R[0, 2] = 1.0 - c1 * (y * y + z * z), c1 * x * y - s * z, c1 * x * z + s * y
+    R[1, 0], R[1, 1], R[1, 2] = c1 * x * y + s * z, 1.0 - c1 * (x * x + z * z), c1 * y * z - s * x
+    R[2, 0], R[2, 1], R[2, 2] = c1 * x * z - s * y, c1 * y * z + s * x, 1.0 - c1 * (x * x + y * y)
+
+
+@njit(cache=True, error_model="numpy")
+def _cholesky_solve(G: Array, g: Array, x: Array) -> bool:
+    """``x = G^-1 g`` for a symmetric positive definite ``G`` (n, n) by Cholesky, ``G = L L^T``
+    (``G``'s lower triangle is overwritten by ``L``); False, as OpenCV's ``DECOMP_CHOLESKY``,
+    when ``G`` is not positive definite."""
+    n = G.shape[0]
+    for j in range(n):
+        d = G[j, j]
+        for k in range(j):
+            d -= G[j, k] * G[j, k]
+        if not d > 0.0:
+            return False
+        d = math.sqrt(d)
+        G[j, j] = d
+        for i in range(j + 1, n):
+            v = G[i, j]
+            for k in range(j):
+                v -= G[i, k] * G[j, k]
+            G[i, j] = v / d
+    for i in range(n):  # L y = g
+        v = g[i]
+        for k in range(i):
+            v -= G[i, k] * x[k]
+        x[i] = v / G[i, i]
+    for i in range(n - 1, -1, -1):  # L^T x = y
+        v = x[i]
+        for k in range(i + 1, n):
+            v -= G[k, i] * x[k]
+        x[i] = v / G[i, i]
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _refine_pose(obj_h: Array, img_t: Array, A0: Array, tol: float, max_iter: int, T: Array, r2: Array) -> bool:
+    """:func:`refine_pose` into ``T`` (4, 4) and ``r2`` (N,); False where it returns None (a point at
+    ``z = 0`` gives an infinite cost here, numba's numpy error model, and the step is halved)."""
     n = obj_h.shape[1]
-    b = _buffers(n)
-    P, z, xy, iz, q, e, Va, Vb, W, W2 = b.P, b.z, b.xy, b.iz, b.q, b.e, b.Va, b.Vb, b.W, b.W2
-    F, F2, F2T, G, G6, g, step, dt, w = b.F, b.F2, b.F2T, b.G, b.G6, b.g, b.step, b.dt, b.w
-    # the pose being evaluated and the last accepted one, 4x4 with the last row (0, 0, 0, 1)
-    Ta = np.concatenate((A[:3], _LAST_ROW))
-    Tb = Ta.copy()
-    T, A, t_col = Ta, Ta[:3], Ta[:3, 3]
-    T_prev, A_prev, t_prev = Tb, Tb[:3], Tb[:3, 3]
+    A = A0.copy()  # the pose being evaluated
+    A_prev = A0.copy()  # the last accepted one
+    J = np.empty((6, 2 * n))  # the image Jacobian at the accepted pose, x-rows then y-rows
+    e = np.empty(2 * n)  # the residuals there
+    G = np.empty((6, 6))
+    g = np.empty(6)
+    step = np.zeros(6)  # (dt, w)
+    Rw = np.empty((3, 3))
+    z_min = math.inf
     cost_prev = math.inf
     s_prev = 0.0  # no estimate of the distance left before the second step
     halvings = slow = 0
     for _ in range(max_iter):
-        np.matmul(A, obj_h, out=P)
-        np.divide(1.0, z, out=iz)
-        np.multiply(xy, iz, out=q)
-        np.subtract(img_t, q, out=e)
-        np.multiply(Va, Vb, out=W)
-        np.matmul(_C, W2, out=F)
-        np.matmul(F2, F2T, out=G)
-        cost = G[6, 6]
+        # the cost at A, and (kept only if A is accepted) its Jacobian and residuals
+        cost = 0.0
+        zm = math.inf
+        for i in range(n):
+            X, Y, Z = obj_h[0, i], obj_h[1, i], obj_h[2, i]
+            px = A[0, 0] * X + A[0, 1] * Y + A[0, 2] * Z + A[0, 3]
+            py = A[1, 0] * X + A[1, 1] * Y + A[1, 2] * Z + A[1, 3]
+            pz = A[2, 0] * X + A[2, 1] * Y + A[2, 2] * Z + A[2, 3]
+            zm = min(zm, pz)
+            iz = 1.0 / pz
+            x, y = px * iz, py * iz
+            ex, ey = img_t[0, i] - x, img_t[1, i] - y
+            cost += ex * ex + ey * ey
+            e[i], e[n + i] = ex, ey
+            J[0, i], J[1, i], J[2, i], J[3, i], J[4, i], J[5, i] = iz, 0.0, -x * iz, -x * y, 1.0 + x * x, -y
+            J[0, n + i], J[1, n + i], J[2, n + i] = 0.0, iz, -y * iz
+            J[3, n + i], J[4, n + i], J[5, n + i] = -(1.0 + y * y), x * y, x
         if not cost <= cost_prev * (1.0 + 1e-9) + 1e-24:  # also NaN (a point at z = 0)
             # the step overshot: halve it (a damped Gauss-Newton step), at most 8 times
             if halvings == 8:
-                return None
+                return False
             halvings += 1
-            step *= 0.5
-            np.matmul(cv2.Rodrigues(w)[0], A_prev, out=A)
-            t_col += dt
+            for j in range(6):
+                step[j] *= 0.5
+            _apply_step(step, A_prev, Rw, A)
             continue
         halvings = 0
         cost_prev = cost
-        T, A, t_col, T_prev, A_prev, t_prev = T_prev, A_prev, t_prev, T, A, t_col
-        if not cv2.solve(G6, g, step, cv2.DECOMP_CHOLESKY)[0]:
-            return None
-        np.matmul(cv2.Rodrigues(w)[0], A_prev, out=A)
-        t_col += dt
-        s = math.sqrt(float(np.vdot(step, step)))
+        z_min = zm
+        A_prev[:, :] = A
+        # the normal equations J^T J step = J^T e
+        for a in range(6):
+            for b in range(a + 1):
+                v = 0.0
+                for i in range(2 * n):
+                    v += J[a, i] * J[b, i]
+                G[a, b] = G[b, a] = v
+            v = 0.0
+            for i in range(2 * n):
+                v += J[a, i] * e[i]
+            g[a] = v
+        if not _cholesky_solve(G, g, step):
+            return False
+        _apply_step(step, A_prev, Rw, A)
+        s = 0.0
+        for j in range(6):
+            s += step[j] * step[j]
+        s = math.sqrt(s)
         rate = s / s_prev if s_prev > 0.0 else 1.0
         if (rate < 0.5 and s * rate < tol * (1.0 - rate)) or s < 1e-3 * tol:
-            if not z.min() > 1e-9:
-                return None
+            if not z_min > 1e-9:
+                return False
             # the residuals after this last, small step, to first order: e - J step (the error,
             # O(|step|^2), is below 1e-10 px here)
-            e_new = F2[6] - step.T @ F2[:6]
-            e_new *= e_new
-            return T, e_new[0, :n] + e_new[0, n:]
+            for i in range(n):
+                ex, ey = e[i], e[n + i]
+                for j in range(6):
+                    ex -= J[j, i] * step[j]
+                    ey -= J[j, n + i] * step[j]
+                r2[i] = ex * ex + ey * ey
+            T[:3] = A
+            T[3, 0], T[3, 1], T[3, 2], T[3, 3] = 0.0, 0.0, 0.0, 1.0
+            return True
         slow = slow + 1 if rate > 0.8 else 0
         if slow == 3:  # not converging (residual curvature beats the information: LM's case)
-            return None
+            return False
         s_prev = s
-    return None
+    return False
+
+
+@njit(cache=True)
+def _apply_step(step: Array, A_prev: Array, Rw: Array, A: Array) -> None:
+    """``A = exp([w]x) A_prev`` with its translation column then ``+ dt``: the update of :func:`refine_pose`."""
+    _rotation_exp(step[3:], Rw)
+    for r in range(3):
+        for c in range(4):
+            A[r, c] = Rw[r, 0] * A_prev[0, c] + Rw[r, 1] * A_prev[1, c] + Rw[r, 2] * A_prev[2, c]
+        A[r, 3] += step[r]

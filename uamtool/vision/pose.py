@@ -19,8 +19,9 @@ the threshold, every point in front of the camera) wins, ties broken by the trun
 error; it is refined to the least-squares optimum on its inliers (Gauss-Newton, OpenCV's
 Levenberg-Marquardt where that does not converge), the inliers are re-selected and it is refined again.
 
-Per frame this runs in scalar math and a few batched numpy expressions (:mod:`uamtool.vision.pnp`):
-IPPE written out, the hypotheses scored in one product, the per-object constants packed once
+Per frame this runs in compiled scalar kernels and a few batched numpy expressions
+(:mod:`uamtool.vision.pnp`, numba): IPPE written out, the hypotheses scored at once, Gauss-Newton, the
+per-object constants packed once
 (:attr:`ObjectModel.packed`). ``tests/vision/test_fast_path.py`` checks every accepted pose against
 OpenCV's least-squares optimum on its inliers.
 """
@@ -42,7 +43,7 @@ from uamtool.vision.camera import PinholeCamera
 from uamtool.vision.edges import refine_corners_on_edges
 from uamtool.vision.markers import MarkerDetections
 from uamtool.vision.object_model import ObjectModel, marker_corner_points
-from uamtool.vision.pnp import marker_contour_and_poses, refine_pose, score_poses
+from uamtool.vision.pnp import contours_and_poses, refine_pose, score_poses
 
 __all__ = [
     "FAILURE_REASONS",
@@ -65,7 +66,6 @@ FAILURE_REASONS = {
 }
 
 _EYE3 = np.eye(3)
-_BEHIND24 = [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, -1.0] * 2  # a pose with every point behind
 _LM_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 1e-12)
 
 
@@ -248,22 +248,11 @@ def estimate_object_pose(model: ObjectModel, camera: PinholeCamera, detections: 
     # contour points in the object frame (eq. 4) and in each marker's own frame, and their marker ids
     obj_h, obj_in_marker, point_ids = pk.object_points(rows, npm)
 
-    # Per marker: its image contour points and both IPPE-square poses T_cam_marker (scalar math).
-    xs: list[float] = []
-    ys: list[float] = []
-    flat: list[float] = []
-    n_sols: list[int] = []
-    for k, c in enumerate(np.reshape(corners_norm, (n_markers, 4, 2)).tolist()):
-        cx, cy, poses = marker_contour_and_poses(c, 0.5 * pk.size[rows[k]])
-        if npm == 4:
-            cx, cy = cx[:4], cy[:4]
-        xs += cx
-        ys += cy
-        flat += poses if poses is not None else _BEHIND24
-        n_sols.append(0 if poses is None else 2)
-    img_t = np.array((xs, ys))  # (2, N)
-    A_cm = np.array(flat).reshape(2 * n_markers, 3, 4)  # rows 2k, 2k+1: marker k's two solutions
-    n_points = len(xs)
+    # Per marker: its image contour points and both IPPE-square poses T_cam_marker (compiled scalar math);
+    # img_t (2, N), A_cm (2 M, 3, 4), rows 2k, 2k+1: marker k's two solutions
+    halves = [0.5 * pk.size[r] for r in rows]
+    img_t, A_cm, n_sols = contours_and_poses(corners_norm, np.array(halves), npm)
+    n_points = img_t.shape[1]
     f = 0.5 * (camera.fx + camera.fy)
     th = config.inlier_threshold_px / f
     th2 = th * th
