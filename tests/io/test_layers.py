@@ -1,8 +1,9 @@
 """The package's layers (docs/design.md "Layers"), read from the import statements of every module.
 
 ``io`` owns the on-disk formats and sits on the core and the pipeline contract; the core imports
-neither ``io`` nor a driver, nor at module level the simulator, viewer, plotting or CLI packages;
-the drivers ``sim`` and ``replay`` are siblings; nothing imports a private name from another package.
+neither ``io`` nor a driver, nor at module level the simulator, viewer, plotting or CLI packages,
+nor MuJoCo anywhere; the drivers ``sim`` and ``replay`` are siblings; nothing imports a private
+name from another package.
 """
 
 from __future__ import annotations
@@ -17,9 +18,6 @@ CORE = {"geometry", "errors", "config", "model", "vision", "control", "metrics",
 ABOVE_IO = {"sim", "replay", "batch", "cli", "report", "viz"}
 #: Third-party packages the core must not import at module level (simulator, viewer, plots, CLI).
 NOT_IN_CORE = {"mujoco", "rerun", "matplotlib", "typer"}
-#: The one known exception: the MJCF reader compiles the file with MuJoCo (Pinocchio 4.1's MJCF
-#: parser silently drops ``<frame>`` elements and everything in them). Remove it when that goes.
-CORE_EXCEPTIONS = {("uamtool.model.mjcf", "mujoco")}
 
 
 def _imports() -> list[tuple[str, str, str]]:
@@ -102,11 +100,19 @@ def test_the_module_level_scan_sees_third_party_imports_and_skips_local_ones() -
 
 @pytest.mark.parametrize("layer", sorted(CORE))
 def test_the_core_imports_no_simulator_viewer_plotting_or_cli_package(layer: str) -> None:
-    bad = [(m, i) for m, i in MODULE_LEVEL
-           if _package(m) == layer and i in NOT_IN_CORE and (m, i) not in CORE_EXCEPTIONS]
+    bad = [(m, i) for m, i in MODULE_LEVEL if _package(m) == layer and i in NOT_IN_CORE]
     assert not bad, bad
 
 
-def test_the_cores_exceptions_are_still_needed() -> None:
-    stale = CORE_EXCEPTIONS - set(MODULE_LEVEL)
-    assert not stale, f"{stale}: no longer imported; remove them from CORE_EXCEPTIONS"
+def test_the_core_imports_no_mujoco_even_inside_a_function() -> None:
+    """MuJoCo is the simulator's engine; the model reads URDF and MJCF through Pinocchio."""
+    bad = []
+    for f in sorted(PACKAGE.rglob("*.py")):
+        mod = ".".join(f.relative_to(PACKAGE.parent).with_suffix("").parts).removesuffix(".__init__")
+        if _package(mod) not in CORE:
+            continue
+        for node in ast.walk(ast.parse(f.read_text(encoding="utf-8"))):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
+                     [node.module] if isinstance(node, ast.ImportFrom) and node.module and node.level == 0 else [])
+            bad += [(mod, n) for n in names if n.split(".")[0] == "mujoco"]
+    assert not bad, bad

@@ -425,7 +425,7 @@ def _robot_vehicle(ctx: config.Context, v: dict[str, Any], doc: dict[str, Any],
     here = Path(ctx.source).parent if ctx.source != "<memory>" else Path.cwd()
     path = here / v[kind]
     package_dirs = [here / d for d in v.get("package_dirs", ["."])]
-    # imported here: the readers import this module, and bring Pinocchio/MuJoCo, which DH vehicles do not need
+    # imported here: the readers import this module, and bring Pinocchio, which DH vehicles do not need
     if kind == "urdf":
         from uamtool.model.urdf import read_urdf_chain as read
     else:

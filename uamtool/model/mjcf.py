@@ -1,154 +1,198 @@
-"""MJCF vehicles: the arm chain (and the base) read from an MJCF file (e.g. an arm of MuJoCo Menagerie).
+"""MJCF vehicles: the arm chain (and the base) read from an MJCF file through Pinocchio.
 
-:func:`read_mjcf_chain` compiles the file with ``mujoco.MjModel.from_xml_path``, puts every hinge
-and slide joint at 0, and walks the body tree from the tip (a body or a site) up to the base
-body: each body with one limited hinge joint is an arm link, bodies without joints merge into
-the link (or base) above them, and movable subtrees hanging off the base or beyond the last joint
-are locked at 0 and merge too. The result is the same :class:`~uamtool.model.urdf.Chain` a URDF
-gives: joint frames at the hinge anchors with the body's axes, axes, ranges, lumped inertias. MJCF
-has no velocity limits: every joint gets ``arm.max_joint_rate``. Visual meshes are not carried
-(the simulator draws primitive shapes).
+:func:`read_mjcf_chain` builds the file with ``pinocchio.buildModelFromMJCF`` and hands the model to
+the walker URDF vehicles use (:func:`uamtool.model.urdf.chain_of_model`): each body with one
+bounded hinge between the base body and the tip (a body or a site) is an arm link, its joint
+frame at the hinge anchor with the body's axes; bodies without joints merge into the body
+above; movable bodies off the chain are locked at 0. MJCF has no velocity limits: every joint
+gets ``arm.max_joint_rate``. Meshes are neither opened nor carried (the simulator draws
+primitive shapes); damping, armature and friction are not read.
+
+Pinocchio 4.1's MJCF reader gets some MJCF differently from MuJoCo, silently; the file is
+scanned first and these are refused with a one-line error naming the line and what to do
+(docs/vehicles.md "Arm from an MJCF file"): ``<frame>`` (dropped with all it holds),
+``<include>``, ``<replicate>``, ``<attach>``, ``<composite>``, ``<flexcomp>``; more than one
+``<compiler>`` or a compiler attribute it does not apply alike; an uppercase (extrinsic)
+``eulerseq``; ``autolimits="false"``, ``limited="false"``, a joint ``ref`` and a joint ``pos``
+in ``<default>``; an ``axisangle`` with an axis that is not a unit vector; a body without
+``<inertial>`` that has geoms (MuJoCo infers its mass from them); more than one body at the
+top of ``<worldbody>``; a tip or camera site on a body without a joint (dropped or
+misplaced). The rest was tested equal to MuJoCo's compile of the same file
+(tests/model/test_mjcf.py).
 """
 
 from __future__ import annotations
 
+import math
+import xml.parsers.expat
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
-import mujoco
-import numpy as np
 import pinocchio as pin
 
 from uamtool import config
-from uamtool.geometry import Array, invert, make_transform
-from uamtool.model.description import LinkDescription
-from uamtool.model.urdf import Chain, nearest
+from uamtool.geometry import Array
+from uamtool.model.urdf import Chain, chain_of_model
 
 __all__ = ["read_mjcf_chain"]
 
-_KINDS = {int(mujoco.mjtJoint.mjJNT_SLIDE): "prismatic (slide)", int(mujoco.mjtJoint.mjJNT_BALL): "a ball joint",
-          int(mujoco.mjtJoint.mjJNT_FREE): "floating (free)"}
+#: Elements Pinocchio's MJCF reader ignores (with what they hold), and what to do instead.
+_REFUSED = {
+    "frame": "inline the frame's pos/quat into its children",
+    "include": "inline the included file, or name the included robot file as mjcf",
+    "replicate": "write the copies out as bodies",
+    "attach": "copy the attached model's bodies in",
+    "composite": "write its bodies out",
+    "flexcomp": "remove it (a vehicle is rigid bodies and hinges)",
+}
+#: ``<compiler>`` attributes Pinocchio applies as MuJoCo does, or that change no kinematics or inertia.
+_COMPILER = {"angle", "eulerseq", "autolimits", "inertiafromgeom", "meshdir", "texturedir", "assetdir", "strippath",
+             "discardvisual", "usethread"}
 
 
-def _world_inertia(m: mujoco.MjModel, d: mujoco.MjData, b: int) -> pin.Inertia:
-    """Body ``b``'s inertia in the world frame (origin and axes)."""
-    R = d.ximat[b].reshape(3, 3)
-    return pin.Inertia(float(m.body_mass[b]), d.xipos[b].copy(), R @ np.diag(m.body_inertia[b]) @ R.T)
+@dataclass
+class _Element:
+    """One element of the file: tag, attributes, line, parent and children."""
+
+    tag: str
+    attrs: dict[str, str]
+    line: int
+    parent: _Element | None
+    children: list[_Element] = field(default_factory=list)
+
+    def iter(self):
+        yield self
+        for c in self.children:
+            yield from c.iter()
+
+
+def _parse(text: str) -> _Element:
+    """The element tree of an XML document, each element with its line number."""
+    parser = xml.parsers.expat.ParserCreate()
+    top = _Element("", {}, 0, None)
+    stack = [top]
+
+    def start(tag: str, attrs: dict[str, str]) -> None:
+        el = _Element(tag, attrs, parser.CurrentLineNumber, stack[-1])
+        stack[-1].children.append(el)
+        stack.append(el)
+
+    parser.StartElementHandler = start
+    parser.EndElementHandler = lambda tag: stack.pop()
+    parser.Parse(text, True)
+    return top
+
+
+def _numbers(text: str) -> list[float] | None:
+    try:
+        return [float(x) for x in text.split()]
+    except ValueError:
+        return None
+
+
+def _in_default(el: _Element) -> bool:
+    p = el.parent
+    while p is not None and p.tag != "default":
+        p = p.parent
+    return p is not None
+
+
+def _refusal(root: _Element) -> tuple[_Element, str] | None:
+    """The first thing of the file Pinocchio's MJCF reader gets differently from MuJoCo, and why."""
+    compilers = [el for el in root.iter() if el.tag == "compiler"]
+    if len(compilers) > 1:
+        return compilers[1], "a second <compiler>: Pinocchio applies only one; merge their attributes into one"
+    worldbodies = [el for el in root.iter() if el.tag == "worldbody"]
+    if len(worldbodies) > 1:
+        return worldbodies[1], "a second <worldbody>: Pinocchio reads only the first; merge them"
+    tops = [c for w in worldbodies for c in w.children if c.tag == "body"]
+    if len(tops) > 1:
+        return tops[1], (f"a second top-level body {tops[1].attrs.get('name', '')!r}: Pinocchio reads only the first "
+                         f"body of <worldbody>; keep the vehicle alone in the file")
+    for el in root.iter():
+        a = el.attrs
+        if el.tag in _REFUSED:
+            return el, f"<{el.tag}> is not supported (Pinocchio ignores it and all it holds); {_REFUSED[el.tag]}"
+        if el.tag == "compiler":
+            extra = sorted(set(a) - _COMPILER)
+            if extra:
+                return el, (f"compiler attribute {extra[0]!r} is not supported (Pinocchio does not apply it as "
+                            f"MuJoCo does); remove it")
+            if a.get("angle", "degree") not in ("degree", "radian"):
+                return el, f"angle={a['angle']!r}: must be 'degree' or 'radian'"
+            if any(ch.isupper() for ch in a.get("eulerseq", "")):
+                return el, (f"eulerseq={a['eulerseq']!r}: Pinocchio reads uppercase (extrinsic) axes as intrinsic; "
+                            f"use the reversed lowercase sequence (XYZ -> zyx) and reverse each euler's angles")
+            if a.get("autolimits") == "false":
+                return el, "autolimits='false' is not supported; remove it (joints with a range are limited)"
+            if a.get("inertiafromgeom") == "true":
+                return el, ("inertiafromgeom='true' is not supported (Pinocchio infers inertia from geoms "
+                            "differently); remove it and give each body an <inertial>")
+        if el.tag == "joint":
+            if a.get("limited") == "false":
+                return el, "limited='false' is not supported (Pinocchio keeps the range); remove the range and limited"
+            if _numbers(a.get("ref", "0")) != [0.0]:
+                return el, "a joint ref is not supported (Pinocchio shifts the range by it); remove ref"
+            if "pos" in a and _in_default(el):
+                return el, "a joint pos in <default> is not supported (Pinocchio ignores it); give pos on the joint"
+        if "axisangle" in a:
+            v = _numbers(a["axisangle"])
+            if v is None or len(v) != 4 or abs(math.hypot(*v[:3]) - 1.0) > 1e-9:
+                return el, (f"axisangle {a['axisangle']!r}: the axis must be a unit vector (Pinocchio does not "
+                            f"normalize it)")
+        if el.tag == "body":
+            tags = {c.tag for c in el.children}
+            if "inertial" not in tags and "geom" in tags:
+                return el, (f"body {a.get('name', '')!r} has geoms but no <inertial> (MuJoCo infers its mass from its "
+                            f"geoms, Pinocchio differently); give it an <inertial>")
+    return None
 
 
 def read_mjcf_chain(path: Path, ctx: config.Context, *, base_link: str | None, tip_link: str,
                     camera_link: str | None, package_dirs: Sequence[Path], T_body_root: Array,
                     max_joint_rate: float) -> Chain:
-    """The arm chain of an MJCF file from body ``base_link`` (None: the tip's top body, an arm alone) to ``tip_link``.
+    """The arm chain of an MJCF file from body ``base_link`` (None: the top body, an arm alone) to ``tip_link``.
 
     Parameters are those of :func:`uamtool.model.urdf.read_urdf_chain`; ``tip_link`` and
-    ``camera_link`` may name a body or a site, ``package_dirs`` is unused (MJCF resolves its own
-    ``meshdir``).
+    ``camera_link`` may name a body or a site, ``package_dirs`` is unused.
 
     Raises
     ------
     ConfigError
-        Unreadable file, unknown body or site, no chain or a branch between base and tip, a
-        joint that is not one limited hinge, a massless link, a camera that moves.
+        Unreadable file, what the module docstring lists, a site Pinocchio drops, and the
+        refusals of :func:`uamtool.model.urdf.chain_of_model`.
     """
     name = path.name
     try:
-        m = mujoco.MjModel.from_xml_path(str(path))
-    except ValueError as exc:
+        root = _parse(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ctx.fail("mjcf", f"cannot read {path} ({exc.strerror})") from exc
+    except xml.parsers.expat.ExpatError as exc:
+        raise ctx.fail("mjcf", f"{name}: not valid XML ({exc})") from exc
+    bad = _refusal(root)
+    if bad is not None:
+        raise ctx.fail("mjcf", f"{name} line {bad[0].line}: {bad[1]}")
+    try:
+        full = pin.buildModelFromMJCF(str(path))
+    except (ValueError, RuntimeError, IndexError) as exc:
         first = str(exc).strip().splitlines()[0]
-        raise ctx.fail("mjcf", f"{name}: not an MJCF file MuJoCo can read ({first})") from exc
-    d = mujoco.MjData(m)
-    d.qpos[:] = m.qpos0
-    for j in range(m.njnt):
-        if m.jnt_type[j] in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
-            d.qpos[m.jnt_qposadr[j]] = 0.0
-    mujoco.mj_kinematics(m, d)
-    bodies = [m.body(b).name for b in range(m.nbody)]
-    sites = [m.site(s).name for s in range(m.nsite)]
-
-    def find(key: str, what: str) -> tuple[int, Array]:
-        """Body id and world pose (at q = 0) of a body or site name."""
-        if what in bodies:
-            b = bodies.index(what)
-            return b, make_transform(d.xmat[b].reshape(3, 3), d.xpos[b])
-        if what in sites:
-            s = sites.index(what)
-            return int(m.site_bodyid[s]), make_transform(d.site_xmat[s].reshape(3, 3), d.site_xpos[s])
-        raise ctx.fail(key, f"{what!r} is not a body or site of {name}{nearest(what, bodies + sites)}")
-
-    if base_link is not None and base_link not in bodies:
-        raise ctx.fail("base.link", f"{base_link!r} is not a body of {name}{nearest(base_link, bodies)}")
-    tip_body, T_world_tip = find("arm.tip_link", tip_link)
-    ancestors = [tip_body]
-    while ancestors[-1] != 0:
-        ancestors.append(int(m.body_parentid[ancestors[-1]]))
-    if base_link is None:  # the arm's top body, or the world when that body moves itself
-        base = ancestors[-2] if len(ancestors) > 1 and m.body_jntnum[ancestors[-2]] == 0 else 0
-    else:
-        base = bodies.index(base_link)
-        if base not in ancestors:
-            raise ctx.fail("arm.tip_link", f"{name}: no chain from body {base_link!r} down to {tip_link!r} (the tip "
-                           f"must hang below base.link)")
-    path_bodies = ancestors[:ancestors.index(base)][::-1]  # below the base, down to the tip's body
-    links = [b for b in path_bodies if m.body_jntnum[b] > 0]
-    for b in links:
-        first, n = int(m.body_jntadr[b]), int(m.body_jntnum[b])
-        jname = m.joint(first).name
-        if n > 1:
-            raise ctx.fail("arm.tip_link", f"{name}: body {bodies[b]!r} between {bodies[base]!r} and {tip_link!r} has "
-                           f"{n} joints; each arm link must have one hinge")
-        kind = int(m.jnt_type[first])
-        why = _KINDS.get(kind) or (None if m.jnt_limited[first] else "continuous (hinge without range)")
-        if why is not None:
-            raise ctx.fail("arm.tip_link", f"{name}: joint {jname!r} between {bodies[base]!r} and {tip_link!r} is "
-                           f"{why}; the arm's joints must be hinges with a range")
-
-    def owner(b: int) -> int | None:
-        """The link (or the base) body ``b`` moves with; None for bodies outside the base's subtree."""
-        while b not in links and b != base:
-            if b == 0:
-                return None
-            b = int(m.body_parentid[b])
-        return b
-
-    lumped: dict[int, pin.Inertia] = {b: pin.Inertia.Zero() for b in [base, *links]}
-    for b in range(1, m.nbody):
-        o = owner(b)
-        if o is None:
+        raise ctx.fail("mjcf", f"{name}: not an MJCF file Pinocchio can read ({first})") from exc
+    bodies = [el for el in root.iter() if el.tag == "body"]
+    kept = [f for f in full.frames if f.type == pin.FrameType.BODY]
+    if len(kept) != len(bodies):  # a safety net: the refusals above should leave nothing to drop
+        lost = next(b for b in bodies if not full.existFrame(b.attrs.get("name", ""), pin.FrameType.BODY))
+        raise ctx.fail("mjcf", f"{name} line {lost.line}: Pinocchio's MJCF reader drops body "
+                       f"{lost.attrs.get('name', '')!r}; write it as a plain <body> of the vehicle's tree")
+    for key, link in (("arm.tip_link", tip_link), ("camera.link", camera_link)):
+        site = next((el for el in root.iter() if el.tag == "site" and el.attrs.get("name") == link), None)
+        if site is None or full.existFrame(link, pin.FrameType.BODY):
             continue
-        if b != o and b not in path_bodies and m.body_jntnum[b] > 0 and o in links[:-1]:
-            raise ctx.fail("arm.tip_link", f"{name}: the arm branches between {bodies[base]!r} and {tip_link!r}: "
-                           f"joint {m.joint(int(m.body_jntadr[b])).name!r} moves body {bodies[b]!r} off the chain "
-                           f"(remove the joint, or choose arm.tip_link beyond it)")
-        lumped[o] = lumped[o] + _world_inertia(m, d, b)
-    T_world_base = make_transform(d.xmat[base].reshape(3, 3), d.xpos[base])
-    T_body_world = invert(T_world_base) if base_link is not None else T_body_root @ invert(T_world_base)
-    out: list[LinkDescription] = []
-    T_world_prev = invert(T_body_world)
-    for b in links:
-        j = int(m.body_jntadr[b])
-        T_world_joint = make_transform(d.xmat[b].reshape(3, 3), d.xanchor[j])
-        T_joint_world = invert(T_world_joint)
-        inertia = lumped[b].se3Action(pin.SE3(T_joint_world[:3, :3].copy(), T_joint_world[:3, 3].copy()))
-        if not inertia.mass > 0.0:
-            raise ctx.fail("arm.tip_link", f"{name}: body {bodies[b]!r} (moved by joint {m.joint(j).name!r}) has zero "
-                           f"mass; every moving link needs a mass > 0")
-        out.append(LinkDescription(
-            joint=m.joint(j).name, body=bodies[b], T_parent_joint=invert(T_world_prev) @ T_world_joint,
-            axis=m.jnt_axis[j] / np.linalg.norm(m.jnt_axis[j]), q_low=float(m.jnt_range[j, 0]),
-            q_high=float(m.jnt_range[j, 1]), max_rate=float(max_joint_rate), mass=float(inertia.mass),
-            com=inertia.lever.copy(), inertia=inertia.inertia.copy()))
-        T_world_prev = T_world_joint
-    T_body_camera = None
-    if camera_link is not None:
-        cam_body, T_world_cam = find("camera.link", camera_link)
-        o = owner(cam_body)
-        if o != base:
-            moved = ("is not on the base" if o is None else
-                     f"moves with joint {m.joint(int(m.body_jntadr[o])).name!r}")
-            raise ctx.fail("camera.link", f"{name}: {camera_link!r} {moved}; the camera must be fixed to the base")
-        T_body_camera = T_body_world @ T_world_cam
-    base_inertia = lumped[base].se3Action(pin.SE3(T_body_world[:3, :3].copy(), T_body_world[:3, 3].copy()))
-    return Chain(links=tuple(out), T_last_tip=invert(T_world_prev) @ T_world_tip, base_mass=float(base_inertia.mass),
-                 base_com=base_inertia.lever.copy(), base_inertia=base_inertia.inertia.copy(),
-                 T_body_camera=T_body_camera)
+        on = site.parent
+        if on is None or on.tag != "body" or not {"joint", "freejoint"} & {c.tag for c in on.children}:
+            where = "the world" if on is None or on.tag != "body" else f"body {on.attrs.get('name', '')!r}"
+            raise ctx.fail(key, f"{name} line {site.line}: site {link!r} is on {where}, which has no joint: "
+                           f"Pinocchio's MJCF reader drops or misplaces such sites; name the body instead (placing "
+                           f"the frame with arm.tool_* or camera.mount_*), or move the site into a body with a joint")
+    return chain_of_model(full, ctx, name, "body", base_link=base_link, tip_link=tip_link, camera_link=camera_link,
+                          T_body_root=T_body_root, max_joint_rate=max_joint_rate, visuals={}, fallback={})

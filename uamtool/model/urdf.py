@@ -1,15 +1,17 @@
-"""URDF vehicles: the arm chain (and the base) read from a URDF through Pinocchio, and written back.
+"""Robot-file vehicles: the arm chain (and the base) read from a URDF through Pinocchio, and written back.
 
-:func:`read_urdf_chain` builds the URDF with ``pinocchio.buildModelFromUrdf`` (fixed joints merged
-into their parent bodies), locks every movable joint off the chain from the base link to the tip
-link (rotors, fingers; their bodies merge into the body they hang from), and converts the chain
-into :class:`~uamtool.model.description.LinkDescription` records in the body frame B: joint
-placements, axes, limits and Pinocchio's lumped inertias. Visual meshes come from the URDF's
-``<visual>`` elements. :func:`write_urdf` writes a vehicle description as a URDF (base, arm chain,
-camera and end-effector frames) that reads back into the same model.
+:func:`chain_of_model` is the one walker of URDF and MJCF (:mod:`uamtool.model.mjcf`) vehicles:
+given the Pinocchio model of the file (fixed joints merged into their parent bodies), it locks
+every movable joint off the chain from the base link to the tip link (rotors, fingers; their
+bodies merge into the body they hang from), and converts the chain into
+:class:`~uamtool.model.description.LinkDescription` records in the body frame B: joint
+placements, axes, limits and Pinocchio's lumped inertias. :func:`read_urdf_chain` builds the
+model with ``pinocchio.buildModelFromUrdf`` and takes visual meshes from the URDF's
+``<visual>`` elements. :func:`write_urdf` writes a vehicle description as a URDF (base, arm
+chain, camera and end-effector frames) that reads back into the same model.
 
 Every problem is a one-line :class:`~uamtool.errors.ConfigError` naming the vehicle file, its key,
-the URDF file and the link or joint.
+the robot file and the link or joint.
 """
 
 from __future__ import annotations
@@ -29,7 +31,8 @@ from uamtool import config
 from uamtool.geometry import Array, invert, make_transform, roty, rotz, rpy_to_matrix
 from uamtool.model.description import LinkDescription, VehicleDescription, Visual
 
-__all__ = ["MAX_PLAUSIBLE_RATE", "MESH_SUFFIXES", "Chain", "read_urdf_chain", "urdf_rpy", "write_urdf"]
+__all__ = ["MAX_PLAUSIBLE_RATE", "MESH_SUFFIXES", "Chain", "chain_of_model", "read_urdf_chain", "urdf_rpy",
+           "write_urdf"]
 
 log = logging.getLogger(__name__)
 
@@ -126,7 +129,7 @@ def _visuals(robot: ET.Element, urdf_dir: Path,
 
 
 def _kind(shortname: str) -> str | None:
-    """Why a Pinocchio joint model cannot be an arm joint (None: a bounded revolute joint)."""
+    """Why a Pinocchio joint model cannot be an arm joint (None: a revolute joint; its limits are checked apart)."""
     if shortname in _AXES or shortname == "JointModelRevoluteUnaligned":
         return None
     if "RevoluteUnbounded" in shortname or shortname.startswith("JointModelRUB"):
@@ -135,7 +138,17 @@ def _kind(shortname: str) -> str | None:
         return "prismatic"
     if shortname in ("JointModelFreeFlyer", "JointModelPlanar", "JointModelSpherical"):
         return f"floating ({shortname.removeprefix('JointModel')})"
+    if shortname == "JointModelComposite":
+        return "several joints in one body"
     return f"a {shortname.removeprefix('JointModel')} joint"
+
+
+def _frame(m: pin.Model, name: str) -> pin.Frame:
+    """The frame of a link/body (or an MJCF site) named ``name``; the universe when there is none."""
+    for kind in (pin.FrameType.BODY, pin.FrameType.OP_FRAME):
+        if m.existFrame(name, kind):
+            return m.frames[m.getFrameId(name, kind)]
+    return m.frames[0]
 
 
 def read_urdf_chain(path: Path, ctx: config.Context, *, base_link: str | None, tip_link: str,
@@ -167,8 +180,7 @@ def read_urdf_chain(path: Path, ctx: config.Context, *, base_link: str | None, t
     Raises
     ------
     ConfigError
-        Unreadable URDF, unknown link, no chain or a branch between base and tip, a continuous,
-        prismatic or floating joint in the chain, a massless link, a camera link that moves.
+        Unreadable URDF, and the refusals of :func:`chain_of_model`.
     """
     name = path.name
     try:
@@ -181,54 +193,79 @@ def read_urdf_chain(path: Path, ctx: config.Context, *, base_link: str | None, t
         full = pin.buildModelFromUrdf(str(path))
     except (ValueError, RuntimeError) as exc:
         raise ctx.fail("urdf", f"{name}: not a URDF Pinocchio can read ({str(exc).strip().splitlines()[0]})") from exc
-    links = [ln.get("name", "") for ln in robot.iter("link")]
-    moves = {j.get("name", ""): child.get("link", "") for j in robot.iter("joint")  # joint -> the link it moves
-             if (child := j.find("child")) is not None}
-    root = next((ln for ln in links if ln not in moves.values()), links[0])
-    for key, link in (("base.link", base_link), ("arm.tip_link", tip_link), ("camera.link", camera_link)):
-        if link is not None and link not in links:
-            raise ctx.fail(key, f"{link!r} is not a link of {name}{nearest(link, links)}")
+    visuals, fallback = _visuals(robot, path.parent, package_dirs)
+    return chain_of_model(full, ctx, name, "link", base_link=base_link, tip_link=tip_link, camera_link=camera_link,
+                          T_body_root=T_body_root, max_joint_rate=max_joint_rate, visuals=visuals, fallback=fallback)
+
+
+def chain_of_model(full: pin.Model, ctx: config.Context, name: str, noun: str, *, base_link: str | None,
+                   tip_link: str, camera_link: str | None, T_body_root: Array, max_joint_rate: float,
+                   visuals: dict[str, list[Visual]], fallback: dict[str, list[str]]) -> Chain:
+    """The arm chain of a Pinocchio model built from robot file ``name``, from ``base_link`` to ``tip_link``.
+
+    The one walker of URDF and MJCF vehicles. Every movable joint off the chain is locked at 0
+    (its bodies merge into the body they hang from); the chain's joints become
+    :class:`~uamtool.model.description.LinkDescription` records in B. ``base_link`` None: the
+    model's root body (the universe when that body moves itself) is the arm's mount, at
+    ``T_body_root`` in B. ``tip_link`` and ``camera_link`` name a body (``noun``: "link" for
+    URDF, "body" for MJCF) or an operational frame (an MJCF site). ``visuals`` are the meshes
+    per body, ``fallback`` per body the meshes that fall back to primitives (warned about when
+    the arm carries them). Other parameters are those of :func:`read_urdf_chain`.
+
+    Raises
+    ------
+    ConfigError
+        Unknown body or site, no chain or a branch between base and tip, a continuous, prismatic,
+        floating or composite joint in the chain, a massless link, a camera that moves.
+    """
+    bodies = [f.name for f in full.frames if f.type == pin.FrameType.BODY]
+    sites = [f.name for f in full.frames if f.type == pin.FrameType.OP_FRAME]
+    moves = {f.parentJoint: f.name for f in reversed(full.frames) if f.type == pin.FrameType.BODY}  # joint -> body
+    root = next((f.name for f in full.frames if f.type == pin.FrameType.BODY and f.parentJoint == 0), "universe")
+    what = f"{noun} or site" if sites else noun
+    for key, link, names, kind in (("base.link", base_link, bodies, noun), ("arm.tip_link", tip_link, bodies + sites,
+                                   what), ("camera.link", camera_link, bodies + sites, what)):
+        if link is not None and link not in names:
+            raise ctx.fail(key, f"{link!r} is not a {kind} of {name}{nearest(link, names)}")
     base = root if base_link is None else base_link
     base_key = "arm.tip_link" if base_link is None else "base.link"
-
-    def frame(m: pin.Model, link: str) -> pin.Frame:
-        return m.frames[m.getFrameId(link, pin.FrameType.BODY)]
-
-    jb, jt = frame(full, base).parentJoint, frame(full, tip_link).parentJoint
+    jb, jt = _frame(full, base).parentJoint, _frame(full, tip_link).parentJoint
     above_tip = list(full.supports[jt])
     if jb not in above_tip:
         fork = max(set(full.supports[jb]) & set(above_tip))
-        at = root if fork == 0 else moves[full.names[fork]]
+        at = root if fork == 0 else moves[fork]
         raise ctx.fail("arm.tip_link", f"{name}: no chain from {base!r} down to {tip_link!r}: the tree branches at "
-                       f"link {at!r} above both (the tip must hang below {base_key} {base!r})")
+                       f"{noun} {at!r} above both (the tip must hang below {base_key} {base!r})")
     chain = above_tip[above_tip.index(jb) + 1:]
     for j in chain:
-        why = _kind(full.joints[j].shortname())
+        jm = full.joints[j]
+        why = _kind(jm.shortname())
+        if why is None and not np.isfinite(full.lowerPositionLimit[jm.idx_q] - full.upperPositionLimit[jm.idx_q]):
+            why = "continuous"  # an MJCF hinge without range
         if why is not None:
             raise ctx.fail("arm.tip_link", f"{name}: joint {full.names[j]!r} between {base!r} and {tip_link!r} is "
                            f"{why}; the arm's joints must be revolute with limits")
     for j in range(1, full.njoints):
         if j not in chain and full.parents[j] in chain[:-1]:
             raise ctx.fail("arm.tip_link", f"{name}: the arm branches between {base!r} and {tip_link!r}: joint "
-                           f"{full.names[j]!r} moves link {moves[full.names[j]]!r} off the chain (make it fixed, or "
-                           f"choose arm.tip_link beyond it)")
+                           f"{full.names[j]!r} moves {noun} {moves[j]!r} off the chain (make it fixed, or choose "
+                           f"arm.tip_link beyond it)")
     locked = [j for j in range(1, full.njoints) if j not in chain]
     if locked:
         log.debug("%s: joints off the arm chain are locked at 0: %s", name, ", ".join(full.names[j] for j in locked))
     model = pin.buildReducedModel(full, locked, pin.neutral(full)) if locked else full
-    fb = frame(model, base)
+    fb = _frame(model, base)
     T_body_univ = invert(fb.placement.homogeneous) if base_link is not None else T_body_root @ invert(
         fb.placement.homogeneous)
-    visuals, fallback = _visuals(robot, path.parent, package_dirs)
-    drawn: list[str] = []  # the links whose meshes the arm carries
+    drawn: list[str] = []  # the bodies whose meshes the arm carries
     out: list[LinkDescription] = []
     for i in range(1, model.njoints):
         jname = model.names[i]
-        body = moves[jname]
+        body = moves[full.getJointId(jname)]
         inertia = model.inertias[i]
         if not inertia.mass > 0.0:
-            raise ctx.fail("arm.tip_link", f"{name}: link {body!r} (moved by joint {jname!r}) has zero mass; every "
-                           f"moving link needs an <inertial> with a mass > 0")
+            raise ctx.fail("arm.tip_link", f"{name}: {noun} {body!r} (moved by joint {jname!r}) has zero mass; every "
+                           f"moving {noun} needs an <inertial> with a mass > 0")
         M = model.jointPlacements[i].homogeneous
         jm = model.joints[i]
         axis = np.array(_AXES.get(jm.shortname()) or jm.extract().axis, dtype=float)
@@ -247,18 +284,17 @@ def read_urdf_chain(path: Path, ctx: config.Context, *, base_link: str | None, t
     lost = [m for link in drawn for m in fallback.get(link, ())]
     if lost:
         log.warning("%s: %d mesh(es) replaced by primitive shapes: %s", name, len(lost), "; ".join(lost))
-    ft = frame(model, tip_link)
     T_body_camera = None
     if camera_link is not None:
-        fc = frame(model, camera_link)
+        fc = _frame(model, camera_link)
         if fc.parentJoint != 0:
             raise ctx.fail("camera.link", f"{name}: {camera_link!r} moves with joint {model.names[fc.parentJoint]!r}; "
                            f"the camera must be fixed to the base")
         T_body_camera = T_body_univ @ fc.placement.homogeneous
     base_inertia = model.inertias[0].se3Action(_se3(T_body_univ))
-    return Chain(links=tuple(out), T_last_tip=ft.placement.homogeneous, base_mass=float(base_inertia.mass),
-                 base_com=base_inertia.lever.copy(), base_inertia=base_inertia.inertia.copy(),
-                 T_body_camera=T_body_camera)
+    return Chain(links=tuple(out), T_last_tip=_frame(model, tip_link).placement.homogeneous,
+                 base_mass=float(base_inertia.mass), base_com=base_inertia.lever.copy(),
+                 base_inertia=base_inertia.inertia.copy(), T_body_camera=T_body_camera)
 
 
 def _num(x: float) -> str:

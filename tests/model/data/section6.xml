@@ -9,10 +9,9 @@
       <freejoint name="floating_base"/>
       <inertial pos="0 0 0" mass="3.85" diaginertia="0.075 0.075 0.13"/>
       <geom type="box" size="0.2 0.2 0.05" contype="0" conaffinity="0"/>
-      <!-- the camera's optical frame: 50 cm ahead, rpy (150, 0, -90) deg = RotZ(-90) RotX(150) -->
-      <frame pos="0.5 0 0" euler="0 0 -1.5707963267948966">
-        <site name="camera_optical" euler="2.6179938779914944 0 0"/>
-      </frame>
+      <!-- the camera's optical frame: 50 cm ahead, rpy (150, 0, -90) deg = RotZ(-90) RotX(150): its x axis
+           is -y of B, its y axis RotZ(-90) (0, cos 150, sin 150) = (-cos 30, 0, 1/2) -->
+      <site name="camera_optical" pos="0.5 0 0" xyaxes="0 -1 0 -0.8660254037844386 0 0.5"/>
       <!-- row 1 after the mount (10 cm below B, RotX(180)) -->
       <body name="link1" pos="0 0 -0.1" euler="3.141592653589793 0 0">
         <joint name="joint1" axis="0 0 1" range="-1.5707963267948966 1.5707963267948966"/>
