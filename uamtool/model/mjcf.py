@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import xml.parsers.expat
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -61,7 +61,7 @@ class _Element:
     parent: _Element | None
     children: list[_Element] = field(default_factory=list)
 
-    def iter(self):
+    def iter(self) -> Iterator[_Element]:
         yield self
         for c in self.children:
             yield from c.iter()
