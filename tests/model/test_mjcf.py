@@ -271,6 +271,15 @@ def test_a_frame_is_refused_even_where_pinocchio_would_silently_drop_the_arm(tmp
         load_description(path)
 
 
+def test_bodies_pinocchio_drops_for_any_other_reason_are_refused(tmp_path):
+    """The safety net after the refusals: a body inside an element Pinocchio does not descend into."""
+    edit = replace(INERTIAL3, INERTIAL3 + '<wrapper><body name="hidden"><inertial pos="0 0 0" mass="0.1" '
+                   'diaginertia="1e-5 1e-5 1e-5"/></body></wrapper>')
+    with pytest.raises(ConfigError, match=r"mjcf: section6\.xml: Pinocchio's MJCF reader keeps 7 of its 8 bodies; "
+                                          r"write the vehicle as plain nested <body> elements$"):
+        load_description(vehicle(tmp_path, edit))
+
+
 def test_a_site_on_a_body_without_joint_is_refused(tmp_path):
     """Pinocchio drops or misplaces the sites of bodies without joints; the body itself is read right."""
     fixed = '<body name="camera_mount" pos="0.5 0 0">' + CAMERA.replace('pos="0.5 0 0" ', "") + "</body>"

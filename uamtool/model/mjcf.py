@@ -1,23 +1,14 @@
 """MJCF vehicles: the arm chain (and the base) read from an MJCF file through Pinocchio.
 
 :func:`read_mjcf_chain` builds the file with ``pinocchio.buildModelFromMJCF`` and hands the model to
-the walker URDF vehicles use (:func:`uamtool.model.urdf.chain_of_model`): each body with one
-bounded hinge between the base body and the tip (a body or a site) is an arm link, its joint
-frame at the hinge anchor with the body's axes; bodies without joints merge into the body
-above; movable bodies off the chain are locked at 0. MJCF has no velocity limits: every joint
-gets ``arm.max_joint_rate``. Meshes are neither opened nor carried (the simulator draws
-primitive shapes); damping, armature and friction are not read.
+the walker of URDF vehicles (:func:`uamtool.model.urdf.chain_of_model`). MJCF has no velocity
+limits: every joint gets ``arm.max_joint_rate``. Meshes are neither opened nor carried (the
+simulator draws primitive shapes); damping, armature and friction are not read.
 
-Pinocchio 4.1's MJCF reader gets some MJCF differently from MuJoCo, silently; the file is
-scanned first and these are refused with a one-line error naming the line and what to do
-(docs/vehicles.md "Arm from an MJCF file"): ``<frame>`` (dropped with all it holds),
-``<include>``, ``<replicate>``, ``<attach>``, ``<composite>``, ``<flexcomp>``; more than one
-``<compiler>`` or a compiler attribute it does not apply alike; an uppercase (extrinsic)
-``eulerseq``; ``autolimits="false"``, ``limited="false"``, a joint ``ref`` and a joint ``pos``
-in ``<default>``; an ``axisangle`` with an axis that is not a unit vector; a body without
-``<inertial>`` that has geoms (MuJoCo infers its mass from them); more than one body at the
-top of ``<worldbody>``; a tip or camera site on a body without a joint (dropped or
-misplaced). The rest was tested equal to MuJoCo's compile of the same file
+Pinocchio 4.1's MJCF reader gets some MJCF differently from MuJoCo, mostly silently (a body in a
+``<frame>`` is dropped with the arm below it). The file is scanned first and each such thing is
+refused with a one-line error naming its line and what to do: the table of docs/vehicles.md
+"Arm from an MJCF file". What is accepted is tested equal to MuJoCo's compile of the same file
 (tests/model/test_mjcf.py).
 """
 
@@ -160,8 +151,8 @@ def read_mjcf_chain(path: Path, ctx: config.Context, *, base_link: str | None, t
     Raises
     ------
     ConfigError
-        Unreadable file, what the module docstring lists, a site Pinocchio drops, and the
-        refusals of :func:`uamtool.model.urdf.chain_of_model`.
+        Unreadable file, what Pinocchio reads differently from MuJoCo (docs/vehicles.md), and
+        the refusals of :func:`uamtool.model.urdf.chain_of_model`.
     """
     name = path.name
     try:
@@ -179,11 +170,10 @@ def read_mjcf_chain(path: Path, ctx: config.Context, *, base_link: str | None, t
         first = str(exc).strip().splitlines()[0]
         raise ctx.fail("mjcf", f"{name}: not an MJCF file Pinocchio can read ({first})") from exc
     bodies = [el for el in root.iter() if el.tag == "body"]
-    kept = [f for f in full.frames if f.type == pin.FrameType.BODY]
-    if len(kept) != len(bodies):  # a safety net: the refusals above should leave nothing to drop
-        lost = next(b for b in bodies if not full.existFrame(b.attrs.get("name", ""), pin.FrameType.BODY))
-        raise ctx.fail("mjcf", f"{name} line {lost.line}: Pinocchio's MJCF reader drops body "
-                       f"{lost.attrs.get('name', '')!r}; write it as a plain <body> of the vehicle's tree")
+    kept = sum(f.type == pin.FrameType.BODY for f in full.frames)
+    if kept != len(bodies):  # a safety net: the refusals above should leave nothing to drop
+        raise ctx.fail("mjcf", f"{name}: Pinocchio's MJCF reader keeps {kept} of its {len(bodies)} bodies; write the "
+                       f"vehicle as plain nested <body> elements")
     for key, link in (("arm.tip_link", tip_link), ("camera.link", camera_link)):
         site = next((el for el in root.iter() if el.tag == "site" and el.attrs.get("name") == link), None)
         if site is None or full.existFrame(link, pin.FrameType.BODY):
