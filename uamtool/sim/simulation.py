@@ -39,7 +39,7 @@ from uamtool.model import UamModel
 from uamtool.pipeline import CarriedObject, FrameInputs, StepResult, build_pipeline
 from uamtool.sim.plant import GroundTruth, Plant
 from uamtool.sim.scenario import InitialConditions, Scenario
-from uamtool.sim.sensors import DelayedSensor
+from uamtool.sim.sensors import DelayedSensor, plan_interval, sample_interval
 from uamtool.sim.world import build_world
 from uamtool.vision import MarkerDetections
 from uamtool.vision.synthetic import project_marker_corners
@@ -47,7 +47,6 @@ from uamtool.vision.synthetic import project_marker_corners
 __all__ = ["FrameRecord", "SimSink", "Simulation", "SimulationSummary", "TrueErrors", "Vision"]
 
 Vision = Literal["rendered", "ideal"]
-Samples = tuple[list[tuple[int, float]], list[tuple[int, float]], list[tuple[int, float]]]  # IMU, mocap, joints: (row, t)
 
 
 class TrueErrors(NamedTuple):
@@ -68,7 +67,11 @@ _NO_TRUE_ERRORS = TrueErrors(math.nan, math.nan)
 
 @dataclass
 class FrameRecord:
-    """Everything known at one camera frame: the pipeline's result plus the simulator's truth."""
+    """Everything known at one camera frame: the pipeline's result plus the simulator's truth.
+
+    :meth:`Simulation.run` makes one per frame for its sink; without a sink the true errors and the
+    carried object's true pose, which only a sink reads, are not computed (NaN and None).
+    """
 
     result: StepResult
     image: Any
@@ -139,6 +142,7 @@ class Simulation:
                                  timestep=scenario.physics_dt, floor_height=scenario.floor_height, carried=carried)
         self.plant = Plant(self.model, self.world)
         self.plant.reset(self.ic.state)
+        self._ee_site = self.plant.m.site("ee").id
         self.camera = PinholeCamera.from_description(desc.camera)  # the calibration the estimator uses
         self.true_camera = PinholeCamera.from_description(self.true_description.camera)
         self.T_body_cam_true = self.true_description.camera.T_body_cam
@@ -165,8 +169,21 @@ class Simulation:
         # window a replay uses too (topics.toml sets t_max_diff to the frame period): no sample at 0.
         self.imu.next_sample = self.imu.period
         self.gyro_bias = self.rng.normal(0.0, s.imu.bias, 3) if s.imu.bias > 0 else np.zeros(3)
-        self._periods = (self.imu.period, self.mocap.period, self.joints.period)
         self.frame_period = 1.0 / desc.camera.rate_hz
+        # the buffers of the sensor plan and samples of one camera-frame interval (_plan, _sample_sensors)
+        self._periods = np.array([self.imu.period, self.mocap.period, self.joints.period])
+        self._next_samples = np.zeros(3)
+        n = int(math.ceil(self.frame_period / self.plant.dt)) + 4  # the snapshots of one interval at the most
+        self._at = np.zeros(n, dtype=np.int64)
+        self._rows = np.zeros((3, n), dtype=np.int64)
+        self._times = np.zeros((3, n))
+        self._counts = np.zeros(3, dtype=np.int64)
+        nq, nv = self.plant.m.nq, self.plant.m.nv
+        self._cols = np.array([nq + 3, nq + nv + 3, 0, self.plant.arm_qpos.start], dtype=np.int64)
+        self._std = np.array([s.imu.noise, s.accel.noise, s.mocap.noise, s.mocap.angle_noise, s.joints.noise])
+        dof = self.model.dof
+        self._samples = (np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 4)),
+                         np.zeros((n, dof)))
         self._renderer: Any = None
         self._gyro_sum = np.zeros(3)
         self._gyro_n = 0
@@ -177,95 +194,58 @@ class Simulation:
         self._max_thrust = self.plant.flight.max_thrust
 
     # -- sensors ---------------------------------------------------------------------------
-    def _plan(self, t: float, next_frame: float, duration: float
-              ) -> tuple[int, list[int], Samples, tuple[float, float, float], bool]:
-        """The physics steps from ``t`` to the next camera frame (or the end of the run).
+    def _plan(self, t: float, next_frame: float, duration: float) -> tuple[int, Array, bool]:
+        """The physics steps from ``t`` to the next camera frame (or the end of the run), and the
+        sensor samples in them (:func:`~uamtool.sim.sensors.plan_interval`, into this simulation's
+        buffers; the sensors' ``next_sample`` advance past them).
 
-        Returns ``(steps, at, samples, next_samples, frame_due)``: after ``steps`` physics steps the
-        frame is due (or the run ends); ``at`` holds the step offsets of the state snapshots the
-        sensors need (increasing, ``steps`` last: :meth:`Plant.advance`), ``samples``, per sensor
-        (IMU, mocap, joints), the ``(row of at, time)`` of each sample in the order they are taken,
-        and ``next_samples`` each sensor's next sampling time after them. Times advance by exact
-        float additions of the physics step, as MuJoCo's clock does, and a sensor is due at
-        ``t + 1e-9 >= next_sample``.
+        Returns ``(steps, at, frame_due)``: after ``steps`` physics steps the frame is due (or the
+        run ends); ``at`` holds the step offsets of the state snapshots the samples need
+        (increasing, ``steps`` last: :meth:`Plant.advance`).
         """
-        dt, end = self.plant.dt, duration - 1e-9
-        (p0, p1, p2), (n0, n1, n2) = self._periods, (self.imu.next_sample, self.mocap.next_sample,
-                                                      self.joints.next_sample)
-        s0: list[tuple[int, float]] = []
-        s1: list[tuple[int, float]] = []
-        s2: list[tuple[int, float]] = []
-        at: list[int] = []
-        k, tk = 0, t
-        frame_due = False
-        while tk < end:
-            due = tk + 1e-9
-            if due >= n0 or due >= n1 or due >= n2:
-                row = len(at)
-                at.append(k)
-                if due >= n0:
-                    s0.append((row, tk))
-                    n0 += p0
-                if due >= n1:
-                    s1.append((row, tk))
-                    n1 += p1
-                if due >= n2:
-                    s2.append((row, tk))
-                    n2 += p2
-            if due >= next_frame:
-                frame_due = True
-                break
-            tk += dt
-            k += 1
-        if not at or at[-1] != k:
-            at.append(k)
-        return k, at, (s0, s1, s2), (n0, n1, n2), frame_due
+        nexts = self._next_samples
+        nexts[:] = self.imu.next_sample, self.mocap.next_sample, self.joints.next_sample
+        steps, n_at, frame_due = plan_interval(t, self.plant.dt, duration - 1e-9, next_frame, self._periods, nexts,
+                                               self._at, self._rows, self._times, self._counts)
+        if steps < 0:
+            raise RuntimeError(f"sensor plan: more physics steps to the frame at {next_frame} s than planned for")
+        self.imu.next_sample, self.mocap.next_sample, self.joints.next_sample = nexts.tolist()
+        return steps, self._at[:n_at], frame_due
 
-    def _sample_sensors(self, samples: Samples, next_samples: tuple[float, float, float], snaps: Array,
-                        sink: SimSink | None) -> None:
-        """The IMU, mocap and joint samples of one interval from the plant's snapshots (the rows
-        that :meth:`_plan` gave each sample), with their noise.
+    def _sample_sensors(self, snaps: Array, sink: SimSink | None) -> None:
+        """The IMU, mocap and joint samples that :meth:`_plan` planned, from the plant's snapshots,
+        with their noise (:func:`~uamtool.sim.sensors.sample_interval`).
 
         The noise of the whole interval is one draw of standard normals, in the order IMU gyro,
         IMU accelerometer, mocap position, mocap attitude, joints (``(samples, axes)`` blocks),
         scaled per block: the same numbers, bit for bit, as ``rng.normal(0, std, block)`` per block.
         """
-        s = self.scenario.sensors
-        nq, nv, dof = self.plant.m.nq, self.plant.m.nv, self.model.dof
-        imu, mocap, joints = samples
-        ni, nm, nj = len(imu), len(mocap), len(joints)
-        self.imu.next_sample, self.mocap.next_sample, self.joints.next_sample = next_samples
+        ni, nm, nj = self._counts.tolist()
+        dof = self.model.dof
         z = self.rng.standard_normal(6 * (ni + nm) + dof * nj)
-        if ni:
-            X = snaps[[r for r, _ in imu]]
-            gyro = X[:, nq + 3:nq + 6] + self.gyro_bias + s.imu.noise * z[:3 * ni].reshape(ni, 3)
-            self._gyro_sum += gyro.sum(axis=0)
-            self._gyro_n += ni
-            if sink is not None:
-                accel = X[:, nq + nv + 3:nq + nv + 6] + s.accel.noise * z[3 * ni:6 * ni].reshape(ni, 3)
-                for (_, tk), g, a in zip(imu, gyro, accel, strict=True):
-                    sink.sensor("imu", tk, (g, a))
+        g, a, p, rv, qt, qj = self._samples
+        sample_interval(snaps, self._rows, self._counts, z, self._cols, self.gyro_bias, self._std,
+                        self.faults.joint_offsets, g, a, p, rv, qt, qj, self._gyro_sum)
+        self._gyro_n += ni
+        rows, times = self._rows, self._times
+        if sink is not None and ni:
+            for tk, gk, ak in zip(times[0, :ni].tolist(), g[:ni].copy(), a[:ni].copy(), strict=True):
+                sink.sensor("imu", tk, (gk, ak))
         if nm:
-            X = snaps[[r for r, _ in mocap]]
-            o = 6 * ni
-            p = X[:, 0:3] + s.mocap.noise * z[o:o + 3 * nm].reshape(nm, 3)
-            rotvecs = (s.mocap.angle_noise * z[o + 3 * nm:o + 6 * nm]).reshape(nm, 3).tolist()
+            ts, pos, rotvecs, quats = times[1, :nm].tolist(), p[:nm].copy(), rv[:nm].tolist(), qt[:nm].tolist()
             # the quaternion is made when it is read (_frame)
-            self.mocap.extend((tk, (pk, q_true, rv)) for (_, tk), pk, rv, q_true
-                              in zip(mocap, p, rotvecs, X[:, 3:7].tolist(), strict=True))
+            self.mocap.extend(zip(ts, zip(pos, quats, rotvecs, strict=True), strict=True))
             if sink is not None:
-                for (_, tk), pk, rv, q_true, xk in zip(mocap, p, rotvecs, X[:, 3:7].tolist(), X, strict=True):
-                    sink.sensor("mocap", tk, (pk, perturbed_quaternion(q_true, rv)))
-                    sink.sensor("groundtruth_base", tk, make_transform(quat_to_matrix(q_true), xk[0:3]))
+                for tk, pk, q_true, rvk, r in zip(ts, pos, quats, rotvecs, rows[1, :nm].tolist(), strict=True):
+                    sink.sensor("mocap", tk, (pk, perturbed_quaternion(q_true, rvk)))
+                    sink.sensor("groundtruth_base", tk, make_transform(quat_to_matrix(q_true), snaps[r, 0:3]))
         if nj:
-            X = snaps[[r for r, _ in joints]]
-            o = 6 * (ni + nm)
-            q = X[:, self.plant.arm_qpos] + s.joints.noise * z[o:].reshape(nj, dof) + self.faults.joint_offsets
-            self.joints.extend(zip([tk for _, tk in joints], q))
+            ts, q = times[2, :nj].tolist(), qj[:nj].copy()
+            self.joints.extend(zip(ts, q, strict=True))
             if sink is not None:
-                arm_v = self.plant.arm_qvel
-                for (_, tk), qk, xk in zip(joints, q, X, strict=True):
-                    sink.sensor("joints", tk, (qk, xk[nq:][arm_v]))
+                nq, arm_v = self.plant.m.nq, self.plant.arm_qvel
+                for tk, qk, r in zip(ts, q, rows[2, :nj].tolist(), strict=True):
+                    sink.sensor("joints", tk, (qk, snaps[r, nq:][arm_v]))
 
     def _render(self) -> Any:
         if self._renderer is None:
@@ -290,9 +270,9 @@ class Simulation:
         """
         if self.scenario.carried:
             return self.true_carried_pose() @ self.model.description.objects[self.scenario.carried].T_obj_grasp
-        self.plant.sync_kinematics()
-        site = self.plant.d.site("ee")
-        return make_transform(site.xmat.reshape(3, 3), site.xpos)
+        d = self.plant.d
+        mujoco.mj_kinematics(self.plant.m, d)  # the site's pose at the current qpos (Plant.sync_kinematics)
+        return make_transform(d.site_xmat[self._ee_site].reshape(3, 3), d.site_xpos[self._ee_site])
 
     def true_carried_pose(self) -> Array:
         """(4, 4) the carried object's true pose in the world now (its MuJoCo body); needs ``scenario.carried``."""
@@ -328,16 +308,16 @@ class Simulation:
         done_at: float | None = None
         try:
             while plant.time < duration - 1e-9:
-                steps_to, at, samples, next_samples, frame_due = self._plan(plant.time, next_frame, duration)
+                steps_to, at, frame_due = self._plan(plant.time, next_frame, duration)
                 snaps = plant.advance(steps_to, at)
                 steps += steps_to
-                self._sample_sensors(samples, next_samples, snaps, sink)
+                self._sample_sensors(snaps, sink)
                 if not frame_due:
                     break
                 t = plant.time
                 w0 = time.perf_counter()
                 # the pipeline sees the frame time as recorded (integer ns), as a replay will
-                rec = self._frame(round(t * 1e9) / 1e9, _truth_of(snaps[-1], plant))
+                rec = self._frame(round(t * 1e9) / 1e9, _truth_of(snaps[-1], plant), truths=sink is not None)
                 render_s += rec.wall_s
                 plant.command(rec.result.command)
                 if rec.result.output.gripper_close and not plant.gripper_closed:
@@ -360,7 +340,9 @@ class Simulation:
         return SimulationSummary(t_end=plant.time, done=done, frames=frames, physics_steps=steps, wall_s=wall,
                                  render_s=render_s, outcome={"done_at": done_at})
 
-    def _frame(self, t: float, truth: GroundTruth) -> FrameRecord:
+    def _frame(self, t: float, truth: GroundTruth, truths: bool = True) -> FrameRecord:
+        """One camera frame: the sensors' latest samples, the image or the ideal corners, the pipeline
+        step; with ``truths`` also the true errors and the carried object's true pose."""
         w0 = time.perf_counter()
         mocap = self.mocap.latest(t)
         joints = self.joints.latest(t)
@@ -383,38 +365,38 @@ class Simulation:
             image = self._render()
             if occluded:
                 image = np.full_like(image, 128)
+        elif occluded:
+            detections = MarkerDetections.empty()
         else:
-            T_world_cam = make_transform(truth.R_world_body, truth.position) @ self.T_body_cam_true
-            if occluded:
-                detections = MarkerDetections.empty()
-            else:
-                detections = project_marker_corners(self.true_camera, self.object_model,
-                                                    invert(T_world_cam) @ T_world_obj_true,
-                                                    noise_px=self.scenario.sensors.pixel_noise, rng=self.rng)
-                if self.carried is not None:  # the held object's markers, in the same detections
-                    T_world_ee = make_transform(truth.R_world_body, truth.position) @ self.model.arm(truth.q).T_body_ee
-                    held = project_marker_corners(self.true_camera, self.carried.model,
-                                                  invert(T_world_cam) @ T_world_ee @ self.carried.T_ee_obj,
-                                                  noise_px=self.scenario.sensors.pixel_noise, rng=self.rng)
-                    detections = MarkerDetections(np.concatenate([detections.ids, held.ids]),
-                                                  np.concatenate([detections.corners, held.corners]))
+            T_world_body_true = make_transform(truth.R_world_body, truth.position)
+            T_cam_world = invert(T_world_body_true @ self.T_body_cam_true)
+            detections = project_marker_corners(self.true_camera, self.object_model, T_cam_world @ T_world_obj_true,
+                                                noise_px=self.scenario.sensors.pixel_noise, rng=self.rng)
+            if self.carried is not None:  # the held object's markers, in the same detections
+                T_world_ee = T_world_body_true @ self.model.arm(truth.q).T_body_ee
+                held = project_marker_corners(self.true_camera, self.carried.model,
+                                              T_cam_world @ T_world_ee @ self.carried.T_ee_obj,
+                                              noise_px=self.scenario.sensors.pixel_noise, rng=self.rng)
+                detections = MarkerDetections(np.concatenate([detections.ids, held.ids]),
+                                              np.concatenate([detections.corners, held.corners]))
         inputs = FrameInputs(t=t, T_world_body=T_world_body, q=q, omega_body=omega, image=image, detections=detections)
         result = self.pipeline.step(inputs)
-        has_target = result.output is not None and math.isfinite(result.output.e_p_norm)
+        has_target = truths and result.output is not None and math.isfinite(result.output.e_p_norm)
         true_errors = self.true_errors() if has_target else _NO_TRUE_ERRORS
         saturated = self.plant.saturated_steps > 0  # at any physics step since the previous frame
         self.plant.saturated_steps = 0
         return FrameRecord(result=result, image=image, truth=truth, T_world_obj_true=T_world_obj_true,
                            thrust_saturated=saturated, occluded=occluded, wall_s=time.perf_counter() - w0,
                            true_errors=true_errors,
-                           T_world_carried_true=self.true_carried_pose() if self.scenario.carried else None)
+                           T_world_carried_true=self.true_carried_pose() if truths and self.scenario.carried else None)
 
 
 def _true_errors(T_world_ee: Array, T_world_final: Array, phases: Any) -> TrueErrors:
     """``T_world_ee`` against the current target of ``phases`` (a :class:`~uamtool.control.phases.MissionPhases`:
     its own :meth:`~uamtool.control.phases.MissionPhases.target`) for the final pose ``T_world_final``."""
     target = phases.target(T_world_final[:3, 3], T_world_final[:3, :3])
-    e_p = float(np.linalg.norm(T_world_ee[:3, 3] - target.position))
+    d = T_world_ee[:3, 3] - target.position
+    e_p = math.sqrt(float(d @ d))
     e_o = math.degrees(rotation_angle(target.rotation.T @ T_world_ee[:3, :3]))
     return TrueErrors(e_p, e_o)
 
