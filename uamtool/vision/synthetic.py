@@ -4,6 +4,7 @@ Used by the tests, the benchmark, the calibration tests and the simulator's idea
 Rendering warps a planar texture (a marker with its white quiet zone, a chessboard, a ChArUco
 board) into a pinhole image by the plane's homography ``K [r1 r2 t]``, super-sampled and
 area-averaged, then applies the plumb_bob distortion with ``cv2.remap``. Pure: arrays in, arrays out.
+The corner projection's per-marker visibility tests are scalar loops compiled by numba (``cache=True``).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from uamtool.geometry import Array
@@ -46,31 +48,57 @@ def project_marker_corners(camera: PinholeCamera, model: ObjectModel, T_cam_obj:
     rng = rng if rng is not None else np.random.default_rng()
     pk = model.packed
     n = len(pk.ids)
-    A = np.asarray(T_cam_obj, dtype=float)[:3]
-    Q = A @ pk.project_h  # (3, 6 M): every marker's corners, then centres and normals, in the camera frame
+    Q = np.asarray(T_cam_obj, dtype=float)[:3] @ pk.project_h  # (3, 6 M): every marker's corners, then centres and normals
     P = Q[:, :4 * n]
-    keep = list(range(n))
+    keep: Any = None  # None: every marker
     if visible_only:
-        z = P[2].tolist()
-        (cx, nx), (cy, ny), (cz, nz) = Q[:, 4 * n:].reshape(3, 2, n).tolist()
-        keep = [k for k in keep if not any(v <= 1e-3 for v in z[4 * k:4 * k + 4])
-                and not -(nx[k] * cx[k] + ny[k] * cy[k] + nz[k] * cz[k])
-                / math.sqrt(cx[k] * cx[k] + cy[k] * cy[k] + cz[k] * cz[k]) < min_cos]
-        if not keep:
+        mask = np.empty(n, dtype=np.bool_)
+        _facing_camera(Q, min_cos, mask)
+        if not mask.any():
             return MarkerDetections.empty()
-        if len(keep) < n:
-            P = P.reshape(3, n, 4)[:, keep].reshape(3, -1)
+        if not mask.all():
+            keep = mask
+            P = P.reshape(3, n, 4)[:, mask].reshape(3, -1)
     uv = camera.normalized_to_pixels((P[:2] / P[2]).T).reshape(-1, 4, 2)
     if noise_px > 0:
         uv += rng.normal(0.0, noise_px, uv.shape)
     if visible_only:
-        w = uv.reshape(-1, 8)
-        out = ((w < -0.5) | (w > camera.max_pixel_8)).any(axis=1).tolist()
-        if any(out):
-            keep = [k for k, o in zip(keep, out) if not o]
-            uv = uv[[not o for o in out]]
-    ids = pk.ids_array.copy() if len(keep) == n else np.array([pk.ids[k] for k in keep], dtype=np.int64)
+        inside = np.empty(uv.shape[0], dtype=np.bool_)
+        _inside_image(uv, camera.max_pixel, inside)
+        if not inside.all():
+            keep = np.flatnonzero(keep)[inside] if keep is not None else np.flatnonzero(inside)
+            uv = uv[inside]
+    ids = pk.ids_array.copy() if keep is None else pk.ids_array[keep]
     return MarkerDetections(ids, uv)
+
+
+@njit(cache=True)
+def _facing_camera(Q: Array, min_cos: float, mask: Array) -> None:
+    """Per marker of :func:`project_marker_corners` (``Q``: its corners, centres and normals in the
+    camera frame), whether all its corners are in front of the camera (``z > 1e-3``) and it faces
+    the camera (the cosine between its normal and the ray to its centre at least ``min_cos``)."""
+    n = mask.shape[0]
+    for k in range(n):
+        ok = True
+        for i in range(4 * k, 4 * k + 4):
+            if Q[2, i] <= 1e-3:
+                ok = False
+        c0, c1, c2 = Q[0, 4 * n + k], Q[1, 4 * n + k], Q[2, 4 * n + k]
+        m0, m1, m2 = Q[0, 5 * n + k], Q[1, 5 * n + k], Q[2, 5 * n + k]
+        mask[k] = ok and not -(m0 * c0 + m1 * c1 + m2 * c2) / math.sqrt(c0 * c0 + c1 * c1 + c2 * c2) < min_cos
+
+
+@njit(cache=True)
+def _inside_image(uv: Array, max_pixel: Array, inside: Array) -> None:
+    """Per marker, whether its four pixel corners ``uv (M, 4, 2)`` lie within ``[-0.5, max_pixel]``."""
+    for k in range(uv.shape[0]):
+        ok = True
+        for i in range(4):
+            for a in range(2):
+                v = uv[k, i, a]
+                if v < -0.5 or v > max_pixel[a]:
+                    ok = False
+        inside[k] = ok
 
 
 def marker_texture(dictionary: str | Any, marker_id: int, *, px_per_bit: int = 16,
