@@ -24,6 +24,9 @@ VEHICLE = (ROOT / "uamtool/model/vehicles/section6_quadrotor.toml").read_text()
 RECORDING = ROOT / "datasets/grasp-stack4/recording.mcap"
 TUM = "".join(f"{0.1 * i:.1f} {i} 0 0 0 0 0 1\n" for i in range(4))
 ARM_URDF = (ROOT / "tests/model/data/uam5.urdf").read_text()
+SITE = '<site name="camera_optical" pos="0.5 0 0" xyaxes="0 -1 0 -0.8660254037844386 0 0.5"/>'
+MJCF = (ROOT / "tests/model/data/section6.xml").read_text()
+MJCF_TOML = (ROOT / "tests/model/data/section6_mjcf.toml").read_text()
 ARM_TOML = (ROOT / "tests/model/data/uam5.toml").read_text().replace('urdf = "uam5.urdf"', 'urdf = "arm.urdf"')
 SIDE_JOINT = ('<joint name="side" type="revolute"><parent link="upper_arm"/><child link="side_link"/>'
               '<axis xyz="1 0 0"/><limit lower="-1" upper="1" velocity="1" effort="1"/></joint><link name="side_link">'
@@ -68,6 +71,8 @@ INPUTS: dict[str, Callable[[Path], Any]] = {
     "branch.toml": lambda p: p.write_text(_edit(ARM_TOML, 'urdf = "arm.urdf"', 'urdf = "branch.urdf"')),
     "short-arm.toml": lambda p: p.write_text(_edit(_edit(ARM_TOML, 'tip_link = "gripper"', 'tip_link = "turret"'),
                                                    "q_initial_deg = [0.0, -40.0, 60.0, -20.0, 0.0]", "")),
+    "frame.xml": lambda p: p.write_text(_edit(MJCF, SITE, f'<frame pos="0.5 0 0">{SITE.replace("0.5 0 0", "0 0 0")}</frame>')),
+    "frame.toml": lambda p: p.write_text(_edit(MJCF_TOML, 'mjcf = "section6.xml"', 'mjcf = "frame.xml"')),
     "typo-topics.toml": lambda p: p.write_text(_edit((ROOT / "datasets/grasp-stack4/topics.toml").read_text(),
                                                      "[imu]\ntopic", "[imu]\ntopik")),
     "batch.toml": lambda p: p.write_text("[[simulate]]\n[simulate.set]\nduration = 1.0\n"),
