@@ -517,8 +517,9 @@ class PhysicsLoop:
                 raise RuntimeError(f"the control callback ran {done} times in {nsteps} physics steps")
         snaps = self._snaps[:n].copy()
         if taken < n:  # after the last step
-            d, nq, nv = self.d, self.m.nq, self.m.nv
-            snaps[taken:, :nq], snaps[taken:, nq:nq + nv], snaps[taken:, nq + nv:] = d.qpos, d.qvel, d.sensordata
+            qpos, qvel, sensordata = self._arrays[0], self._arrays[1], self._arrays[5]
+            nq, nv = qpos.shape[0], qvel.shape[0]
+            snaps[taken:, :nq], snaps[taken:, nq:nq + nv], snaps[taken:, nq + nv:] = qpos, qvel, sensordata
         return snaps, int(saturated)
 
     def _run_interpreted(self, step: int, nsteps: int, offsets: Array) -> tuple[int, int]:
