@@ -1,12 +1,18 @@
 """The compiled sensor plan and sampling of one camera-frame interval (uamtool.sim.sensors).
 
-Oracles: a plain step-by-step loop over MuJoCo's clock for the plan, and numpy's ``rng.normal`` per
-block (the draw the simulator's noise must equal bit for bit) for the samples.
+Oracles: a plain step-by-step loop over MuJoCo's clock for the plan, numpy's ``rng.normal`` per
+block (the draw the simulator's noise must equal bit for bit) for the samples, and for the whole
+closed loop its own Python source run by the interpreter (``NUMBA_DISABLE_JIT=1``).
 """
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -97,3 +103,45 @@ def test_samples_are_numpys_normal_draws_per_block(seed, ni, nm, nj, dof):
     if ni:
         want_sum += gyro.sum(axis=0)
     np.testing.assert_array_equal(gyro_sum, want_sum)
+
+
+_RUN = """
+import hashlib, sys
+import numpy as np
+from uamtool.sim.scenario import load_scenario
+from uamtool.sim.simulation import Simulation
+
+class Sink:
+    def __init__(self):
+        self.h = hashlib.sha256()
+    def add(self, *xs):
+        for x in xs:
+            if isinstance(x, (tuple, list)):
+                self.add(*x)
+            else:
+                self.h.update(np.asarray(x, dtype=float).tobytes())
+    def sensor(self, kind, t, value):
+        self.add(t, value)
+    def frame(self, rec):
+        r = rec.result
+        self.add(r.t, r.command, r.pose.T_cam_obj if r.pose is not None else 0.0, rec.true_errors)
+
+sink = Sink()
+Simulation(load_scenario(sys.argv[1]).with_overrides({"duration": 2.0}), stack="4", vision="ideal", seed=3).run(sink)
+print(sink.h.hexdigest())
+"""
+
+
+@pytest.mark.slow  # two fresh interpreters, one with numba off
+@pytest.mark.parametrize("scenario", ["grasp", "plug"])
+def test_the_compiled_closed_loop_gives_the_bits_of_its_interpreted_source(scenario):
+    """NUMBA_DISABLE_JIT=1 runs the Python source of every compiled kernel (sensor plan and samples, corner
+    projection, the estimator's IPPE, scoring and Gauss-Newton, the flight loops, the law): an ideal-vision run
+    gives the same sensor samples, poses, commands and true errors, bit for bit."""
+    def run(disable: str) -> str:
+        env = {**os.environ, "NUMBA_DISABLE_JIT": disable, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+        res = subprocess.run([sys.executable, "-c", _RUN, scenario], capture_output=True, text=True, env=env)
+        assert res.returncode == 0, res.stderr
+        return res.stdout.strip()
+
+    assert run("1") == run("0")
