@@ -48,7 +48,8 @@ def project_marker_corners(camera: PinholeCamera, model: ObjectModel, T_cam_obj:
     rng = rng if rng is not None else np.random.default_rng()
     pk = model.packed
     n = len(pk.ids)
-    Q = np.asarray(T_cam_obj, dtype=float)[:3] @ pk.project_h  # (3, 6 M): every marker's corners, then centres and normals
+    # (3, 6 M): every marker's corners, then centres and normals, in the camera frame
+    Q = np.asarray(T_cam_obj, dtype=float)[:3] @ pk.project_h
     P = Q[:, :4 * n]
     keep: Any = None  # None: every marker
     if visible_only:
