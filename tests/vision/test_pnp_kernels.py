@@ -70,7 +70,12 @@ def test_scores_are_opencvs_reprojection_errors_and_the_marker_consensus(seed, n
         poses[0][2, 3] = -obj[0] @ poses[0][2, :3] - 0.01
     P = np.stack([T[:3, :3] @ obj.T + T[:3, 3:] for T in poses])
     th = 0.05
-    n, cost, good, r2, front = score_poses(P, img.T.copy(), n_markers, npm, th)
+    obj_h = np.vstack([obj.T, np.ones(len(obj))])
+    n, cost, good, r2, front = score_poses(np.stack(poses)[:, :3], obj_h[None], img.T.copy(), n_markers, npm, th)
+    # one set of points per pose: the same scores
+    per_pose = score_poses(np.stack(poses)[:, :3], np.stack([obj_h] * 3), img.T.copy(), n_markers, npm, th)
+    assert per_pose[:3] == (n, cost, good)
+    np.testing.assert_array_equal(per_pose[3], r2)
     for h, T in enumerate(poses):
         infront = P[h, 2] > 1e-9
         proj = cv2.projectPoints(obj, cv2.Rodrigues(T[:3, :3])[0], T[:3, 3], np.eye(3), None)[0].reshape(-1, 2)

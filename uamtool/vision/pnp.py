@@ -228,16 +228,20 @@ def _marker_contour_and_poses(c: Array, half: float, poses: bool, img: Array, co
     return 2
 
 
-def score_poses(P: Array, img_t: Array, n_markers: int, npm: int, th: float
+def score_poses(A: Array, X: Array, img_t: Array, n_markers: int, npm: int, th: float
                 ) -> tuple[list[int], list[float], list[tuple[bool, ...]], Array, Array]:
     """Reprojection errors and marker-level consensus of ``H`` poses at once.
 
-    A marker is an inlier as a whole when all its ``npm`` points are in front of the camera and
-    reproject within ``th`` (its mid-points are derived from its corners). The truncated cost is
-    the sum of the inliers' squared errors plus ``th**2`` for every other point.
+    Pose ``h`` maps the points ``X[h // (H // len(X))]`` into the camera frame: one set of points
+    for every pose (``X`` of length 1), or one per group of consecutive poses (a marker's two IPPE
+    poses ``T_cam_marker`` and the contour points in that marker's frame). A marker is an inlier as a
+    whole when all its ``npm`` points are in front of the camera and reproject within ``th`` (its
+    mid-points are derived from its corners). The truncated cost is the sum of the inliers'
+    squared errors plus ``th**2`` for every other point.
 
     Args:
-        P: ``(H, 3, N)`` the contour points in the camera frame under each pose, marker after marker.
+        A: ``(H, 3, 4)`` the poses ``[R | t]``.
+        X: ``(G, 4, N)`` homogeneous points, ``G`` dividing ``H``, marker after marker.
         img_t: ``(2, N)`` their image points (normalised plane).
         n_markers, npm: ``N = n_markers * npm``.
         th: inlier threshold (normalised units).
@@ -247,35 +251,42 @@ def score_poses(P: Array, img_t: Array, n_markers: int, npm: int, th: float
         markers are inliers; ``r2 (H, N)`` the squared errors (NaN behind the camera) and
         ``front (H, N)`` which points are in front of the camera.
     """
-    H, N = P.shape[0], P.shape[2]
+    H, N = A.shape[0], X.shape[2]
+    if H % X.shape[0]:
+        raise ValueError(f"score_poses: {H} poses do not split into {X.shape[0]} groups of points")
     n = np.empty(H, dtype=np.int64)
     cost = np.empty(H)
     good = np.empty((H, n_markers), dtype=np.bool_)
     r2 = np.empty((H, N))
     front = np.empty((H, N), dtype=np.bool_)
-    _score_poses(np.ascontiguousarray(P, dtype=float), np.ascontiguousarray(img_t, dtype=float), npm, th,
-                 n, cost, good, r2, front)
+    _score_poses(np.ascontiguousarray(A, dtype=float), np.ascontiguousarray(X, dtype=float),
+                 np.ascontiguousarray(img_t, dtype=float), npm, th, n, cost, good, r2, front)
     return n.tolist(), cost.tolist(), [tuple(g) for g in good.tolist()], r2, front
 
 
 @njit(cache=True, error_model="numpy")
-def _score_poses(P: Array, img_t: Array, npm: int, th: float, n: Array, cost: Array, good: Array, r2: Array,
-                 front: Array) -> None:
+def _score_poses(A: Array, X: Array, img_t: Array, npm: int, th: float, n: Array, cost: Array, good: Array,
+                 r2: Array, front: Array) -> None:
     """:func:`score_poses` into its preallocated outputs."""
-    H, N = P.shape[0], P.shape[2]
+    H, N = A.shape[0], X.shape[2]
+    per = H // X.shape[0]
     th2 = th * th
     for h in range(H):
+        Ah, Xh = A[h], X[h // per]
         n_in = 0
         c = 0.0
         for k in range(N // npm):
             worst = 0.0
             s = 0.0
             for i in range(k * npm, (k + 1) * npm):
-                z = P[h, 2, i]
-                f = z > 1e-9
+                x, y, z, w = Xh[0, i], Xh[1, i], Xh[2, i], Xh[3, i]
+                pz = Ah[2, 0] * x + Ah[2, 1] * y + Ah[2, 2] * z + Ah[2, 3] * w
+                f = pz > 1e-9
                 front[h, i] = f
                 if f:
-                    dx, dy = P[h, 0, i] / z - img_t[0, i], P[h, 1, i] / z - img_t[1, i]
+                    px = Ah[0, 0] * x + Ah[0, 1] * y + Ah[0, 2] * z + Ah[0, 3] * w
+                    py = Ah[1, 0] * x + Ah[1, 1] * y + Ah[1, 2] * z + Ah[1, 3] * w
+                    dx, dy = px / pz - img_t[0, i], py / pz - img_t[1, i]
                     e = dx * dx + dy * dy
                 else:
                     e = math.nan

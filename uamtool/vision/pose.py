@@ -258,9 +258,8 @@ def estimate_object_pose(model: ObjectModel, camera: PinholeCamera, detections: 
     th2 = th * th
 
     # Hypotheses: both IPPE solutions of every marker, mapped to the object frame (eqs. 2-3) and
-    # scored in one product: the contour points in each marker's frame through that marker's poses.
-    P = (A_cm.reshape(n_markers, 6, 4) @ obj_in_marker).reshape(2 * n_markers, 3, n_points)
-    n_l, cost_l, good_l, r2_b, front_b = score_poses(P, img_t, n_markers, npm, th)
+    # scored at once: the contour points in each marker's frame through that marker's poses.
+    n_l, cost_l, good_l, r2_b, front_b = score_poses(A_cm, obj_in_marker, img_t, n_markers, npm, th)
     h_rows = [2 * k + j for k in range(n_markers) for j in range(n_sols[k])]
     # per hypothesis: [pose (3, 4), or its IPPE row until needed; name (None: IPPE); inlier points; truncated cost;
     #                  inlier markers; (squared errors, in-front masks) of its batch; its row there]
@@ -274,7 +273,7 @@ def estimate_object_pose(model: ObjectModel, camera: PinholeCamera, detections: 
 
     def ippe_errors(k: int) -> tuple[int, float, float]:
         """Marker k's better IPPE solution (0 or 1), the RMS corner error of that one and of the other (normalised)."""
-        Pk = P[2 * k:2 * k + 2, :, k * npm:k * npm + 4]
+        Pk = A_cm[2 * k:2 * k + 2] @ obj_in_marker[k, :, k * npm:k * npm + 4]
         d = Pk[:, :2] / Pk[:, 2:3] - img_t[:, k * npm:k * npm + 4]
         e0, e1 = np.sqrt(np.einsum("hij,hij->h", d, d) / 8.0).tolist()
         return (1, e1, e0) if e1 < e0 else (0, e0, e1)
@@ -283,7 +282,7 @@ def estimate_object_pose(model: ObjectModel, camera: PinholeCamera, detections: 
         return max(scored, key=lambda s: (s[2], -s[3]))
 
     def add(As: list[Array], names: list[str]) -> None:
-        n_, cost_, good_, r2_, front_ = score_poses(np.stack(As) @ obj_h, img_t, n_markers, npm, th)
+        n_, cost_, good_, r2_, front_ = score_poses(np.stack(As), obj_h[None], img_t, n_markers, npm, th)
         scored.extend([A_, nm, n_[j], cost_[j], good_[j], (r2_, front_), j] for j, (A_, nm) in enumerate(zip(As, names)))
 
     if not scored:  # no marker gave a pose (degenerate quads)
@@ -340,7 +339,7 @@ def estimate_object_pose(model: ObjectModel, camera: PinholeCamera, detections: 
         else:
             A = res[0] if res is not None else _lm(obj_h[:, sel] if sel is not None else obj_h,
                                                    img_t[:, sel] if sel is not None else img_t, A)
-            ns, _, goods, r2s, _ = score_poses((A[:3] @ obj_h)[None], img_t, n_markers, npm, th)
+            ns, _, goods, r2s, _ = score_poses(A[None, :3], obj_h[None], img_t, n_markers, npm, th)
             n_new, good_new, r2_cur = ns[0], goods[0], r2s[0]
         if good_new == good_m or n_new < 4 or not rounds_left:
             break
