@@ -2,7 +2,7 @@
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_sim.py [--duration 20] [--repeats 3] [--stack 4] [--no-rendered]
+    .venv/bin/python benchmarks/bench_sim.py [--duration 20] [--repeats 3] [--stack 4] [--no-rendered] [--breakdown]
 
 Each repeat runs, interleaved: the ideal-vision simulation, the rendered one (fresh Simulation
 each, no recording) and the physics floor, a bare ``mujoco.mj_step(m, d)`` loop from Python over
@@ -13,6 +13,12 @@ wall time over the floor's, and the split of the wall time into the camera frame
 projected corners, the pipeline, the command) and the rest, the physics loop: MuJoCo with the
 compiled flight loops in its control callback, plus the sensor samples. The targets: ideal vision
 at most 1.5x the floor's wall time, rendered at least 2x real time on a quiet machine.
+
+``--breakdown`` also runs the ideal-vision simulation ``--repeats`` more times with a timer around
+each stage (the physics steps with the flight loops, the sensor plan and samples, the corner
+projection, the pose estimator, the controller, the rest of the pipeline step, the rest of the
+frame and of the loop) and prints the microseconds per camera-frame interval beside the bare
+loop's; each timer adds well under a microsecond.
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--stack", default="4")
     ap.add_argument("--no-rendered", action="store_true", help="skip the rendered runs")
+    ap.add_argument("--breakdown", action="store_true", help="also time each stage of the ideal-vision run")
     args = ap.parse_args()
 
     import mujoco
@@ -98,6 +105,76 @@ def main() -> None:
           f"{_spread(us, '.1f')} | |")
     print()
     print(f"first call of the flight loops in this process (numba cache load, or compilation): {first_call:.2f} s")
+    if args.breakdown:
+        intervals = statistics.median(s.frames + 1 for s in runs["ideal"])
+        _breakdown(sc, args.stack, args.repeats, 1e6 * statistics.median(bare_wall) / intervals)
+
+
+def _breakdown(sc, stack: str, repeats: int, bare_us: float) -> None:
+    """The ideal-vision run's wall time per camera-frame interval, stage by stage (timers around each)."""
+    import functools
+
+    from uamtool import pipeline
+    from uamtool.control import Controller
+    from uamtool.sim import simulation
+    from uamtool.sim.flight import PhysicsLoop
+    from uamtool.vision import ObjectPoseEstimator
+
+    spent: dict[str, float] = {}
+    clock = time.perf_counter
+
+    def timed(owner, name: str, key: str) -> None:
+        f = getattr(owner, name)
+
+        @functools.wraps(f)
+        def g(*a, **k):
+            t0 = clock()
+            try:
+                return f(*a, **k)
+            finally:
+                spent[key] = spent.get(key, 0.0) + clock() - t0
+
+        setattr(owner, name, g)
+
+    stages = [(PhysicsLoop, "run", "physics steps with the flight loops (PhysicsLoop.run)"),
+              (simulation.Simulation, "_plan", "sensor plan"),
+              (simulation.Simulation, "_sample_sensors", "sensor samples"),
+              (simulation.Simulation, "_frame", "frame"), (simulation, "project_marker_corners", "corner projection"),
+              (pipeline.Pipeline, "step", "pipeline step"),
+              (ObjectPoseEstimator, "estimate_from_detections", "pose estimator"),
+              (Controller, "step", "controller")]
+    originals = [(o, n, getattr(o, n)) for o, n, _ in stages]
+    for o, n, key in stages:
+        timed(o, n, key)
+    try:
+        walls, intervals = 0.0, 0
+        for rep in range(repeats):
+            res = simulation.Simulation(sc, stack=stack, vision="ideal", seed=rep).run()
+            walls += res.wall_s
+            intervals += res.frames + 1
+    finally:
+        for o, n, f in originals:
+            setattr(o, n, f)
+    us = {k: 1e6 * v / intervals for k, v in spent.items()}
+    rows = [("physics steps with the flight loops (PhysicsLoop.run)", us.get(stages[0][2], 0.0)),
+            ("sensor plan", us.get("sensor plan", 0.0)), ("sensor samples", us.get("sensor samples", 0.0)),
+            ("corner projection", us.get("corner projection", 0.0)),
+            ("pose estimator", us.get("pose estimator", 0.0)), ("controller", us.get("controller", 0.0)),
+            ("rest of the pipeline step", us["pipeline step"] - us["pose estimator"] - us["controller"]),
+            ("rest of the frame (sensor readings, true camera pose, records)",
+             us["frame"] - us["pipeline step"] - us["corner projection"])]
+    total = 1e6 * walls / intervals
+    rows.append(("rest of the loop (truth of the snapshot, command, clock)", total - sum(v for _, v in rows)))
+    print()
+    print(f"ideal vision, per camera-frame interval (us; {repeats} runs with timers, {intervals // repeats} "
+          f"intervals each):")
+    print()
+    print("| stage | us per interval |")
+    print("|---|---|")
+    for name, v in rows:
+        print(f"| {name} | {v:.1f} |")
+    print(f"| total | {total:.1f} |")
+    print(f"| bare mj_step loop, same steps (the floor) | {bare_us:.1f} |")
 
 
 if __name__ == "__main__":
