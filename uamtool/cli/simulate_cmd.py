@@ -26,8 +26,9 @@ def simulate(
     no_record: Annotated[bool, typer.Option("--no-record", help="Do not write recording.mcap.")] = False,
     duration: Annotated[float | None, typer.Option("--duration", help="Override the scenario's duration (s).")] = None,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an --out folder that holds a run.")] = False,
-    workers: Annotated[int, typer.Option("--workers", "-j", min=1, help="Stacks flown at once, one process each "
-                                         "(with --stack all; the runs are the same as one after the other).")] = 1,
+    workers: Annotated[int | None, typer.Option("--workers", "-j", min=1, help="Stacks flown at once, one process "
+                                                "each (with --stack all; default: the usable cores; 1: one after "
+                                                "the other). The runs are the same for any number.")] = None,
 ) -> None:
     """Fly a scenario (Section VI grasp / Section VII plug) with each task stack and record everything."""
     from uamtool.errors import InputError

@@ -1,9 +1,10 @@
 """``uamtool simulate`` as a library call: run stacks of a scenario and write their run directories.
 
-With several stacks and ``workers`` > 1 the stacks fly in that many ``spawn`` processes at once
-(docs/design.md "Parallel replay"): each writes its own ``stack-N/`` exactly as when they run one
-after the other (same scenario, same seed, no state shared between stacks), and the main process
-writes the top-level manifest. A signal stops every running stack at its next frame.
+With several stacks and ``workers`` > 1 that many stacks fly at once, in the main process and in
+``workers`` - 1 ``spawn`` processes (docs/design.md "Parallel replay"): each writes its own
+``stack-N/`` exactly as when they run one after the other (same scenario, same seed, no state
+shared between stacks), and the main process writes the top-level manifest. A signal stops every
+running stack at its next frame.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import multiprocessing
 import os
 import queue
 import signal
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -29,6 +30,7 @@ from uamtool.io.logs.association import SIMULATOR_ASSOCIATION
 from uamtool.io.logs.topicmap import toml_value, topic_map_from_dict
 from uamtool.io.rundir import OutputFolder, RunWriter, output_folder, write_group_manifest
 from uamtool.io.stop import check_stop, exit_with_parent, frame_loop, sigint_ignored_by_children, signal_guard
+from uamtool.replay.parallel import default_workers
 from uamtool.sim.recording import SimulationSink
 from uamtool.sim.scenario import Scenario
 from uamtool.sim.simulation import Simulation, SimulationSummary, Vision
@@ -41,7 +43,7 @@ Progress = Callable[[str, float, float], None]  # stack label, sim time, scenari
 
 def simulate(scenario: Scenario, stacks: Sequence[str], out: str | Path | OutputFolder, *, vision: Vision = "rendered",
              seed: int = 0, record: bool = True, rerun: bool = False, progress: Progress | None = None,
-             overwrite: bool = False, workers: int = 1) -> list[tuple[Path, SimulationSummary]]:
+             overwrite: bool = False, workers: int | None = 1) -> list[tuple[Path, SimulationSummary]]:
     """Run each stack of ``scenario`` and write ``out`` (one run directory, or ``stack-N/`` each).
 
     With more than one stack, ``out/stack-<label>/`` holds each run and ``out/manifest.json``
@@ -52,11 +54,14 @@ def simulate(scenario: Scenario, stacks: Sequence[str], out: str | Path | Output
     the exception goes on. An :class:`~uamtool.io.rundir.OutputFolder` (a batch job's) is written
     into as it is. Returns each run folder (final path) with its summary.
 
-    ``workers`` > 1 flies up to that many stacks at once, each in its own process (the module
-    docstring); the folders are the same as one after the other, except their timing. When a
-    stack fails, the stacks not yet started are not run (the others finish) and the first failure
-    in stack order is raised.
+    ``workers`` > 1 flies up to that many stacks at once, this process and spawned ones (the module
+    docstring); ``None``: the usable cores (:func:`uamtool.replay.parallel.default_workers`), one
+    process per stack at most. The folders are the same as one after the other, except their
+    timing. When a stack fails, the stacks not yet started are not run (the others finish) and the
+    first failure in stack order is raised.
     """
+    if workers is None:
+        workers = default_workers()
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     if isinstance(out, OutputFolder):
@@ -102,6 +107,42 @@ class _StackWorker:
     no_new: Any = None  # a stack failed: do not start another
 
 
+def render_threads(processes: int) -> int:
+    """Mesa llvmpipe's rasterizer threads (``LP_NUM_THREADS``) for each of ``processes`` stack processes.
+
+    Without a GPU, MuJoCo's offscreen GL is llvmpipe, which starts one rasterizer thread per core in
+    every process: N stack processes would run N x cores threads on the cores. Each process gets its
+    share of the usable cores instead; with one core or less, 0: it rasterizes in its own thread
+    (no hand-over to a rasterizer thread). The image is the same on any number of threads.
+    """
+    share = default_workers() // processes
+    return share if share > 1 else 0
+
+
+@contextlib.contextmanager
+def _environ_default(name: str, value: str) -> Iterator[None]:
+    """``os.environ[name] = value`` within the block, unless it is set already (the user's is kept)."""
+    if name in os.environ:
+        yield
+        return
+    os.environ[name] = value
+    try:
+        yield
+    finally:
+        os.environ.pop(name, None)
+
+
+@contextlib.contextmanager
+def _cv_threads(n: int) -> Iterator[None]:
+    """OpenCV's thread count within the block (restored after)."""
+    previous = cv2.getNumThreads()
+    cv2.setNumThreads(n)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(previous)
+
+
 def _stack_worker_init(main_pid: int, events: Any, stop: Any, no_new: Any) -> None:
     exit_with_parent(main_pid)  # a killed main process leaves no stack process behind
     cv2.setNumThreads(1)  # N stacks on N cores (detection gives the same markers on any number of threads)
@@ -133,18 +174,33 @@ def _stack_job(scenario: Scenario, label: str, run_dir: str, name: str, config: 
 def _simulate_parallel(work: OutputFolder, scenario: Scenario, stacks: Sequence[str], config: dict[str, Any],
                        started: list[str], *, vision: Vision, seed: int, record: bool, rerun: bool,
                        progress: Progress | None, workers: int) -> list[tuple[Path, SimulationSummary]]:
-    """The stacks in up to ``workers`` processes; ``started`` gets each stack's folder name as it starts."""
+    """The stacks on ``workers`` processes: this one and ``workers`` - 1 spawned ones.
+
+    This process flies the first stack itself while the others start (imports, first render), and
+    the next one whenever its own is done; a spawned process is handed the next stack whenever it is
+    free, so that no stack waits while a process idles. ``started`` gets each stack's folder name as
+    it starts. Each process renders on its share of the cores (:func:`render_threads`) and detects
+    on one OpenCV thread.
+    """
+    processes = min(workers, len(stacks))
     ctx = multiprocessing.get_context("spawn")  # MuJoCo's EGL contexts and OpenCV's threads do not survive fork
     events = ctx.Queue()
     stop, no_new = ctx.Value("i", 0), ctx.Value("i", 0)
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(stacks)), mp_context=ctx,
-                               initializer=_stack_worker_init, initargs=(os.getpid(), events, stop, no_new))
-    # the processes start on submit, with SIGINT ignored (kept across exec): a Ctrl-C while they import leaves
-    # no KeyboardInterrupt traceback; the main process stops them (a SIGINT in these milliseconds is lost)
-    with sigint_ignored_by_children():
-        futures: dict[str, Future[SimulationSummary | None]] = {
-            label: pool.submit(_stack_job, scenario, label, str(work.path / f"stack-{label}"), f"stack-{label}",
-                               config, vision, seed, record, rerun, progress is not None) for label in stacks}
+    pending = list(stacks)
+    futures: dict[str, Future[SimulationSummary | None]] = {}
+    own: dict[str, SimulationSummary] = {}
+    errors: dict[str, BaseException] = {}  # this process's stacks that did not complete
+
+    def hand_out() -> None:
+        """The next stacks to the free spawned processes (none once a stack failed or a signal came)."""
+        while pending and not no_new.value and sum(not f.done() for f in futures.values()) < processes - 1:
+            label = pending.pop(0)
+            # a process starts on submit, with SIGINT ignored (kept across exec): a Ctrl-C while it imports leaves
+            # no KeyboardInterrupt traceback; this process stops it (a SIGINT in these milliseconds is lost)
+            with sigint_ignored_by_children():
+                futures[label] = pool.submit(_stack_job, scenario, label, str(work.path / f"stack-{label}"),
+                                             f"stack-{label}", config, vision, seed, record, rerun,
+                                             progress is not None)
 
     def drain(timeout: float | None) -> bool:
         try:
@@ -157,37 +213,79 @@ def _simulate_parallel(work: OutputFolder, scenario: Scenario, stacks: Sequence[
             progress(label, t, scenario.duration)
         return True
 
+    def service() -> None:
+        """The other processes' starts and frames; after a failure no new stack; free processes get the next."""
+        while drain(None):
+            pass
+        if any(f.done() and not f.cancelled() and f.exception() is not None for f in futures.values()):
+            no_new.value = 1  # a stack failed: the others not started are not run, as one after the other
+        hand_out()
+
     def halt(signum: int) -> None:
         stop.value, no_new.value = signum, 1
         for f in futures.values():
             f.cancel()
 
-    try:
-        with frame_loop():
-            while not all(f.done() for f in futures.values()):
-                drain(0.05)
-                try:
-                    check_stop()
-                except Interrupted as exc:  # every running stack stops at its next frame, with this signal
-                    halt(exc.signum)
-                if any(f.done() and not f.cancelled() and f.exception() is not None for f in futures.values()):
-                    no_new.value = 1  # a stack failed: the others not started are not run, as one after the other
-    except BaseException as exc:  # a second signal, or an error here: stop the stacks, wait for their folders
-        halt(exc.signum if isinstance(exc, Interrupted) else int(signal.SIGINT))
-        raise
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-        while drain(None):  # the last start events
-            pass
+    def fly(label: str) -> None:
+        """One stack in this process, serving the others between its frames."""
+        run_dir = work.path / f"stack-{label}"
+        started.append(run_dir.name)
+
+        def tick(lbl: str, t: float, duration: float) -> None:
+            if progress is not None:
+                progress(lbl, t, duration)
+            service()
+
+        try:
+            own[label] = _simulate_stack(scenario, label, run_dir, run_dir.name, config, vision=vision, seed=seed,
+                                         record=record, rerun=rerun, progress=tick)
+        except Interrupted as exc:  # a signal here: every running stack stops at its next frame
+            errors[label] = exc
+            halt(exc.signum)
+        except Exception as exc:  # a failure: the running stacks finish, no other starts
+            errors[label] = exc
+            no_new.value = 1
+
+    with _environ_default("LP_NUM_THREADS", str(render_threads(processes))):  # read where GL starts: spawned too
+        pool = ProcessPoolExecutor(max_workers=processes - 1, mp_context=ctx, initializer=_stack_worker_init,
+                                   initargs=(os.getpid(), events, stop, no_new))
+        try:
+            with frame_loop(), _cv_threads(1):
+                first = pending.pop(0)
+                hand_out()  # the spawned processes start while this one flies the first stack
+                fly(first)
+                while True:
+                    if pending and not no_new.value:
+                        fly(pending.pop(0))
+                        continue
+                    if all(f.done() for f in futures.values()):
+                        break
+                    drain(0.05)
+                    try:
+                        check_stop()
+                    except Interrupted as exc:  # every running stack stops at its next frame, with this signal
+                        halt(exc.signum)
+                    service()
+        except BaseException as exc:  # a second signal, or an error here: stop the stacks, wait for their folders
+            halt(exc.signum if isinstance(exc, Interrupted) else int(signal.SIGINT))
+            raise
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+            while drain(None):  # the last start events
+                pass
     results: list[tuple[Path, SimulationSummary]] = []
-    for label in stacks:
-        f = futures[label]
-        if f.cancelled():
+    for label in stacks:  # the first failure in stack order is raised
+        if label in errors:
+            raise errors[label]
+        f = futures.get(label)
+        if label in own:
+            summary: SimulationSummary | None = own[label]
+        elif f is None or f.cancelled():  # not run
             continue
-        exc = f.exception()
-        if exc is not None:
-            raise exc
-        summary = f.result()
+        elif f.exception() is not None:
+            raise f.exception()  # type: ignore[misc]
+        else:
+            summary = f.result()
         if summary is not None:
             results.append((work.target / f"stack-{label}", summary))
     if stop.value:  # the signal came when no stack was running any more: the rest are not run
