@@ -23,12 +23,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import HealthCheck, Phase, example, given, settings
+from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.writer import Writer
 from rosbags.typesys import Stores, get_typestore
 
 from uamtool.errors import Interrupted, LogError
 from uamtool.io.logs import load_topic_map, open_log
+from uamtool.io.logs.emission import Chunk, read_in_chunks
 from uamtool.io.stop import signal_guard
 from uamtool.replay.parallel import CameraTrack, FramePool, auto_workers, default_workers
 from uamtool.replay.run import replay
@@ -160,15 +163,27 @@ def messy_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return folder / "recording.mcap"
 
 
+@pytest.fixture(scope="module")
+def messy_one(messy_log: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The messy log replayed in one process."""
+    return replay(messy_log, tmp_path_factory.mktemp("messy-w1") / "run", workers=1).run_dir
+
+
 @pytest.mark.slow
-def test_two_workers_give_the_tables_of_one_process_on_a_messy_log(messy_log: Path, tmp_path: Path) -> None:
-    one = replay(messy_log, tmp_path / "w1" / "run", workers=1)
-    two = replay(messy_log, tmp_path / "w2" / "run", workers=2, wait_for_workers=True)
-    assert_same_run(one.run_dir, two.run_dir)
-    assert two.frames_in_workers == two.frames
-    s = one.summary
+@pytest.mark.parametrize("chunk_frames", [None, 1, 4, 7])
+def test_two_workers_give_the_tables_of_one_process_on_a_messy_log(messy_log: Path, messy_one: Path, tmp_path: Path,
+                                                                   chunk_frames: int | None) -> None:
+    """With chunks of 1-7 frames as well (boundaries on drops, marker losses, the gap and the outage); the main
+    process measuring the first chunk itself too (``wait_for_workers`` False)."""
+    two = replay(messy_log, tmp_path / "w2" / "run", workers=2, wait_for_workers=chunk_frames is None,
+                 chunk_frames=chunk_frames)
+    assert_same_run(messy_one, two.run_dir)
+    assert two.frames_in_workers == two.frames if chunk_frames is None else 0 < two.frames_in_workers < two.frames
+    if chunk_frames is not None:
+        return
+    s = two.summary
     assert any("no base pose" in why for why in s.dropped) and s.frame_interval.hi > 0.4  # the outage, the gap
-    ts = pd.read_parquet(one.run_dir / "timeseries.parquet")
+    ts = pd.read_parquet(messy_one / "timeseries.parquet")
     lost = ts[(ts.t >= 2.6) & (ts.t < 3.4)]
     assert len(lost) > 10 and (lost.n_markers == 0).all() and not lost.vision_ok.any()  # the marker losses
     assert ts[ts.t < 1.4].vision_ok.all() and ts.vision_prior.any()  # seen before, and tracked through ambiguity
@@ -204,7 +219,8 @@ def test_new_intrinsics_mid_log_reach_the_workers(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_an_error_reading_the_log_mid_way_keeps_the_same_frames(tmp_path: Path) -> None:
+@pytest.mark.parametrize("chunk_frames", [None, 3])
+def test_an_error_reading_the_log_mid_way_keeps_the_same_frames(tmp_path: Path, chunk_frames: int | None) -> None:
     """Header stamps going backwards at the 300th camera frame: both replays fail there with the same error,
     after the same frames (the workers' read-ahead is given back before the error is raised)."""
     ts2 = get_typestore(Stores.ROS2_HUMBLE)
@@ -227,7 +243,7 @@ def test_an_error_reading_the_log_mid_way_keeps_the_same_frames(tmp_path: Path) 
     for w in (1, 2):
         with pytest.raises(LogError, match="stamps go backwards") as err:
             replay(folder / "recording.mcap", tmp_path / f"w{w}", workers=w, wait_for_workers=True,
-                   time_source="header")
+                   time_source="header", chunk_frames=chunk_frames)
         errors.append(str(err.value))
     assert errors[0] == errors[1]
     a, b = (pd.read_parquet(tmp_path / f"w{w}" / "timeseries.parquet") for w in (1, 2))
@@ -340,3 +356,154 @@ def test_killing_the_main_process_leaves_no_orphan_worker(tmp_path: Path) -> Non
     while any(alive(p) for p in kids) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not [p for p in kids if alive(p)]
+
+
+# -- chunks read on their own ------------------------------------------------------------------------------
+def _same_frames(a: list, b: list) -> None:  # noqa: ANN001
+    """Two lists of LogFrame hold the same values, field by field (arrays exactly)."""
+    assert len(a) == len(b)
+    for fa, fb in zip(a, b):
+        for f in dataclasses.fields(fa):
+            va, vb = getattr(fa, f.name), getattr(fb, f.name)
+            if isinstance(va, dict) and va and isinstance(next(iter(va.values())), np.ndarray):
+                assert va.keys() == vb.keys() and all(np.array_equal(va[k], vb[k]) for k in va), (fa.index, f.name)
+            elif isinstance(va, np.ndarray) or isinstance(vb, np.ndarray):
+                assert np.array_equal(va, vb), (fa.index, f.name)
+            elif f.name == "camera":
+                assert np.array_equal(va.K, vb.K) and np.array_equal(va.D, vb.D) and va.width == vb.width, fa.index
+            elif f.name != "encoded":
+                assert va == vb, (fa.index, f.name, va, vb)
+
+
+@pytest.fixture(scope="module")
+def sparse_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The grasp recording with its CameraInfo only once (at the start), nothing at all logged for 3 s
+    (8-11 s: longer than a chunk's warm-up), the mocap lost for 0.3 s (15 s) and every 9th camera frame
+    dropped: a chunk starting after the gap looks its CameraInfo, previous frame and samples up in the log."""
+    folder = tmp_path_factory.mktemp("sparse")
+    (folder / "topics.toml").write_text((DATASETS / "grasp-stack4" / "topics.toml").read_text())
+
+    def keep(topic: str, t: float, k: int) -> bool:
+        if 8.0 <= t < 11.0 or (topic == "/uam/camera/camera_info" and k > 0):
+            return False
+        if topic == "/uam/camera/image_raw" and k % 9 == 4:
+            return False
+        return not (topic == "/mocap/uam/pose" and 15.0 <= t < 15.3)
+
+    _filtered(DATASETS / "grasp-stack4" / "recording.mcap", folder / "recording.mcap", keep)
+    return folder / "recording.mcap"
+
+
+def _chunked(log: Path, options: dict, bounds_s: list[float]) -> tuple[list, dict, list]:  # noqa: ANN001
+    """(frames, summary) of one pass and of the chunks cut at ``bounds_s`` (s from the log start)."""
+    tm = load_topic_map(log.parent / "topics.toml")
+    with open_log(log, tm, **options) as one:
+        frames = list(one.frames(decode=False))
+    with open_log(log, tm, **options) as src:
+        cuts = sorted({src.log_start_ns + int(b * 1e9) for b in bounds_s} - {src.frame_start_ns})
+        cuts = [c for c in cuts if c > src.frame_start_ns and (src.frame_end_ns is None or c < src.frame_end_ns)]
+        starts = [src.frame_start_ns, *cuts]
+        chunks = [Chunk(i, s, starts[i + 1] if i + 1 < len(starts) else None) for i, s in enumerate(starts)]
+        chunked = list(read_in_chunks(src, chunks))
+        return frames, one.summary.as_dict(), [chunked, src.summary.as_dict(), chunks]
+
+
+@pytest.mark.parametrize("association", [None, "interpolate", "latest"])
+@pytest.mark.parametrize("bounds", [
+    pytest.param([9.0], id="in-gap"), pytest.param([10.99, 11.0, 11.01], id="gap-end"),
+    pytest.param([15.1, 15.2], id="in-outage"), pytest.param([0.5, 7.99, 8.5, 12.0, 26.0], id="mixed"),
+    pytest.param([k * 0.1 for k in range(1, 264)], id="every-100ms", marks=pytest.mark.slow)])
+def test_chunks_read_on_their_own_give_the_frames_and_summary_of_one_pass(sparse_log: Path, association: str | None,
+                                                                          bounds: list[float]) -> None:
+    """Chunk boundaries inside the 3 s gap (a chunk whose warm-up holds nothing), at its end, inside the mocap
+    outage, and every 100 ms (3 frames: boundaries on drops, gaps and outages): the frames, their indices,
+    t_rel and associated samples, and the summary are those of one pass."""
+    options = {} if association is None else {"association": association}
+    frames, summary, (chunked, chunked_summary, chunks) = _chunked(sparse_log, options, bounds)
+    assert len(chunks) == len(bounds) + 1 and len(frames) > 500
+    _same_frames(frames, chunked)
+    assert chunked_summary == summary
+    assert summary["frame_interval_s"]["max"] > 3.0 and any("no base pose" in why for why in summary["dropped"])
+
+
+@pytest.mark.slow
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture],
+          phases=[Phase.explicit, Phase.reuse, Phase.generate])  # no shrinking: an example takes seconds
+@given(bounds=st.lists(st.floats(0.0, 26.5), min_size=1, max_size=12),
+       time_source=st.sampled_from(["header", "log"]), start=st.sampled_from([None, 3.0]),
+       end=st.sampled_from([None, 20.0]))
+@example(bounds=[0.0], time_source="header", start=3.0, end=None)  # the CameraInfo is before the read start
+def test_any_chunk_boundaries_give_the_frames_and_summary_of_one_pass(sparse_log: Path, bounds: list[float],
+                                                                      time_source: str, start: float | None,
+                                                                      end: float | None) -> None:
+    options = {"time_source": time_source, "start": start, "end": end}
+    frames, summary, (chunked, chunked_summary, _) = _chunked(sparse_log, options, bounds)
+    _same_frames(frames, chunked)
+    assert chunked_summary == summary
+
+
+def test_stamps_going_backwards_across_a_chunk_boundary_are_raised_where_one_pass_raises(tmp_path: Path) -> None:
+    """A joint state stamped 5 s back at 12 s, more than a chunk's warm-up after the previous one (the joints
+    pause 9-12 s): the chunk after the pause cannot see the previous stamp, the join compares them; the error
+    comes after the same frames as in one pass."""
+    ts2 = get_typestore(Stores.ROS2_HUMBLE)
+    jtype = "sensor_msgs/msg/JointState"
+
+    def keep(topic: str, t: float, _k: int) -> bool:
+        return not (topic == "/uam/joint_states" and 9.0 <= t < 12.0)
+
+    def change(topic: str, t: float, data: bytes) -> bytes:
+        if topic != "/uam/joint_states" or t < 12.0 or getattr(change, "done", False):
+            return data
+        change.done = True  # type: ignore[attr-defined]  # the first joint state from 12 s on
+        msg = ts2.deserialize_cdr(data, jtype)
+        stamp = dataclasses.replace(msg.header.stamp, sec=msg.header.stamp.sec - 5)
+        return bytes(ts2.serialize_cdr(dataclasses.replace(msg, header=dataclasses.replace(msg.header, stamp=stamp)),
+                                       jtype))
+
+    folder = tmp_path / "log"
+    folder.mkdir()
+    (folder / "topics.toml").write_text((DATASETS / "grasp-stack4" / "topics.toml").read_text())
+    _filtered(DATASETS / "grasp-stack4" / "recording.mcap", folder / "recording.mcap", keep, change)
+    tm = load_topic_map(folder / "topics.toml")
+    got = []
+    for chunked in (False, True):
+        frames: list = []
+        with open_log(folder / "recording.mcap", tm, time_source="header") as src, \
+                pytest.raises(LogError, match="stamps go backwards") as e:
+            if chunked:
+                starts = [src.frame_start_ns, src.log_start_ns + 11_900_000_000]
+                chunks = [Chunk(0, starts[0], starts[1]), Chunk(1, starts[1], None)]
+                frames.extend(read_in_chunks(src, chunks))
+            else:
+                frames.extend(src.frames(decode=False))
+        got.append((str(e.value), frames))
+    assert got[0][0] == got[1][0] and "joint_states" in got[0][0]
+    _same_frames(got[0][1], got[1][1])
+    assert 200 < len(got[0][1]) < 400  # the frames before 12 s
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("chunk_frames", [None, 4])
+def test_a_corrupt_chunk_mid_log_keeps_the_frames_before_it_and_the_same_damage(tmp_path: Path,
+                                                                               chunk_frames: int | None) -> None:
+    """An MCAP chunk zeroed mid-log: both replays stop there with the same frames and the same damage sentence
+    (the chunks' message counts add up to one pass's), and the chunks after the damage, readable on their own,
+    are not used."""
+    src = DATASETS / "grasp-stack4" / "recording.mcap"
+    folder = tmp_path / "log"
+    folder.mkdir()
+    (folder / "topics.toml").write_text((DATASETS / "grasp-stack4" / "topics.toml").read_text())
+    data = bytearray(src.read_bytes())
+    with open(src, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    c = sorted(summary.chunk_indexes, key=lambda c: c.message_start_time)[len(summary.chunk_indexes) // 2]
+    off = c.chunk_start_offset + c.chunk_length // 2
+    data[off:off + 64] = bytes(64)
+    (folder / "recording.mcap").write_bytes(bytes(data))
+    one = replay(folder / "recording.mcap", tmp_path / "w1" / "run", workers=1)
+    two = replay(folder / "recording.mcap", tmp_path / "w2" / "run", workers=2, chunk_frames=chunk_frames)
+    assert one.incomplete is not None and "messages readable" in one.incomplete and 200 < one.frames < 500
+    assert two.incomplete == one.incomplete
+    assert_same_run(one.run_dir, two.run_dir)

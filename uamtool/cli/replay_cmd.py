@@ -30,8 +30,8 @@ def replay(
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an --out folder that holds a run.")] = False,
     max_pixels: Annotated[int | None, typer.Option("--max-pixels", min=1, help="Refuse larger images "
                                                    "(default 4096x4096 = 16777216).")] = None,
-    workers: Annotated[int | None, typer.Option("--workers", "-j", min=1, help="Processes decoding and measuring "
-                                                "frames (default: the usable cores, one per 500 camera frames of "
+    workers: Annotated[int | None, typer.Option("--workers", "-j", min=1, help="Processes reading, decoding and "
+                                                "measuring the log, a range each (default: the usable cores, one per 500 camera frames of "
                                                 "the log at most; 1: one process). The tables are the same for any "
                                                 "number.")] = None,
 ) -> None:

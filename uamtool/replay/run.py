@@ -47,7 +47,7 @@ from uamtool.io.stop import check_stop, frame_loop
 from uamtool.model import UamModel
 from uamtool.model.description import ObjectDescription, parse_objects
 from uamtool.pipeline import CarriedObject, Pipeline, build_pipeline
-from uamtool.replay.parallel import CameraTrack, FramePool, auto_workers
+from uamtool.replay.parallel import CameraTrack, FramePool, LogSpec, auto_workers
 from uamtool.vision import ObjectModel, PinholeCamera
 from uamtool.viz import SceneLogger
 
@@ -143,7 +143,7 @@ def replay(log: str | Path, out: str | Path | OutputFolder, *, topic_map: str | 
            t_offset: float | None = None, t_max_diff: float | None = None, start: float | None = None,
            end: float | None = None, rerun: bool = False, progress: Progress | None = None,
            overwrite: bool = False, max_pixels: int | None = None, workers: int | None = 1,
-           wait_for_workers: bool = False) -> ReplayResult:
+           wait_for_workers: bool = False, chunk_frames: float | None = None) -> ReplayResult:
     """Replay ``log`` into the run directory ``out``; see the module docstring.
 
     ``out`` is written as a transaction (:func:`uamtool.io.rundir.output_folder`): refused when it
@@ -153,12 +153,15 @@ def replay(log: str | Path, out: str | Path | OutputFolder, *, topic_map: str | 
     where it stopped, and :attr:`ReplayResult.incomplete` holds that sentence. Images larger than
     ``max_pixels`` (default :data:`uamtool.io.inputs.MAX_PIXELS`) are refused.
 
-    ``workers`` > 1 decodes and measures the frames in that many processes
+    ``workers`` > 1 reads, decodes and measures the log in that many processes, a range of it each
     (:mod:`uamtool.replay.parallel`); the tables are the same as with one, except the timing columns.
     ``workers=None`` chooses (:func:`uamtool.replay.parallel.auto_workers`: the usable cores, one
-    per 500 camera frames of the log at most).
-    The main process measures the frames that come before the workers have started, unless
+    per 500 camera frames of the log at most). A log that needs salvage (no index: read front to
+    back) is replayed in one process.
+    The main process reads and measures the first range itself while the workers start, unless
     ``wait_for_workers`` (then every frame is measured in a worker: for tests and benchmarks).
+    ``chunk_frames``: camera frames per range (default
+    :data:`uamtool.replay.parallel.FRAMES_PER_CHUNK`; for tests).
     """
     log = Path(log)
     if not log.exists():
@@ -187,7 +190,7 @@ def replay(log: str | Path, out: str | Path | OutputFolder, *, topic_map: str | 
     if workers is not None and workers < 1:
         raise ConfigError(f"workers must be at least 1, got {workers}")
     run_args = (log, tm, options, model, obj, obj_name, carried, carried_name, config, stack, inputs, manifest_config,
-                rerun, progress, limit, workers, wait_for_workers)
+                rerun, progress, limit, workers, wait_for_workers, chunk_frames)
     if isinstance(out, OutputFolder):
         return _replay_into(out, *run_args)
     with output_folder(out, kind="replay", overwrite=overwrite) as work:
@@ -198,7 +201,8 @@ def _replay_into(work: OutputFolder, log: Path, tm: TopicMap | None, options: di
                  obj: ObjectModel, obj_name: str, carried: CarriedObject | None, carried_name: str | None,
                  config: ControllerConfig, stack: str, inputs: list[Path],
                  manifest_config: dict[str, Any], rerun: bool, progress: Progress | None,
-                 max_pixels: int, workers: int | None, wait_for_workers: bool) -> ReplayResult:
+                 max_pixels: int, workers: int | None, wait_for_workers: bool,
+                 chunk_frames: float | None) -> ReplayResult:
     t0 = time.perf_counter()
     with RunWriter(work.path, kind="replay", config=manifest_config, inputs=inputs, dof=model.dof,
                    name=work.name) as run, open_log(log, tm, max_pixels=max_pixels, **options) as src, \
@@ -209,11 +213,12 @@ def _replay_into(work: OutputFolder, log: Path, tm: TopicMap | None, options: di
         pool: FramePool | None = None
         if workers is None:
             workers = auto_workers(src.topics[src.topic_map.camera.image][1])
-        if workers > 1:
+        if workers > 1 and src.reader.damage is None:
+            spec = LogSpec(log, src.topic_map, {**options, "max_pixels": max_pixels})
             pool = stack_ctx.enter_context(FramePool(
-                obj, workers, keep_images=rerun, measure_while_starting=not wait_for_workers,
-                estimator_kwargs={"carried": None if carried is None else carried.model}))
-            stream = pool.measured(src.frames(encoded=True))
+                obj, workers, spec=spec, keep_images=rerun, measure_while_starting=not wait_for_workers,
+                estimator_kwargs={"carried": None if carried is None else carried.model}, chunk_frames=chunk_frames))
+            stream = pool.measured(src)
         else:
             stream = _in_process(src.frames())
         for frame, new_camera, measured, t_decode in stream:

@@ -6,13 +6,18 @@ from the front, so memory stays bounded. For a frame at t, :class:`Associator` g
 
 * pose at t (``"interpolate"``): linear in position, spherical-linear (slerp) in rotation, between
   the samples that bracket t (:func:`interpolate_pose`); joints linearly (:func:`interpolate_vector`);
-* ω over a frame: the mean of the gyro samples in the frame interval (t_prev, t] (the nearest
-  sample, interpolated, when there is none);
+* ω over a frame: the mean of the gyro samples in the frame interval (t_prev, t], at most
+  :data:`IMU_WINDOW_NS` back (the nearest samples, interpolated, when there is none);
 * ``"latest"``: the last sample *received* (log time) before the frame (for the IMU: that one sample);
 * recorded commands and control states: the nearest sample.
 
 The nearest sample must be within ``t_max_diff`` or the stream has nothing for the frame.
 Functions and buffers work on integer nanoseconds.
+
+An :class:`Associator` may start mid-log (``replay --workers``: each worker reads its own range,
+from a warm-up window before it): :attr:`Associator.lookback` then fetches, on demand, a stream's
+last sample before the window when a frame's bracket needs it; :attr:`Associator.monotonic` sees
+every stamp the monotonic check sees, so that the check can be completed across ranges.
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections import Counter, deque
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,8 +39,9 @@ from uamtool.io.logs import messages as M
 from uamtool.io.logs.reader import format_time, message_time
 from uamtool.io.logs.topicmap import PoseStream, TopicMap
 
-__all__ = ["ASSOCIATIONS", "ASSOCIATION_STREAMS", "SIMULATOR_ASSOCIATION", "Associator", "PendingFrame",
-           "RunningStats", "StreamBuffer", "association_modes", "interpolate_pose", "interpolate_vector", "slerp"]
+__all__ = ["ASSOCIATIONS", "ASSOCIATION_STREAMS", "IMU_WINDOW_NS", "SIMULATOR_ASSOCIATION", "Associator",
+           "PendingFrame", "RunningStats", "StreamBuffer", "association_modes", "backwards_error", "interpolate_pose",
+           "interpolate_vector", "slerp"]
 
 ASSOCIATIONS = ("interpolate", "latest")
 ASSOCIATION_STREAMS = ("base_pose", "joints", "imu", "groundtruth")
@@ -43,6 +49,16 @@ ASSOCIATION_STREAMS = ("base_pose", "joints", "imu", "groundtruth")
 #: What uamtool's simulator does (use with ``time_source="header"``): last mocap/joint sample received,
 #: gyro averaged over the frame interval.
 SIMULATOR_ASSOCIATION: dict[str, str] = {"base_pose": "latest", "joints": "latest", "imu": "interpolate"}
+
+#: How far back the gyro mean over a frame interval reaches at most (ns): after a gap in the camera
+#: stream the mean is over the last 0.5 s, not the whole gap (whose samples the buffers may not keep).
+IMU_WINDOW_NS = 500_000_000
+
+
+def backwards_error(path: Path, time_source: str, key: str, t: int, prev: int) -> LogError:
+    """The error for stamps going backwards on ``key``: ``t`` after ``prev`` (ns)."""
+    return LogError(f"{path}: {time_source} stamps go backwards on {key} at {format_time(t)} "
+                    f"({(prev - t) / 1e6:.3f} ms before the previous message); try --time-source log")
 
 
 def slerp(q0_wxyz: ArrayLike, q1_wxyz: ArrayLike, u: float) -> np.ndarray:
@@ -98,25 +114,47 @@ def association_modes(association: str | Mapping[str, str]) -> dict[str, str]:
 
 @dataclass
 class RunningStats:
-    """Count, mean, min and max of a stream of numbers in constant memory."""
+    """Count, mean, min and max of durations in integer nanoseconds, in constant memory.
+
+    The total is an integer, so statistics gathered in parts (``replay --workers``: a range of the
+    log each) and :meth:`merge`-d are those of one pass over all the values, bit for bit.
+    ``mean``, ``lo`` and ``hi`` are in seconds.
+    """
 
     n: int = 0
-    total: float = 0.0
-    lo: float = math.inf
-    hi: float = -math.inf
+    total_ns: int = 0
+    lo_ns: int | None = None
+    hi_ns: int | None = None
 
-    def add(self, x: float) -> None:
+    def add_ns(self, ns: int) -> None:
         self.n += 1
-        self.total += x
-        self.lo = min(self.lo, x)
-        self.hi = max(self.hi, x)
+        self.total_ns += ns
+        self.lo_ns = ns if self.lo_ns is None or ns < self.lo_ns else self.lo_ns
+        self.hi_ns = ns if self.hi_ns is None or ns > self.hi_ns else self.hi_ns
+
+    def merge(self, other: RunningStats) -> None:
+        """Add the values ``other`` counted (the result does not depend on the order of the parts)."""
+        self.n += other.n
+        self.total_ns += other.total_ns
+        for ns in (other.lo_ns, other.hi_ns):
+            if ns is not None:
+                self.lo_ns = ns if self.lo_ns is None or ns < self.lo_ns else self.lo_ns
+                self.hi_ns = ns if self.hi_ns is None or ns > self.hi_ns else self.hi_ns
 
     @property
     def mean(self) -> float:
-        return self.total / self.n if self.n else math.nan
+        return self.total_ns / self.n / 1e9 if self.n else math.nan
+
+    @property
+    def lo(self) -> float:
+        return math.inf if self.lo_ns is None else self.lo_ns / 1e9
+
+    @property
+    def hi(self) -> float:
+        return -math.inf if self.hi_ns is None else self.hi_ns / 1e9
 
     def as_dict(self) -> dict[str, float | int | None]:
-        """``{"n", "mean", "min", "max"}``; the statistics are None when there were no values."""
+        """``{"n", "mean", "min", "max"}`` in seconds; the statistics are None when there were no values."""
         if not self.n:
             return {"n": 0, "mean": None, "min": None, "max": None}
         return {"n": self.n, "mean": self.mean, "min": self.lo, "max": self.hi}
@@ -210,6 +248,16 @@ class Associator:
         self._last_t: dict[str, int] = {}
         self._twist_log_stamp: tuple[int, int] | None = None
         self.waited = [b for k, b in self.buffers.items() if self.mode(k) == "interpolate"]
+        #: Whether :attr:`skipped` and the latency statistics count the messages now added (a range read
+        #: on its own counts only the messages it owns, not its warm-up).
+        self.counting = True
+        #: ``lookback(key)``: the samples of the stream's last message before the buffers start, for
+        #: the keys in :attr:`front_open` (a range read on its own); called once per key when needed.
+        self.lookback: Callable[[str], list[tuple[int, Any]]] | None = None
+        self.front_open: set[str] = set()
+        #: ``monotonic(key, t, first)``: told every stamp the monotonic check accepts, ``first`` when
+        #: the key had none before (so nothing to compare it with here).
+        self.monotonic: Callable[[str, int, bool], None] | None = None
 
     def mode(self, key: str) -> str:
         """The association mode of a buffer key (``"groundtruth.target"`` → the ``groundtruth`` mode)."""
@@ -223,27 +271,31 @@ class Associator:
         """Raise a LogError when ``t`` goes back from the previous time seen on ``key``."""
         prev = self._last_t.get(key)
         if prev is not None and t < prev:
-            raise LogError(f"{self.path}: {self.time_source} stamps go backwards on {key} at {format_time(t)} "
-                           f"({(prev - t) / 1e6:.3f} ms before the previous message); "
-                           "try --time-source log")
+            raise backwards_error(self.path, self.time_source, key, t, prev)
         self._last_t[key] = t
+        if self.monotonic is not None:
+            self.monotonic(key, t, prev is None)
 
     def latency(self, topic: str, stamp: int | None, log_ns: int) -> None:
         """Count the log − header time of a message (nothing without a header stamp)."""
-        if stamp is not None:
-            self.latency_stats.setdefault(topic, RunningStats()).add((log_ns - stamp) / 1e9)
+        if stamp is not None and self.counting:
+            self.latency_stats.setdefault(topic, RunningStats()).add_ns(log_ns - stamp)
 
     def latest(self) -> dict[str, Any]:
         """The last sample of each ``"latest"`` stream (None where there is none yet)."""
         return {k: b.items[-1] if b.items else None for k, b in self.buffers.items() if self.mode(k) == "latest"}
 
-    def _samples(self, key: str, ps: PoseStream | None, topic: str, msgtype: str, msg: Any,
-                 log_ns: int) -> list[tuple[int, Any]]:
-        """The decoded samples of one message with their times; skipped ones are counted."""
+    def _skip(self, why: str) -> None:
+        if self.counting:
+            self.skipped[why] += 1
+
+    def samples(self, key: str, ps: PoseStream | None, topic: str, msgtype: str, msg: Any,
+                log_ns: int) -> list[tuple[int, Any]]:
+        """The decoded samples of one message with their times; skipped ones are counted (when :attr:`counting`)."""
         if key == "imu":
             s = M.imu_from_msg(msg, log_ns)
             if not M.is_finite_sample(s.omega_body):
-                self.skipped[f"{topic}: NaN/inf angular velocity"] += 1
+                self._skip(f"{topic}: NaN/inf angular velocity")
                 return []
             return [(message_time(msg, log_ns, self.time_source), s)]
         if key == "base_pose" or key.startswith("groundtruth."):
@@ -255,14 +307,14 @@ class Associator:
                 if ps.child is not None and p.child != ps.child.lstrip("/"):
                     continue
                 if not (M.is_finite_sample(p.position, p.q_wxyz) and M.quat_is_valid(p.q_wxyz)):
-                    self.skipped[f"{topic}: NaN/inf or invalid pose"] += 1
+                    self._skip(f"{topic}: NaN/inf or invalid pose")
                     continue
                 samples.append((p.stamp_ns if self.time_source == "header" else log_ns, p))
             return samples
         if key == "joints":
             j = M.joint_state_from_msg(msg, log_ns)
             if not M.is_finite_sample(j.position):
-                self.skipped[f"{topic}: NaN/inf joint position"] += 1
+                self._skip(f"{topic}: NaN/inf joint position")
                 return []
             return [(message_time(msg, log_ns, self.time_source), j)]
         if key.startswith("command."):
@@ -281,7 +333,7 @@ class Associator:
         """Decode one message of stream ``key`` into its buffer."""
         buf = self.buffers[key]
         where = f"{topic} ({ps.parent}->{ps.child})" if ps is not None and ps.child else topic
-        for t, s in self._samples(key, ps, topic, msgtype, msg, log_ns):
+        for t, s in self.samples(key, ps, topic, msgtype, msg, log_ns):
             self.check_monotonic(where, t)
             if key != "control_state" and not key.startswith("command.array"):
                 self.latency(topic, getattr(s, "stamp_ns", None), log_ns)
@@ -304,9 +356,23 @@ class Associator:
             b.prune(cutoff)
 
     # -- association ----------------------------------------------------------------------------
+    def bracket(self, key: str, t: int) -> tuple[tuple[int, Any] | None, tuple[int, Any] | None]:
+        """:meth:`StreamBuffer.bracket`; with no sample at or before ``t`` in a buffer that starts mid-log
+        (:attr:`front_open`), the stream's last sample before it is fetched first (:attr:`lookback`)."""
+        buf = self.buffers[key]
+        b0, b1 = buf.bracket(t)
+        if b0 is None and key in self.front_open:
+            self.front_open.discard(key)
+            assert self.lookback is not None
+            for ts, s in reversed(self.lookback(key)):
+                buf.times.appendleft(ts)
+                buf.items.appendleft(s)
+            b0, b1 = buf.bracket(t)
+        return b0, b1
+
     def nearest(self, key: str, t: int) -> Nearest | None:
         """(before, after, t0, t1, |Δt| to the nearest) or None when nothing is within t_max_diff."""
-        b0, b1 = self.buffers[key].bracket(t)
+        b0, b1 = self.bracket(key, t)
         d0 = t - b0[0] if b0 else None
         d1 = b1[0] - t if b1 else None
         dmin = min(d for d in (d0, d1) if d is not None) if (d0 is not None or d1 is not None) else None
@@ -320,7 +386,7 @@ class Associator:
 
     def nearest_value(self, p: PendingFrame, key: str) -> tuple[Any, int] | None:
         """The sample nearest the frame time and its |Δt|, or None when none is within t_max_diff."""
-        b0, b1 = self.buffers[key].bracket(p.t)
+        b0, b1 = self.bracket(key, p.t)
         best = None
         for b in (b0, b1):
             if b is not None and abs(b[0] - p.t) <= self.max_diff_ns and (best is None or abs(b[0] - p.t) < best[1]):
@@ -387,15 +453,16 @@ class Associator:
     def imu_at(self, p: PendingFrame) -> tuple[np.ndarray, int, int, np.ndarray | None] | None:
         """``(ω in the IMU frame, samples averaged, |Δt|, the last sample's attitude q_wxyz or None)``.
 
-        ω is the mean over the frame interval (t_prev, t] (the first frame: ``t_max_diff`` back),
-        else the nearest samples interpolated; None when nothing is within ``t_max_diff``.
+        ω is the mean over the frame interval (t_prev, t] (the first frame: ``t_max_diff`` back; at
+        most :data:`IMU_WINDOW_NS` back), else the nearest samples interpolated; None when nothing is
+        within ``t_max_diff``.
         """
         if self.mode("imu") == "latest":
             got = self.latest_at(p, "imu")
             if got is None:
                 return None
             return got[0].omega_body, 1, got[1], got[0].q_wxyz
-        t_a = p.t - self.max_diff_ns if p.t_prev is None else p.t_prev
+        t_a = p.t - self.max_diff_ns if p.t_prev is None else max(p.t_prev, p.t - IMU_WINDOW_NS)
         sel = self.buffers["imu"].interval(t_a, p.t)
         if sel:
             last = sel[-1]
