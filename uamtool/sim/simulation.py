@@ -402,11 +402,14 @@ def _true_errors(T_world_ee: Array, T_world_final: Array, phases: Any) -> TrueEr
 
 
 def _truth_of(snap: Array, plant: Plant) -> GroundTruth:
-    """The :class:`GroundTruth` of one snapshot ``[qpos, qvel, sensordata]`` of :meth:`Plant.advance`."""
+    """The :class:`GroundTruth` of one snapshot ``[qpos, qvel, sensordata]`` of :meth:`Plant.advance`
+    (views of it: :meth:`PhysicsLoop.run` returns fresh snapshots). The attitude is MuJoCo's own
+    rotation matrix of its unit quaternion (``mju_quat2Mat``)."""
     nq = plant.m.nq
     qpos, qvel = snap[:nq], snap[nq:nq + plant.m.nv]
-    return GroundTruth(qpos[0:3].copy(), quat_to_matrix(qpos[3:7]), qvel[0:3].copy(), qvel[3:6].copy(),
-                       qpos[plant.arm_qpos].copy(), qvel[plant.arm_qvel].copy())
+    R = np.empty((3, 3))
+    mujoco.mju_quat2Mat(R.reshape(9), qpos[3:7])
+    return GroundTruth(qpos[0:3], R, qvel[0:3], qvel[3:6], qpos[plant.arm_qpos], qvel[plant.arm_qvel])
 
 
 def perturbed_quaternion(q_true: list[float], rotvec: list[float]) -> Array:
