@@ -12,11 +12,13 @@ Usage::
    datasets are 26 s and 13 s long, so the 5-minute log is built here as ``bench_replay.py``
    builds its own: the grasp recording's messages looped, times shifted (7,495 frames).
 2. Serial fraction: the CPU time of the main process over the CPU time of the main process and
-   its workers (``getrusage``), per frame, in the 2-worker runs: what does not shrink with more
-   workers (reading and associating the log, tracking, the controller, the tables, handing the
-   frames over). Also from the single-process profile (``timing.parquet``): 1 - (detection + pose)
-   / wall per frame. The Amdahl projection 1 / (s + (1 - s) / n) for n = 8 and 16 is a projection,
-   not a measurement (this machine has 2 cores).
+   its workers (``getrusage``), in the 2-worker runs: what does not shrink with more workers. The
+   workers read, associate, decode and measure a range of the log each; the main process does the
+   stateful part in log order (tracking, the controller, the tables), takes the workers' results
+   and, while the workers start, reads and measures the first range itself. Also from the
+   single-process profile (``timing.parquet``): 1 - (detection + pose) / wall per frame (what was
+   serial when the main process read the log). The Amdahl projection 1 / (s + (1 - s) / n) for
+   n = 8 and 16 is a projection, not a measurement (this machine has 2 cores).
 3. Peak memory: the main process's peak RSS and the largest worker's (``RUSAGE_CHILDREN``,
    workers and multiprocessing's resource tracker) in the 2-worker runs of the 5-minute log.
 4. ``simulate --stack all`` (grasp, rendered vision, ``--duration`` s per stack) with 1 and 2
@@ -185,6 +187,13 @@ def main() -> None:
               f"{spread(rep['serial_profile'], '.3f')}")
         print(f"Amdahl projection from s = {s:.3f}: {amdahl(s, 8):.2f}x at 8 cores, {amdahl(s, 16):.2f}x at 16 cores "
               f"(bound 1/s = {1 / s:.2f}x)")
+        cpu = {w: [(x["main_cpu_s"] / x["frames"] * 1e3, x["workers_cpu_s"] / x["frames"] * 1e3,
+                    x["wall_s"] / x["frames"] * 1e3) for x in rep["runs"][w]] for w in (1, 2)}
+        print("CPU per frame (ms, median): one process {:.2f} at {:.2f} of wall; 2 workers: main process {:.2f}, "
+              "workers {:.2f} together, at {:.2f} of wall".format(
+                  statistics.median(c[0] for c in cpu[1]), statistics.median(c[2] for c in cpu[1]),
+                  statistics.median(c[0] for c in cpu[2]), statistics.median(c[1] for c in cpu[2]),
+                  statistics.median(c[2] for c in cpu[2])))
         print(f"peak RSS: main process {rep['main_rss_mib']:.0f} MiB with 2 workers ({rep['main_rss_1_mib']:.0f} MiB "
               f"with one process), largest worker {rep['worker_rss_mib']:.0f} MiB")
     if "simulate" in doc:

@@ -33,7 +33,7 @@ from uamtool.errors import Interrupted, LogError
 from uamtool.io.logs import load_topic_map, open_log
 from uamtool.io.logs.emission import Chunk, read_in_chunks
 from uamtool.io.stop import signal_guard
-from uamtool.replay.parallel import CameraTrack, FramePool, auto_workers, default_workers
+from uamtool.replay.parallel import CameraTrack, FramePool, WorkerLost, auto_workers, default_workers
 from uamtool.replay.run import replay
 from uamtool.sim.run import simulate
 from uamtool.sim.scenario import load_scenario
@@ -507,3 +507,26 @@ def test_a_corrupt_chunk_mid_log_keeps_the_frames_before_it_and_the_same_damage(
     assert one.incomplete is not None and "messages readable" in one.incomplete and 200 < one.frames < 500
     assert two.incomplete == one.incomplete
     assert_same_run(one.run_dir, two.run_dir)
+
+
+@pytest.mark.slow
+def test_a_worker_killed_mid_replay_fails_the_run_after_the_frames_before_its_chunk(tmp_path: Path) -> None:
+    """SIGKILL to one worker at frame 100: the replay fails with WorkerLost when it reaches a chunk that worker
+    held, after committing the frames before it (those of a full replay, in order)."""
+    log = DATASETS / "grasp-stack4" / "recording.mcap"
+    killed: list[int] = []
+
+    def progress(n: int, _total: int | None) -> None:
+        if n == 100:
+            killed.append(min(children(os.getpid(), spawned_only=True)))
+            os.kill(killed[0], signal.SIGKILL)
+
+    with pytest.raises(WorkerLost, match="ended before sending its frames"):
+        replay(log, tmp_path / "run", workers=2, wait_for_workers=True, progress=progress, chunk_frames=20)
+    assert killed
+    m = json.loads((tmp_path / "run" / "manifest.json").read_text())
+    ts = pd.read_parquet(tmp_path / "run" / "timeseries.parquet")
+    assert m["status"] == "failed" and 100 <= len(ts) == m["rows"] < 660
+    full = replay(log, tmp_path / "full", workers=1)
+    pd.testing.assert_frame_equal(ts, pd.read_parquet(full.run_dir / "timeseries.parquet").iloc[:len(ts)],
+                                  check_exact=True)

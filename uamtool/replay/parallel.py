@@ -64,9 +64,9 @@ __all__ = ["CHUNKS_PER_WORKER", "FRAMES_PER_AUTO_WORKER", "FRAMES_PER_CHUNK", "F
            "CameraTrack", "FramePool", "LogSpec", "Measured", "WorkerLost", "auto_workers", "camera_model",
            "default_workers"]
 
-#: Camera frames per chunk (about 8 s at 30 frames/s): long enough that the warm-up read before each
-#: chunk costs little, short enough that the last chunks keep every worker busy.
-FRAMES_PER_CHUNK = 250
+#: Camera frames per chunk (16 s at 25 frames/s): long enough that the warm-up read before each chunk
+#: (about 1 s) costs little; the last chunks are four times shorter, so that the workers finish together.
+FRAMES_PER_CHUNK = 400
 #: Camera frames per chunk when the decoded images come back (for the Rerun scene): memory in flight.
 FRAMES_PER_CHUNK_WITH_IMAGES = 16
 #: Chunks handed to a worker at a time (the one it reads and the next): the bound on memory in flight.
@@ -411,7 +411,7 @@ class FramePool:
         An error in a chunk is raised after the frames before it; a signal or an error of the caller
         stops the workers (leave the context).
         """
-        self._chunks = src.chunks(self.chunk_frames)
+        self._chunks = src.chunks(self.chunk_frames, taper=self.workers)
         local = self.measure_while_starting
         self._next = 1 if local else 0
         self._dispatch()

@@ -69,7 +69,8 @@ from uamtool.errors import ConfigError, LogError
 from uamtool.geometry import quat_to_matrix
 from uamtool.io.inputs import check_image_size
 from uamtool.io.logs import messages as M
-from uamtool.io.logs.association import Associator, PendingFrame, RunningStats, association_modes, backwards_error
+from uamtool.io.logs.association import (IMU_WINDOW_NS, Associator, PendingFrame, RunningStats, association_modes,
+                                         backwards_error)
 from uamtool.io.logs.reader import (Damage, LogReader, check_log, format_time, message_time, open_reader,
                                     read_messages)
 from uamtool.io.logs.topicmap import PoseStream, TopicMap, load_topic_map, propose_topic_map
@@ -405,6 +406,9 @@ class LogSource:
         self.max_diff_ns = int(round(self.t_max_diff * 1e9))
         self.wait_ns = int(round(max_latency * 1e9))
         self.retention_ns = self.wait_ns + self.max_diff_ns + 1_000_000_000
+        #: How far before its start a chunk reads (:meth:`chunk_events`): the gyro window and
+        #: ``t_max_diff``, with 0.5 s to spare for streams logged later than stamped.
+        self.warmup_ns = IMU_WINDOW_NS + self.max_diff_ns + 500_000_000
         self.calibration = camera_info or topic_map.camera.calibration
         self.reader = open_reader(self.path)
         try:
@@ -491,13 +495,18 @@ class LogSource:
         """Where reading starts: ``retention_ns`` before the first frame replayed (the warm-up), or the log start."""
         return max(self.log_start_ns, self.frame_start_ns - self.retention_ns)
 
-    def chunks(self, frames_per_chunk: float) -> list[Chunk]:
+    def chunks(self, frames_per_chunk: float, taper: int = 0) -> list[Chunk]:
         """The replayed span cut into consecutive :class:`Chunk` of about ``frames_per_chunk`` camera frames
-        each (equal log-time spans at the log's mean camera rate); the last one runs to the end."""
+        each (equal log-time spans at the log's mean camera rate); the last one runs to the end.
+
+        ``taper``: the last ``taper`` chunks' worth of the span is cut four times finer (so that
+        ``taper`` workers finish about together)."""
         n_cam = max(1, self.topics[self.topic_map.camera.image][1])
         step = max(1, int((self.log_end_ns - self.log_start_ns + 1) * frames_per_chunk / n_cam))
         end = self.log_end_ns + 1 if self.frame_end_ns is None else self.frame_end_ns
-        starts = [self.frame_start_ns, *range(self.frame_start_ns + step, end, step)]
+        fine = max(self.frame_start_ns + step, end - taper * step) if taper else end
+        starts = [self.frame_start_ns, *range(self.frame_start_ns + step, fine, step),
+                  *range(fine, end, max(1, step // 4))]
         return [Chunk(i, s, starts[i + 1] if i + 1 < len(starts) else None) for i, s in enumerate(starts)]
 
     def chunk_events(self, chunk: Chunk, *, encoded: bool = True) -> Iterator[LogFrame | ChunkCheck | ChunkCamera]:
@@ -508,7 +517,7 @@ class LogSource:
         and, in order with them, a :class:`ChunkCamera` with the time of its first camera message and a
         :class:`ChunkCheck` for each stamp the monotonic check could not compare (the key's previous
         message is before the chunk's window). The chunk reads from a warm-up window of
-        ``retention_ns`` before its start, and on past its end until its last frame is out; what is
+        :attr:`warmup_ns` before its start, and on past its end until its last frame is out; what is
         needed from before the window (the CameraInfo in effect, the previous camera frame, a stream's
         last sample before a gap) is looked up in the log on demand. The summary, skipped messages
         and latencies count only the messages the chunk owns. :attr:`chunk_report` holds the rest
@@ -541,7 +550,7 @@ class LogSource:
         g_start = self.read_start_ns
         read_stop = None if self.frame_end_ns is None else self.frame_end_ns + self.retention_ns
         first = chunk is None or chunk.index == 0
-        read_start = g_start if first else max(g_start, chunk.start_ns - self.retention_ns)  # type: ignore[union-attr]
+        read_start = g_start if first else max(g_start, chunk.start_ns - self.warmup_ns)  # type: ignore[union-attr]
         own_lo = None if first else chunk.start_ns  # type: ignore[union-attr]  # owned messages: [own_lo, own_hi)
         own_hi = None if chunk is None else chunk.end_ns
         q_lo = self.frame_start_ns if first else chunk.start_ns  # type: ignore[union-attr]  # frames queued
@@ -554,7 +563,7 @@ class LogSource:
         events: list[ChunkCheck | ChunkCamera] = []
         self._events = events
         last_t: dict[str, int] = {}
-        next_read = None if own_hi is None else max(g_start, own_hi - self.retention_ns)
+        next_read = None if own_hi is None else max(g_start, own_hi - self.warmup_ns)
         counted = 0
         self._log_now = read_start
         if chunk is not None:
