@@ -19,7 +19,7 @@ from uamtool.vision.object_model import marker_contour_points
 from uamtool.vision.pnp import (_cholesky_solve, _refine_pose, _rotation_exp, contours_and_poses,
                                 marker_contour_and_poses, refine_pose, score_poses)
 
-from .helpers import BAR, CAMERA, facing_pose
+from .helpers import CAMERA, PLATE, facing_pose
 
 seeds = st.integers(0, 2**32 - 1)
 
@@ -114,17 +114,20 @@ def test_the_batch_of_markers_is_each_marker_alone(seed, npm):
 
 
 @settings(max_examples=40, deadline=None)
-@given(seeds, st.floats(0.5, 2.0), st.floats(0.05, 1.0))
-def test_compiled_refinement_is_its_interpreted_source(seed, distance, noise_px):
+@given(seeds, st.floats(0.4, 2.5), st.floats(0.0, 2.0), st.floats(0.0, 0.05))
+def test_compiled_refinement_is_its_interpreted_source(seed, distance, noise_px, start_error):
+    """The plate's four markers, noisy, from a perturbed start: compiled and interpreted Gauss-Newton agree."""
     rng = np.random.default_rng(seed)
-    T = facing_pose(rng, distance, 35, 0.05)
-    obj = np.concatenate([BAR.markers[i].contour_obj for i in BAR.ids])
-    p = obj @ T[:3, :3].T + T[:3, 3]
-    img = (p[:, :2] / p[:, 2:] + rng.normal(0.0, noise_px / CAMERA.fx, (len(obj), 2))).T.copy()
-    start = (T @ make_transform(rpy_to_matrix(rng.normal(0.0, 0.02, 3)), rng.normal(0.0, 0.01, 3)))[:3].copy()
-    obj_h = np.vstack([obj.T, np.ones(len(obj))])
+    obj_h = PLATE.packed.object_points(tuple(range(len(PLATE.ids))), 8)[0]
+    A_true = facing_pose(rng, distance, 50, 0.2)[:3]
+    P = A_true @ obj_h
+    img = P[:2] / P[2] + rng.normal(0.0, noise_px / CAMERA.fx, P[:2].shape)
+    w = rng.normal(0.0, start_error, 3)
+    R_start = np.empty((3, 3))
+    _rotation_exp(w, R_start)
+    start = R_start @ A_true + np.hstack([np.zeros((3, 3)), rng.normal(0.0, start_error, (3, 1))])
     res = refine_pose(obj_h, img, start)
-    T_py, r2_py = np.empty((4, 4)), np.empty(len(obj))
+    T_py, r2_py = np.empty((4, 4)), np.empty(obj_h.shape[1])
     ok_py = _refine_pose.py_func(obj_h, img, start, 1e-7, 20, T_py, r2_py)
     assert ok_py == (res is not None)
     if res is not None:
