@@ -134,7 +134,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=10.0, help="simulated seconds recorded (25 frames/s)")
     ap.add_argument("--passes", type=int, default=15)
-    ap.add_argument("--rtf", type=int, default=0, metavar="N", help="also N whole simulations per implementation")
+    ap.add_argument("--rtf", type=int, default=0, metavar="N", help="also N whole simulations, each in a fresh process")
     ap.add_argument("--rtf-child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--json", type=Path, default=None, help="also write the numbers here")
     args = ap.parse_args()
