@@ -20,8 +20,9 @@ where the log is damaged, the frames before the damage are kept, as with one pro
 
 Memory stays bounded: at most :data:`CHUNKS_PER_WORKER` chunks per worker are in flight (fewer
 frames each when the decoded images come back for Rerun, :data:`FRAMES_PER_CHUNK_WITH_IMAGES`).
-The pipes are read by the main thread alone, between frames. While the workers start (each imports
-uamtool, about a second) the main process reads and measures the first chunk itself.
+The pipes are read by the main thread alone, between frames. While no worker has started (each
+imports uamtool, about a second, and loads numba's cache at its first frame) the main process
+reads and measures the next chunk itself; chunks are handed to the workers once they have started.
 
 The workers are started with ``spawn`` (a fresh interpreter: no OpenCV or numba threads
 inherited from a fork; a script calling :func:`uamtool.replay.run.replay` with workers needs the
@@ -289,8 +290,9 @@ class FramePool:
         spec: how to open the log (the path, the topic map, the options of :func:`~uamtool.io.logs.open_log`).
         keep_images: send the decoded images back (for the Rerun scene).
         estimator_kwargs: further keyword arguments of :func:`uamtool.pipeline.build_estimator`.
-        measure_while_starting: the main process reads and measures the first chunk itself while the
-            workers start; False leaves every chunk to the workers.
+        measure_while_starting: the main process reads and measures the next chunk itself while no
+            worker has started (the chunks go to started workers only); False leaves every chunk to
+            the workers.
         nice: how much lower the workers' scheduling priority is (``os.nice``; 0: the same).
         chunk_frames: camera frames per chunk (default :data:`FRAMES_PER_CHUNK`, or
             :data:`FRAMES_PER_CHUNK_WITH_IMAGES` with ``keep_images``).
@@ -344,9 +346,10 @@ class FramePool:
 
     # -- the pipes -------------------------------------------------------------------------------------------
     def _dispatch(self) -> None:
-        """Hand out the next chunks, in order, to the workers holding the fewest (at most CHUNKS_PER_WORKER)."""
+        """Hand out the next chunks, in order, to the workers holding the fewest (at most CHUNKS_PER_WORKER);
+        with ``measure_while_starting``, only to the workers that have started."""
         while self._next < len(self._chunks):
-            live = [h for h in self._handles if not h.lost]
+            live = [h for h in self._handles if not h.lost and (h.ready or not self.measure_while_starting)]
             if not live:
                 return
             h = min(live, key=lambda w: len(w.chunks))
@@ -386,21 +389,30 @@ class FramePool:
 
     def _chunk_events(self, k: int) -> Iterator[Any]:
         """Chunk ``k``'s events in order, as they arrive."""
+        while k not in self._events:  # not handed out yet: a worker is busy with the chunks before
+            if all(h.lost for h in self._handles):
+                self._lost()
+            self._wait()
         q = self._events[k]
         while True:
             while not q:
-                where = None if self._last_log is None else f"at log time {self._last_log * 1e-9:.3f} s"
-                check_stop(where)
-                self._pump(0.1)
+                self._wait()
             ev = q.popleft()
             if isinstance(ev, tuple) and ev[0] == "lost":
-                check_stop(f"at log time {(self._last_log or 0) * 1e-9:.3f} s")  # killed with the main process
-                raise WorkerLost("a replay worker process ended before sending its frames (killed, or out of "
-                                 "memory); run again with --workers 1 to replay in one process")
+                self._lost()
             yield ev
             if isinstance(ev, tuple) and ev[0] in ("end", "error"):
                 del self._events[k]
                 return
+
+    def _wait(self) -> None:
+        check_stop(None if self._last_log is None else f"at log time {self._last_log * 1e-9:.3f} s")
+        self._pump(0.1)
+
+    def _lost(self) -> None:
+        check_stop(f"at log time {(self._last_log or 0) * 1e-9:.3f} s")  # killed with the main process: a stop
+        raise WorkerLost("a replay worker process ended before sending its frames (killed, or out of memory); "
+                         "run again with --workers 1 to replay in one process")
 
     # -- the frames --------------------------------------------------------------------------------------------
     def measured(self, src: LogSource) -> Iterator[tuple[LogFrame, PinholeCamera | None, Measured, float]]:
@@ -412,13 +424,13 @@ class FramePool:
         stops the workers (leave the context).
         """
         self._chunks = src.chunks(self.chunk_frames, taper=self.workers)
-        local = self.measure_while_starting
-        self._next = 1 if local else 0
-        self._dispatch()
+        self._next = 0
+        self._pump(0.0)
         track = CameraTrack()
         join = ChunkJoin(src)
         for chunk in self._chunks:
-            here = chunk.index == 0 and local
+            here = self._next == chunk.index and self.measure_while_starting  # no worker has started: read it here
+            self._next += here
             events = _chunk_results(src, chunk, self._local) if here else self._chunk_events(chunk.index)
             t0 = time.perf_counter()
             for ev in events:
