@@ -2,8 +2,10 @@
 
 The recording (``data/controller_bits.json``) holds one SHA-256 digest per frame of every output
 field (the command, the errors, the joint distances, the phase, stack, status and flags, the
-targets and every level's diagnostics, as IEEE bits and text) of six runs: stacks 1-4 of
-Section VI, Section VII with the vector main task, and the one-step corrector, each with a
+targets and every level's diagnostics, as IEEE bits and text) of eight runs: stacks 1-4 of
+Section VI, Section VII's plugging, the vector main task, the one-step corrector and promoted joints with a
+saturated command (approach,
+the timed descent and done, the main-task form switch, joint promotion, saturation), each with a
 jittering object pose (a new pose every frame, as vision gives it), roll/pitch rates, a marker
 loss and frames without a centroid. It was written by the controller as of commit 66402ef,
 before the per-frame path was made leaner, so a refactor of that path must reproduce it to the
@@ -31,15 +33,19 @@ from uamtool.geometry import make_transform, rpy_to_matrix
 from uamtool.model import UamModel
 
 RECORDING = Path(__file__).parent / "data" / "controller_bits.json"
-FRAMES = 300  # 12 s at 25 Hz
+FRAMES = 450  # 18 s at 25 Hz
 
+_EYE = np.eye(4)
 CONFIGS = {
-    "section6-stack1": lambda: ControllerConfig.section6(stack=1),
-    "section6-stack2": lambda: ControllerConfig.section6(stack=2),
-    "section6-stack3": lambda: ControllerConfig.section6(stack=3),
-    "section6-stack4": lambda: ControllerConfig.section6(stack=4),
-    "section7-stack4-vector": lambda: ControllerConfig.section7(stack=4, main_task="vector"),
-    "section6-stack4-corrector": lambda: ControllerConfig.section6(stack=4, corrector_iterations=1),
+    "section6-stack1": lambda: ControllerConfig.section6(stack=1, T_obj_grasp=_EYE),
+    "section6-stack2": lambda: ControllerConfig.section6(stack=2, T_obj_grasp=_EYE),
+    "section6-stack3": lambda: ControllerConfig.section6(stack=3, T_obj_grasp=_EYE),
+    "section6-stack4": lambda: ControllerConfig.section6(stack=4, T_obj_grasp=_EYE),
+    "section7-stack4": lambda: ControllerConfig.section7(stack=4, T_obj_grasp=_EYE),
+    "section6-stack4-vector": lambda: ControllerConfig.section6(stack=4, T_obj_grasp=_EYE, main_task="vector"),
+    "section6-stack4-corrector": lambda: ControllerConfig.section6(stack=4, T_obj_grasp=_EYE, corrector_iterations=1),
+    "section6-stack4-promoted-saturated": lambda: ControllerConfig.section6(stack=4, T_obj_grasp=_EYE, joint_on=0.3,
+                                                                             joint_off=0.35, max_base_speed=0.1),
 }
 
 
