@@ -9,7 +9,8 @@ the timed descent and done, the main-task form switch, joint promotion, saturati
 jittering object pose (a new pose every frame, as vision gives it), roll/pitch rates, a marker
 loss and frames without a centroid. It was written by the controller as of commit 66402ef,
 before the per-frame path was made leaner, so a refactor of that path must reproduce it to the
-bit. The runs integrate the commands, so a difference shows at its first frame. The digests
+bit. It also holds the digests of the documented API (the task classes, ``Level.of``,
+``solve_priority``) at random states. The runs integrate the commands, so a difference shows at its first frame. The digests
 depend on the pinned numerical stack (numpy, Pinocchio, numba, the libm): after a change of
 those, check ``test_controller.py`` and write the recording again with
 ``.venv/bin/python tests/control/test_controller_bits.py --write``.
@@ -26,9 +27,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from control_helpers import reference_scenario
+from control_helpers import random_rotation, reference_scenario, states, visible_point
 
-from uamtool.control import Controller, ControllerConfig
+from uamtool.control import Controller, ControllerConfig, Level, solve_priority, tasks
 from uamtool.geometry import make_transform, rpy_to_matrix
 from uamtool.model import UamModel
 
@@ -93,6 +94,54 @@ def run(model: UamModel, name: str) -> list[str]:
     return digests
 
 
+def composed(model: UamModel) -> list[str]:
+    """The digests of the documented API at 150 random states: the task classes evaluated (with and
+    without a measured gripper pose, scalar and vector, one joint extracted), composed with
+    :meth:`Level.of` (gains, satisfied rows) and solved by :func:`solve_priority` (robust and exact)."""
+    rng = np.random.default_rng(25)
+    W = np.r_[np.ones(4), np.full(model.dof, 10.0)]
+    digests = []
+    for k, state in enumerate(states(model, 150, 26)):
+        T_obj = make_transform(random_rotation(rng), rng.normal(scale=0.5, size=3))
+        T_ee = model.end_effector_pose(state) if k % 3 == 0 else None
+        centroid = visible_point(model, state, rng)
+        if k % 2:
+            main = [tasks.GripperPosition(T_obj[0:3, 3], rng.normal(scale=0.05, size=3)).evaluate(model, state, T_ee),
+                    tasks.GripperOrientation(T_obj[0:3, 0:3]).evaluate(model, state, T_ee)]
+        else:
+            main = [tasks.GripperPositionVector(T_obj[0:3, 3]).evaluate(model, state, T_ee),
+                    tasks.GripperOrientationVector(T_obj[0:3, 0:3]).evaluate(model, state, T_ee)]
+        values = [*main, tasks.FieldOfView((0.0, -0.1)).evaluate(model, state, p_world_centroid=centroid),
+                  tasks.CenterOfGravity().evaluate(model, state), tasks.JointLimits().evaluate(model, state),
+                  tasks.JointLimit(k % model.dof).evaluate(model, state)]
+        levels = [Level.of(*main, gain=1.5, name="main", satisfied=[False] * sum(v.rows for v in main)
+                           if k % 4 == 1 else None),
+                  Level.of(values[2], gain=2.0, name="fov"), Level.of(values[3], name="cog"),
+                  Level.of(values[4], values[5], gain=0.5, name="limits")]
+        h = hashlib.sha256()
+        for tv in values:
+            _floats(h, [tv.sigma])
+            for a in (tv.jacobian, tv.error, tv.value, tv.dsigma_dt):
+                _floats(h, a)
+        for mode in ("robust", "exact"):
+            res = solve_priority(levels, rng.normal(scale=0.1, size=2), mode=mode, weights=W if mode == "robust" else None)
+            _floats(h, res.v)
+            for d in res.levels:
+                h.update(repr((d.name, d.rows, d.rank, d.damped, d.clamped)).encode())
+                _floats(h, [d.sigma_min, d.contribution_norm])
+                _floats(h, d.requested)
+                _floats(h, d.achieved)
+        digests.append(h.hexdigest())
+    return digests
+
+
+def test_composed_api_is_the_recorded_bits(model: UamModel) -> None:
+    recorded = json.loads(RECORDING.read_text())["composed"]
+    got = composed(model)
+    first = next((k for k, (a, b) in enumerate(zip(got, recorded, strict=True)) if a != b), None)
+    assert first is None, f"composed API: state {first} differs from the recording"
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", list(CONFIGS))
 def test_outputs_are_the_recorded_bits(model: UamModel, name: str) -> None:
@@ -105,5 +154,6 @@ def test_outputs_are_the_recorded_bits(model: UamModel, name: str) -> None:
 if __name__ == "__main__" and sys.argv[1:] == ["--write"]:
     m = UamModel.default()
     RECORDING.parent.mkdir(exist_ok=True)
-    RECORDING.write_text(json.dumps({name: run(m, name) for name in CONFIGS}, indent=0) + "\n")
+    RECORDING.write_text(json.dumps({"composed": composed(m)} | {name: run(m, name) for name in CONFIGS}, indent=0)
+                         + "\n")
     print(f"wrote {RECORDING}")
