@@ -21,7 +21,7 @@ from uamtool.control.law import PriorityResult, robust_law, solve_stacked, weigh
 from uamtool.control.output import ControlOutput
 from uamtool.control.phases import DONE, MissionPhases, PhaseTarget
 from uamtool.control.stack import StackLayout, TaskStackManager
-from uamtool.control.tasks import GripperOrientation, GripperOrientationVector, GripperPosition
+from uamtool.control.tasks import GripperOrientation, GripperPosition
 from uamtool.control.tasks.base import compose_frame, frame_arrays
 from uamtool.control.tasks.center_of_gravity import cog_rows
 from uamtool.control.tasks.field_of_view import fov_rows
@@ -32,7 +32,7 @@ from uamtool.control.tasks.orientation_vector import orientation_vector_rows
 from uamtool.control.tasks.position_vector import position_vector_rows
 from uamtool.control.transition import SmoothTransition
 from uamtool.errors import InputError
-from uamtool.geometry import Array
+from uamtool.geometry import Array, matrix_to_quat
 from uamtool.model import UamModel, UamState
 
 __all__ = ["Controller"]
@@ -255,8 +255,7 @@ class Controller:
                      float(c.rank_rtol))
         self._T_key: bytes | None = None
         self._final: tuple[Array, Array] = (np.zeros(3), np.eye(3))
-        self._orientation = GripperOrientation(np.eye(3))
-        self._orientation_vector = GripperOrientationVector(np.eye(3))
+        self._q_target = matrix_to_quat(np.eye(3))
         self.reset()
 
     def reset(self) -> None:
@@ -381,16 +380,16 @@ class Controller:
         self._p_ee, self._R_ee, self._p_cam = self._V[:, 9], self._V[:, 3:6], self._V[:, 10]
 
     def _final_pose(self) -> tuple[Array, Array]:
-        """``(p, R)`` of ``T_world_obj @ T_obj_grasp``; it and the orientation tasks are rebuilt only when
-        the object moves."""
+        """``(p, R)`` of ``T_world_obj @ T_obj_grasp``, and the quaternion of ``R`` the orientation rows
+        take (:func:`~uamtool.geometry.matrix_to_quat`, as :class:`GripperOrientation` makes it); made
+        again only when the object moves."""
         assert self._T_obj is not None
         key = self._T_obj.tobytes()
         if key != self._T_key:
             T = self._T_obj @ self.T_obj_grasp
             R = T[0:3, 0:3].copy()
             self._T_key, self._final = key, (T[0:3, 3].copy(), R)
-            self._orientation = GripperOrientation(R)
-            self._orientation_vector = GripperOrientationVector(R)
+            self._q_target = matrix_to_quat(R)
         return self._final
 
     def _evaluate(self, state: UamState, target: PhaseTarget | None, p_world_centroid: ArrayLike | None,
@@ -419,7 +418,7 @@ class Controller:
         sig = self._sig
         _task_rows(state.rpy, state.position, arm.J_body_ee, arm.J_body_cog, arm.T_body_ee, arm.p_body_cog,
                    self._mount, self._R, self._G, self._V, state.q, o_e, R_e, goal, velocity,
-                   self._orientation.q_target, point, has_fov, self._fov_desired[0], self._fov_desired[1], lim.mid,
+                   self._q_target, point, has_fov, self._fov_desired[0], self._fov_desired[1], lim.mid,
                    lim.weights, lim.low, lim.high, self._out, sig, self._err, d)
         sigma_p, sigma_o, sigma_c, sigma_g = sig[0:4].tolist()
         e_p = e_o = e_deg = math.nan
@@ -485,9 +484,10 @@ class Controller:
         """
         m = self.model
         i_p, i_o = plan.i_p, plan.i_o
+        orientation = GripperOrientation(self._final[1])
         if ev_now is None:
             now = (GripperPosition(target.position).evaluate(m, state).sigma,
-                   self._orientation.evaluate(m, state).sigma)
+                   orientation.evaluate(m, state).sigma)
         else:
             now = (ev_now.sigma_p, ev_now.sigma_o)
         desired = (float(rates[i_p]), float(rates[i_o]))
@@ -495,7 +495,7 @@ class Controller:
         position_next = GripperPosition(target.position + dt * target.velocity)
         for _ in range(self.config.corrector_iterations):
             nxt = state.advanced(res.v, w, dt)
-            nxt_sigma = (position_next.evaluate(m, nxt).sigma, self._orientation.evaluate(m, nxt).sigma)
+            nxt_sigma = (position_next.evaluate(m, nxt).sigma, orientation.evaluate(m, nxt).sigma)
             for i, sigma_now, sigma_next, want in ((i_p, now[0], nxt_sigma[0], desired[0]),
                                                    (i_o, now[1], nxt_sigma[1], desired[1])):
                 if keep[i]:
