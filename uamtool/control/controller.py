@@ -22,7 +22,7 @@ from uamtool.control.output import ControlOutput
 from uamtool.control.phases import DONE, MissionPhases, PhaseTarget
 from uamtool.control.stack import StackLayout, TaskStackManager
 from uamtool.control.tasks import GripperOrientation, GripperPosition
-from uamtool.control.tasks.base import compose_frame, frame_arrays
+from uamtool.control.tasks.base import compose_frame, frame_arrays, quaternion_of
 from uamtool.control.tasks.center_of_gravity import cog_rows
 from uamtool.control.tasks.field_of_view import fov_rows
 from uamtool.control.tasks.gripper_orientation import orientation_rows
@@ -32,7 +32,7 @@ from uamtool.control.tasks.orientation_vector import orientation_vector_rows
 from uamtool.control.tasks.position_vector import position_vector_rows
 from uamtool.control.transition import SmoothTransition
 from uamtool.errors import InputError
-from uamtool.geometry import Array, matrix_to_quat
+from uamtool.geometry import Array
 from uamtool.model import UamModel, UamState
 
 __all__ = ["Controller"]
@@ -94,19 +94,25 @@ class _Plan(NamedTuple):
 @numba.njit(cache=True)
 def _task_rows(rpy: Array, o_b: Array, J_ee: Array, J_cog: Array, T_ee: Array, p_cog: Array, mount: Array, R: Array,
                G: Array, V: Array, q: Array, o_e: Array, R_e: Array, target: Array, velocity: Array,
-               q_target: Array, point: Array, has_fov: bool, dx: float, dy: float, mid: Array, weights: Array,
+               R_target: Array, point: Array, has_fov: bool, dx: float, dy: float, mid: Array, weights: Array,
                low: Array, high: Array, out: Array, sig: Array, err: Array, d: Array) -> None:
     """The task frame (:func:`~uamtool.control.tasks.base.compose_frame` of the arm quantities into
     ``R``, ``G``, ``V``, as :func:`~uamtool.control.tasks.task_frame` makes it) and then every task
     the controller can stack, by the task modules' row functions, into the buffer rows of
     ``_POSITION``.. ``_JOINT + k``: ``out`` (rows, n + 2) ``[J, Jbar]``, ``sig`` the scalar values
     (the position feed-forward in ``sig[_POSITION_VECTOR]``), ``err`` ``[e_p (3), e_o (3), ...]``
-    and the joint distances ``d``. ``o_e``, ``R_e`` and ``point`` may be views of ``V``.
+    and the joint distances ``d``. ``o_e``, ``R_e`` and ``point`` may be views of ``V``. The orientation
+    rows take the quaternion of ``R_target`` (:func:`~uamtool.control.tasks.base.quaternion_of`, the
+    compiled :func:`~uamtool.geometry.shepperd` that :class:`GripperOrientation` takes it with).
 
     ``weights`` is ``diag Lambda_L`` of the whole joint-limit task (all joints); the joint
     components are the task with the other joints' weights zeroed.
     """
     compose_frame(rpy, o_b, J_ee, J_cog, T_ee, p_cog, mount, R, G, V)
+    q_target = np.empty(4)
+    q_target[0], q_target[1], q_target[2], q_target[3] = quaternion_of(
+        R_target[0, 0], R_target[0, 1], R_target[0, 2], R_target[1, 0], R_target[1, 1], R_target[1, 2], R_target[2, 0],
+        R_target[2, 1], R_target[2, 2])
     nu = q.shape[0]
     sig[_POSITION], sig[_POSITION_VECTOR] = position_rows(G, o_e, target, velocity, True, out, _POSITION, err[0:3])
     sig[_ORIENTATION] = orientation_rows(G, R_e, q_target, out, _ORIENTATION, err[3:6])
@@ -255,7 +261,6 @@ class Controller:
                      float(c.rank_rtol))
         self._T_key: bytes | None = None
         self._final: tuple[Array, Array] = (np.zeros(3), np.eye(3))
-        self._q_target = matrix_to_quat(np.eye(3))
         self.reset()
 
     def reset(self) -> None:
@@ -373,23 +378,21 @@ class Controller:
     # -- internals ---------------------------------------------------------------------------
 
     def _frame_arrays(self) -> None:
-        """The task frame's work arrays (filled anew at every step), the views of V the rows read, and the
-        camera mount, for the model's description (made again if it is replaced)."""
+        """The task frame's work arrays (filled anew at every step), the views of V the rows read, the
+        camera mount and the joint-limit terms, for the model's description (made again if it is replaced)."""
         self._frame_of = self.model.description
+        self._lim = joint_limit_terms(self.model)
         self._R, self._G, self._V, self._mount = frame_arrays(self.model)
         self._p_ee, self._R_ee, self._p_cam = self._V[:, 9], self._V[:, 3:6], self._V[:, 10]
 
     def _final_pose(self) -> tuple[Array, Array]:
-        """``(p, R)`` of ``T_world_obj @ T_obj_grasp``, and the quaternion of ``R`` the orientation rows
-        take (:func:`~uamtool.geometry.matrix_to_quat`, as :class:`GripperOrientation` makes it); made
-        again only when the object moves."""
+        """``(p, R)`` of ``T_world_obj @ T_obj_grasp``, made again only when the object moves."""
         assert self._T_obj is not None
         key = self._T_obj.tobytes()
         if key != self._T_key:
             T = self._T_obj @ self.T_obj_grasp
             R = T[0:3, 0:3].copy()
             self._T_key, self._final = key, (T[0:3, 3].copy(), R)
-            self._q_target = matrix_to_quat(R)
         return self._final
 
     def _evaluate(self, state: UamState, target: PhaseTarget | None, p_world_centroid: ArrayLike | None,
@@ -400,7 +403,7 @@ class Controller:
         if m.description is not self._frame_of:
             self._frame_arrays()
         arm = m.arm(state.q)
-        lim = joint_limit_terms(m)
+        lim = self._lim
         if T_world_ee is None:  # the kinematic gripper pose: views of the frame _task_rows composes
             o_e, R_e = self._p_ee, self._R_ee
         else:
@@ -418,7 +421,7 @@ class Controller:
         sig = self._sig
         _task_rows(state.rpy, state.position, arm.J_body_ee, arm.J_body_cog, arm.T_body_ee, arm.p_body_cog,
                    self._mount, self._R, self._G, self._V, state.q, o_e, R_e, goal, velocity,
-                   self._q_target, point, has_fov, self._fov_desired[0], self._fov_desired[1], lim.mid,
+                   self._final[1], point, has_fov, self._fov_desired[0], self._fov_desired[1], lim.mid,
                    lim.weights, lim.low, lim.high, self._out, sig, self._err, d)
         sigma_p, sigma_o, sigma_c, sigma_g = sig[0:4].tolist()
         e_p = e_o = e_deg = math.nan
@@ -432,7 +435,7 @@ class Controller:
     def _masked_limits(self, state: UamState, layout: StackLayout) -> float:
         """The joint-limit row without the promoted joints (``Lambda_L diag(mask)``) into the task buffer;
         returns its value."""
-        lim = joint_limit_terms(self.model)
+        lim = self._lim
         if self._masked[0] != layout.critical_joints:
             self._masked = (layout.critical_joints, layout.joint_mask.astype(float))
         return joint_limits_rows(state.q, lim.mid, lim.weights * self._masked[1], self._out, _LIMITS,

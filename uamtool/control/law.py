@@ -88,8 +88,13 @@ class Level:
         rate is ``-gain value - dsigma_dt``. Nothing is stacked here: the arrays are made on first
         access, and :func:`solve_priority` reads the values themselves.
         """
-        lvl = cls(None, None, None, gain, None, None, satisfied, name)
-        lvl.values = values
+        if cls is not Level:
+            lvl = cls(None, None, None, gain, None, None, satisfied, name)
+            lvl.values = values
+            return lvl
+        lvl = _new_level(Level)  # the attributes of __init__ set here: one call fewer per level
+        lvl._J = lvl._Jbar = lvl._error = lvl._feedforward = lvl._rate = None
+        lvl.gain, lvl.satisfied, lvl.name, lvl.values = gain, satisfied, name, values
         return lvl
 
     @property
@@ -150,6 +155,9 @@ class Level:
         return (f"Level(J={self.J!r}, Jbar={self.Jbar!r}, error={self.error!r}, gain={self.gain!r}, "
                 f"feedforward={self.feedforward!r}, rate={self.rate!r}, satisfied={self.satisfied!r}, "
                 f"name={self.name!r})")
+
+
+_new_level = object.__new__
 
 
 def _is_scalar(gain: object) -> bool:

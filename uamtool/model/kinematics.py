@@ -112,6 +112,7 @@ class UamModel:
         self.description = description
         self.pin_model, self.ee_frame = _build_pinocchio(description)
         self.pin_data = self.pin_model.createData()
+        self._com = self.pin_data.com  # Pinocchio's centres of mass of the data (the binding, fetched once)
         self._cache_key: bytes | None = None
         self._cache: ArmKinematics | None = None
 
@@ -159,15 +160,16 @@ class UamModel:
 
     def arm(self, q: ArrayLike) -> ArmKinematics:
         """Arm kinematics at q in the body frame; the last result is cached."""
-        q = np.ascontiguousarray(q, dtype=float)
+        if not (type(q) is np.ndarray and q.dtype == np.float64 and q.flags.c_contiguous):
+            q = np.ascontiguousarray(q, dtype=float)
         key = q.tobytes()
         if key != self._cache_key or self._cache is None:
-            m, d = self.pin_model, self.pin_data
-            J = pin.computeFrameJacobian(m, d, q, self.ee_frame, pin.LOCAL_WORLD_ALIGNED)
-            T = pin.updateFramePlacement(m, d, self.ee_frame).homogeneous
+            m, d, ee = self.pin_model, self.pin_data, self.ee_frame
+            J = pin.computeFrameJacobian(m, d, q, ee, pin.LOCAL_WORLD_ALIGNED)
+            T = pin.updateFramePlacement(m, d, ee).homogeneous
             Jg = pin.jacobianCenterOfMass(m, d, q, False)
             # Pinocchio returns the Jacobians and the placement as new arrays, com[0] as a view
-            self._cache = ArmKinematics(T, J, d.com[0].copy(), Jg)
+            self._cache = ArmKinematics(T, J, self._com[0].copy(), Jg)
             self._cache_key = key
         return self._cache
 
