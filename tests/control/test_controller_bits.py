@@ -1,19 +1,21 @@
-"""The controller's outputs over recorded closed-loop runs are the bits of a recording.
+"""The controller's outputs over recorded closed-loop runs, and the documented API's, are the bits
+of a recording.
 
 The recording (``data/controller_bits.json``) holds one SHA-256 digest per frame of every output
 field (the command, the errors, the joint distances, the phase, stack, status and flags, the
 targets and every level's diagnostics, as IEEE bits and text) of eight runs: stacks 1-4 of
-Section VI, Section VII's plugging, the vector main task, the one-step corrector and promoted joints with a
-saturated command (approach,
-the timed descent and done, the main-task form switch, joint promotion, saturation), each with a
-jittering object pose (a new pose every frame, as vision gives it), roll/pitch rates, a marker
-loss and frames without a centroid. It was written by the controller as of commit 66402ef,
-before the per-frame path was made leaner, so a refactor of that path must reproduce it to the
-bit. It also holds the digests of the documented API (the task classes, ``Level.of``,
-``solve_priority``) at random states. The runs integrate the commands, so a difference shows at its first frame. The digests
-depend on the pinned numerical stack (numpy, Pinocchio, numba, the libm): after a change of
-those, check ``test_controller.py`` and write the recording again with
-``.venv/bin/python tests/control/test_controller_bits.py --write``.
+Section VI, Section VII's plugging, the vector main task, the one-step corrector, and promoted
+joints with a saturated command. Together they pass through the approach, the timed descent,
+the main-task form switch, joint promotion, saturation and the transitions of eq. (17), each
+with a jittering object pose (a new pose every frame, as vision gives it), roll/pitch rates, a
+marker loss and frames without a centroid. The runs integrate the commands, so a difference
+shows at its first frame. The recording also holds the digests of the documented API (the task
+classes, ``Level.of``, ``solve_priority``) at random states.
+
+It was written by the code of commit 66402ef, before the per-frame path was made leaner, so a
+refactor of that path must reproduce it to the bit. The digests depend on the pinned numerical
+stack (numpy, Pinocchio, numba, the libm): after a change of those, check ``test_controller.py``
+and write the recording again with ``.venv/bin/python tests/control/test_controller_bits.py --write``.
 """
 
 from __future__ import annotations
@@ -124,7 +126,8 @@ def composed(model: UamModel) -> list[str]:
             for a in (tv.jacobian, tv.error, tv.value, tv.dsigma_dt):
                 _floats(h, a)
         for mode in ("robust", "exact"):
-            res = solve_priority(levels, rng.normal(scale=0.1, size=2), mode=mode, weights=W if mode == "robust" else None)
+            res = solve_priority(levels, rng.normal(scale=0.1, size=2), mode=mode,
+                                 weights=W if mode == "robust" else None)
             _floats(h, res.v)
             for d in res.levels:
                 h.update(repr((d.name, d.rows, d.rank, d.damped, d.clamped)).encode())

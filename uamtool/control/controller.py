@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike
 
 from uamtool.control.config import ControllerConfig
 from uamtool.control.hysteresis import Hysteresis
-from uamtool.control.law import PriorityResult, robust_law, solve_stacked, weight_scale
+from uamtool.control.law import PriorityResult, robust_options, robust_law_options, solve_stacked, weight_scale
 from uamtool.control.output import ControlOutput
 from uamtool.control.phases import DONE, MissionPhases, PhaseTarget
 from uamtool.control.stack import StackLayout, TaskStackManager
@@ -75,8 +75,9 @@ class _Evaluation(NamedTuple):
 class _Plan(NamedTuple):
     """How a stack (level names, main-task form) maps to the task buffer: rows ``idx`` in stack order,
     rows per level (a list and an array), the level names, the stack identity (levels and form),
-    the task names joined with commas and as a list, the row names, the dead-zone keep flags (all True; the scalar
-    main rows are set per step) and the indices of the scalar main rows (-1 in the vector form)."""
+    the task names joined with commas and as a list, the row names, the keep flags (all True), the
+    dead-zone keep flags (a buffer: the scalar main rows are set per step) and the indices of the scalar
+    main rows (-1 in the vector form)."""
 
     idx: Array
     sizes: list[int]
@@ -87,6 +88,7 @@ class _Plan(NamedTuple):
     task_names: list[str]
     rows: list[str]
     keep: Array
+    dead_zone: Array
     i_p: int
     i_o: int
 
@@ -165,11 +167,12 @@ def _gather(out: Array, sig: Array, err: Array, velocity: Array, gains: Array, e
 
 @numba.njit(cache=True)
 def _gather_solve(out: Array, sig: Array, err: Array, velocity: Array, gains: Array, e_p: float, idx: Array,
-                  sizes: Array, keep: Array, scale: Array, w: Array, ss: bool, ncomp: int, clamp: float, eps: float,
-                  dmax: float, rtol: float, J: Array, Jb: Array, rate: Array, v: Array, info: Array) -> None:
-    """:func:`_gather` and then the robust law (:func:`~uamtool.control.law.robust_law`) in one compiled call."""
+                  sizes: Array, keep: Array, scale: Array, w: Array, options: Array, J: Array, Jb: Array, rate: Array,
+                  v: Array, info: Array) -> None:
+    """:func:`_gather` and then the robust law (:func:`~uamtool.control.law.robust_law_options`) in one
+    compiled call."""
     _gather(out, sig, err, velocity, gains, e_p, idx, J, Jb, rate)
-    robust_law(J, Jb, rate, sizes, keep, scale, w, ss, ncomp, clamp, eps, dmax, rtol, v, info)
+    robust_law_options(J, Jb, rate, sizes, keep, scale, w, options, v, info)
 
 
 class Controller:
@@ -256,9 +259,7 @@ class Controller:
         # the robust law's arguments after (keep): W^-1/2 and then (w), the options
         self._direct = None if c.mode != "robust" or c.corrector_iterations else (
             weight_scale(self._weights, model.n_controlled),)
-        self._law = (c.variant == "siciliano-slotine", 1 if c.comp_levels is None else int(c.comp_levels),
-                     math.inf if c.clamp is None else float(c.clamp), float(c.dls_eps), float(c.dls_max),
-                     float(c.rank_rtol))
+        self._law = robust_options(c.variant, c.comp_levels, c.clamp, c.dls_eps, c.dls_max, c.rank_rtol)
         self._T_key: bytes | None = None
         self._final: tuple[Array, Array] = (np.zeros(3), np.eye(3))
         self.reset()
@@ -342,8 +343,8 @@ class Controller:
         if layout.critical_joints and "joint_limits" in layout.levels:
             self._sig[_LIMITS] = self._masked_limits(state, layout)
         keep = plan.keep
-        if plan.i_p >= 0:
-            keep = keep.copy()
+        if plan.i_p >= 0:  # the plan's dead-zone buffer, written anew at every step (the law only reads it)
+            keep = plan.dead_zone
             keep[plan.i_p] = e_p >= c.dead_zone_position or any(target.velocity.tolist())
             keep[plan.i_o] = ev.e_o_deg >= c.dead_zone_angle_deg
         m, n = plan.idx.shape[0], self._n
@@ -353,7 +354,7 @@ class Controller:
             w = np.asarray(varpi, dtype=float).reshape(2)
             v, info = np.empty(n), np.empty((len(plan.sizes), 6))
             _gather_solve(self._out, self._sig, self._err, ev.velocity, self._gains, e_p, plan.idx, plan.size_array,
-                          keep, *self._direct, w, *self._law, J, Jb, rates, v, info)
+                          keep, *self._direct, w, self._law, J, Jb, rates, v, info)
             res = PriorityResult(v, None, (J, Jb, rates, plan.sizes, w, v, info, level_names))
             phase = self.phases.phase
             return self._finish(t, v, plan.identity, layout, form, plan.task_names, res, ev, target, True, False,
@@ -472,8 +473,8 @@ class Controller:
             sizes.append(1)
             task_names.append(name)
         return _Plan(np.array(idx, dtype=np.int64), sizes, np.array(sizes, dtype=np.int64), list(levels),
-                     (*levels, form), ",".join(task_names), task_names, rows, np.ones(len(idx), dtype=np.bool_), i_p,
-                     i_o)
+                     (*levels, form), ",".join(task_names), task_names, rows, np.ones(len(idx), dtype=np.bool_),
+                     np.ones(len(idx), dtype=np.bool_), i_p, i_o)
 
     def _corrected(self, res: PriorityResult, solve: Callable[[Array], PriorityResult], rates: Array, plan: _Plan,
                    keep: Array, state: UamState, w: ArrayLike, dt: float, target: PhaseTarget,
