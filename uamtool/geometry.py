@@ -99,7 +99,9 @@ def angular_rate_map(rpy: ArrayLike) -> Array:
 
 def quat_to_matrix(q_wxyz: ArrayLike) -> Array:
     """Rotation matrix of a (not necessarily unit) scalar-first quaternion."""
-    w, x, y, z = np.asarray(q_wxyz, dtype=float) / np.linalg.norm(q_wxyz)
+    w, x, y, z = np.asarray(q_wxyz, dtype=float).reshape(4).tolist()  # floats: faster arithmetic than numpy's
+    norm = math.sqrt(w * w + x * x + y * y + z * z) or math.nan  # a zero quaternion gives NaNs, as 0/0 does
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
@@ -174,7 +176,6 @@ def invert(T: ArrayLike) -> Array:
 
 def rotation_angle(R: ArrayLike) -> float:
     """Angle in rad of a rotation matrix, in [0, pi], robust near 0 and pi."""
-    R = np.asarray(R, dtype=float)
-    s = 0.5 * np.linalg.norm([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    c = 0.5 * (np.trace(R) - 1.0)
-    return math.atan2(s, c)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = np.asarray(R, dtype=float).reshape(9).tolist()
+    a, b, c = r21 - r12, r02 - r20, r10 - r01
+    return math.atan2(0.5 * math.sqrt(a * a + b * b + c * c), 0.5 * (r00 + r11 + r22 - 1.0))
