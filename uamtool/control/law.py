@@ -419,8 +419,8 @@ _last_options: list[object] = [None, None]  # the options of the last call (the 
 
 def robust_options(variant: str, comp_levels: int | None, clamp: float | None, dls_eps: float, dls_max: float,
                    rank_rtol: float) -> Array:
-    """:func:`_robust_options` as one (6,) float array (the compiled routines take one argument, not six),
-    kept for the option objects of the last call (compared by identity).
+    """:func:`_robust_options` as one read-only (6,) float array (the compiled routines take one argument,
+    not six), kept for the option objects of the last call (compared by identity).
 
     Raises:
         InputError: on an unknown variant.
@@ -430,6 +430,7 @@ def robust_options(variant: str, comp_levels: int | None, clamp: float | None, d
             and key[3] is dls_eps and key[4] is dls_max and key[5] is rank_rtol):  # type: ignore[index]
         return _last_options[1]  # type: ignore[return-value]
     options = np.array(_robust_options(variant, comp_levels, clamp, dls_eps, dls_max, rank_rtol), dtype=float)
+    options.flags.writeable = False  # shared by the callers with the same options
     _last_options[:] = [(variant, comp_levels, clamp, dls_eps, dls_max, rank_rtol), options]
     return options
 
