@@ -6,6 +6,12 @@ times, on both shipped datasets and on a messy simulated log (marker losses from
 ``[faults] occlude``, camera frames dropped from the recording, a gap in every stream and a
 mocap outage). Stopping a run keeps the frames committed up to there, in log order without
 holes, and leaves no worker process behind, also when the main process is killed outright.
+
+Each worker reads its own chunks of the log; the oracle for the chunks is one pass of
+``LogSource.frames``: chunks cut anywhere (inside a gap longer than a chunk's warm-up, inside a
+mocap outage, every 3 frames, at random) give the same frames and summary, with either
+association; stamps going backwards across a chunk boundary and a corrupt chunk mid-log stop
+the replay where one process stops.
 """
 
 from __future__ import annotations

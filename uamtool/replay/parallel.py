@@ -179,8 +179,6 @@ class _Measurer:
         return Measured(m, image if self.keep_images else None, read_s + t1 - t0, time.perf_counter() - t1)
 
 
-
-
 def _chunk_results(src: LogSource, chunk: Chunk, measurer: _Measurer) -> Iterator[Any]:
     """The events of one chunk: its frames measured, the checks and first camera time in order with them,
     then ``("end", report)``."""
