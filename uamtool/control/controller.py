@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike
 
 from uamtool.control.config import ControllerConfig
 from uamtool.control.hysteresis import Hysteresis
-from uamtool.control.law import PriorityResult, robust_options, robust_law_options, solve_stacked, weight_scale
+from uamtool.control.law import PriorityResult, robust_law_options, robust_options, solve_stacked, weight_scale
 from uamtool.control.output import ControlOutput
 from uamtool.control.phases import DONE, MissionPhases, PhaseTarget
 from uamtool.control.stack import StackLayout, TaskStackManager
