@@ -26,6 +26,7 @@ import math
 import struct
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -52,7 +53,8 @@ CONFIGS = {
 }
 
 
-def _floats(h: hashlib._Hash, values: object) -> None:
+def _floats(h: Any, values: object) -> None:
+    """Feed the IEEE bits of ``values`` (float64, little-endian) to the hash ``h``."""
     a = np.asarray(values, dtype=float).reshape(-1)
     h.update(struct.pack(f"<{a.shape[0]}d", *a.tolist()))
 
