@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike
 
 from uamtool.control.config import ControllerConfig
 from uamtool.control.hysteresis import Hysteresis
-from uamtool.control.law import PriorityResult, robust_law_options, robust_options, solve_stacked, weight_scale
+from uamtool.control.law import PriorityResult, robust_law, solve_stacked, weight_scale
 from uamtool.control.output import ControlOutput
 from uamtool.control.phases import DONE, MissionPhases, PhaseTarget
 from uamtool.control.stack import StackLayout, TaskStackManager
@@ -167,12 +167,11 @@ def _gather(out: Array, sig: Array, err: Array, velocity: Array, gains: Array, e
 
 @numba.njit(cache=True)
 def _gather_solve(out: Array, sig: Array, err: Array, velocity: Array, gains: Array, e_p: float, idx: Array,
-                  sizes: Array, keep: Array, scale: Array, w: Array, options: Array, J: Array, Jb: Array, rate: Array,
-                  v: Array, info: Array) -> None:
-    """:func:`_gather` and then the robust law (:func:`~uamtool.control.law.robust_law_options`) in one
-    compiled call."""
+                  sizes: Array, keep: Array, scale: Array, w: Array, ss: bool, ncomp: int, clamp: float, eps: float,
+                  dmax: float, rtol: float, J: Array, Jb: Array, rate: Array, v: Array, info: Array) -> None:
+    """:func:`_gather` and then the robust law (:func:`~uamtool.control.law.robust_law`) in one compiled call."""
     _gather(out, sig, err, velocity, gains, e_p, idx, J, Jb, rate)
-    robust_law_options(J, Jb, rate, sizes, keep, scale, w, options, v, info)
+    robust_law(J, Jb, rate, sizes, keep, scale, w, ss, ncomp, clamp, eps, dmax, rtol, v, info)
 
 
 class Controller:
@@ -259,7 +258,9 @@ class Controller:
         # the robust law's arguments after (keep): W^-1/2 and then (w), the options
         self._direct = None if c.mode != "robust" or c.corrector_iterations else (
             weight_scale(self._weights, model.n_controlled),)
-        self._law = robust_options(c.variant, c.comp_levels, c.clamp, c.dls_eps, c.dls_max, c.rank_rtol)
+        self._law = (c.variant == "siciliano-slotine", 1 if c.comp_levels is None else int(c.comp_levels),
+                     math.inf if c.clamp is None else float(c.clamp), float(c.dls_eps), float(c.dls_max),
+                     float(c.rank_rtol))
         self._T_key: bytes | None = None
         self._final: tuple[Array, Array] = (np.zeros(3), np.eye(3))
         self.reset()
@@ -354,7 +355,7 @@ class Controller:
             w = np.asarray(varpi, dtype=float).reshape(2)
             v, info = np.empty(n), np.empty((len(plan.sizes), 6))
             _gather_solve(self._out, self._sig, self._err, ev.velocity, self._gains, e_p, plan.idx, plan.size_array,
-                          keep, *self._direct, w, self._law, J, Jb, rates, v, info)
+                          keep, *self._direct, w, *self._law, J, Jb, rates, v, info)
             res = PriorityResult(v, None, (J, Jb, rates, plan.sizes, w, v, info, level_names))
             phase = self.phases.phase
             return self._finish(t, v, plan.identity, layout, form, plan.task_names, res, ev, target, True, False,

@@ -43,7 +43,7 @@ from uamtool.errors import InputError
 from uamtool.geometry import Array
 
 __all__ = ["Level", "LevelDiagnostics", "PriorityResult", "inverse_singular_value", "priority_velocity", "robust_law",
-           "robust_law_options", "robust_options", "solve_priority", "solve_stacked", "weight_scale"]
+           "solve_priority", "solve_stacked", "weight_scale"]
 
 Mode = Literal["exact", "robust"]
 Variant = Literal["paper", "siciliano-slotine"]
@@ -348,7 +348,7 @@ def solve_priority(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mo
                              names=[lvl.name for lvl in levels],
                              keep=keep, comp_levels=comp_levels, clamp=clamp, dls_eps=dls_eps, dls_max=dls_max,
                              rank_rtol=rank_rtol, weights=weights, diagnostics=diagnostics)
-    options = robust_options(variant, comp_levels, clamp, dls_eps, dls_max, rank_rtol)
+    options = _robust_options(variant, comp_levels, clamp, dls_eps, dls_max, rank_rtol)
     v, info = np.empty(n), np.empty((len(sizes), 6))
     w = varpi.copy() if type(varpi) is np.ndarray and varpi.shape == (2,) and varpi.dtype is _F64 else (
         np.array(varpi, dtype=float).reshape(2))
@@ -359,7 +359,7 @@ def solve_priority(levels: list[Level] | tuple[Level, ...], varpi: ArrayLike, mo
             raise InputError(f"priority law: {len(keep)} satisfied flags for {m} rows")
         keep_a = np.array(keep, dtype=np.bool_)
     row_blocks = tuple(blocks)
-    _stack_robust(row_blocks, keep_a, weight_scale(weights, n), w, options, r_all, _sizes_array(sizes), v, info)
+    _stack_robust(row_blocks, keep_a, weight_scale(weights, n), w, *options, r_all, _sizes_array(sizes), v, info)
     if not diagnostics:
         return PriorityResult(v, ())
     return PriorityResult(v, None, (row_blocks, r_all, sizes, w, v, info, tuple(levels)), _block_diagnostics)
@@ -414,41 +414,11 @@ def _robust_options(variant: str, comp_levels: int | None, clamp: float | None, 
             float(dls_eps), float(dls_max), float(rank_rtol))
 
 
-_last_options: list[object] = [None, None]  # the options of the last call (the objects) and their array
-
-
-def robust_options(variant: str, comp_levels: int | None, clamp: float | None, dls_eps: float, dls_max: float,
-                   rank_rtol: float) -> Array:
-    """:func:`_robust_options` as one read-only (6,) float array (the compiled routines take one argument,
-    not six), kept for the option objects of the last call (compared by identity).
-
-    Raises:
-        InputError: on an unknown variant.
-    """
-    key = _last_options[0]
-    if (key is not None and key[0] is variant and key[1] is comp_levels and key[2] is clamp  # type: ignore[index]
-            and key[3] is dls_eps and key[4] is dls_max and key[5] is rank_rtol):  # type: ignore[index]
-        return _last_options[1]  # type: ignore[return-value]
-    options = np.array(_robust_options(variant, comp_levels, clamp, dls_eps, dls_max, rank_rtol), dtype=float)
-    options.flags.writeable = False  # shared by the callers with the same options
-    _last_options[:] = [(variant, comp_levels, clamp, dls_eps, dls_max, rank_rtol), options]
-    return options
-
-
 @numba.njit(cache=True)
-def robust_law_options(J: Array, Jb: Array, r: Array, sizes: Array, keep: Array, scale: Array, w: Array,
-                       options: Array, v: Array, info: Array) -> None:
-    """:func:`robust_law` with its options ``(ss, ncomp, clamp, eps, dmax, rtol)`` as one float array
-    (:func:`robust_options`)."""
-    robust_law(J, Jb, r, sizes, keep, scale, w, options[0] != 0.0, int(options[1]), options[2], options[3],
-               options[4], options[5], v, info)
-
-
-@numba.njit(cache=True)
-def _stack_robust(blocks: tuple[Array, ...], keep: Array, scale: Array, w: Array, options: Array, r: Array,
-                  sizes: Array, v: Array, info: Array) -> None:
+def _stack_robust(blocks: tuple[Array, ...], keep: Array, scale: Array, w: Array, ss: bool, ncomp: int, clamp: float,
+                  eps: float, dmax: float, rtol: float, r: Array, sizes: Array, v: Array, info: Array) -> None:
     """Stack the ``[J | Jbar]`` row blocks into ``J`` and ``Jbar`` and run :func:`robust_law` on them and the
-    rates ``r`` (one compiled call: no Python-level stacking); ``options`` as :func:`robust_options`."""
+    rates ``r`` (one compiled call: no Python-level stacking)."""
     m, n = r.shape[0], v.shape[0]
     J, Jb = np.empty((m, n)), np.empty((m, 2))
     row = 0
@@ -459,7 +429,7 @@ def _stack_robust(blocks: tuple[Array, ...], keep: Array, scale: Array, w: Array
                 J[row, j] = B[a, j]
             Jb[row, 0], Jb[row, 1] = B[a, n], B[a, n + 1]
             row += 1
-    robust_law_options(J, Jb, r, sizes, keep, scale, w, options, v, info)
+    robust_law(J, Jb, r, sizes, keep, scale, w, ss, ncomp, clamp, eps, dmax, rtol, v, info)
 
 
 def solve_stacked(J: Array, Jbar: Array, rate: Array, sizes: list[int], varpi: ArrayLike, mode: Mode = "robust",
