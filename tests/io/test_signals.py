@@ -109,7 +109,7 @@ def test_replay_stops_at_the_next_frame_and_keeps_every_frame(tmp_path: Path) ->
 
 def test_stack_all_writes_its_top_level_manifest_with_each_stacks_status(tmp_path: Path) -> None:
     out = tmp_path / "runs" / "all"
-    proc = _start(["simulate", "--stack", "all", "--vision", "rendered", "--duration", "60"], out, 2.0)
+    proc = _start(["simulate", "--stack", "all", "--vision", "rendered", "--duration", "60", "--workers", "1"], out, 2.0)
     m = _stopped(proc, signal.SIGTERM, out, group=True)
     assert m["reason"].startswith("stack-1: interrupted by SIGTERM at simulated time ") and \
         m["reason"].endswith("; not run: stack-2, stack-3, stack-4")

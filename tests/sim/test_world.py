@@ -22,7 +22,8 @@ from uamtool.sim.world import build_world
 DATA = Path(__file__).resolve().parents[1] / "model" / "data"
 #: the DH built-ins and URDF vehicles: the Section VI arm as URDF (with meshes), a 5-DoF and a 7-DoF arm
 VEHICLES = {"section6-quadrotor": "section6-quadrotor", "arcas-octorotor": "arcas-octorotor",
-            "section6-urdf": DATA / "section6_urdf.toml", "uam5": DATA / "uam5.toml", "uam7": DATA / "uam7.toml"}
+            "section6-urdf": DATA / "section6_urdf.toml", "section6-mjcf": DATA / "section6_mjcf.toml",
+            "uam5": DATA / "uam5.toml", "uam7": DATA / "uam7.toml"}
 MODELS = {name: UamModel.from_file(path) for name, path in VEHICLES.items()}
 WORLDS = {name: build_world(m.description, {}) for name, m in MODELS.items()}
 COMPILED = {name: w.compile() for name, w in WORLDS.items()}

@@ -26,18 +26,11 @@ from typing import Any
 from uamtool.batch.job import run_job
 from uamtool.batch.spec import Job
 from uamtool.errors import ConfigError, InputError
+from uamtool.io.stop import default_workers
 
 __all__ = ["default_workers", "run_dask", "run_local"]
 
 OnResult = Callable[[Job, dict[str, Any]], None]
-
-
-def default_workers() -> int:
-    """The CPU cores this process may use."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
 
 
 #: One thread per worker process for the numeric libraries (what dask's nanny does by default): N workers on

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from uamtool.batch.executors import default_workers, run_dask, run_local
+from uamtool.batch.executors import run_dask, run_local
 from uamtool.batch.job import job_dir, read_result
 from uamtool.batch.spec import BatchSpec, Job
 from uamtool.batch.summary import failure_row, table, write_table

@@ -33,7 +33,7 @@ from types import FrameType
 
 from uamtool.errors import Interrupted
 
-__all__ = ["check_stop", "exit_with_parent", "frame_loop", "shield", "sigint_ignored_by_children", "signal_guard",
+__all__ = ["check_stop", "default_workers", "exit_with_parent", "frame_loop", "shield", "sigint_ignored_by_children", "signal_guard",
            "stop_requested"]
 
 #: How often a worker process checks that its main process is still there (s).
@@ -166,3 +166,12 @@ def sigint_ignored_by_children() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+def default_workers() -> int:
+    """The usable cores of this process (``os.sched_getaffinity``; ``os.cpu_count`` where there is none):
+    the default number of worker processes of ``replay``, ``simulate --stack all`` and ``batch``."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)

@@ -57,7 +57,7 @@ from uamtool.errors import UamtoolError
 from uamtool.io.logs import LogFrame, LogSource, TopicMap, open_log
 from uamtool.io.logs import messages as M
 from uamtool.io.logs.emission import Chunk, ChunkCamera, ChunkCheck, ChunkJoin
-from uamtool.io.stop import check_stop, exit_with_parent, sigint_ignored_by_children
+from uamtool.io.stop import check_stop, default_workers, exit_with_parent, sigint_ignored_by_children
 from uamtool.pipeline import Measurement, PoseEstimator, build_estimator, measure
 from uamtool.vision import ObjectModel, PinholeCamera
 
@@ -80,14 +80,6 @@ FRAMES_PER_AUTO_WORKER = 500
 #: A worker sends its results when it has this many, or after :data:`_BATCH_S` s.
 _BATCH = 32
 _BATCH_S = 0.05
-
-
-def default_workers() -> int:
-    """The usable cores of this process (``os.sched_getaffinity``; ``os.cpu_count`` where there is none)."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # pragma: no cover - not Linux
-        return max(1, os.cpu_count() or 1)
 
 
 def auto_workers(camera_frames: int) -> int:

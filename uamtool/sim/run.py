@@ -29,8 +29,8 @@ from uamtool.io.logs import topics as T
 from uamtool.io.logs.association import SIMULATOR_ASSOCIATION
 from uamtool.io.logs.topicmap import toml_value, topic_map_from_dict
 from uamtool.io.rundir import OutputFolder, RunWriter, output_folder, write_group_manifest
-from uamtool.io.stop import check_stop, exit_with_parent, frame_loop, sigint_ignored_by_children, signal_guard
-from uamtool.replay.parallel import default_workers
+from uamtool.io.stop import (check_stop, default_workers, exit_with_parent, frame_loop, sigint_ignored_by_children,
+                             signal_guard)
 from uamtool.sim.recording import SimulationSink
 from uamtool.sim.scenario import Scenario
 from uamtool.sim.simulation import Simulation, SimulationSummary, Vision
@@ -55,7 +55,7 @@ def simulate(scenario: Scenario, stacks: Sequence[str], out: str | Path | Output
     into as it is. Returns each run folder (final path) with its summary.
 
     ``workers`` > 1 flies up to that many stacks at once, this process and spawned ones (the module
-    docstring); ``None``: the usable cores (:func:`uamtool.replay.parallel.default_workers`), one
+    docstring); ``None``: the usable cores (:func:`uamtool.io.stop.default_workers`), one
     process per stack at most. The folders are the same as one after the other, except their
     timing. When a stack fails, the stacks not yet started are not run (the others finish) and the
     first failure in stack order is raised.
