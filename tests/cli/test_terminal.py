@@ -58,15 +58,17 @@ def _run_watching_stderr(args: list[str], cwd: Path, timeout: float = 240) -> tu
 
 @pytest.mark.slow
 def test_simulate_with_redirected_output_keeps_progress_on_stderr_and_logs_quiet(tmp_path):
-    """Rendered vision for 20 s of flight (it imports PyOpenGL, which logs an INFO line at import)."""
+    """Rendered vision, four stacks of 20 s of flight one after the other (long enough to show the cadence on a
+    fast machine; it imports PyOpenGL, which logs an INFO line at import)."""
     rc, out, err, arrivals = _run_watching_stderr(
-        ["simulate", "--stack", "1", "--duration", "20", "--no-record", "-o", str(tmp_path / "run")], tmp_path)
+        ["simulate", "--stack", "all", "--workers", "1", "--duration", "20", "--no-record", "-o", str(tmp_path / "run")],
+        tmp_path)
     assert rc == 0, err[-2000:]
     # stdout: the result line alone, no bar, no progress line
     assert not BAR_CHARS.search(out) and "stack 1: t =" not in out and "simulate:" not in out
-    assert out.strip().splitlines()[-1].startswith(str(tmp_path / "run")) and "frames" in out
+    assert str(tmp_path / "run") in out.strip().splitlines()[-1] and "frames" in out
     # stderr: progress lines with sim time, frames, real-time factor; never silent for 10 s of wall time
-    progress = [ln for ln in err.splitlines() if ln.startswith("simulate: stack 1: t = ")]
+    progress = [ln for ln in err.splitlines() if re.match(r"simulate: stack \d: t = ", ln)]
     assert len(progress) >= 2, err
     assert all(re.search(r"t = +[\d.]+ / \d+ s, \d+ frames, [\d.]+x real time", ln) for ln in progress), progress
     assert not BAR_CHARS.search(err)

@@ -33,6 +33,7 @@ from uamtool.batch.summary import failure_row, table, write_table
 from uamtool.errors import InputError
 from uamtool.io.files import write_json
 from uamtool.io.rundir.transaction import FolderLock, plain_name
+from uamtool.io.stop import default_workers
 
 __all__ = ["BatchResult", "run_batch"]
 
