@@ -17,9 +17,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 from mcap.reader import make_reader
-from mcap.writer import Writer
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
+
+from mcap_logs import looped_log
 
 pytestmark = pytest.mark.slow
 
@@ -71,34 +72,12 @@ def test_simulate_stops_at_the_next_frame_and_keeps_every_frame(tmp_path: Path, 
     assert (out / "topics.toml").is_file()
 
 
-def _looped(src: Path, dst: Path, copies: int) -> None:
-    """``src``'s messages ``copies`` times one after the other (log times shifted; the grasp topic map uses log
-    time): a replay long enough to be stopped mid-way however fast it is."""
-    with open(src, "rb") as fin:
-        msgs = list(make_reader(fin).iter_messages(log_time_order=True))
-    span = msgs[-1][2].log_time - msgs[0][2].log_time + 10_000_000
-    with open(dst, "wb") as fout:
-        w = Writer(fout)
-        w.start(profile="ros2", library="tests")
-        schemas: dict[int, int] = {}
-        channels: dict[int, int] = {}
-        for k in range(copies):
-            for schema, channel, m in msgs:
-                if schema.id not in schemas:
-                    schemas[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
-                if channel.id not in channels:
-                    channels[channel.id] = w.register_channel(channel.topic, channel.message_encoding,
-                                                              schemas[schema.id], channel.metadata)
-                w.add_message(channels[channel.id], m.log_time + k * span, m.data, m.publish_time + k * span)
-        w.finish()
-
-
 def test_replay_stops_at_the_next_frame_and_keeps_every_frame(tmp_path: Path) -> None:
     out = tmp_path / "runs" / "rep"
     log = tmp_path / "log"
     log.mkdir()
     (log / "topics.toml").write_text((REPO / "datasets" / "grasp-stack4" / "topics.toml").read_text())
-    _looped(REPO / "datasets" / "grasp-stack4" / "recording.mcap", log / "recording.mcap", 6)
+    looped_log(REPO / "datasets" / "grasp-stack4" / "recording.mcap", log / "recording.mcap", 6)
     proc = _start(["replay", str(log)], out, 2.0)
     m = _stopped(proc, signal.SIGINT, out)
     assert "at log time" in m["reason"]

@@ -44,6 +44,7 @@ from uamtool.replay.run import replay
 from uamtool.sim.run import simulate
 from uamtool.sim.scenario import load_scenario
 
+from mcap_logs import looped_log
 from procs import alive, children
 
 REPO = Path(__file__).resolve().parents[2]
@@ -288,27 +289,6 @@ def test_a_stop_keeps_the_committed_frames_in_log_order_and_leaves_no_worker(tmp
     assert f"at log time {ts['log_time'].iloc[-1]:.3f} s" in m["reason"]
 
 
-def _looped(src: Path, dst: Path, copies: int) -> None:
-    """``src``'s messages ``copies`` times one after the other (log times shifted; the topic map uses log time)."""
-    with open(src, "rb") as fin:
-        msgs = [(schema, channel, m) for schema, channel, m in make_reader(fin).iter_messages(log_time_order=True)]
-    span = msgs[-1][2].log_time - msgs[0][2].log_time + 10_000_000
-    with open(dst, "wb") as fout:
-        w = Writer(fout)
-        w.start(profile="ros2", library="tests")
-        schemas: dict[int, int] = {}
-        channels: dict[int, int] = {}
-        for k in range(copies):
-            for schema, channel, m in msgs:
-                if schema.id not in schemas:
-                    schemas[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
-                if channel.id not in channels:
-                    channels[channel.id] = w.register_channel(channel.topic, channel.message_encoding,
-                                                              schemas[schema.id], channel.metadata)
-                w.add_message(channels[channel.id], m.log_time + k * span, m.data, m.publish_time + k * span)
-        w.finish()
-
-
 @pytest.mark.slow
 def test_ctrl_c_to_the_process_group_stops_the_replay_and_its_workers(tmp_path: Path) -> None:
     """SIGINT to the whole process group, as a terminal's Ctrl-C: the workers ignore it, the main process
@@ -316,7 +296,7 @@ def test_ctrl_c_to_the_process_group_stops_the_replay_and_its_workers(tmp_path: 
     folder = tmp_path / "log"
     folder.mkdir()
     (folder / "topics.toml").write_text((DATASETS / "grasp-stack4" / "topics.toml").read_text())
-    _looped(DATASETS / "grasp-stack4" / "recording.mcap", folder / "recording.mcap", 4)
+    looped_log(DATASETS / "grasp-stack4" / "recording.mcap", folder / "recording.mcap", 4)
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "uamtool", "-q", "replay", str(folder), "--workers", "2",
                              "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
