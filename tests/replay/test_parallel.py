@@ -225,22 +225,27 @@ def test_new_intrinsics_mid_log_reach_the_workers(tmp_path: Path) -> None:
     assert (a.reprojection_rms_px[late] != b.reprojection_rms_px[late]).mean() > 0.9  # the new model was used
 
 
+def _stamp_5_s_back(data: bytes, msgtype: str) -> bytes:
+    """A ROS 2 message (CDR) with its header stamp 5 s earlier: a stamp going backwards."""
+    ts2 = get_typestore(Stores.ROS2_HUMBLE)
+    msg = ts2.deserialize_cdr(data, msgtype)
+    stamp = dataclasses.replace(msg.header.stamp, sec=msg.header.stamp.sec - 5)
+    return bytes(ts2.serialize_cdr(dataclasses.replace(msg, header=dataclasses.replace(msg.header, stamp=stamp)),
+                                   msgtype))
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("chunk_frames", [None, 3])
 def test_an_error_reading_the_log_mid_way_keeps_the_same_frames(tmp_path: Path, chunk_frames: int | None) -> None:
     """Header stamps going backwards at the 300th camera frame: both replays fail there with the same error,
     after the same frames (the workers' read-ahead is given back before the error is raised)."""
-    ts2 = get_typestore(Stores.ROS2_HUMBLE)
     image_type = "sensor_msgs/msg/Image"
 
     def change(topic: str, _t: float, data: bytes) -> bytes:
         change.k = getattr(change, "k", -1) + (topic == "/uam/camera/image_raw")
         if topic != "/uam/camera/image_raw" or change.k != 300:
             return data
-        msg = ts2.deserialize_cdr(data, image_type)
-        stamp = dataclasses.replace(msg.header.stamp, sec=msg.header.stamp.sec - 5)
-        return bytes(ts2.serialize_cdr(dataclasses.replace(msg, header=dataclasses.replace(msg.header, stamp=stamp)),
-                                       image_type))
+        return _stamp_5_s_back(data, image_type)
 
     folder = tmp_path / "log"
     folder.mkdir()
@@ -432,7 +437,6 @@ def test_stamps_going_backwards_across_a_chunk_boundary_are_raised_where_one_pas
     """A joint state stamped 5 s back at 12 s, more than a chunk's warm-up after the previous one (the joints
     pause 9-12 s): the chunk after the pause cannot see the previous stamp, the join compares them; the error
     comes after the same frames as in one pass."""
-    ts2 = get_typestore(Stores.ROS2_HUMBLE)
     jtype = "sensor_msgs/msg/JointState"
 
     def keep(topic: str, t: float, _k: int) -> bool:
@@ -442,10 +446,7 @@ def test_stamps_going_backwards_across_a_chunk_boundary_are_raised_where_one_pas
         if topic != "/uam/joint_states" or t < 12.0 or getattr(change, "done", False):
             return data
         change.done = True  # type: ignore[attr-defined]  # the first joint state from 12 s on
-        msg = ts2.deserialize_cdr(data, jtype)
-        stamp = dataclasses.replace(msg.header.stamp, sec=msg.header.stamp.sec - 5)
-        return bytes(ts2.serialize_cdr(dataclasses.replace(msg, header=dataclasses.replace(msg.header, stamp=stamp)),
-                                       jtype))
+        return _stamp_5_s_back(data, jtype)
 
     folder = tmp_path / "log"
     folder.mkdir()
